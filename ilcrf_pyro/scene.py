@@ -306,18 +306,22 @@ def polygon_area(polygon: np.ndarray) -> float:
     return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
 
 
+def polygon_edge_distance(polygon: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Distance ``(P,)`` from each of ``points`` ``(P, 2)`` to the nearest edge of a
+    ``(V, 2)`` polygon (inside or out)."""
+    a, ab = polygon, np.roll(polygon, -1, axis=0) - polygon  # (V, 2)
+    ap = points[:, None, :] - a  # (P, V, 2)
+    t = np.clip((ap * ab).sum(-1) / np.maximum((ab**2).sum(-1), 1e-12), 0.0, 1.0)
+    return np.linalg.norm(ap - t[..., None] * ab, axis=-1).min(axis=1)
+
+
 def polygon_distance(polygon: np.ndarray, point: np.ndarray) -> float:
     """Distance (m) from ``point`` (2,) to a ``(V, 2)`` polygon; 0 inside it."""
     from matplotlib.path import Path as MplPath
 
     if MplPath(polygon).contains_point(point):
         return 0.0
-    a = polygon
-    b = np.roll(polygon, -1, axis=0)
-    ab = b - a
-    t = np.clip(np.einsum("ij,ij->i", point - a, ab) / np.maximum((ab**2).sum(1), 1e-12), 0, 1)
-    nearest = a + t[:, None] * ab
-    return float(np.sqrt(((nearest - point) ** 2).sum(1)).min())
+    return float(polygon_edge_distance(polygon, np.asarray(point, dtype=float)[None])[0])
 
 
 # -- value checks ----------------------------------------------------------------------
@@ -473,5 +477,6 @@ __all__ = [
     "box_footprint",
     "polygon_area",
     "polygon_distance",
+    "polygon_edge_distance",
     "wrap_angle",
 ]

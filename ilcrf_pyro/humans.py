@@ -1,0 +1,566 @@
+"""Imagined humans h = (x, y, z, yaw, pose): skeleton prototypes and the candidate set C.
+
+Frames
+------
+World: the scene convention (metres, z up, floor at z = 0, yaw about +z from +x).
+A skeleton is authored in a *local* frame whose origin is the point below the
+pelvis (the mid-point of the two hip joints): on the floor for a standing pose,
+on the seat surface for a sitting pose. +x is the facing direction, +y the
+person's left, +z up. A configuration h places the local frame at world
+(x, y, z) rotated by ``yaw``, so ``z`` is 0 for a standing human and the seat
+height for a sitting one, and the local +x maps to (cos yaw, sin yaw).
+
+Prototypes
+----------
+The paper clusters CAD-60 recordings into six 15-joint skeletons (Fig. 4); that
+data is not available, so (as the model notes prescribe) the six prototypes
+:data:`PROTOTYPES` ``(6, 15, 3)`` are authored from anthropometric proportions:
+segment lengths as fractions of stature H from Drillis & Contini's table as
+reproduced in Winter, *Biomechanics and Motor Control of Human Movement*
+(4th ed., 2009, Fig. 4.1), with H = :data:`STATURE` = 1.75 m:
+
+=================================  =========  ========
+quantity                           fraction   metres
+=================================  =========  ========
+hip joint height (standing)        0.530 H    0.928
+shoulder height (standing)         0.818 H    1.432
+chin height (standing)             0.870 H    1.523
+head (chin to vertex)              0.130 H    0.228
+shoulder breadth (biacromial)      0.259 H    0.453
+hip breadth                        0.191 H    0.334
+upper arm (shoulder-elbow)         0.186 H    0.326
+forearm (elbow-wrist)              0.146 H    0.256
+hand (wrist-fingertip)             0.108 H    0.189
+thigh (hip-knee)                   0.245 H    0.429
+shank (knee-ankle)                 0.246 H    0.431
+ankle height                       0.039 H    0.068
+=================================  =========  ========
+
+Joints follow Kinect/OpenNI: ``head`` is the head centre (chin + half the head,
+0.935 H standing), ``neck`` the mid-point of the shoulders, ``torso`` the
+mid-point of the neck and the hip centre, ``hand`` the palm centre (wrist + half
+the hand), ``foot`` the ankle. The trunk (hip centre to neck) is therefore
+0.288 H and the neck-to-head segment 0.065 H + 0.052 H = 0.117 H. One extra
+number is not in Winter's table: seated, the hip joints lie 0.05 H (0.0875 m)
+above the seat, so that the seated height (seat to vertex) is the usual
+0.52 H of adults (the Cormic index).
+
+Each prototype is a left/right symmetric posture given by sagittal angles
+(:data:`_POSTURES`): trunk lean from vertical (forward > 0), upper-arm and
+forearm angles from hanging straight down (forward > 0), and the shank angle.
+Standing, the legs are straight (feet, i.e. ankles, at z = 0.039 H). Sitting,
+the thigh pitch is solved so that the ankles stand on the floor below a seat of
+:data:`NOMINAL_SEAT_HEIGHT` = 0.45 m: the sitting feet are at local
+z = -0.45 + 0.039 H = -0.382 m. Prototypes are not adapted to other seat heights
+(a sofa's sitter has knees slightly up, a bar stool's feet dangle), as the
+paper's fixed skeletons were not either.
+
+Candidate set C
+---------------
+B_h is uniform over a finite set C of feasible configurations
+(:func:`human_candidates`), so the Gibbs h-update is an exact categorical draw
+over C:
+
+* standing: a square lattice (``grid_step``) over the floor polygon, at least
+  ``clearance`` (the body radius, :data:`BODY_RADIUS`) from the walls and from
+  the footprint of every furniture piece that blocks a standing body (bottom
+  below the stature, top above :data:`FLOOR_CLEARANCE`: rugs do not block, a
+  wall cabinet at 1.8 m does not), x ``num_yaws`` yaws x the standing poses;
+  then a (yaw, pose) at a lattice point is dropped if one of its body joints
+  (all but elbows and hands) lies inside a furniture box, which catches a
+  leaning head inside a tall shelf. Arms may reach over furniture: reaching and
+  leaning onto surfaces is what those poses are for.
+* sitting: on every seat surface, the lattice points inside the seat polygon
+  (the seat's vertex mean if the seat is smaller than one cell) at the seat
+  height, x all ``num_yaws`` yaws x the sitting poses. All yaws, because
+  :mod:`ilcrf_pyro.scene` does not guarantee that a furniture piece's +x is its
+  front (and a bed or bench is sat on from either side); the affordances make
+  the sampler prefer the sensible facing. Sitting bodies are not tested against
+  furniture boxes: a seat certifies itself, and boxes are too coarse (a desk's
+  box fills the leg room under it).
+
+Only furniture shapes C; small objects are what the humans explain (and what
+arrangement moves). Cylinders are tested as their bounding boxes
+(conservative). Everything is vectorised (numpy for the geometry, loops only
+over furniture and seats); C is returned as torch tensors, and joints are
+computed on demand rather than stored (15 x 3 floats per candidate would
+dominate memory at C ~ 1e6).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from matplotlib.path import Path as MplPath
+
+from ilcrf_pyro.scene import Scene, SceneObject, polygon_edge_distance
+
+#: Stature H (metres) that all prototype proportions scale.
+STATURE = 1.75
+
+#: Segment lengths and heights as fractions of stature (Winter 2009, Fig. 4.1,
+#: after Drillis & Contini), plus the seated hip height (see the module docstring).
+PROPORTIONS = {
+    "hip_height": 0.530,
+    "shoulder_height": 0.818,
+    "chin_height": 0.870,
+    "head": 0.130,
+    "shoulder_breadth": 0.259,
+    "hip_breadth": 0.191,
+    "upper_arm": 0.186,
+    "forearm": 0.146,
+    "hand": 0.108,
+    "thigh": 0.245,
+    "shank": 0.246,
+    "ankle_height": 0.039,
+    "seated_hip_height": 0.05,
+}
+
+#: Seat height (metres) at which the sitting prototypes' feet rest on the floor.
+NOMINAL_SEAT_HEIGHT = 0.45
+
+#: Default radius (metres) of the standing body's disc: half the biacromial
+#: breadth (0.1295 H = 0.227 m) rounded up for clothing and sway.
+BODY_RADIUS = 0.25
+
+#: Furniture whose top is below this height (metres) does not block standing (rugs, mats).
+FLOOR_CLEARANCE = 0.05
+
+JOINT_NAMES = (
+    "head", "neck", "torso", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
+    "left_hand", "right_hand", "left_hip", "right_hip", "left_knee", "right_knee",
+    "left_foot", "right_foot",
+)
+POSE_NAMES = (
+    "stand_upright", "stand_reach", "stand_lean", "sit_upright", "sit_work", "sit_recline",
+)
+STANDING = (0, 1, 2)
+SITTING = (3, 4, 5)
+#: The joint that affordance features are measured from (the model notes: torso).
+REFERENCE_JOINT = JOINT_NAMES.index("torso")
+
+#: Joints tested against furniture boxes for standing candidates (arms may reach over).
+BODY_JOINTS = tuple(i for i, name in enumerate(JOINT_NAMES) if "elbow" not in name
+                    and "hand" not in name)
+
+#: Sagittal angles in degrees per pose: trunk lean from vertical, upper arm and
+#: forearm from hanging down, shank from vertical (all forward-positive).
+_POSTURES = {
+    # arms hanging at the sides
+    "stand_upright": {"trunk": 0.0, "upper_arm": 0.0, "forearm": 0.0, "shank": 0.0},
+    # straight arms just below horizontal: hands 0.75 m ahead at 1.3 m (a shelf)
+    "stand_reach": {"trunk": 10.0, "upper_arm": 80.0, "forearm": 80.0, "shank": 0.0},
+    # bent over, straight arms down-forward: hands 0.69 m ahead at 0.85 m (a counter)
+    "stand_lean": {"trunk": 30.0, "upper_arm": 40.0, "forearm": 40.0, "shank": 0.0},
+    # forearms forward on the lap / armrests, 0.27 m above the seat
+    "sit_upright": {"trunk": 0.0, "upper_arm": 0.0, "forearm": 90.0, "shank": 0.0},
+    # hands 0.60 m ahead, 0.30 m above the seat: on a 0.73 m desk
+    "sit_work": {"trunk": 10.0, "upper_arm": 30.0, "forearm": 90.0, "shank": 0.0},
+    # trunk back, forearms on the belly, lower legs stretched forward
+    "sit_recline": {"trunk": -25.0, "upper_arm": 0.0, "forearm": 90.0, "shank": 20.0},
+}
+
+
+# -- prototypes --------------------------------------------------------------------------
+def _sagittal(angle_deg: float, length: float, up: bool = False) -> np.ndarray:
+    """Vector of ``length`` in the x-z plane at ``angle_deg`` forward of straight down (or up)."""
+    a = math.radians(angle_deg)
+    return length * np.array([math.sin(a), 0.0, math.cos(a) if up else -math.cos(a)])
+
+
+def _skeleton(sitting: bool, trunk: float, upper_arm: float, forearm: float,
+              shank: float) -> np.ndarray:
+    """One prototype ``(15, 3)`` in the local frame from its sagittal angles (degrees)."""
+    h = {k: v * STATURE for k, v in PROPORTIONS.items()}
+    trunk_len = h["shoulder_height"] - h["hip_height"]
+    head_len = h["chin_height"] + 0.5 * h["head"] - h["shoulder_height"]
+    arm_len = h["forearm"] + 0.5 * h["hand"]  # elbow to palm centre
+    hip_centre = np.array([0.0, 0.0, h["seated_hip_height"] if sitting else h["hip_height"]])
+    if sitting:
+        # pitch the thigh down so that the ankle lands on the floor below a nominal seat
+        ankle_z = h["ankle_height"] - NOMINAL_SEAT_HEIGHT
+        drop = hip_centre[2] - ankle_z - h["shank"] * math.cos(math.radians(shank))
+        thigh = math.degrees(math.acos(drop / h["thigh"]))
+    else:
+        thigh = 0.0
+    neck = hip_centre + _sagittal(trunk, trunk_len, up=True)
+    head = neck + _sagittal(trunk, head_len, up=True)
+    torso = 0.5 * (hip_centre + neck)
+    joints = {"head": head, "neck": neck, "torso": torso}
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        shoulder = neck + np.array([0.0, sign * 0.5 * h["shoulder_breadth"], 0.0])
+        elbow = shoulder + _sagittal(upper_arm, h["upper_arm"])
+        hip = hip_centre + np.array([0.0, sign * 0.5 * h["hip_breadth"], 0.0])
+        knee = hip + _sagittal(thigh, h["thigh"])
+        joints |= {f"{side}_shoulder": shoulder, f"{side}_elbow": elbow,
+                   f"{side}_hand": elbow + _sagittal(forearm, arm_len), f"{side}_hip": hip,
+                   f"{side}_knee": knee, f"{side}_foot": knee + _sagittal(shank, h["shank"])}
+    return np.stack([joints[name] for name in JOINT_NAMES])
+
+
+#: The six skeleton prototypes in their local frames, ``(6, 15, 3)`` float64, metres.
+PROTOTYPES = torch.as_tensor(np.stack([
+    _skeleton(pose in SITTING, **_POSTURES[name]) for pose, name in enumerate(POSE_NAMES)
+]))
+
+_IS_SITTING = torch.tensor([pose in SITTING for pose in range(len(POSE_NAMES))])
+
+
+def _to_world(local: torch.Tensor, x, y, z, yaw) -> torch.Tensor:
+    """Rotate ``local`` ``(..., K, 3)`` by ``yaw`` about +z and translate by (x, y, z).
+
+    ``x, y, z, yaw`` have the leading shape ``(...)`` of ``local``.
+    """
+    c, s = torch.cos(yaw)[..., None], torch.sin(yaw)[..., None]
+    lx, ly, lz = local.unbind(-1)
+    return torch.stack([c * lx - s * ly + x[..., None], s * lx + c * ly + y[..., None],
+                        lz + z[..., None]], dim=-1)
+
+
+def place_skeleton(pose, x, y, z, yaw) -> torch.Tensor:
+    """World joints of configurations h = (x, y, z, yaw, pose).
+
+    Args:
+        pose: integer pose ids, any shape broadcastable with the others.
+        x, y, z, yaw: numbers or tensors (metres, radians), broadcastable.
+
+    Returns:
+        ``(..., 15, 3)`` joints, ``...`` the broadcast shape, in the floating
+        dtype of the tensor inputs (the default dtype if none is a floating
+        tensor), on the tensor inputs' device.
+    """
+    inputs = (pose, x, y, z, yaw)
+    device = next((v.device for v in inputs if isinstance(v, torch.Tensor)), None)
+    # python numbers take the tensors' dtype, as in torch's own promotion
+    floats = [v.dtype for v in inputs[1:] if isinstance(v, torch.Tensor) and v.is_floating_point()]
+    dtype = floats[0] if floats else torch.get_default_dtype()
+    for other in floats[1:]:
+        dtype = torch.promote_types(dtype, other)
+    pose = _pose_tensor(pose, device, "argument")
+    if pose.numel() and (int(pose.min()) < 0 or int(pose.max()) >= len(POSE_NAMES)):
+        raise ValueError(f"argument 'pose' must lie in [0, {len(POSE_NAMES)}), "
+                         f"got values in [{int(pose.min())}, {int(pose.max())}]")
+    values = [torch.as_tensor(v, device=device).to(dtype) for v in inputs[1:]]
+    pose, *values = torch.broadcast_tensors(pose, *values)
+    local = PROTOTYPES.to(device=pose.device, dtype=dtype)[pose]
+    return _to_world(local, *values)
+
+
+def _pose_tensor(pose, device, kind: str) -> torch.Tensor:
+    """``pose`` as an integer tensor, or ``ValueError`` naming the ``kind`` ('argument'/'field')."""
+    pose = torch.as_tensor(pose, device=device)
+    # an empty list arrives as float: let the shape checks report it
+    if (pose.numel() and pose.is_floating_point()) or pose.is_complex() or pose.dtype == torch.bool:
+        raise ValueError(f"{kind} 'pose' must hold integer pose ids, got {pose.dtype}")
+    return pose
+
+
+# -- the candidate set ---------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class HumanCandidates:
+    """The finite set C of feasible human configurations of one scene (B_h uniform over it).
+
+    Attributes:
+        xy: ``(C, 2)`` local-frame origin on the floor or seat, metres.
+        z: ``(C,)`` origin height: 0 standing, the seat height sitting.
+        yaw: ``(C,)`` facing direction, radians in [-pi, pi).
+        pose: ``(C,)`` long, prototype ids into :data:`POSE_NAMES`.
+
+    ``xy``, ``z`` and ``yaw`` share one floating dtype; all four share a device.
+    Construction validates shapes, finiteness and the pose range (``ValueError``
+    naming the field); :meth:`from_tensors` also converts lists and arrays.
+    """
+
+    xy: torch.Tensor
+    z: torch.Tensor
+    yaw: torch.Tensor
+    pose: torch.Tensor
+
+    def __post_init__(self) -> None:
+        _validate_fields(self.xy, self.z, self.yaw, self.pose)
+
+    @classmethod
+    def from_tensors(cls, xy, z, yaw, pose, *, device=None, dtype=None) -> HumanCandidates:
+        """An explicit candidate set from tensors, arrays or lists (e.g. a hand-built C).
+
+        ``dtype`` (default: ``xy``'s floating dtype, else the default dtype)
+        applies to ``xy``, ``z`` and ``yaw``; ``pose`` must hold integers.
+        Raises ``ValueError`` naming the field for a wrong shape (including
+        C = 0), dtype or device, a non-finite value or a pose id outside [0, 6).
+        """
+        xy_t = torch.as_tensor(xy, device=device)
+        if dtype is None:
+            dtype = xy_t.dtype if xy_t.is_floating_point() else torch.get_default_dtype()
+        floats = [torch.as_tensor(v, device=xy_t.device).to(dtype) for v in (xy_t, z, yaw)]
+        return cls(*floats, _pose_tensor(pose, xy_t.device, "field").long())
+
+    def __len__(self) -> int:
+        return self.xy.shape[0]
+
+    def __repr__(self) -> str:
+        sitting = int(self.is_sitting.sum())
+        return (f"HumanCandidates(C={len(self)}, standing={len(self) - sitting}, "
+                f"sitting={sitting}, dtype={self.xy.dtype}, device={self.device})")
+
+    @property
+    def device(self) -> torch.device:
+        return self.xy.device
+
+    @property
+    def is_sitting(self) -> torch.Tensor:
+        """``(C,)`` bool: the candidate's pose is a sitting one."""
+        return _IS_SITTING.to(self.device)[self.pose]
+
+    def joints(self, index=None) -> torch.Tensor:
+        """World joints ``(C, 15, 3)``, or ``(len(index), 15, 3)`` for ``index`` (computed now)."""
+        c = self if index is None else self.subset(index)
+        return place_skeleton(c.pose, c.xy[:, 0], c.xy[:, 1], c.z, c.yaw)
+
+    def reference_points(self) -> torch.Tensor:
+        """``(C, 3)`` world position of the reference joint (torso) of every candidate."""
+        local = PROTOTYPES[:, REFERENCE_JOINT].to(self.device, self.xy.dtype)[self.pose]
+        return _to_world(local[:, None], self.xy[:, 0], self.xy[:, 1], self.z, self.yaw)[:, 0]
+
+    def subset(self, index) -> HumanCandidates:
+        """The candidates selected by ``index`` (integer indices, a bool mask or a slice)."""
+        if isinstance(index, torch.Tensor):
+            index = index.to(self.device)
+        elif not isinstance(index, slice):
+            index = torch.as_tensor(index, device=self.device)
+        return HumanCandidates(self.xy[index], self.z[index], self.yaw[index], self.pose[index])
+
+    def to(self, device=None, dtype=None) -> HumanCandidates:
+        """A copy on ``device`` with float fields in ``dtype`` (``pose`` stays long)."""
+        return HumanCandidates(*(t.to(device=device, dtype=dtype) for t in
+                                 (self.xy, self.z, self.yaw)), self.pose.to(device))
+
+
+def _validate_fields(xy, z, yaw, pose) -> None:
+    """Raise ``ValueError`` naming the first bad field of a candidate set."""
+    named = {"xy": xy, "z": z, "yaw": yaw, "pose": pose}
+    for name, value in named.items():
+        if not isinstance(value, torch.Tensor):
+            raise ValueError(f"field {name!r} must be a torch.Tensor, got {type(value).__name__}")
+    if xy.ndim != 2 or xy.shape[1] != 2 or xy.shape[0] < 1:
+        raise ValueError(f"field 'xy' must have shape (C, 2) with C >= 1, got {tuple(xy.shape)}")
+    count = xy.shape[0]
+    for name, value in named.items():
+        if name != "xy" and tuple(value.shape) != (count,):
+            raise ValueError(f"field {name!r} must have shape ({count},) to match 'xy', "
+                             f"got {tuple(value.shape)}")
+        if value.device != xy.device:
+            raise ValueError(f"field {name!r} is on {value.device}, 'xy' on {xy.device}")
+    for name in ("xy", "z", "yaw"):
+        value = named[name]
+        if not value.is_floating_point() or value.dtype != xy.dtype:
+            raise ValueError(f"field {name!r} must have the floating dtype of 'xy', "
+                             f"got {value.dtype}")
+        if not bool(torch.isfinite(value).all()):
+            raise ValueError(f"field {name!r} has non-finite values")
+    if pose.dtype != torch.long:
+        raise ValueError(f"field 'pose' must be torch.long, got {pose.dtype}")
+    if int(pose.min()) < 0 or int(pose.max()) >= len(POSE_NAMES):
+        raise ValueError(f"field 'pose' must lie in [0, {len(POSE_NAMES)}), "
+                         f"got values in [{int(pose.min())}, {int(pose.max())}]")
+
+
+def human_candidates(scene: Scene, grid_step: float = 0.15, num_yaws: int = 8,
+                     poses: Iterable[int | str] | None = None, clearance: float = BODY_RADIUS,
+                     device=None, dtype: torch.dtype = torch.float32) -> HumanCandidates:
+    """The feasible configuration set C of ``scene`` (see the module docstring).
+
+    Args:
+        scene: the room; only its ``extent`` and ``furniture`` are read.
+        grid_step: lattice spacing (metres) on the floor and on seats, > 0.
+        num_yaws: yaws ``2 pi k / num_yaws`` (wrapped to [-pi, pi)), >= 1.
+        poses: pose ids or names to include (default: all six).
+        clearance: standing body radius (metres) kept from walls and blocking furniture.
+        device, dtype: where and in which floating dtype the tensors are returned.
+
+    Returns:
+        :class:`HumanCandidates`, deterministic, ordered standing then sitting;
+        within each, lattice point-major, then yaw, then pose; seats in
+        furniture order.
+
+    Raises:
+        ValueError: a bad argument (named), or no feasible configuration (naming the scene).
+    """
+    step = _check_number(grid_step, "grid_step", positive=True)
+    margin = _check_number(clearance, "clearance", positive=False)
+    if isinstance(num_yaws, bool) or not isinstance(num_yaws, numbers.Integral) or num_yaws < 1:
+        raise ValueError(f"argument 'num_yaws' must be an integer >= 1, got {num_yaws!r}")
+    yaws = (2.0 * np.pi * np.arange(num_yaws) / num_yaws + np.pi) % (2.0 * np.pi) - np.pi
+    pose_ids = _pose_ids(poses)
+    standing = np.array([p for p in pose_ids if p in STANDING], dtype=np.int64)
+    sitting = np.array([p for p in pose_ids if p in SITTING], dtype=np.int64)
+    parts = []
+    if standing.size:
+        parts.append(_standing_candidates(scene, step, yaws, standing, margin))
+    if sitting.size:
+        parts.append(_sitting_candidates(scene, step, yaws, sitting))
+    xy, z, yaw, pose = (np.concatenate(arrays) for arrays in zip(*parts, strict=True))
+    if len(pose) == 0:
+        raise ValueError(f"scene {scene.id!r}: no feasible human configuration (no free floor "
+                         f"at clearance {margin} m and grid step {step} m for poses "
+                         f"{[POSE_NAMES[p] for p in pose_ids]}, and no usable seat)")
+    return HumanCandidates.from_tensors(xy, z, yaw, pose, device=device, dtype=dtype)
+
+
+def _standing_candidates(scene: Scene, step: float, yaws: np.ndarray, poses: np.ndarray,
+                        clearance: float) -> tuple[np.ndarray, ...]:
+    """Standing configurations on free floor: ``(xy (n, 2), z (n,), yaw (n,), pose (n,))``."""
+    extent = np.asarray(scene.extent, dtype=float)
+    points = _lattice(extent.min(0) + clearance, extent.max(0) - clearance, step)
+    # a lattice point exactly ``clearance`` from a wall or box is free, up to rounding
+    limit = clearance - 1e-9
+    points = points[MplPath(extent).contains_points(points)
+                    & (polygon_edge_distance(extent, points) >= limit)]
+    boxes = _Boxes(scene.furniture)
+    distance = boxes.distance(points)
+    blocking = (boxes.bottom < STATURE) & (boxes.top > FLOOR_CLEARANCE)
+    free = (distance[:, blocking] >= limit).all(axis=1)
+    points, distance = points[free], distance[free]
+    feasible = _body_clear(points, yaws, poses, boxes, distance)
+    return _expand(points, np.zeros(len(points)), yaws, poses, feasible)
+
+
+def _sitting_candidates(scene: Scene, step: float, yaws: np.ndarray,
+                       poses: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Sitting configurations on every seat: ``(xy (n, 2), z (n,), yaw (n,), pose (n,))``."""
+    points, heights = [np.zeros((0, 2))], [np.zeros(0)]
+    for seat in (s for f in scene.furniture for s in f.seats):
+        polygon = np.asarray(seat.polygon, dtype=float)
+        # lattice points are cell centres, so a seat edge gets half a step of margin
+        cells = _lattice(polygon.min(0) + 0.5 * step, polygon.max(0) - 0.5 * step, step)
+        cells = cells[MplPath(polygon).contains_points(cells)]
+        if len(cells) == 0:
+            cells = np.asarray([seat.centroid])
+        points.append(cells)
+        heights.append(np.full(len(cells), seat.height))
+    points_all, heights_all = np.concatenate(points), np.concatenate(heights)
+    feasible = np.ones((len(points_all), len(yaws), len(poses)), dtype=bool)
+    return _expand(points_all, heights_all, yaws, poses, feasible)
+
+
+# -- geometry helpers ----------------------------------------------------------------------
+class _Boxes:
+    """Furniture as oriented boxes in arrays: centres ``(F, 2)``, half sizes ``(F, 2)``, ..."""
+
+    def __init__(self, furniture: tuple[SceneObject, ...]) -> None:
+        self.centre = np.array([f.position[:2] for f in furniture], dtype=float).reshape(-1, 2)
+        self.half = 0.5 * np.array([f.size[:2] for f in furniture], dtype=float).reshape(-1, 2)
+        yaw = np.array([f.yaw for f in furniture], dtype=float)
+        self.cos, self.sin = np.cos(yaw), np.sin(yaw)
+        self.bottom = np.array([f.bottom for f in furniture], dtype=float)
+        self.top = np.array([f.top for f in furniture], dtype=float)
+
+    def local(self, points: np.ndarray, which=slice(None)) -> np.ndarray:
+        """Points ``(..., 2)`` in the frames of the boxes ``which``: ``(..., F', 2)``."""
+        d = points[..., None, :] - self.centre[which]
+        c, s = self.cos[which], self.sin[which]
+        return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Horizontal distance ``(P, F)`` from each point to each footprint (0 inside)."""
+        outside = np.maximum(np.abs(self.local(points)) - self.half, 0.0)
+        return np.hypot(outside[..., 0], outside[..., 1])
+
+
+def _body_clear(points: np.ndarray, yaws: np.ndarray, poses: np.ndarray, boxes: _Boxes,
+                distance: np.ndarray) -> np.ndarray:
+    """``(P, Y, Q)`` bool: no body joint of (point, yaw, pose) lies inside a furniture box.
+
+    ``distance`` ``(P, F)`` is the points' footprint distance; a point farther
+    from a box than the body's horizontal reach cannot touch it, so only the
+    near points are tested (a loop over furniture, not candidates).
+    """
+    local = PROTOTYPES[poses][:, BODY_JOINTS].numpy()  # (Q, J, 3)
+    c, s = np.cos(yaws)[:, None, None], np.sin(yaws)[:, None, None]
+    offset = np.stack([c * local[..., 0] - s * local[..., 1],
+                       s * local[..., 0] + c * local[..., 1]], axis=-1)  # (Y, Q, J, 2)
+    height = local[..., 2]
+    reach = float(np.hypot(local[..., 0], local[..., 1]).max())
+    clear = np.ones((len(points), len(yaws), len(poses)), dtype=bool)
+    for f in range(len(boxes.bottom)):
+        near = np.flatnonzero(distance[:, f] < reach)
+        at_height = (height > boxes.bottom[f]) & (height < boxes.top[f])  # (Q, J)
+        if near.size == 0 or not at_height.any():
+            continue
+        world = points[near, None, None, None, :] + offset  # (n, Y, Q, J, 2)
+        inside = (np.abs(boxes.local(world, slice(f, f + 1))[..., 0, :]) < boxes.half[f]).all(-1)
+        clear[near] &= ~(inside & at_height).any(axis=-1)
+    return clear
+
+
+def _lattice(lo: np.ndarray, hi: np.ndarray, step: float) -> np.ndarray:
+    """Square lattice ``(P, 2)`` of spacing ``step`` centred in the box [lo, hi], x-major.
+
+    Each axis gets ``floor(width / step) + 1`` points, so a box narrower than
+    one step (or inverted) gets its centre only.
+    """
+    count = np.floor(np.maximum(hi - lo, 0.0) / step + 1e-9).astype(int) + 1
+    centre = 0.5 * (lo + hi)
+    axes = [centre[k] + step * (np.arange(count[k]) - 0.5 * (count[k] - 1)) for k in range(2)]
+    gx, gy = np.meshgrid(*axes, indexing="ij")
+    return np.stack([gx.ravel(), gy.ravel()], axis=1)
+
+
+def _expand(points: np.ndarray, heights: np.ndarray, yaws: np.ndarray, poses: np.ndarray,
+            feasible: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Flatten the feasible (point, yaw, pose) triples of ``feasible`` ``(P, Y, Q)``."""
+    p, y, q = np.nonzero(feasible)  # row-major: point, then yaw, then pose
+    return points[p].reshape(-1, 2), heights[p], yaws[y], poses[q]
+
+
+def _check_number(value, name: str, positive: bool) -> float:
+    """``value`` as a finite float, > 0 if ``positive`` else >= 0, or ``ValueError`` naming it."""
+    bad = isinstance(value, bool) or not isinstance(value, numbers.Real)
+    if bad or not math.isfinite(value) or value < 0 or (positive and value == 0):
+        bound = "> 0" if positive else ">= 0"
+        raise ValueError(f"argument {name!r} must be a finite number {bound}, got {value!r}")
+    return float(value)
+
+
+def _pose_ids(poses: Iterable[int | str] | None) -> list[int]:
+    """Sorted distinct pose ids from ids and/or names (all six for None)."""
+    if poses is None:
+        return list(range(len(POSE_NAMES)))
+    if isinstance(poses, (str, int)):
+        poses = [poses]
+    ids = set()
+    for pose in poses:
+        if isinstance(pose, str) and pose in POSE_NAMES:
+            ids.add(POSE_NAMES.index(pose))
+        elif (isinstance(pose, numbers.Integral) and not isinstance(pose, bool)
+              and 0 <= pose < len(POSE_NAMES)):
+            ids.add(int(pose))
+        else:
+            raise ValueError(f"argument 'poses' has unknown pose {pose!r}; known: ids 0-"
+                             f"{len(POSE_NAMES) - 1} or names {POSE_NAMES}")
+    if not ids:
+        raise ValueError("argument 'poses' is empty")
+    return sorted(ids)
+
+
+__all__ = [
+    "BODY_JOINTS",
+    "BODY_RADIUS",
+    "FLOOR_CLEARANCE",
+    "JOINT_NAMES",
+    "NOMINAL_SEAT_HEIGHT",
+    "POSE_NAMES",
+    "PROPORTIONS",
+    "PROTOTYPES",
+    "REFERENCE_JOINT",
+    "SITTING",
+    "STANDING",
+    "STATURE",
+    "HumanCandidates",
+    "human_candidates",
+    "place_skeleton",
+]
