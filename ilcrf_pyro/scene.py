@@ -279,11 +279,11 @@ class Scene:
             seen.add(obj.id)
             _validate_object(obj, where)
         known = set(ids)
-        for obj in self.all_objects:
+        centres = np.array([o.position[:2] for o in self.all_objects]).reshape(-1, 2)
+        for obj, outside in zip(self.all_objects, polygon_distances(extent, centres), strict=True):
             if obj.support is not None and (obj.support not in known or obj.support == obj.id):
                 raise SceneError(f"{where}: object {obj.id!r} field 'support' refers to "
                                  f"unknown object {obj.support!r}")
-            outside = polygon_distance(extent, np.asarray(obj.position[:2]))
             if outside > extent_tolerance:
                 raise SceneError(f"{where}: object {obj.id!r} field 'position' "
                                  f"{list(obj.position)} lies {outside:.2f} m outside the room "
@@ -315,13 +315,20 @@ def polygon_edge_distance(polygon: np.ndarray, points: np.ndarray) -> np.ndarray
     return np.linalg.norm(ap - t[..., None] * ab, axis=-1).min(axis=1)
 
 
-def polygon_distance(polygon: np.ndarray, point: np.ndarray) -> float:
-    """Distance (m) from ``point`` (2,) to a ``(V, 2)`` polygon; 0 inside it."""
+def polygon_distances(polygon: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Distance ``(P,)`` (m) from each of ``points`` ``(P, 2)`` to a ``(V, 2)`` polygon;
+    0 inside it."""
     from matplotlib.path import Path as MplPath
 
-    if MplPath(polygon).contains_point(point):
-        return 0.0
-    return float(polygon_edge_distance(polygon, np.asarray(point, dtype=float)[None])[0])
+    if len(points) == 0:
+        return np.zeros(0)
+    inside = MplPath(polygon).contains_points(points)
+    return np.where(inside, 0.0, polygon_edge_distance(polygon, points))
+
+
+def polygon_distance(polygon: np.ndarray, point: np.ndarray) -> float:
+    """Distance (m) from one ``point`` (2,) to a ``(V, 2)`` polygon; 0 inside it."""
+    return float(polygon_distances(polygon, np.asarray(point, dtype=float).reshape(1, 2))[0])
 
 
 # -- value checks ----------------------------------------------------------------------
@@ -477,6 +484,7 @@ __all__ = [
     "box_footprint",
     "polygon_area",
     "polygon_distance",
+    "polygon_distances",
     "polygon_edge_distance",
     "wrap_angle",
 ]
