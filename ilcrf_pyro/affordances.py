@@ -1,0 +1,745 @@
+"""Object affordances psi_ho (Eq. 2-6), their prior B_psi, and the MAP update of Theta (Eq. 16).
+
+Everything is vectorised torch: functions broadcast over leading dimensions and
+create new tensors on the device of their inputs. Where the model notes
+(``shared/docs/model-notes.md``) and the paper disagree, the notes win.
+
+Relative features
+-----------------
+An object (box centre ``position``, metres, z up; ``yaw`` about +z from +x) is
+described relative to a human configuration through the world position of the
+human's reference joint (the torso), ``reference``, and the human's facing
+direction ``human_yaw``. With (dx, dy, dz) = position - reference,
+
+* ``d = |(dx, dy, dz)|``: the 3D distance, clamped to at least
+  :data:`DISTANCE_EPS` (1e-6 m, below the float32 resolution of room coordinates)
+  so that ``log d`` stays finite when an object centre meets the joint;
+* ``r = atan2(left, forward)`` with ``forward = cos(yaw_h) dx + sin(yaw_h) dy`` and
+  ``left = -sin(yaw_h) dx + cos(yaw_h) dy``: the horizontal bearing of the object
+  in the human's frame, 0 straight ahead, positive to the human's left
+  (counter-clockwise seen from above); an object exactly above or below the joint
+  gets ``r = 0`` (``atan2(0, 0)``);
+* ``o = yaw - yaw_h``: the object's orientation relative to the human's;
+* ``v = dz``: the signed height of the object above the reference joint.
+
+Angles are wrapped to [-pi, pi).
+
+Affordance (Eq. 2-6)
+--------------------
+``log psi_ho = log LogNormal(d; mu_d, sigma_d) + log VonMises(r; mu_r, kappa_r)
++ log VonMises(o; mu_o, kappa_o) + log Normal(v; mu_v, sigma_v)``, each fully
+normalised::
+
+    log LogNormal(d; mu, sigma) = -log d - log sigma - log(2 pi)/2 - (log d - mu)^2 / (2 sigma^2)
+    log VonMises(x; mu, kappa)  = kappa cos(x - mu) - log(2 pi) - log I0(kappa)
+                                = -kappa/2 |u(x) - u(mu)|^2 - log(2 pi) - log i0e(kappa)
+    log Normal(v; mu, sigma)    = -log sigma - log(2 pi)/2 - (v - mu)^2 / (2 sigma^2)
+
+with u(x) = (cos x, sin x) and log I0(kappa) = log i0e(kappa) + kappa. The chord
+form |u(x) - u(mu)|^2 = 2 - 2 cos(x - mu) cancels the two ``kappa`` terms
+analytically instead of in floating point, which keeps the von Mises term accurate
+for kappa up to 1e4 in float32, and lets :func:`log_psi_table` use unit vectors
+straight from the geometry. ``mu_d`` is the mean of
+``log d`` (the ``loc`` of :class:`torch.distributions.LogNormal`), not the mean of
+d: the median distance is ``exp(mu_d)`` and the mean ``exp(mu_d + sigma_d^2/2)``.
+Eq. 6 prints a 1/v factor; the notes call it a typo (v is signed), so psi_vert is a
+Normal.
+
+Parametrisation
+---------------
+Theta for M affordance types is one ``(M, 8)`` tensor of unconstrained
+coordinates, columns :data:`UNCONSTRAINED_FIELDS`::
+
+    0 mu_d  1 log sigma_d  2 mu_r  3 log kappa_r  4 mu_o  5 log kappa_o  6 mu_v  7 log sigma_v
+
+The angles ``mu_r`` and ``mu_o`` are stored as plain reals (any representative;
+the accessors wrap them); positive parameters as logarithms, so any finite
+tensor is a valid Theta and the density uses ``log sigma`` and ``log kappa``
+without an exp/log round trip.
+
+Prior B_psi
+-----------
+The notes' "independent wide zero-mean Gaussians on the parameters (on log sigma /
+log kappa for the positive ones)", per column j with ``loc`` a_j (default 0) and
+``scale`` tau_j (default :data:`PRIOR_SCALE` = 10):
+
+* real columns (mu_d, log sigma_d, log kappa_r, log kappa_o, mu_v, log sigma_v):
+  ``Normal(a_j, tau_j^2)``;
+* angle columns (mu_r, mu_o): ``VonMises(a_j, 1 / tau_j^2)``, the circular
+  counterpart of ``Normal(a_j, tau_j^2)`` (the same curvature at the mode). A
+  Gaussian on the real line would make the prior depend on which representative
+  of an angle is stored; the von Mises is a proper density on the circle. For
+  tau = 10 (kappa = 0.01) it is uniform to within 2%.
+
+MAP update of Theta_k (Eq. 16, Section 4.4)
+-------------------------------------------
+For one type, with the objects i assigned to it (each relative to its own human)
+and weights w_i (default 1), W = sum_i w_i, the log posterior
+``sum_i w_i log psi(i) + log B_psi`` separates into the four terms; each is
+maximised jointly in its two unconstrained coordinates. Computed in float64 from
+per-type sufficient statistics (``index_add``; the scatter in a second, centred
+pass), cast back to the features' dtype.
+
+Log-normal on d and Normal on v (data y_i = log d_i, resp. v_i; coordinates m and
+s = log sigma; ybar the weighted mean, S = sum_i w_i (y_i - ybar)^2)::
+
+    f(m, s) = -W s - Q(m) e^{-2s} / 2 - (m - a_m)^2 / (2 tau_m^2) - (s - a_s)^2 / (2 tau_s^2)
+    Q(m)    = S + W (ybar - m)^2
+    m(s)    = (W ybar e^{-2s} + a_m / tau_m^2) / (W e^{-2s} + 1 / tau_m^2)      (closed form)
+    f_s     = -W + Q e^{-2s} - (s - a_s) / tau_s^2,   f_ss = -2 Q e^{-2s} - 1 / tau_s^2 < 0
+
+The Gaussian prior on log sigma has no closed-form MAP, so s is found by Newton
+steps from the maximum-likelihood start s0 = log(S / W) / 2, alternating with the
+closed form m(s). The prior enters only through (s - a_s) / tau_s^2: a relative
+shift of about 1 / (W tau_s^2). s is kept >= log ``sigma_min`` (default
+:data:`SIGMA_MIN`): with one object, or identical values, S = 0 and the joint MAP
+is s = a_s - W tau_s^2 (e^{-100} for the default prior), a point mass; the update
+then returns ``sigma_min``, finite. A narrower prior scale on log sigma gives a
+broad affordance from few objects instead (scale 1: sigma = e^{-1} from one
+object).
+
+Von Mises on r and o (coordinates mu and t = log kappa; C = sum_i w_i cos x_i,
+S = sum_i w_i sin x_i, prior concentration kappa_p = 1 / tau_mu^2)::
+
+    f(mu, t) = kappa (C cos mu + S sin mu) - W log I0(kappa) + kappa_p cos(mu - a_mu)
+               - (t - a_t)^2 / (2 tau_t^2)
+    mu(kappa) = atan2(kappa S + kappa_p sin a_mu, kappa C + kappa_p cos a_mu)
+    f_t  = kappa W (R - A(kappa)) - (t - a_t) / tau_t^2,   R = (C cos mu + S sin mu) / W
+    f_tt = kappa W (R - A(kappa)) - kappa^2 W A'(kappa) - 1 / tau_t^2
+    A = I1 / I0 = i1e / i0e,   A' = 1 - A / kappa - A^2
+
+mu(kappa) is the circular mean, pulled towards the prior mean with weight
+kappa_p / kappa; kappa solves A(kappa) = R (plus the prior term) by Newton steps
+in log kappa, started at Banerjee et al. (2005), kappa0 = Rbar (2 - Rbar^2) /
+(1 - Rbar^2) with Rbar = |(C, S)| / W, alternating with mu(kappa). f is not
+concave in t for kappa < R, so a step with f_tt >= 0 goes uphill by the step
+limit :data:`MAX_LOG_STEP` instead; every step is clipped to that limit and
+projected onto [log :data:`KAPPA_MIN`, log :data:`KAPPA_MAX`]: identical angles
+(Rbar = 1) give kappa = 1e4, uniform ones (Rbar ~ 0) a small positive kappa.
+
+A type with no objects (W = 0) gets the prior mode a (to rounding) from the same
+formulas: m(s) = a_m, f_s = -(s - a_s) / tau_s^2, mu = atan2(sin a_mu, cos a_mu).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+#: Names of the constrained parameters, in column order.
+FIELDS = ("mu_d", "sigma_d", "mu_r", "kappa_r", "mu_o", "kappa_o", "mu_v", "sigma_v")
+#: Names of the stored (unconstrained) columns.
+UNCONSTRAINED_FIELDS = (
+    "mu_d", "log_sigma_d", "mu_r", "log_kappa_r", "mu_o", "log_kappa_o", "mu_v", "log_sigma_v",
+)
+MU_D, LOG_SIGMA_D, MU_R, LOG_KAPPA_R, MU_O, LOG_KAPPA_O, MU_V, LOG_SIGMA_V = range(8)
+ANGLE_COLUMNS = (MU_R, MU_O)
+REAL_COLUMNS = (MU_D, LOG_SIGMA_D, LOG_KAPPA_R, LOG_KAPPA_O, MU_V, LOG_SIGMA_V)
+POSITIVE_FIELDS = ("sigma_d", "kappa_r", "kappa_o", "sigma_v")
+
+#: Smallest distance (m) fed to the log-normal.
+DISTANCE_EPS = 1e-6
+#: Range of concentrations the MAP update returns (and the density is tested on).
+KAPPA_MIN = 1e-6
+KAPPA_MAX = 1e4
+#: Default lower bound of the MAP update's sigmas (and the smallest sigma tested).
+SIGMA_MIN = 1e-4
+#: Default prior scale of every unconstrained coordinate.
+PRIOR_SCALE = 10.0
+#: Default number of alternating Newton iterations of the MAP update.
+NEWTON_STEPS = 20
+#: Largest Newton step (in log sigma or log kappa) of the MAP update.
+MAX_LOG_STEP = 2.0
+#: Default number of (object, candidate, type) entries per chunk of :func:`log_psi_table`.
+TABLE_CHUNK_ELEMENTS = 1 << 17
+
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+# --------------------------------------------------------------------------- features
+
+
+class RelativeFeatures(NamedTuple):
+    """Object-to-human features of Eq. 3-6, tensors of one common shape.
+
+    ``d`` distance (m, >= :data:`DISTANCE_EPS`), ``r`` bearing in the human's frame,
+    ``o`` relative orientation, ``v`` signed height above the reference joint (m).
+    """
+
+    d: Tensor
+    r: Tensor
+    o: Tensor
+    v: Tensor
+
+    @property
+    def shape(self) -> torch.Size:
+        """The common shape of the four tensors."""
+        return self.d.shape
+
+
+def wrap_angles(angle: Tensor) -> Tensor:
+    """Wrap angles (radians) to [-pi, pi); angles already in range are returned exactly."""
+    wrapped = torch.remainder(angle + math.pi, 2.0 * math.pi) - math.pi
+    # remainder can round up to exactly 2 pi for inputs just below a multiple of it.
+    wrapped = torch.where(wrapped >= math.pi, wrapped - 2.0 * math.pi, wrapped)
+    # The shift by pi and back costs up to an ulp of pi; skip it where it is not needed.
+    return torch.where((angle >= -math.pi) & (angle < math.pi), angle, wrapped)
+
+
+def relative_features(obj_position: Tensor, obj_yaw: Tensor, reference: Tensor,
+                      human_yaw: Tensor) -> RelativeFeatures:
+    """Features of objects relative to humans, broadcast over leading dimensions.
+
+    Args:
+        obj_position: ``(..., 3)`` object box centres (world, m).
+        obj_yaw: ``(...)`` object yaws (rad).
+        reference: ``(..., 3)`` world positions of the humans' reference (torso) joints.
+        human_yaw: ``(...)`` human facing directions (rad).
+
+    Returns:
+        :class:`RelativeFeatures` whose tensors have the broadcast shape of the four
+        leading shapes, e.g. ``(N, 1, 3), (N, 1), (1, C, 3), (1, C)`` -> ``(N, C)``.
+    """
+    if obj_position.shape[-1:] != (3,) or reference.shape[-1:] != (3,):
+        raise ValueError(f"obj_position and reference must end in 3 coordinates, got "
+                         f"{tuple(obj_position.shape)} and {tuple(reference.shape)}")
+    shape = torch.broadcast_shapes(obj_position.shape[:-1], obj_yaw.shape,
+                                   reference.shape[:-1], human_yaw.shape)
+    delta = obj_position - reference
+    dx, dy, dz = delta.unbind(-1)
+    cos_h, sin_h = torch.cos(human_yaw), torch.sin(human_yaw)
+    forward = cos_h * dx + sin_h * dy
+    left = cos_h * dy - sin_h * dx
+    d = torch.linalg.vector_norm(delta, dim=-1).clamp_min(DISTANCE_EPS)
+    r = wrap_angles(torch.atan2(left, forward))
+    o = wrap_angles(obj_yaw - human_yaw)
+    return RelativeFeatures(*(t.expand(shape) for t in (d, r, o, dz)))
+
+
+def pairwise_features(obj_position: Tensor, obj_yaw: Tensor, reference: Tensor,
+                      human_yaw: Tensor) -> RelativeFeatures:
+    """Features of every object relative to every candidate human.
+
+    Args:
+        obj_position: ``(N, 3)``; obj_yaw: ``(N,)``; reference: ``(C, 3)``; human_yaw: ``(C,)``.
+
+    Returns:
+        :class:`RelativeFeatures` of shape ``(N, C)``.
+    """
+    return relative_features(obj_position[:, None, :], obj_yaw[:, None],
+                             reference[None, :, :], human_yaw[None, :])
+
+
+# --------------------------------------------------------------------------- parameters
+
+
+class AffordanceParams:
+    """Theta of M affordance types: one ``(M, 8)`` tensor of unconstrained coordinates.
+
+    Columns are :data:`UNCONSTRAINED_FIELDS`; see the module docstring. The
+    constructor checks only the shape and dtype (it runs in inner loops and under
+    autograd); :meth:`from_constrained` and :meth:`from_state_dict`, which read user
+    data, also check the values.
+    """
+
+    __slots__ = ("unconstrained",)
+
+    def __init__(self, unconstrained: Tensor):
+        if unconstrained.dim() != 2 or unconstrained.shape[1] != 8:
+            raise ValueError(f"AffordanceParams needs an (M, 8) tensor, got "
+                             f"{tuple(unconstrained.shape)}")
+        if not unconstrained.is_floating_point():
+            raise ValueError(f"AffordanceParams needs a floating tensor, got {unconstrained.dtype}")
+        self.unconstrained = unconstrained
+
+    @classmethod
+    def from_constrained(cls, *, mu_d, sigma_d, mu_r, kappa_r, mu_o, kappa_o, mu_v, sigma_v,
+                         dtype: torch.dtype | None = None,
+                         device: torch.device | str | None = None) -> AffordanceParams:
+        """Build Theta from constrained values (numbers, sequences or tensors of shape () or (M,)).
+
+        The eight values broadcast to ``(M,)``. Raises ``ValueError`` naming the field
+        and the type index for a non-finite value or a non-positive sigma or kappa.
+        ``mu_d`` is the mean of log d (see the module docstring).
+        """
+        given = dict(mu_d=mu_d, sigma_d=sigma_d, mu_r=mu_r, kappa_r=kappa_r, mu_o=mu_o,
+                     kappa_o=kappa_o, mu_v=mu_v, sigma_v=sigma_v)
+        values = {name: _as_float_tensor(value, dtype, device) for name, value in given.items()}
+        for name, value in values.items():
+            if value.dim() > 1:
+                raise ValueError(f"AffordanceParams: {name} must be a scalar or (M,), got shape "
+                                 f"{tuple(value.shape)}")
+        tensors = torch.broadcast_tensors(*values.values())
+        columns = dict(zip(FIELDS, (t.reshape(-1) for t in tensors), strict=True))
+        for name, value in columns.items():
+            positive = name in POSITIVE_FIELDS
+            bad = ~torch.isfinite(value) | (value <= 0) if positive else ~torch.isfinite(value)
+            _raise_first_bad(bad, value, name, "positive and finite" if positive else "finite")
+        return cls(torch.stack([
+            columns["mu_d"], columns["sigma_d"].log(),
+            wrap_angles(columns["mu_r"]), columns["kappa_r"].log(),
+            wrap_angles(columns["mu_o"]), columns["kappa_o"].log(),
+            columns["mu_v"], columns["sigma_v"].log(),
+        ], dim=-1))
+
+    @classmethod
+    def from_state_dict(cls, state: dict[str, Tensor]) -> AffordanceParams:
+        """Inverse of :meth:`state_dict`; checks that every value is finite."""
+        params = cls(state["unconstrained"])
+        for column, name in enumerate(UNCONSTRAINED_FIELDS):
+            value = params.unconstrained[:, column]
+            _raise_first_bad(~torch.isfinite(value), value, name, "finite")
+        return params
+
+    @classmethod
+    def cat(cls, params: Sequence[AffordanceParams]) -> AffordanceParams:
+        """Concatenate the types of several :class:`AffordanceParams`."""
+        return cls(torch.cat([p.unconstrained for p in params], dim=0))
+
+    def state_dict(self) -> dict[str, Tensor]:
+        """Plain tensors, loadable with ``torch.load(..., weights_only=True)``."""
+        return {"unconstrained": self.unconstrained.detach().clone()}
+
+    def to(self, device: torch.device | str | None = None,
+           dtype: torch.dtype | None = None) -> AffordanceParams:
+        """A copy on another device and/or dtype."""
+        return AffordanceParams(self.unconstrained.to(device=device, dtype=dtype))
+
+    def __getitem__(self, index) -> AffordanceParams:
+        """Select types (an int keeps the type axis: ``params[2].num_types == 1``)."""
+        selected = self.unconstrained[index]
+        return AffordanceParams(selected.unsqueeze(0) if selected.dim() == 1 else selected)
+
+    def __len__(self) -> int:
+        return self.num_types
+
+    def __repr__(self) -> str:
+        rows = ", ".join(f"{name}={getattr(self, name).tolist()}" for name in FIELDS)
+        return f"AffordanceParams({rows})"
+
+    @property
+    def num_types(self) -> int:
+        return self.unconstrained.shape[0]
+
+    @property
+    def device(self) -> torch.device:
+        return self.unconstrained.device
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self.unconstrained.dtype
+
+    @property
+    def constrained(self) -> Tensor:
+        """``(M, 8)`` constrained values in :data:`FIELDS` order (angles wrapped)."""
+        return torch.stack([getattr(self, name) for name in FIELDS], dim=-1)
+
+    @property
+    def mu_d(self) -> Tensor:
+        """``(M,)`` mean of log d."""
+        return self.unconstrained[:, MU_D]
+
+    @property
+    def sigma_d(self) -> Tensor:
+        """``(M,)`` standard deviation of log d."""
+        return self.unconstrained[:, LOG_SIGMA_D].exp()
+
+    @property
+    def mu_r(self) -> Tensor:
+        """``(M,)`` preferred bearing, in [-pi, pi)."""
+        return wrap_angles(self.unconstrained[:, MU_R])
+
+    @property
+    def kappa_r(self) -> Tensor:
+        """``(M,)`` concentration of the bearing."""
+        return self.unconstrained[:, LOG_KAPPA_R].exp()
+
+    @property
+    def mu_o(self) -> Tensor:
+        """``(M,)`` preferred relative orientation, in [-pi, pi)."""
+        return wrap_angles(self.unconstrained[:, MU_O])
+
+    @property
+    def kappa_o(self) -> Tensor:
+        """``(M,)`` concentration of the relative orientation."""
+        return self.unconstrained[:, LOG_KAPPA_O].exp()
+
+    @property
+    def mu_v(self) -> Tensor:
+        """``(M,)`` mean height above the reference joint (m)."""
+        return self.unconstrained[:, MU_V]
+
+    @property
+    def sigma_v(self) -> Tensor:
+        """``(M,)`` standard deviation of the height (m)."""
+        return self.unconstrained[:, LOG_SIGMA_V].exp()
+
+
+def _as_float_tensor(value, dtype: torch.dtype | None, device) -> Tensor:
+    tensor = torch.as_tensor(value, dtype=dtype, device=device)
+    return tensor if tensor.is_floating_point() else tensor.to(torch.get_default_dtype())
+
+
+def _raise_first_bad(bad: Tensor, value: Tensor, name: str, requirement: str) -> None:
+    if bool(bad.any()):
+        index = int(bad.nonzero()[0, 0])
+        raise ValueError(f"AffordanceParams: {name} of type {index} must be {requirement}, "
+                         f"got {float(value[index])}")
+
+
+# --------------------------------------------------------------------------- density
+
+
+def affordance_log_density(features: RelativeFeatures, params: AffordanceParams,
+                           types: Tensor | None = None) -> Tensor:
+    """log psi_ho (Eq. 2-6), fully normalised.
+
+    Args:
+        features: :class:`RelativeFeatures` of shape ``F``.
+        params: Theta of M types.
+        types: ``None`` to score every type, or an integer tensor of type indices
+            broadcasting against ``F`` (e.g. ``(N, 1)`` for per-object types against
+            ``(N, C)`` features).
+
+    Returns:
+        ``F + (M,)`` if ``types`` is None, else the broadcast shape of ``F`` and ``types``.
+        Finite for finite features, kappa in [1e-6, 1e4] and sigma >= 1e-4;
+        differentiable in ``params``.
+    """
+    d, r, o, v = features
+    geometry = (d.log(), torch.cos(r), torch.sin(r), torch.cos(o), torch.sin(o), v)
+    return _log_psi(geometry, params, types)
+
+
+def _log_psi(geometry: tuple[Tensor, ...], params: AffordanceParams,
+             types: Tensor | None) -> Tensor:
+    """The density from ``(log d, cos r, sin r, cos o, sin o, v)``, each of shape ``F``.
+
+    The von Mises exponent is written -kappa/2 |u(x) - u(mu)|^2: the difference of
+    nearby unit vectors keeps the float32 error near the mode at about
+    kappa |x - mu| 1e-7, where kappa (cos(x - mu) - 1) would lose kappa 1e-7 to
+    cancellation.
+    """
+    if types is None:
+        theta = params.unconstrained
+        geometry = tuple(t.unsqueeze(-1) for t in geometry)
+    else:
+        theta = params.unconstrained[types]
+    log_d, cos_r, sin_r, cos_o, sin_o, v = geometry
+    mu_d, log_sigma_d, mu_r, log_kappa_r, mu_o, log_kappa_o, mu_v, log_sigma_v = theta.unbind(-1)
+    kappa_r, kappa_o = log_kappa_r.exp(), log_kappa_o.exp()
+    normaliser = (log_sigma_d + log_sigma_v + 3.0 * _LOG_2PI
+                  + _log_i0e(kappa_r) + _log_i0e(kappa_o))
+    z_d = (log_d - mu_d) * torch.exp(-log_sigma_d)
+    z_v = (v - mu_v) * torch.exp(-log_sigma_v)
+    return -(normaliser + log_d + 0.5 * (z_d * z_d + z_v * z_v
+                                         + kappa_r * _chord2(cos_r, sin_r, mu_r)
+                                         + kappa_o * _chord2(cos_o, sin_o, mu_o)))
+
+
+def _chord2(cos_x: Tensor, sin_x: Tensor, mu: Tensor) -> Tensor:
+    """Squared chord |(cos x, sin x) - (cos mu, sin mu)|^2 = 4 sin^2((x - mu)/2)."""
+    dc, ds = cos_x - torch.cos(mu), sin_x - torch.sin(mu)
+    return dc * dc + ds * ds
+
+
+def _log_i0e(kappa: Tensor) -> Tensor:
+    """log(I0(kappa) e^{-kappa}), stable for all kappa >= 0."""
+    return torch.special.i0e(kappa).log()
+
+
+def log_psi_table(obj_position: Tensor, obj_yaw: Tensor, reference: Tensor, human_yaw: Tensor,
+                  params: AffordanceParams, types: Tensor | None = None, *,
+                  chunk_size: int | None = None) -> Tensor:
+    """log psi of every object against every candidate human, for the h-update (Eq. 14).
+
+    Equal (to float rounding) to ``affordance_log_density(pairwise_features(...), params)``
+    but computed from the geometry directly: the bearing and orientation enter as
+    unit vectors, so no atan2 and no angle wrapping per pair (2-4x faster).
+
+    Args:
+        obj_position: ``(N, 3)``; obj_yaw: ``(N,)``; reference: ``(C, 3)``; human_yaw: ``(C,)``.
+        params: Theta of M types.
+        types: ``None`` for all types, or ``(N,)`` type indices, one per object.
+        chunk_size: candidates per chunk; default about :data:`TABLE_CHUNK_ELEMENTS`
+            table entries per chunk, small enough for the temporaries to stay in cache.
+
+    Returns:
+        ``(N, C, M)``, or ``(N, C)`` given ``types``. Memory: the result,
+        ``N * C * M`` (or ``N * C``) elements, plus about twenty temporaries of one
+        chunk, ``N * chunk_size * M`` elements each (512 KiB in float32 at the default
+        size), whatever C is.
+    """
+    num_objects, num_candidates = obj_position.shape[0], reference.shape[0]
+    width = params.num_types if types is None else 1
+    if chunk_size is None:
+        chunk_size = max(1, TABLE_CHUNK_ELEMENTS // max(1, num_objects * width))
+    dtype = torch.promote_types(torch.promote_types(obj_position.dtype, reference.dtype),
+                                params.dtype)
+    shape = (num_objects, num_candidates) + ((params.num_types,) if types is None else ())
+    table = torch.empty(shape, dtype=dtype, device=obj_position.device)
+    object_types = None if types is None else types[:, None]
+    obj_heading = (torch.cos(obj_yaw)[:, None], torch.sin(obj_yaw)[:, None])
+    for start in range(0, num_candidates, chunk_size):
+        stop = min(start + chunk_size, num_candidates)
+        geometry = _pairwise_geometry(obj_position, obj_heading, reference[start:stop],
+                                      human_yaw[start:stop])
+        table[:, start:stop] = _log_psi(geometry, params, object_types)
+    return table
+
+
+def _pairwise_geometry(obj_position: Tensor, obj_heading: tuple[Tensor, Tensor],
+                       reference: Tensor, human_yaw: Tensor) -> tuple[Tensor, ...]:
+    """``(log d, cos r, sin r, cos o, sin o, v)``, ``(N, C)``, as in :func:`relative_features`.
+
+    ``obj_heading`` is ``(cos yaw, sin yaw)`` of the objects, ``(N, 1)`` each.
+    """
+    cos_h, sin_h = torch.cos(human_yaw), torch.sin(human_yaw)
+    dx, dy, dz = (obj_position[:, None, k] - reference[None, :, k] for k in range(3))
+    forward = cos_h * dx + sin_h * dy
+    left = cos_h * dy - sin_h * dx
+    horizontal2 = forward * forward + left * left
+    log_d = 0.5 * torch.log((horizontal2 + dz * dz).clamp_min(DISTANCE_EPS**2))
+    # Straight above or below the joint the bearing is 0, as atan2(0, 0) in relative_features.
+    overhead = horizontal2 == 0
+    inverse = torch.rsqrt(horizontal2)
+    cos_r = torch.where(overhead, 1.0, forward * inverse)
+    sin_r = torch.where(overhead, 0.0, left * inverse)
+    cos_y, sin_y = obj_heading
+    cos_o = cos_y * cos_h + sin_y * sin_h
+    sin_o = sin_y * cos_h - cos_y * sin_h
+    return log_d, cos_r, sin_r, cos_o, sin_o, dz
+
+
+# --------------------------------------------------------------------------- prior B_psi
+
+
+class AffordancePrior:
+    """B_psi: independent wide priors on the unconstrained coordinates (module docstring).
+
+    Args:
+        loc: prior means a, a number or ``(8,)`` in :data:`UNCONSTRAINED_FIELDS` order.
+        scale: prior scales tau > 0, a number or ``(8,)``; angle columns get a von Mises
+            of concentration ``1 / tau^2``.
+    """
+
+    def __init__(self, loc=0.0, scale=PRIOR_SCALE, *, dtype: torch.dtype | None = None,
+                 device: torch.device | str | None = None):
+        self.loc = _as_float_tensor(loc, dtype, device).expand(8).clone()
+        self.scale = _as_float_tensor(scale, self.loc.dtype, self.loc.device).expand(8).clone()
+        for column, name in enumerate(UNCONSTRAINED_FIELDS):
+            if not math.isfinite(float(self.loc[column])):
+                raise ValueError(f"AffordancePrior: loc of {name} must be finite, "
+                                 f"got {float(self.loc[column])}")
+            if not 0.0 < float(self.scale[column]) < math.inf:
+                raise ValueError(f"AffordancePrior: scale of {name} must be positive and finite, "
+                                 f"got {float(self.scale[column])}")
+
+    def to(self, device: torch.device | str | None = None,
+           dtype: torch.dtype | None = None) -> AffordancePrior:
+        """A copy on another device and/or dtype."""
+        return AffordancePrior(self.loc.to(device=device, dtype=dtype),
+                               self.scale.to(device=device, dtype=dtype))
+
+    def mode(self) -> AffordanceParams:
+        """The prior mode as one type (angles wrapped)."""
+        mode = self.loc.clone()
+        mode[list(ANGLE_COLUMNS)] = wrap_angles(mode[list(ANGLE_COLUMNS)])
+        return AffordanceParams(mode[None, :])
+
+    def log_prob(self, params: AffordanceParams) -> Tensor:
+        """``(M,)`` log B_psi(Theta_m), normalised, in the unconstrained coordinates."""
+        theta = params.unconstrained
+        loc = self.loc.to(theta.device, theta.dtype)
+        scale = self.scale.to(theta.device, theta.dtype)
+        real, angle = list(REAL_COLUMNS), list(ANGLE_COLUMNS)
+        z = (theta[:, real] - loc[real]) / scale[real]
+        log_normal = -0.5 * z * z - scale[real].log() - 0.5 * _LOG_2PI
+        kappa = scale[angle].pow(-2)
+        half = torch.sin(0.5 * (theta[:, angle] - loc[angle]))
+        log_von_mises = -2.0 * kappa * half * half - _LOG_2PI - _log_i0e(kappa)
+        return log_normal.sum(-1) + log_von_mises.sum(-1)
+
+    def sample(self, num: int, generator: torch.Generator | None = None) -> AffordanceParams:
+        """Draw ``num`` types from B_psi; the same generator state gives the same draw.
+
+        ``generator`` must live on the prior's device.
+        """
+        real, angle = list(REAL_COLUMNS), list(ANGLE_COLUMNS)
+        theta = self.loc.new_empty(num, 8)
+        noise = torch.randn(num, len(real), generator=generator, dtype=self.loc.dtype,
+                            device=self.loc.device)
+        theta[:, real] = self.loc[real] + self.scale[real] * noise
+        theta[:, angle] = _sample_von_mises(self.loc[angle], self.scale[angle].pow(-2), num,
+                                            generator).to(self.loc.dtype)
+        return AffordanceParams(theta)
+
+
+def _sample_von_mises(loc: Tensor, concentration: Tensor, num: int,
+                      generator: torch.Generator | None) -> Tensor:
+    """``(num, K)`` von Mises draws by Best & Fisher's (1979) rejection sampler, in float64.
+
+    torch.distributions.VonMises cannot take a generator, hence this copy.
+    """
+    kappa = concentration.to(torch.float64)
+    root = torch.sqrt(1.0 + 4.0 * kappa * kappa)
+    tau = 1.0 + root
+    # rho = (tau - sqrt(2 tau)) / (2 kappa), rearranged to avoid cancellation at small kappa.
+    rho = 2.0 * kappa * tau / ((root + 1.0) * (tau + torch.sqrt(2.0 * tau)))
+    ratio = (1.0 + rho * rho) / (2.0 * rho)
+    angles = kappa.new_zeros(num, kappa.shape[0])
+    done = torch.zeros(angles.shape, dtype=torch.bool, device=kappa.device)
+    while not bool(done.all()):
+        u1, u2, u3 = torch.rand((3, *angles.shape), generator=generator, dtype=torch.float64,
+                                device=kappa.device)
+        z = torch.cos(math.pi * u1)
+        f = (1.0 + ratio * z) / (ratio + z)
+        c = kappa * (ratio - f)
+        accept = (c * (2.0 - c) > u2) | (torch.log(c / u2) + 1.0 - c >= 0.0)
+        theta = torch.where(u3 < 0.5, -1.0, 1.0) * torch.acos(f.clamp(-1.0, 1.0))
+        angles = torch.where(accept & ~done, theta, angles)
+        done |= accept
+    return wrap_angles(loc.to(torch.float64) + angles)
+
+
+# --------------------------------------------------------------------------- MAP (Eq. 16)
+
+
+def map_update(features: RelativeFeatures, prior: AffordancePrior, weights: Tensor | None = None,
+               *, newton_steps: int = NEWTON_STEPS,
+               sigma_min: float = SIGMA_MIN) -> AffordanceParams:
+    """MAP Theta of ONE type from the features of the objects assigned to it (Eq. 16).
+
+    Args:
+        features: :class:`RelativeFeatures` of the assigned objects, each relative
+            to its own human (any shape; flattened).
+        prior: B_psi.
+        weights: optional non-negative per-object weights (same shape), default 1.
+        newton_steps: alternating Newton iterations (module docstring).
+        sigma_min: lower bound of sigma_d and sigma_v.
+
+    Returns:
+        Theta of one type, in the features' dtype and on their device.
+    """
+    assignment = torch.zeros(features.shape.numel(), dtype=torch.long, device=features.d.device)
+    return map_update_batched(features, assignment, 1, prior, weights,
+                              newton_steps=newton_steps, sigma_min=sigma_min)
+
+
+def map_update_batched(features: RelativeFeatures, assignment: Tensor, num_types: int,
+                       prior: AffordancePrior, weights: Tensor | None = None, *,
+                       newton_steps: int = NEWTON_STEPS,
+                       sigma_min: float = SIGMA_MIN) -> AffordanceParams:
+    """MAP Theta of every type at once; types without objects get the prior mode.
+
+    Args:
+        features: :class:`RelativeFeatures` of shape ``(N,)`` (or any shape, flattened).
+        assignment: type index of each object, same number of elements, in
+            ``[0, num_types)``.
+        num_types: M.
+        prior, weights, newton_steps, sigma_min: as in :func:`map_update`.
+
+    Returns:
+        Theta of M types, in the features' dtype and on their device.
+    """
+    d, r, o, v = (t.reshape(-1).to(torch.float64) for t in features)
+    assignment = assignment.reshape(-1)
+    if assignment.numel() != d.numel():
+        raise ValueError(f"assignment has {assignment.numel()} entries for {d.numel()} objects")
+    if assignment.numel() and (int(assignment.min()) < 0 or int(assignment.max()) >= num_types):
+        raise ValueError(f"assignment must lie in [0, {num_types})")
+    if weights is None:
+        w = torch.ones_like(d)
+    else:
+        w = weights.reshape(-1).to(torch.float64)
+        if w.numel() != d.numel() or not bool((w >= 0).all() & torch.isfinite(w).all()):
+            raise ValueError("weights must be finite, non-negative, one per object")
+    if not sigma_min > 0.0:
+        raise ValueError(f"sigma_min must be positive, got {sigma_min}")
+    loc = prior.loc.to(d.device, torch.float64)
+    scale = prior.scale.to(d.device, torch.float64)
+
+    log_d = d.log()
+    sums = _type_sums(torch.stack([w, w * log_d, w * v, w * r.cos(), w * r.sin(),
+                                   w * o.cos(), w * o.sin()], dim=-1), assignment, num_types)
+    total, sum_log_d, sum_v, cos_r, sin_r, cos_o, sin_o = sums.unbind(-1)
+    safe_total = total.clamp_min(torch.finfo(torch.float64).tiny)
+    mean_log_d, mean_v = sum_log_d / safe_total, sum_v / safe_total
+    scatter_log_d, scatter_v = _type_sums(torch.stack([
+        w * (log_d - mean_log_d[assignment]).square(),
+        w * (v - mean_v[assignment]).square()], dim=-1), assignment, num_types).unbind(-1)
+
+    def normal(mean, scatter, loc_column, scale_column):
+        return _map_normal(total, mean, scatter, loc[loc_column], scale[loc_column],
+                           loc[scale_column], scale[scale_column], math.log(sigma_min),
+                           newton_steps)
+
+    def von_mises(cos_sum, sin_sum, loc_column, kappa_column):
+        return _map_von_mises(total, cos_sum, sin_sum, loc[loc_column], scale[loc_column],
+                              loc[kappa_column], scale[kappa_column], newton_steps)
+
+    mu_d, log_sigma_d = normal(mean_log_d, scatter_log_d, MU_D, LOG_SIGMA_D)
+    mu_r, log_kappa_r = von_mises(cos_r, sin_r, MU_R, LOG_KAPPA_R)
+    mu_o, log_kappa_o = von_mises(cos_o, sin_o, MU_O, LOG_KAPPA_O)
+    mu_v, log_sigma_v = normal(mean_v, scatter_v, MU_V, LOG_SIGMA_V)
+    theta = torch.stack([mu_d, log_sigma_d, mu_r, log_kappa_r, mu_o, log_kappa_o, mu_v,
+                         log_sigma_v], dim=-1)
+    return AffordanceParams(theta.to(features.d.dtype))
+
+
+def _type_sums(values: Tensor, assignment: Tensor, num_types: int) -> Tensor:
+    """``(M, K)`` per-type sums of the rows of ``values`` ``(N, K)``."""
+    return values.new_zeros(num_types, values.shape[1]).index_add_(0, assignment, values)
+
+
+def _map_normal(total: Tensor, mean: Tensor, scatter: Tensor, loc_m: Tensor, scale_m: Tensor,
+                loc_s: Tensor, scale_s: Tensor, log_sigma_min: float,
+                steps: int) -> tuple[Tensor, Tensor]:
+    """Joint MAP (m, s = log sigma) of a Normal from per-type weighted statistics (``(M,)``)."""
+    precision_m, precision_s = scale_m.pow(-2), scale_s.pow(-2)
+
+    def location(s):
+        data_precision = total * torch.exp(-2.0 * s)
+        return (data_precision * mean + precision_m * loc_m) / (data_precision + precision_m)
+
+    maximum_likelihood = 0.5 * torch.log(scatter / total.clamp_min(1.0e-300))
+    s = torch.where(total > 0, maximum_likelihood.clamp_min(log_sigma_min), loc_s)
+    for _ in range(steps):
+        m = location(s)
+        spread = (scatter + total * (mean - m).square()) * torch.exp(-2.0 * s)
+        grad = spread - total - (s - loc_s) * precision_s
+        hess = -2.0 * spread - precision_s
+        s = (s - (grad / hess).clamp(-MAX_LOG_STEP, MAX_LOG_STEP)).clamp_min(log_sigma_min)
+    return location(s), s
+
+
+def _map_von_mises(total: Tensor, cos_sum: Tensor, sin_sum: Tensor, loc_mu: Tensor,
+                   scale_mu: Tensor, loc_t: Tensor, scale_t: Tensor,
+                   steps: int) -> tuple[Tensor, Tensor]:
+    """Joint MAP (mu, t = log kappa) of a von Mises from per-type weighted sums (``(M,)``)."""
+    prior_kappa, precision_t = scale_mu.pow(-2), scale_t.pow(-2)
+    log_kappa_min, log_kappa_max = math.log(KAPPA_MIN), math.log(KAPPA_MAX)
+    safe_total = total.clamp_min(torch.finfo(torch.float64).tiny)
+
+    def direction(kappa):
+        return torch.atan2(kappa * sin_sum + prior_kappa * torch.sin(loc_mu),
+                           kappa * cos_sum + prior_kappa * torch.cos(loc_mu))
+
+    r_bar = (torch.hypot(cos_sum, sin_sum) / safe_total).clamp(0.0, 1.0 - 1e-12)
+    banerjee = r_bar * (2.0 - r_bar * r_bar) / (1.0 - r_bar * r_bar)
+    t = torch.where(total > 0, banerjee.log().clamp(log_kappa_min, log_kappa_max), loc_t)
+    for _ in range(steps):
+        kappa = t.exp()
+        mu = direction(kappa)
+        resultant = (cos_sum * torch.cos(mu) + sin_sum * torch.sin(mu)) / safe_total
+        a = torch.special.i1e(kappa) / torch.special.i0e(kappa)
+        slope = kappa * total * (resultant - a)
+        grad = slope - (t - loc_t) * precision_t
+        hess = slope - kappa * kappa * total * (1.0 - a / kappa - a * a) - precision_t
+        newton = torch.where(hess < 0, -grad / hess.clamp_max(-1e-300), grad.sign() * MAX_LOG_STEP)
+        t = (t + newton.clamp(-MAX_LOG_STEP, MAX_LOG_STEP)).clamp(log_kappa_min, log_kappa_max)
+    return wrap_angles(direction(t.exp())), t
