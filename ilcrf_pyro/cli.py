@@ -71,7 +71,9 @@ def _one_per_room_type(scenes):
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``ilcrf`` (one sub-command per job)."""
-    parser = argparse.ArgumentParser(prog="ilcrf", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="ilcrf", description="ilcrf-pyro: 3D indoor scenes modelled through hidden human "
+        "context (Infinite Latent CRFs).")
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
