@@ -248,6 +248,70 @@ class CRPPartition(dist.TorchDistribution):
         return labels.reshape(shape)
 
 
+def log_dirichlet_categorical(counts: Tensor, concentration: Tensor) -> Tensor:
+    """Log probability of exchangeable labels over M fixed types with Dirichlet(a) weights
+    integrated out: ``lgamma(A) - lgamma(A + N) + sum_m [lgamma(a_m + n_m) - lgamma(a_m)]``.
+
+    Args:
+        counts: ``(..., M)`` items per type, any dtype.
+        concentration: ``(M,)`` the Dirichlet weights a_m > 0 (A = sum a_m).
+    """
+    counts = counts.to(concentration.dtype)
+    total = concentration.sum(-1)
+    return (total.lgamma() - (total + counts.sum(-1)).lgamma()
+            + ((concentration + counts).lgamma() - concentration.lgamma()).sum(-1))
+
+
+class DirichletCategorical(dist.TorchDistribution):
+    """Labels ``(N,)`` of N items over M fixed types, with Dirichlet(a) type weights integrated
+    out (a Polya urn): the prior of omega when the affordance types are the learned ones
+    (testing, Table 1). It is the finite-M counterpart of :class:`CRPPartition` (a_m =
+    alpha / M tends to the CRP as M grows); labels name the types, so no canonical form.
+
+    Args:
+        concentration: ``(M,)`` positive weights a_m.
+        num_items: N >= 1.
+    """
+
+    arg_constraints: ClassVar[dict] = {"concentration": constraints.independent(
+        constraints.positive, 1)}
+    has_enumerate_support = False
+
+    def __init__(self, concentration: Tensor, num_items: int,
+                 validate_args: bool | None = None):
+        if concentration.dim() != 1 or concentration.numel() < 1:
+            raise ValueError("DirichletCategorical: concentration must have shape (M,), M >= 1")
+        if not isinstance(num_items, numbers.Integral) or num_items < 1:
+            raise ValueError(f"DirichletCategorical: num_items must be an integer >= 1, got "
+                             f"{num_items}")
+        self.concentration = concentration
+        self.num_items = int(num_items)
+        super().__init__(torch.Size(), torch.Size([self.num_items]), validate_args=validate_args)
+
+    @constraints.dependent_property(is_discrete=True, event_dim=1)
+    def support(self) -> constraints.Constraint:
+        return constraints.independent(
+            constraints.integer_interval(0, self.concentration.numel() - 1), 1)
+
+    def log_prob(self, value: Tensor) -> Tensor:
+        if self._validate_args:
+            self._validate_sample(value)
+        counts = torch.nn.functional.one_hot(value, self.concentration.numel()).sum(-2)
+        return log_dirichlet_categorical(counts, self.concentration)
+
+    def sample(self, sample_shape=()) -> Tensor:
+        shape = self._extended_shape(sample_shape)
+        rows = math.prod(shape[:-1])
+        counts = self.concentration.new_zeros(rows, self.concentration.numel())
+        labels = torch.zeros(rows, self.num_items, dtype=torch.long,
+                             device=self.concentration.device)
+        for i in range(self.num_items):
+            choice = torch.multinomial(counts + self.concentration, 1).squeeze(-1)
+            labels[:, i] = choice
+            counts[torch.arange(rows), choice] += 1.0
+        return labels.reshape(shape)
+
+
 class AffordanceBase(dist.TorchDistribution):
     """B_psi of one affordance type as a Pyro distribution over ``(8,)`` unconstrained Theta.
 
@@ -368,7 +432,8 @@ def ilcrf_model(obj_position: Tensor, obj_yaw: Tensor, candidates: HumanCandidat
                 alpha_h, alpha_psi, prior: AffordancePrior,
                 theta: AffordanceParams | None = None, omega: Tensor | None = None,
                 num_types: int | None = None,
-                object_potentials: ObjectPotentials | None = None) -> ILCRFState:
+                object_potentials: ObjectPotentials | None = None,
+                type_concentration: Tensor | None = None) -> ILCRFState:
     """The ILCRF of one scene (Definition 3; module docstring for the sites and choices).
 
     Args:
@@ -385,12 +450,18 @@ def ilcrf_model(obj_position: Tensor, obj_yaw: Tensor, candidates: HumanCandidat
         num_types: M, the number of type slots: default ``theta.num_types`` if theta is
             given, else N; at least N when omega is sampled.
         object_potentials: the psi_oo hook (module docstring), or None.
+        type_concentration: ``(M,)`` Dirichlet weights: omega ~ DirichletCategorical over
+            M fixed types (the learned ones, testing) instead of CRP(alpha_psi); M is
+            then its length.
 
     Returns:
         The :class:`ILCRFState` of the run (prior draw, or the conditioned values).
     """
+    if type_concentration is not None:
+        num_types = _check_type_concentration(type_concentration, num_types, theta)
     inputs = _check_inputs(obj_position, obj_yaw, candidates, alpha_h, alpha_psi, prior, theta,
-                           omega, num_types, object_potentials)
+                           omega, num_types, object_potentials,
+                           finite_types=type_concentration is not None)
     num_objects = obj_position.shape[0]
     reference, human_yaw = _candidate_geometry(candidates, obj_position.dtype)
 
@@ -398,7 +469,9 @@ def ilcrf_model(obj_position: Tensor, obj_yaw: Tensor, candidates: HumanCandidat
     with pyro.plate("humans", num_objects):
         h = pyro.sample("h", dist.Categorical(logits=reference.new_zeros(len(candidates))))
     if omega is None:
-        omega = pyro.sample("omega", CRPPartition(inputs.alpha_psi, num_objects))
+        omega = pyro.sample("omega", CRPPartition(inputs.alpha_psi, num_objects)
+                            if type_concentration is None else
+                            DirichletCategorical(type_concentration, num_objects))
     with pyro.plate("types", inputs.num_types):
         base = AffordanceBase(prior.to(obj_position.device, obj_position.dtype))
         observed = None if theta is None else theta.unconstrained
@@ -416,12 +489,14 @@ def ilcrf_model(obj_position: Tensor, obj_yaw: Tensor, candidates: HumanCandidat
 def log_joint(state: ILCRFState, obj_position: Tensor, obj_yaw: Tensor,
               candidates: HumanCandidates, *, alpha_h, alpha_psi, prior: AffordancePrior,
               omega_fixed: bool = False,
-              object_potentials: ObjectPotentials | None = None) -> Tensor:
+              object_potentials: ObjectPotentials | None = None,
+              type_concentration: Tensor | None = None) -> Tensor:
     """Log joint of a full state, by tracing :func:`ilcrf_model` conditioned on it.
 
     Args:
-        state: canonical z (and omega unless ``omega_fixed``); its Theta sets M.
-        omega_fixed: omega is the fixed training assignment (no EPPF term for it).
+        state: canonical z (and omega unless ``omega_fixed`` or ``type_concentration``,
+            where omega names fixed types); its Theta sets M.
+        omega_fixed: omega is the fixed training assignment (no prior term for it).
         The rest: as in :func:`ilcrf_model`.
 
     Returns:
@@ -430,22 +505,25 @@ def log_joint(state: ILCRFState, obj_position: Tensor, obj_yaw: Tensor,
     omega = state.omega if omega_fixed else None
     # The model checks these too, but the state's check needs a valid scene first.
     _check_inputs(obj_position, obj_yaw, candidates, alpha_h, alpha_psi, prior, state.theta,
-                  omega, state.theta.num_types, object_potentials)
-    state.check(obj_position.shape[0], len(candidates), omega_fixed=omega_fixed)
+                  omega, state.theta.num_types, object_potentials,
+                  finite_types=type_concentration is not None)
+    state.check(obj_position.shape[0], len(candidates),
+                omega_fixed=omega_fixed or type_concentration is not None)
     data = {"z": state.z, "h": state.h, "theta": state.theta.unconstrained}
     if not omega_fixed:
         data["omega"] = state.omega
     trace = poutine.trace(poutine.condition(ilcrf_model, data=data)).get_trace(
         obj_position, obj_yaw, candidates, alpha_h=alpha_h, alpha_psi=alpha_psi, prior=prior,
         omega=omega, num_types=state.theta.num_types,
-        object_potentials=object_potentials)
+        object_potentials=object_potentials, type_concentration=type_concentration)
     return trace.log_prob_sum()
 
 
 def log_joint_direct(state: ILCRFState, obj_position: Tensor, obj_yaw: Tensor,
                      candidates: HumanCandidates, *, alpha_h, alpha_psi, prior: AffordancePrior,
                      omega_fixed: bool = False,
-                     object_potentials: ObjectPotentials | None = None) -> Tensor:
+                     object_potentials: ObjectPotentials | None = None,
+                     type_concentration: Tensor | None = None) -> Tensor:
     """:func:`log_joint` in plain torch: EPPF(z) + EPPF(omega) - N log C + sum log B_psi
     + sum_i log psi_{omega_i}(x_i, h_{z_i}) + psi_oo.
 
@@ -455,14 +533,19 @@ def log_joint_direct(state: ILCRFState, obj_position: Tensor, obj_yaw: Tensor,
     """
     inputs = _check_inputs(obj_position, obj_yaw, candidates, alpha_h, alpha_psi, prior,
                            state.theta, state.omega if omega_fixed else None,
-                           state.theta.num_types, object_potentials)
+                           state.theta.num_types, object_potentials,
+                           finite_types=type_concentration is not None)
     num_objects = obj_position.shape[0]
-    state.check(num_objects, len(candidates), omega_fixed=omega_fixed)
+    state.check(num_objects, len(candidates),
+                omega_fixed=omega_fixed or type_concentration is not None)
     reference, human_yaw = _candidate_geometry(candidates, obj_position.dtype)
 
     total = log_eppf(torch.bincount(state.z, minlength=num_objects), inputs.alpha_h)
     total = total - num_objects * math.log(len(candidates))
-    if not omega_fixed:
+    if type_concentration is not None and not omega_fixed:
+        total = total + log_dirichlet_categorical(
+            torch.bincount(state.omega, minlength=state.theta.num_types), type_concentration)
+    elif not omega_fixed:
         total = total + log_eppf(torch.bincount(state.omega, minlength=num_objects),
                                  inputs.alpha_psi)
     total = total + prior.log_prob(state.theta).sum()
@@ -485,8 +568,11 @@ class _Inputs:
 
 
 def _check_inputs(obj_position, obj_yaw, candidates, alpha_h, alpha_psi, prior, theta, omega,
-                  num_types, object_potentials) -> _Inputs:
-    """Validate the model's arguments; ``ValueError`` names the bad one."""
+                  num_types, object_potentials, finite_types: bool = False) -> _Inputs:
+    """Validate the model's arguments; ``ValueError`` names the bad one.
+
+    ``finite_types``: omega ranges over M fixed types (any M), not a CRP over N slots.
+    """
     if not isinstance(obj_position, Tensor) or not obj_position.is_floating_point():
         raise ValueError("obj_position must be a floating torch.Tensor")
     if obj_position.dim() != 2 or obj_position.shape[1] != 3 or obj_position.shape[0] < 1:
@@ -526,11 +612,11 @@ def _check_inputs(obj_position, obj_yaw, candidates, alpha_h, alpha_psi, prior, 
     num_types = num_objects if num_types is None else num_types
     if not isinstance(num_types, numbers.Integral) or num_types < 1:
         raise ValueError(f"num_types must be an integer >= 1, got {num_types}")
-    if omega is None:
+    if omega is None and not finite_types:
         if num_types < num_objects:
             raise ValueError(f"num_types must be >= N = {num_objects} when omega is sampled, "
                              f"got {num_types}")
-    else:
+    elif omega is not None:
         if not isinstance(omega, Tensor) or omega.dtype != torch.long:
             raise ValueError("omega must be a torch.long tensor")
         if tuple(omega.shape) != (num_objects,) or omega.device != device:
@@ -540,6 +626,19 @@ def _check_inputs(obj_position, obj_yaw, candidates, alpha_h, alpha_psi, prior, 
     if object_potentials is not None and not callable(object_potentials):
         raise ValueError("object_potentials must be callable or None")
     return _Inputs(alphas["alpha_h"], alphas["alpha_psi"], int(num_types))
+
+
+def _check_type_concentration(type_concentration, num_types, theta) -> int:
+    """M from ``type_concentration`` ``(M,)``, checked against ``num_types`` and ``theta``."""
+    if (not isinstance(type_concentration, Tensor) or type_concentration.dim() != 1
+            or not bool((type_concentration > 0).all() & torch.isfinite(type_concentration).all())):
+        raise ValueError("type_concentration must be a 1-d tensor of positive, finite weights")
+    size = type_concentration.shape[0]
+    for name, value in (("num_types", num_types),
+                        ("theta.num_types", None if theta is None else theta.num_types)):
+        if value is not None and value != size:
+            raise ValueError(f"{name} = {value} but type_concentration has {size} types")
+    return size
 
 
 def _concentration(value, name: str, device, dtype) -> Tensor:

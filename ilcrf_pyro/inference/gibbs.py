@@ -1,0 +1,544 @@
+"""Gibbs kernels of the ILCRF (Section 4.3, Eq. 13-17) as small pure steps.
+
+Every update has the form ``update(state, generator) -> (state, info)``: it
+reads a :class:`GibbsState`, draws its randomness from the given
+``torch.Generator`` only, and returns a new state (the input is never modified)
+and a small ``info`` dict of what a user wants to see per step. A sweep
+(:func:`sweep`) composes the updates named by a phase (:data:`PHASES`, the
+notes' Table 1).
+
+State and sufficient statistics
+-------------------------------
+The state holds the latent variables of one scene with fixed shapes (capacity =
+the number of objects N): ``z`` (N,) the human slot of each object, ``h`` (N,)
+the candidate index of each human slot, ``omega`` (N,) the type slot of each
+object, ``theta`` the affordance parameters of the type slots; plus the
+sufficient statistics the updates need: ``human_counts`` (N,), ``type_counts``
+(S,) and the table ``log_psi`` (N, C) = log psi_{omega_i}(x_i, c) of every
+object against every candidate human, built once per (scene, Theta, omega) and
+patched row by row when omega or a placement changes. Labels are slot numbers,
+not canonical; :meth:`GibbsState.to_model_state` relabels for the Pyro model.
+
+The updates
+-----------
+* :func:`update_z` (Eq. 13): Neal's (2000) Algorithm 8 with ``num_aux`` = m
+  auxiliary humans drawn from B_h. Existing human k has weight n_{-i,k} psi,
+  each auxiliary (alpha_h / m) psi; when object i was alone, its human is the
+  first auxiliary. Sequential over objects by nature, so each step is a few
+  numpy scalar operations on columns of the table gathered once per pass.
+* :func:`update_h` (Eq. 14): an exact draw of every occupied human from
+  B_h(h) prod_{i: z_i = k} psi(x_i, h) over all C candidates: the table's rows
+  are summed per human (one ``index_add_`` over the table) and each row sampled
+  by inverse CDF. Unoccupied slots are redrawn from B_h (their exact conditional).
+* :func:`update_omega` (Eq. 15): ``omega_mode="dp"``: Algorithm 8 over types
+  with m auxiliary Theta drawn from B_psi; ``omega_mode="types"``: the learned
+  types are fixed (testing, Table 1) and omega_i has the Dirichlet-categorical
+  weights (n_{-i,m} + a_m) psi_m with a_m = ``type_concentration``;
+  ``omega_mode="fixed"``: omega is the class (training) and is not updated.
+* :func:`update_theta` (Eq. 16): MAP of every occupied type's Theta
+  (:func:`~ilcrf_pyro.affordances.map_update_batched`) from the objects'
+  features relative to their humans; the table is rebuilt.
+* :func:`update_y` (Eq. 17): a categorical draw of each movable object's
+  placement among its candidate placements, weighted by psi_{omega_i}(y,
+  h_{z_i}) times the object-object potential hook; the object's table row is
+  recomputed at its new place.
+
+:func:`log_joint` is the log joint of the state in the Pyro model's terms
+(:func:`ilcrf_pyro.model.log_joint_direct` of :meth:`GibbsState.to_model_state`),
+computed from the statistics. No ``pyro.sample`` and no trace in any update.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from ilcrf_pyro.affordances import (
+    AffordanceParams,
+    AffordancePrior,
+    affordance_log_density,
+    log_psi_table,
+    map_update_batched,
+    relative_features,
+)
+from ilcrf_pyro.humans import HumanCandidates
+from ilcrf_pyro.model import ILCRFState, log_dirichlet_categorical, log_eppf
+
+OMEGA_MODES = ("fixed", "types", "dp")
+
+#: Which variables each phase samples (the notes' Table 1); ``theta`` is a MAP step.
+PHASES: dict[tuple[str, str], tuple[str, ...]] = {
+    ("labeling", "training"): ("z", "h", "theta"),
+    ("labeling", "testing"): ("z", "h", "omega"),
+    ("arrangement", "training"): ("z", "h", "theta"),
+    ("arrangement", "testing"): ("z", "h", "y"),
+}
+
+#: ``(i, positions (P, 3), yaws (P,), obj_position (N, 3), obj_yaw (N,)) -> (P,)``: the log
+#: object-object potential of object i at each of its P candidate placements, the others
+#: where they are (the psi_oo factors of Eq. 17 that involve i).
+PairLogPotential = Callable[[int, Tensor, Tensor, Tensor, Tensor], Tensor]
+
+
+@dataclass(frozen=True, eq=False)
+class Placements:
+    """Candidate placements y of the movable objects (arrangement, Eq. 17).
+
+    Attributes:
+        position: ``(N, P, 3)`` candidate box centres per object (padded).
+        yaw: ``(N, P)`` candidate yaws.
+        valid: ``(N, P)`` bool, which candidates exist; rows of fixed objects may be
+            all False.
+        movable: ``(N,)`` bool, the objects whose placement is sampled.
+        pair_log_potential: optional psi_oo hook, see :data:`PairLogPotential`.
+    """
+
+    position: Tensor
+    yaw: Tensor
+    valid: Tensor
+    movable: Tensor
+    pair_log_potential: PairLogPotential | None = None
+
+    def __post_init__(self) -> None:
+        n, p = self.yaw.shape
+        if self.position.shape != (n, p, 3) or self.valid.shape != (n, p):
+            raise ValueError(f"placements: position must be (N, P, 3) and valid (N, P) for "
+                             f"yaw {(n, p)}, got {tuple(self.position.shape)} and "
+                             f"{tuple(self.valid.shape)}")
+        if self.movable.shape != (n,):
+            raise ValueError(f"placements: movable must have shape ({n},)")
+        empty = self.movable & ~self.valid.any(1)
+        if bool(empty.any()):
+            raise ValueError(f"placements: movable object {int(empty.nonzero()[0])} has no "
+                             "valid candidate placement")
+
+
+@dataclass(frozen=True, eq=False)
+class GibbsProblem:
+    """What stays fixed while a chain runs: the scene, the candidates and the settings.
+
+    Attributes:
+        candidates: the candidate set C of B_h.
+        alpha_h, alpha_psi: DP concentrations (> 0).
+        prior: B_psi.
+        num_aux: m, auxiliary humans / types per Algorithm 8 step (>= 1).
+        omega_mode: ``"fixed"``, ``"types"`` or ``"dp"`` (module docstring).
+        type_concentration: ``(S,)`` Dirichlet weights a_m for ``omega_mode="types"``;
+            default ``alpha_psi / S`` each.
+        placements: candidate placements for :func:`update_y`, or None.
+    """
+
+    candidates: HumanCandidates
+    alpha_h: float
+    alpha_psi: float
+    prior: AffordancePrior
+    num_aux: int = 3
+    omega_mode: str = "fixed"
+    type_concentration: Tensor | None = None
+    placements: Placements | None = None
+    reference: Tensor = field(init=False, repr=False)
+    human_yaw: Tensor = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        for name in ("alpha_h", "alpha_psi"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        if not isinstance(self.num_aux, int) or self.num_aux < 1:
+            raise ValueError(f"num_aux must be an integer >= 1, got {self.num_aux!r}")
+        if self.omega_mode not in OMEGA_MODES:
+            raise ValueError(f"omega_mode must be one of {OMEGA_MODES}, got {self.omega_mode!r}")
+        object.__setattr__(self, "reference", self.candidates.reference_points())
+        object.__setattr__(self, "human_yaw", self.candidates.yaw)
+
+    @property
+    def num_candidates(self) -> int:
+        return len(self.candidates)
+
+    @property
+    def device(self) -> torch.device:
+        return self.reference.device
+
+
+@dataclass(frozen=True, eq=False)
+class GibbsState:
+    """The latent state of one scene plus its sufficient statistics (module docstring).
+
+    Build it with :func:`init_state`; every update returns a new one.
+    """
+
+    problem: GibbsProblem
+    obj_position: Tensor  # (N, 3)
+    obj_yaw: Tensor  # (N,)
+    z: Tensor  # (N,) long, human slot per object
+    h: Tensor  # (N,) long, candidate index per human slot
+    omega: Tensor  # (N,) long, type slot per object
+    theta: AffordanceParams  # (S, 8)
+    human_counts: Tensor  # (N,) long
+    type_counts: Tensor  # (S,) long
+    log_psi: Tensor  # (N, C)
+    y: Tensor | None = None  # (N,) long placement index per object, arrangement only
+
+    @property
+    def num_objects(self) -> int:
+        return self.z.shape[0]
+
+    @property
+    def num_humans(self) -> int:
+        return int((self.human_counts > 0).sum())
+
+    @property
+    def num_types(self) -> int:
+        return int((self.type_counts > 0).sum())
+
+    def replace(self, **changes) -> GibbsState:
+        """A copy with some fields changed (the state is immutable)."""
+        return replace(self, **changes)
+
+    def to_model_state(self) -> ILCRFState:
+        """The same state as the Pyro model's canonical :class:`~ilcrf_pyro.model.ILCRFState`."""
+        omega_fixed = self.problem.omega_mode != "dp"
+        return ILCRFState(self.z, self.h, self.omega, self.theta).canonical(
+            omega_fixed=omega_fixed)
+
+
+def init_state(problem: GibbsProblem, obj_position: Tensor, obj_yaw: Tensor, theta:
+               AffordanceParams, omega: Tensor, generator: torch.Generator, *,
+               z: Tensor | None = None, y: Tensor | None = None) -> GibbsState:
+    """A starting state: each object with its own human at a random candidate (unless ``z``).
+
+    Args:
+        obj_position: ``(N, 3)``, obj_yaw: ``(N,)`` the objects (at ``y`` if placements).
+        theta: ``(S, 8)`` Theta of the type slots (S >= N for ``omega_mode="dp"``).
+        omega: ``(N,)`` type slot of each object.
+        z: optional ``(N,)`` initial human slots.
+        y: optional ``(N,)`` initial placement indices (arrangement): objects are
+            moved to them; default: a uniform random valid candidate per movable object.
+    """
+    n = obj_position.shape[0]
+    if n < 1:
+        raise ValueError("init_state: the scene has no objects (N = 0)")
+    if obj_position.shape != (n, 3) or obj_yaw.shape != (n,) or omega.shape != (n,):
+        raise ValueError(f"init_state: obj_position must be (N, 3), obj_yaw and omega (N,), "
+                         f"got {tuple(obj_position.shape)}, {tuple(obj_yaw.shape)}, "
+                         f"{tuple(omega.shape)}")
+    if not bool(torch.isfinite(obj_position).all() and torch.isfinite(obj_yaw).all()):
+        raise ValueError("init_state: obj_position and obj_yaw must be finite")
+    if problem.omega_mode == "dp" and theta.num_types < n:
+        raise ValueError(f"init_state: omega_mode='dp' needs at least N = {n} type slots, "
+                         f"got {theta.num_types}")
+    if int(omega.min()) < 0 or int(omega.max()) >= theta.num_types:
+        raise ValueError(f"init_state: omega must lie in [0, {theta.num_types})")
+    device = problem.device
+    z = torch.arange(n, device=device) if z is None else z.to(device)
+    h = torch.randint(problem.num_candidates, (n,), generator=generator, device=device)
+    placements = problem.placements
+    if placements is not None:
+        if y is None:
+            y = _random_valid(placements.valid, generator)
+        obj_position, obj_yaw = _placed(placements, y, obj_position, obj_yaw)
+    table = log_psi_table(obj_position, obj_yaw, problem.reference, problem.human_yaw, theta,
+                          types=omega)
+    return GibbsState(problem, obj_position, obj_yaw, z, h, omega, theta,
+                      torch.bincount(z, minlength=n), torch.bincount(omega,
+                                                                    minlength=theta.num_types),
+                      table, y)
+
+
+# ------------------------------------------------------------------------------ z (Eq. 13)
+def update_z(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState, dict]:
+    """Resample every z_i in turn (Neal's Algorithm 8, m auxiliary humans from B_h)."""
+    problem, n, m = state.problem, state.num_objects, state.problem.num_aux
+    aux = torch.randint(problem.num_candidates, (n, m), generator=generator,
+                        device=problem.device)
+    uniforms = torch.rand(n, generator=generator, device=problem.device, dtype=torch.float64)
+    # columns of the table that the pass can touch: the current humans, then the auxiliaries
+    columns = torch.cat([state.log_psi[:, state.h], state.log_psi[:, aux.reshape(-1)]], 1)
+    values = np.concatenate([state.h.cpu().numpy(), aux.reshape(-1).cpu().numpy()])
+    z, column_of_slot, counts = _crp_pass(
+        labels=state.z.cpu().numpy(), counts=state.human_counts.cpu().numpy(),
+        columns=columns.cpu().numpy().astype(np.float64),
+        column_of_slot=np.arange(n), aux_columns=n + np.arange(n * m).reshape(n, m),
+        log_aux_weight=math.log(problem.alpha_h / m), uniforms=uniforms.cpu().numpy())
+    h = torch.as_tensor(values[column_of_slot], device=problem.device)
+    new = state.replace(z=_long(z, problem), h=h, human_counts=_long(counts, problem))
+    return new, {"num_humans": new.num_humans}
+
+
+def _crp_pass(labels: np.ndarray, counts: np.ndarray, columns: np.ndarray,
+              column_of_slot: np.ndarray, aux_columns: np.ndarray, log_aux_weight: float,
+              uniforms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One Algorithm 8 pass over items (objects) for a CRP over slots.
+
+    Args:
+        labels: ``(N,)`` slot of each item (modified copy returned).
+        counts: ``(S,)`` items per slot.
+        columns: ``(N, Q)`` log psi of item i under the value held in column q.
+        column_of_slot: ``(S,)`` the column holding each slot's current value.
+        aux_columns: ``(N, m)`` the columns of item i's fresh auxiliary values.
+        log_aux_weight: ``log(alpha / m)``.
+        uniforms: ``(N,)`` one uniform per item for its categorical draw.
+
+    Returns:
+        ``(labels, column_of_slot, counts)`` after the pass.
+    """
+    labels, counts, column_of_slot = labels.copy(), counts.copy(), column_of_slot.copy()
+    for i in range(labels.shape[0]):
+        old = labels[i]
+        counts[old] -= 1
+        aux = aux_columns[i].copy()
+        if counts[old] == 0:  # Neal: a singleton's own value is the first auxiliary
+            aux[0] = column_of_slot[old]
+        slots = np.flatnonzero(counts)
+        row = columns[i]
+        log_w = np.concatenate([np.log(counts[slots]) + row[column_of_slot[slots]],
+                                log_aux_weight + row[aux]])
+        choice = _categorical(log_w, uniforms[i])
+        if choice < slots.shape[0]:
+            new = slots[choice]
+        else:
+            new = old if counts[old] == 0 else np.flatnonzero(counts == 0)[0]
+            column_of_slot[new] = aux[choice - slots.shape[0]]
+        labels[i] = new
+        counts[new] += 1
+    return labels, column_of_slot, counts
+
+
+def _categorical(log_w: np.ndarray, uniform: float) -> int:
+    """Index drawn from softmax(log_w) by inverse CDF with the given uniform."""
+    cdf = np.cumsum(np.exp(log_w - log_w.max()))
+    return min(int(np.searchsorted(cdf, uniform * cdf[-1], side="right")), log_w.shape[0] - 1)
+
+
+# ------------------------------------------------------------------------------ h (Eq. 14)
+def update_h(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState, dict]:
+    """Draw every occupied human exactly over all C candidates; unoccupied ones from B_h."""
+    problem = state.problem
+    occupied = torch.nonzero(state.human_counts > 0).squeeze(1)  # (K,)
+    compact = torch.full_like(state.human_counts, -1)
+    compact[occupied] = torch.arange(occupied.shape[0], device=problem.device)
+    summed = torch.zeros(occupied.shape[0], problem.num_candidates, dtype=state.log_psi.dtype,
+                         device=problem.device).index_add_(0, compact[state.z], state.log_psi)
+    h = torch.randint(problem.num_candidates, state.h.shape, generator=generator,
+                      device=problem.device)
+    h[occupied] = sample_rows(summed, generator)
+    return state.replace(h=h), {"num_humans": occupied.shape[0]}
+
+
+def sample_rows(logits: Tensor, generator: torch.Generator) -> Tensor:
+    """One categorical draw per row of ``logits`` ``(K, C)`` (inverse CDF). Returns ``(K,)``."""
+    weights = torch.exp(logits - logits.amax(1, keepdim=True))
+    cdf = torch.cumsum(weights, 1, dtype=torch.float64)
+    target = torch.rand(logits.shape[0], 1, generator=generator, device=logits.device,
+                        dtype=torch.float64) * cdf[:, -1:]
+    return torch.searchsorted(cdf, target, right=True).squeeze(1).clamp_(max=logits.shape[1] - 1)
+
+
+# -------------------------------------------------------------------------- omega (Eq. 15)
+def update_omega(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState, dict]:
+    """Resample every omega_i in turn (module docstring for the three modes)."""
+    problem = state.problem
+    if problem.omega_mode == "fixed":
+        return state, {"num_types": state.num_types}
+    features = human_features(state)
+    n, m = state.num_objects, problem.num_aux
+    uniforms = torch.rand(n, generator=generator, device=problem.device, dtype=torch.float64)
+    slot_log_psi = affordance_log_density(features, state.theta)  # (N, S)
+    if problem.omega_mode == "types":
+        omega, counts = _dirichlet_pass(
+            state.omega.cpu().numpy(), state.type_counts.cpu().numpy(),
+            slot_log_psi.cpu().numpy().astype(np.float64),
+            _type_concentration(state).cpu().numpy(), uniforms.cpu().numpy())
+        theta = state.theta
+    else:
+        aux = problem.prior.to(problem.device, state.theta.dtype).sample(n * m, generator)
+        aux_log_psi = affordance_log_density(features, aux)  # (N, N m)
+        slots = state.theta.num_types
+        omega, column_of_slot, counts = _crp_pass(
+            labels=state.omega.cpu().numpy(), counts=state.type_counts.cpu().numpy(),
+            columns=torch.cat([slot_log_psi, aux_log_psi], 1).cpu().numpy().astype(np.float64),
+            column_of_slot=np.arange(slots), aux_columns=slots + np.arange(n * m).reshape(n, m),
+            log_aux_weight=math.log(problem.alpha_psi / m), uniforms=uniforms.cpu().numpy())
+        values = torch.cat([state.theta.unconstrained, aux.unconstrained], 0)
+        theta = AffordanceParams(values[torch.as_tensor(column_of_slot, device=problem.device)])
+    omega = _long(omega, problem)
+    changed = torch.nonzero(omega != state.omega).squeeze(1)
+    table = state.log_psi
+    if changed.numel():
+        table = table.clone()
+        table[changed] = log_psi_table(state.obj_position[changed], state.obj_yaw[changed],
+                                       problem.reference, problem.human_yaw, theta,
+                                       types=omega[changed])
+    new = state.replace(omega=omega, theta=theta, type_counts=_long(counts, problem),
+                        log_psi=table)
+    return new, {"num_types": new.num_types, "num_changed": int(changed.numel())}
+
+
+def _dirichlet_pass(labels: np.ndarray, counts: np.ndarray, log_psi: np.ndarray,
+                    concentration: np.ndarray, uniforms: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Sequential Dirichlet-categorical Gibbs over fixed types: weights (n_{-i,m} + a_m) psi_m."""
+    labels, counts = labels.copy(), counts.copy()
+    for i in range(labels.shape[0]):
+        counts[labels[i]] -= 1
+        labels[i] = _categorical(np.log(counts + concentration) + log_psi[i], uniforms[i])
+        counts[labels[i]] += 1
+    return labels, counts
+
+
+def _type_concentration(state: GibbsState) -> Tensor:
+    given = state.problem.type_concentration
+    slots = state.theta.num_types
+    if given is None:
+        return torch.full((slots,), state.problem.alpha_psi / slots, dtype=torch.float64)
+    if given.shape != (slots,) or not bool((given > 0).all()):
+        raise ValueError(f"type_concentration must be ({slots},) positive weights")
+    return given.to(torch.float64)
+
+
+# -------------------------------------------------------------------------- theta (Eq. 16)
+def update_theta(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState, dict]:
+    """MAP of every type's Theta from its objects' features relative to their humans.
+
+    Types with no object get the prior's mode. ``generator`` is unused (a MAP step is
+    deterministic) and kept for the common signature.
+    """
+    del generator
+    theta = map_theta(state.problem.prior, [human_features(state)], [state.omega],
+                      state.theta.num_types)
+    return with_theta(state, theta), {"num_types": state.num_types}
+
+
+def map_theta(prior: AffordancePrior, features: Sequence, omegas: Sequence[Tensor],
+              num_types: int) -> AffordanceParams:
+    """Pooled MAP Theta (Eq. 16) over several scenes' objects.
+
+    Args:
+        features: per scene, the :class:`~ilcrf_pyro.affordances.RelativeFeatures` ``(N_s,)``
+            of each object relative to its human (:func:`human_features`).
+        omegas: per scene, ``(N_s,)`` type of each object.
+        num_types: the number of type slots S.
+    """
+    pooled = type(features[0])(*(torch.cat([getattr(f, name) for f in features])
+                                 for name in features[0]._fields))
+    assignment = torch.cat(list(omegas))
+    return map_update_batched(pooled, assignment, num_types, prior.to(assignment.device,
+                                                                    pooled.d.dtype))
+
+
+def with_theta(state: GibbsState, theta: AffordanceParams) -> GibbsState:
+    """The state with new Theta and the table rebuilt for it."""
+    problem = state.problem
+    theta = theta.to(problem.device, state.log_psi.dtype)
+    table = log_psi_table(state.obj_position, state.obj_yaw, problem.reference,
+                          problem.human_yaw, theta, types=state.omega)
+    return state.replace(theta=theta, log_psi=table)
+
+
+def human_features(state: GibbsState):
+    """Relative features ``(N,)`` of each object with respect to its own human h_{z_i}."""
+    candidate = state.h[state.z]
+    problem = state.problem
+    return relative_features(state.obj_position, state.obj_yaw, problem.reference[candidate],
+                             problem.human_yaw[candidate])
+
+
+# ------------------------------------------------------------------------------ y (Eq. 17)
+def update_y(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState, dict]:
+    """Resample the placement of every movable object in turn (Eq. 17)."""
+    placements = state.problem.placements
+    if placements is None:
+        raise ValueError("update_y needs GibbsProblem.placements (arrangement)")
+    problem = state.problem
+    position, yaw, y = state.obj_position.clone(), state.obj_yaw.clone(), state.y.clone()
+    table = state.log_psi.clone()
+    for i in torch.nonzero(placements.movable).squeeze(1).tolist():
+        candidate = state.h[state.z[i]]
+        features = relative_features(placements.position[i], placements.yaw[i],
+                                     problem.reference[candidate], problem.human_yaw[candidate])
+        log_w = affordance_log_density(features, state.theta, types=state.omega[i])
+        if placements.pair_log_potential is not None:
+            log_w = log_w + placements.pair_log_potential(i, placements.position[i],
+                                                          placements.yaw[i], position, yaw)
+        log_w = log_w.masked_fill(~placements.valid[i], -math.inf)
+        y[i] = sample_rows(log_w[None], generator)[0]
+        position[i], yaw[i] = placements.position[i, y[i]], placements.yaw[i, y[i]]
+        table[i] = log_psi_table(position[i:i + 1], yaw[i:i + 1], problem.reference,
+                                 problem.human_yaw, state.theta, types=state.omega[i:i + 1])[0]
+    return state.replace(obj_position=position, obj_yaw=yaw, y=y, log_psi=table), {}
+
+
+def _random_valid(valid: Tensor, generator: torch.Generator) -> Tensor:
+    """A uniform random valid column per row of ``valid`` ``(N, P)`` (0 for empty rows)."""
+    logits = torch.where(valid, 0.0, -math.inf)
+    logits[~valid.any(1)] = 0.0
+    return sample_rows(logits, generator)
+
+
+def _placed(placements: Placements, y: Tensor, obj_position: Tensor, obj_yaw: Tensor):
+    rows = torch.nonzero(placements.movable).squeeze(1)
+    position, yaw = obj_position.clone(), obj_yaw.clone()
+    position[rows] = placements.position[rows, y[rows]].to(position.dtype)
+    yaw[rows] = placements.yaw[rows, y[rows]].to(yaw.dtype)
+    return position, yaw
+
+
+# ------------------------------------------------------------------------------ sweeps
+UPDATES: dict[str, Callable[[GibbsState, torch.Generator], tuple[GibbsState, dict]]] = {
+    "z": update_z, "h": update_h, "omega": update_omega, "theta": update_theta, "y": update_y,
+}
+
+
+def resolve_updates(phase: tuple[str, str] | Sequence[str]) -> tuple[str, ...]:
+    """Update names for a phase key of :data:`PHASES` or an explicit list of names."""
+    names = PHASES.get(tuple(phase), tuple(phase)) if phase else ()
+    unknown = [name for name in names if name not in UPDATES]
+    if unknown or not names:
+        raise ValueError(f"unknown phase or updates {phase!r}: use a key of PHASES "
+                         f"{sorted(PHASES)} or names from {sorted(UPDATES)}")
+    return names
+
+
+def sweep(state: GibbsState, generator: torch.Generator,
+          updates: Sequence[str] = ("z", "h", "omega")) -> tuple[GibbsState, dict]:
+    """Apply the named updates in order; ``info`` merges theirs and adds the log joint."""
+    info: dict = {}
+    for name in updates:
+        state, step = UPDATES[name](state, generator)
+        info.update(step)
+    info["num_humans"], info["num_types"] = state.num_humans, state.num_types
+    info["log_joint"] = float(log_joint(state))
+    return state, info
+
+
+def log_joint(state: GibbsState) -> Tensor:
+    """The Pyro model's log joint of the state, from the statistics.
+
+    EPPF(z) - N log C + [omega prior] + sum log B_psi(Theta) + sum_i log psi[i, h_{z_i}];
+    the omega prior is the EPPF (``"dp"``), the Dirichlet-categorical (``"types"``) or
+    absent (``"fixed"``). psi_oo factors (arrangement) are not included.
+    """
+    problem = state.problem
+    dtype = state.log_psi.dtype
+    total = log_eppf(state.human_counts, torch.as_tensor(problem.alpha_h, dtype=dtype,
+                                                         device=problem.device))
+    total = total - state.num_objects * math.log(problem.num_candidates)
+    if problem.omega_mode == "dp":
+        total = total + log_eppf(state.type_counts, torch.as_tensor(
+            problem.alpha_psi, dtype=dtype, device=problem.device))
+    elif problem.omega_mode == "types":
+        total = total + log_dirichlet_categorical(state.type_counts,
+                                                  _type_concentration(state).to(dtype))
+    prior = problem.prior.to(problem.device, dtype)
+    total = total + prior.log_prob(state.theta).sum()
+    candidate = state.h[state.z]
+    return total + state.log_psi.gather(1, candidate[:, None]).sum()
+
+
+def _long(values: np.ndarray, problem: GibbsProblem) -> Tensor:
+    return torch.as_tensor(values, dtype=torch.long, device=problem.device)
+
