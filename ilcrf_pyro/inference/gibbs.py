@@ -183,6 +183,8 @@ class GibbsState:
     type_counts: Tensor  # (S,) long
     log_psi: Tensor  # (N, C)
     y: Tensor | None = None  # (N,) long placement index per object, arrangement only
+    type_tables: Tensor | None = None  # (S, N, C) log psi under every type ("types" mode)
+    theta_log_prior: Tensor | None = None  # sum_m log B_psi(Theta_m), kept with theta
 
     @property
     def num_objects(self) -> int:
@@ -242,12 +244,30 @@ def init_state(problem: GibbsProblem, obj_position: Tensor, obj_yaw: Tensor, the
         if y is None:
             y = _random_valid(placements.valid, generator)
         obj_position, obj_yaw = _placed(placements, y, obj_position, obj_yaw)
-    table = log_psi_table(obj_position, obj_yaw, problem.reference, problem.human_yaw, theta,
-                          types=omega)
+    table, type_tables = _tables(problem, obj_position, obj_yaw, theta, omega)
     return GibbsState(problem, obj_position, obj_yaw, z, h, omega, theta,
                       torch.bincount(z, minlength=n), torch.bincount(omega,
                                                                     minlength=theta.num_types),
-                      table, y)
+                      table, y, type_tables, _log_prior(problem, theta))
+
+
+def _log_prior(problem: GibbsProblem, theta: AffordanceParams) -> Tensor:
+    """sum over type slots of log B_psi(Theta_m), a scalar in Theta's dtype."""
+    return problem.prior.to(problem.device, theta.dtype).log_prob(theta).sum()
+
+
+def _tables(problem: GibbsProblem, obj_position: Tensor, obj_yaw: Tensor,
+            theta: AffordanceParams, omega: Tensor) -> tuple[Tensor, Tensor | None]:
+    """The table ``(N, C)`` of each object under its type, and, with fixed learned types
+    (``omega_mode="types"``, Theta constant), the tables under every type ``(S, N, C)``,
+    so that a change of omega_i is a row copy, not a row of density evaluations. The
+    cache costs S times the table's memory (S = 17, N = 30, C = 1e5: 204 MB in float32)."""
+    if problem.omega_mode != "types":
+        return log_psi_table(obj_position, obj_yaw, problem.reference, problem.human_yaw,
+                             theta, types=omega), None
+    type_tables = log_psi_table(obj_position, obj_yaw, problem.reference, problem.human_yaw,
+                                theta).permute(2, 0, 1).contiguous()
+    return type_tables[omega, torch.arange(omega.shape[0], device=omega.device)], type_tables
 
 
 # ------------------------------------------------------------------------------ z (Eq. 13)
@@ -257,9 +277,12 @@ def update_z(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState,
     aux = torch.randint(problem.num_candidates, (n, m), generator=generator,
                         device=problem.device)
     uniforms = torch.rand(n, generator=generator, device=problem.device, dtype=torch.float64)
-    # columns of the table that the pass can touch: the current humans, then the auxiliaries
-    columns = torch.cat([state.log_psi[:, state.h], state.log_psi[:, aux.reshape(-1)]], 1)
-    values = np.concatenate([state.h.cpu().numpy(), aux.reshape(-1).cpu().numpy()])
+    # columns of the table that the pass can touch: the current humans, then the auxiliaries,
+    # gathered by one index_select of the (N, C) table ((N, N + N m) values; much faster
+    # than advanced indexing ``table[:, values]`` on the CPU)
+    values = torch.cat([state.h, aux.reshape(-1)])
+    columns = state.log_psi.index_select(1, values)
+    values = values.cpu().numpy()
     z, column_of_slot, counts = _crp_pass(
         labels=state.z.cpu().numpy(), counts=state.human_counts.cpu().numpy(),
         columns=columns.cpu().numpy().astype(np.float64),
@@ -286,33 +309,82 @@ def _crp_pass(labels: np.ndarray, counts: np.ndarray, columns: np.ndarray,
 
     Returns:
         ``(labels, column_of_slot, counts)`` after the pass.
+
+    The per-item step is plain Python on short lists (the options are the K occupied
+    slots and m auxiliaries, a few dozen at most): numpy's per-call overhead would
+    dominate. The occupied slots are kept as an ascending list, so the options come in
+    the same order as ``np.flatnonzero(counts)``.
     """
-    labels, counts, column_of_slot = labels.copy(), counts.copy(), column_of_slot.copy()
-    for i in range(labels.shape[0]):
+    labels, counts = labels.tolist(), counts.tolist()
+    column_of_slot, aux_columns = column_of_slot.tolist(), aux_columns.tolist()
+    uniforms = uniforms.tolist()
+    occupied = [slot for slot, count in enumerate(counts) if count]
+    for i, row in enumerate(columns):
         old = labels[i]
         counts[old] -= 1
-        aux = aux_columns[i].copy()
+        aux = aux_columns[i]
         if counts[old] == 0:  # Neal: a singleton's own value is the first auxiliary
-            aux[0] = column_of_slot[old]
-        slots = np.flatnonzero(counts)
-        row = columns[i]
-        log_w = np.concatenate([np.log(counts[slots]) + row[column_of_slot[slots]],
-                                log_aux_weight + row[aux]])
+            aux = [column_of_slot[old], *aux[1:]]
+            occupied.remove(old)
+        k = len(occupied)
+        log_w = alg8_log_weights(occupied, counts, row, column_of_slot, aux, log_aux_weight)
         choice = _categorical(log_w, uniforms[i])
-        if choice < slots.shape[0]:
-            new = slots[choice]
+        if choice < k:
+            new = occupied[choice]
         else:
-            new = old if counts[old] == 0 else np.flatnonzero(counts == 0)[0]
-            column_of_slot[new] = aux[choice - slots.shape[0]]
+            new = old if counts[old] == 0 else counts.index(0)
+            column_of_slot[new] = aux[choice - k]
+            position = 0  # the new slot is unoccupied: insert it in order
+            while position < k and occupied[position] < new:
+                position += 1
+            occupied.insert(position, new)
         labels[i] = new
         counts[new] += 1
-    return labels, column_of_slot, counts
+    return (np.asarray(labels, dtype=np.int64), np.asarray(column_of_slot, dtype=np.int64),
+            np.asarray(counts, dtype=np.int64))
 
 
-def _categorical(log_w: np.ndarray, uniform: float) -> int:
-    """Index drawn from softmax(log_w) by inverse CDF with the given uniform."""
-    cdf = np.cumsum(np.exp(log_w - log_w.max()))
-    return min(int(np.searchsorted(cdf, uniform * cdf[-1], side="right")), log_w.shape[0] - 1)
+def alg8_log_weights(occupied: list[int], counts: list[int], row: np.ndarray,
+                     column_of_slot: list[int], aux: list[int],
+                     log_aux_weight: float) -> list[float]:
+    """Algorithm 8 log weights of one item (Eq. 13 / 15), the item already removed.
+
+    Args:
+        occupied: the occupied slots, ascending; counts: n_{-i,k} per slot;
+        row: ``(Q,)`` log psi of the item under the value in each column;
+        column_of_slot: the column of each slot's value; aux: the m auxiliary columns.
+
+    Returns:
+        ``K + m`` log weights: ``log n_{-i,k} + log psi`` for the occupied slots in order,
+        then ``log(alpha / m) + log psi`` for each auxiliary.
+    """
+    options = row[[column_of_slot[slot] for slot in occupied] + aux].tolist()
+    k = len(occupied)
+    return ([math.log(counts[slot]) + value for slot, value in zip(occupied, options[:k],
+                                                                    strict=True)]
+            + [log_aux_weight + value for value in options[k:]])
+
+
+def _categorical(log_w, uniform: float) -> int:
+    """Index drawn from softmax(log_w) by inverse CDF with the given uniform.
+
+    ``log_w`` is a sequence (list or 1-d array) of a few log weights; the cumulative sum
+    is sequential in float64, as ``np.cumsum``.
+    """
+    if isinstance(log_w, np.ndarray):
+        log_w = log_w.tolist()
+    top = max(log_w)
+    weights = [math.exp(value - top) for value in log_w]
+    cumulative = 0.0
+    cdf = []
+    for weight in weights:
+        cumulative += weight
+        cdf.append(cumulative)
+    target = uniform * cumulative
+    for index, bound in enumerate(cdf):
+        if bound > target:
+            return index
+    return len(log_w) - 1
 
 
 # ------------------------------------------------------------------------------ h (Eq. 14)
@@ -322,6 +394,7 @@ def update_h(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState,
     occupied = torch.nonzero(state.human_counts > 0).squeeze(1)  # (K,)
     compact = torch.full_like(state.human_counts, -1)
     compact[occupied] = torch.arange(occupied.shape[0], device=problem.device)
+    # one pass over the table: (K, C) sums of the rows of each occupied human
     summed = torch.zeros(occupied.shape[0], problem.num_candidates, dtype=state.log_psi.dtype,
                          device=problem.device).index_add_(0, compact[state.z], state.log_psi)
     h = torch.randint(problem.num_candidates, state.h.shape, generator=generator,
@@ -331,12 +404,60 @@ def update_h(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState,
 
 
 def sample_rows(logits: Tensor, generator: torch.Generator) -> Tensor:
-    """One categorical draw per row of ``logits`` ``(K, C)`` (inverse CDF). Returns ``(K,)``."""
-    weights = torch.exp(logits - logits.amax(1, keepdim=True))
-    cdf = torch.cumsum(weights, 1, dtype=torch.float64)
-    target = torch.rand(logits.shape[0], 1, generator=generator, device=logits.device,
-                        dtype=torch.float64) * cdf[:, -1:]
-    return torch.searchsorted(cdf, target, right=True).squeeze(1).clamp_(max=logits.shape[1] - 1)
+    """One categorical draw per row of ``logits`` ``(K, C)``, exact. Returns ``(K,)``.
+
+    Rejection sampling under a block-maximum envelope, so that no ``exp`` (nor any
+    write) over the (K, C) entries is needed: the C columns are cut into blocks of
+    64 columns and each row reads its block maxima M_b once. A proposal
+    picks a block with probability proportional to ``exp(M_b)`` (a float64 inverse CDF
+    over the blocks) and a uniform column c in it; it is accepted with probability
+    ``exp(logit_c - M_b)`` <= 1. The accepted column is an exact draw from
+    softmax(logits) (the envelope dominates every weight), and since the block sum of the
+    weights is at least ``exp(M_b)``, a proposal is accepted with probability at least
+    1 / block: proposals are drawn in batches of ``4 * block`` per row, so a row needs
+    another batch with probability below e^-4. Rows without a finite maximum get the last
+    column (as the inverse-CDF code does). ``logits`` is not modified.
+
+    Small inputs (at most 2^16 entries), where a pass over the entries costs less than the
+    rejection loop's fixed overhead, use a plain inverse CDF: ``exp`` of the shifted
+    logits, a float64 cumulative sum and one uniform per row.
+    """
+    rows, width = logits.shape
+    device = logits.device
+    if rows * width <= 1 << 16:
+        weights = torch.exp(logits - logits.amax(1, keepdim=True))
+        cdf = torch.cumsum(weights, 1, dtype=torch.float64)
+        target = torch.rand(rows, 1, generator=generator, device=device,
+                            dtype=torch.float64) * cdf[:, -1:]
+        return torch.searchsorted(cdf, target, right=True).squeeze(1).clamp_(max=width - 1)
+    block = min(64, width)
+    full, tail = divmod(width, block)
+    maxima = logits[:, :full * block].reshape(rows, full, block).amax(-1)
+    if tail:
+        maxima = torch.cat([maxima, logits[:, full * block:].amax(-1, keepdim=True)], 1)
+    maxima = maxima.to(torch.float64)
+    top = maxima.amax(1, keepdim=True)
+    result = torch.full((rows,), width - 1, dtype=torch.long, device=device)
+    usable = torch.isfinite(top).squeeze(1)
+    cdf = torch.cumsum(torch.exp(maxima - top), 1)
+    pending = torch.nonzero(usable).squeeze(1)
+    trials = 4 * block
+    while pending.numel():
+        uniforms = torch.rand(3, pending.shape[0], trials, generator=generator, device=device,
+                              dtype=torch.float64)
+        row_cdf = cdf[pending]
+        chosen = torch.searchsorted(row_cdf, uniforms[0] * row_cdf[:, -1:], right=True)
+        chosen = chosen.clamp_(max=row_cdf.shape[1] - 1)
+        column = chosen * block + (uniforms[1] * block).long().clamp_(max=block - 1)
+        inside = column < width
+        value = logits[pending[:, None], column.clamp(max=width - 1)].to(torch.float64)
+        bound = maxima[pending].gather(1, chosen)
+        accept = inside & (uniforms[2] < torch.exp(value - bound))
+        done = accept.any(1)
+        first = accept.to(torch.uint8).argmax(1)
+        result[pending[done]] = column[done, first[done]]
+        pending = pending[~done]
+    return result
 
 
 # -------------------------------------------------------------------------- omega (Eq. 15)
@@ -371,10 +492,15 @@ def update_omega(state: GibbsState, generator: torch.Generator) -> tuple[GibbsSt
     table = state.log_psi
     if changed.numel():
         table = table.clone()
-        table[changed] = log_psi_table(state.obj_position[changed], state.obj_yaw[changed],
-                                       problem.reference, problem.human_yaw, theta,
-                                       types=omega[changed])
-    new = state.replace(omega=omega, theta=theta, type_counts=_long(counts, problem),
+        if state.type_tables is not None:
+            table[changed] = state.type_tables[omega[changed], changed]
+        else:
+            table[changed] = log_psi_table(state.obj_position[changed], state.obj_yaw[changed],
+                                           problem.reference, problem.human_yaw, theta,
+                                           types=omega[changed])
+    log_prior = state.theta_log_prior if theta is state.theta else _log_prior(problem, theta)
+    new = state.replace(omega=omega, theta=theta, theta_log_prior=log_prior,
+                        type_counts=_long(counts, problem),
                         log_psi=table)
     return new, {"num_types": new.num_types, "num_changed": int(changed.numel())}
 
@@ -432,11 +558,11 @@ def map_theta(prior: AffordancePrior, features: Sequence, omegas: Sequence[Tenso
 
 def with_theta(state: GibbsState, theta: AffordanceParams) -> GibbsState:
     """The state with new Theta and the table rebuilt for it."""
-    problem = state.problem
-    theta = theta.to(problem.device, state.log_psi.dtype)
-    table = log_psi_table(state.obj_position, state.obj_yaw, problem.reference,
-                          problem.human_yaw, theta, types=state.omega)
-    return state.replace(theta=theta, log_psi=table)
+    theta = theta.to(state.problem.device, state.log_psi.dtype)
+    table, type_tables = _tables(state.problem, state.obj_position, state.obj_yaw, theta,
+                                 state.omega)
+    return state.replace(theta=theta, log_psi=table, type_tables=type_tables,
+                         theta_log_prior=_log_prior(state.problem, theta))
 
 
 def human_features(state: GibbsState):
@@ -449,27 +575,56 @@ def human_features(state: GibbsState):
 
 # ------------------------------------------------------------------------------ y (Eq. 17)
 def update_y(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState, dict]:
-    """Resample the placement of every movable object in turn (Eq. 17)."""
+    """Resample the placement of every movable object (Eq. 17).
+
+    Without object-object potentials the placements are independent given the
+    humans, so all movable objects are drawn at once; with them, one at a time, each
+    seeing the others where they are.
+    """
     placements = state.problem.placements
     if placements is None:
         raise ValueError("update_y needs GibbsProblem.placements (arrangement)")
-    problem = state.problem
     position, yaw, y = state.obj_position.clone(), state.obj_yaw.clone(), state.y.clone()
-    table = state.log_psi.clone()
-    for i in torch.nonzero(placements.movable).squeeze(1).tolist():
-        candidate = state.h[state.z[i]]
-        features = relative_features(placements.position[i], placements.yaw[i],
-                                     problem.reference[candidate], problem.human_yaw[candidate])
-        log_w = affordance_log_density(features, state.theta, types=state.omega[i])
-        if placements.pair_log_potential is not None:
+    movable = torch.nonzero(placements.movable).squeeze(1)
+    if placements.pair_log_potential is None:
+        y[movable] = sample_rows(_placement_log_weights(state, movable), generator)
+        position[movable] = placements.position[movable, y[movable]]
+        yaw[movable] = placements.yaw[movable, y[movable]]
+    else:
+        for k in range(movable.numel()):
+            i = int(movable[k])
+            log_w = _placement_log_weights(state, movable[k:k + 1])[0]
             log_w = log_w + placements.pair_log_potential(i, placements.position[i],
                                                           placements.yaw[i], position, yaw)
-        log_w = log_w.masked_fill(~placements.valid[i], -math.inf)
-        y[i] = sample_rows(log_w[None], generator)[0]
-        position[i], yaw[i] = placements.position[i, y[i]], placements.yaw[i, y[i]]
-        table[i] = log_psi_table(position[i:i + 1], yaw[i:i + 1], problem.reference,
-                                 problem.human_yaw, state.theta, types=state.omega[i:i + 1])[0]
-    return state.replace(obj_position=position, obj_yaw=yaw, y=y, log_psi=table), {}
+            y[i] = sample_rows(log_w.masked_fill(~placements.valid[i], -math.inf)[None],
+                               generator)[0]
+            position[i], yaw[i] = placements.position[i, y[i]], placements.yaw[i, y[i]]
+    problem = state.problem
+    table, type_tables = state.log_psi.clone(), state.type_tables
+    if type_tables is None:
+        table[movable] = log_psi_table(position[movable], yaw[movable], problem.reference,
+                                       problem.human_yaw, state.theta,
+                                       types=state.omega[movable])
+    else:
+        type_tables = type_tables.clone()
+        type_tables[:, movable] = log_psi_table(position[movable], yaw[movable],
+                                                problem.reference, problem.human_yaw,
+                                                state.theta).permute(2, 0, 1)
+        table[movable] = type_tables[state.omega[movable], movable]
+    return state.replace(obj_position=position, obj_yaw=yaw, y=y, log_psi=table,
+                         type_tables=type_tables), {}
+
+
+def _placement_log_weights(state: GibbsState, objects: Tensor) -> Tensor:
+    """log psi_{omega_i}(y, h_{z_i}) of ``objects`` ``(n,)`` at each of their candidate
+    placements, ``-inf`` where a candidate is not valid. Returns ``(n, P)``."""
+    placements, problem = state.problem.placements, state.problem
+    objects = objects.reshape(-1)
+    candidate = state.h[state.z[objects]][:, None]
+    features = relative_features(placements.position[objects], placements.yaw[objects],
+                                 problem.reference[candidate], problem.human_yaw[candidate])
+    log_w = affordance_log_density(features, state.theta, types=state.omega[objects][:, None])
+    return log_w.masked_fill(~placements.valid[objects], -math.inf)
 
 
 def _random_valid(valid: Tensor, generator: torch.Generator) -> Tensor:
@@ -533,8 +688,7 @@ def log_joint(state: GibbsState) -> Tensor:
     elif problem.omega_mode == "types":
         total = total + log_dirichlet_categorical(state.type_counts,
                                                   _type_concentration(state).to(dtype))
-    prior = problem.prior.to(problem.device, dtype)
-    total = total + prior.log_prob(state.theta).sum()
+    total = total + state.theta_log_prior
     candidate = state.h[state.z]
     return total + state.log_psi.gather(1, candidate[:, None]).sum()
 
