@@ -1,0 +1,487 @@
+"""Verification of the Gibbs kernels against exact answers.
+
+1. Every conditional equals the difference of the Pyro model's log joint (a
+   ``poutine.trace`` of the conditioned model) between the states it compares.
+2. Exact enumeration on tiny scenes: the chain's frequencies of the partition, of
+   the humans and of omega match the exact posterior (total variation < 0.03).
+3. A Geweke joint-distribution test of the z + h + y sweep.
+4. Determinism, the Pyro MCMC driver, and clear errors for bad input.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections import Counter
+
+import numpy as np
+import pytest
+import torch
+from pyro.infer import MCMC
+
+from ilcrf_pyro.affordances import AffordanceParams, AffordancePrior, log_psi_table
+from ilcrf_pyro.humans import HumanCandidates
+from ilcrf_pyro.inference import gibbs
+from ilcrf_pyro.inference.gibbs import (
+    GibbsProblem,
+    Placements,
+    init_state,
+    sweep,
+    update_h,
+    update_omega,
+    update_theta,
+    update_y,
+    update_z,
+)
+from ilcrf_pyro.inference.mcmc import ILCRFGibbs
+from ilcrf_pyro.model import (
+    ILCRFState,
+    canonicalize,
+    log_dirichlet_categorical,
+    log_eppf,
+    log_joint,
+)
+
+DT = torch.float64
+PRIOR = AffordancePrior(dtype=DT)
+
+
+def make_candidates(num: int, seed: int) -> HumanCandidates:
+    rng = np.random.default_rng(seed)
+    return HumanCandidates.from_tensors(
+        rng.uniform(0, 3, (num, 2)), np.zeros(num) + rng.choice([0.0, 0.45], num),
+        rng.uniform(-math.pi, math.pi, num), rng.integers(0, 6, num), dtype=DT)
+
+
+def make_objects(num: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    rng = np.random.default_rng(seed + 100)
+    position = np.column_stack([rng.uniform(0, 3, (num, 2)), rng.uniform(0.4, 1.0, num)])
+    return torch.tensor(position, dtype=DT), torch.tensor(rng.uniform(-3, 3, num), dtype=DT)
+
+
+def sharp_theta(num_types: int) -> AffordanceParams:
+    """Affordances that discriminate between candidates (so posteriors are not flat)."""
+    return AffordanceParams.from_constrained(
+        mu_d=torch.linspace(-0.2, 0.6, num_types), sigma_d=0.35,
+        mu_r=torch.linspace(-1.0, 1.0, num_types), kappa_r=1.5,
+        mu_o=torch.linspace(2.0, -2.0, num_types), kappa_o=0.8, mu_v=0.0, sigma_v=0.6, dtype=DT)
+
+
+def model_kwargs(problem: GibbsProblem, omega_mode: str, num_types: int) -> dict:
+    kwargs = dict(alpha_h=problem.alpha_h, alpha_psi=problem.alpha_psi, prior=PRIOR)
+    if omega_mode == "fixed":
+        kwargs["omega_fixed"] = True
+    if omega_mode == "types":
+        kwargs["type_concentration"] = torch.full((num_types,), problem.alpha_psi / num_types,
+                                                  dtype=DT)
+    return kwargs
+
+
+def trace_log_joint(state_like: ILCRFState, position, yaw, problem, omega_mode):
+    kwargs = model_kwargs(problem, omega_mode, state_like.theta.num_types)
+    return float(log_joint(state_like.canonical(omega_fixed=omega_mode != "dp"), position, yaw,
+                           problem.candidates, **kwargs))
+
+
+def random_state(seed: int, omega_mode: str, num_objects: int = 5, num_candidates: int = 7,
+                 sweeps: int = 3):
+    generator = torch.Generator().manual_seed(seed)
+    candidates = make_candidates(num_candidates, seed)
+    position, yaw = make_objects(num_objects, seed)
+    num_types = num_objects if omega_mode == "dp" else 3
+    theta = PRIOR.sample(num_types, generator) if omega_mode == "dp" else sharp_theta(3)
+    omega = torch.randint(num_types, (num_objects,), generator=generator)
+    if omega_mode == "dp":
+        omega = canonicalize(omega)[0]
+    problem = GibbsProblem(candidates, alpha_h=0.8, alpha_psi=1.3, prior=PRIOR, num_aux=1,
+                           omega_mode=omega_mode)
+    state = init_state(problem, position, yaw, theta, omega, generator)
+    updates = ("z", "h") + (("omega",) if omega_mode != "fixed" else ())
+    for _ in range(sweeps):
+        state, _ = sweep(state, generator, updates)
+    return state, generator
+
+
+# -- 1. conditionals are differences of the Pyro model's log joint ------------------------
+@pytest.mark.parametrize("omega_mode", ["fixed", "types", "dp"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_kernel_log_joint_equals_pyro_trace(omega_mode, seed):
+    state, _ = random_state(seed, omega_mode)
+    model_state = ILCRFState(state.z, state.h, state.omega, state.theta)
+    expected = trace_log_joint(model_state, state.obj_position, state.obj_yaw, state.problem,
+                               omega_mode)
+    assert float(gibbs.log_joint(state)) == pytest.approx(expected, abs=1e-8)
+
+
+def _moved(state, i: int, slot: int, h_value: int | None = None) -> ILCRFState:
+    z = state.z.clone()
+    z[i] = slot
+    h = state.h.clone()
+    if h_value is not None:
+        h[slot] = h_value
+    return ILCRFState(z, h, state.omega, state.theta)
+
+
+@pytest.mark.parametrize("omega_mode", ["fixed", "dp"])
+@pytest.mark.parametrize("seed", range(4))
+def test_z_conditional_is_the_log_joint_difference(omega_mode, seed):
+    """Eq. 13 with m = 1: the weights of moving object i equal log joint differences."""
+    state, generator = random_state(seed, omega_mode)
+    problem, n = state.problem, state.num_objects
+    table = state.log_psi.numpy()
+    aux_value = int(torch.randint(problem.num_candidates, (), generator=generator))
+    for i in range(n):
+        counts = state.human_counts.numpy().copy()
+        old = int(state.z[i])
+        counts[old] -= 1
+        free = old if counts[old] == 0 else int(np.flatnonzero(counts == 0)[0])
+        aux_column = free if counts[old] == 0 else n  # a singleton's own human is the auxiliary
+        columns = np.concatenate([table[:, state.h.numpy()], table[:, [aux_value]]], 1)
+        slots = np.flatnonzero(counts)
+        log_w = np.array(gibbs.alg8_log_weights(slots.tolist(), counts.tolist(), columns[i],
+                                                list(range(n)), [aux_column],
+                                                math.log(problem.alpha_h)))
+        new_h = int(state.h[free]) if counts[old] == 0 else aux_value
+        targets = [_moved(state, i, int(k)) for k in slots] + [_moved(state, i, free, new_h)]
+        joint = np.array([trace_log_joint(t, state.obj_position, state.obj_yaw, problem,
+                                          omega_mode) for t in targets])
+        np.testing.assert_allclose(log_w - log_w[0], joint - joint[0], atol=1e-8)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_h_conditional_is_the_log_joint_difference(seed):
+    """Eq. 14: the logits of human k over all C candidates are log joint differences."""
+    state, _ = random_state(seed, "fixed")
+    for k in torch.nonzero(state.human_counts).squeeze(1).tolist():
+        logits = state.log_psi[state.z == k].sum(0)
+        joint = []
+        for c in range(state.problem.num_candidates):
+            h = state.h.clone()
+            h[k] = c
+            joint.append(trace_log_joint(ILCRFState(state.z, h, state.omega, state.theta),
+                                         state.obj_position, state.obj_yaw, state.problem,
+                                         "fixed"))
+        np.testing.assert_allclose((logits - logits[0]).numpy(), np.array(joint) - joint[0],
+                                   atol=1e-8)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_omega_conditional_with_fixed_types_is_the_log_joint_difference(seed):
+    """Eq. 15 over learned types: log(n_{-i,m} + a_m) + log psi_m, against the trace."""
+    state, _ = random_state(seed, "types")
+    features = gibbs.human_features(state)
+    from ilcrf_pyro.affordances import affordance_log_density
+
+    slot_log_psi = affordance_log_density(features, state.theta).numpy()
+    concentration = gibbs._type_concentration(state).numpy()
+    for i in range(state.num_objects):
+        counts = state.type_counts.numpy().copy()
+        counts[int(state.omega[i])] -= 1
+        log_w = np.log(counts + concentration) + slot_log_psi[i]
+        joint = []
+        for m in range(state.theta.num_types):
+            omega = state.omega.clone()
+            omega[i] = m
+            joint.append(trace_log_joint(ILCRFState(state.z, state.h, omega, state.theta),
+                                         state.obj_position, state.obj_yaw, state.problem,
+                                         "types"))
+        np.testing.assert_allclose(log_w - log_w[0], np.array(joint) - joint[0], atol=1e-8)
+
+
+def test_theta_map_is_a_stationary_point_of_the_log_joint():
+    """Eq. 16: the MAP Theta of the occupied types zeroes the log joint's gradient."""
+    state, generator = random_state(3, "fixed", num_objects=8, sweeps=2)
+    state, _ = update_theta(state, generator)
+    occupied = state.type_counts > 0
+    values = state.theta.unconstrained.clone().requires_grad_(True)
+    model_state = ILCRFState(state.z, state.h, state.omega, AffordanceParams(values))
+    z, order = canonicalize(state.z)
+    model_state = ILCRFState(z, state.h[order], state.omega, AffordanceParams(values))
+    total = log_joint(model_state, state.obj_position, state.obj_yaw, state.problem.candidates,
+                      **model_kwargs(state.problem, "fixed", 3))
+    (grad,) = torch.autograd.grad(total, values)
+    assert float(grad[occupied].abs().max()) < 1e-5
+    assert float(gibbs.log_joint(state)) == pytest.approx(total.item(), abs=1e-8)
+
+
+def test_y_conditional_with_object_potentials_matches_the_model():
+    """Eq. 17: one movable object's placement frequencies equal the softmax of the Pyro
+    model's log joint (psi_ho and the psi_oo hook) over its candidate placements."""
+    state, generator = random_state(9, "fixed", num_objects=3, sweeps=1)
+    problem = state.problem
+    places, place_yaw = make_objects(6, seed=9)
+    n, p = state.num_objects, places.shape[0]
+
+    def pair_log_potential(i, positions, yaws, obj_position, obj_yaw):
+        others = torch.cat([obj_position[:i], obj_position[i + 1:]])
+        gap = torch.cdist(positions[:, :2], others[:, :2])
+        return (-0.5 * ((gap - 0.6) / 0.3) ** 2).sum(1)
+
+    def object_potentials(obj_position, obj_yaw):
+        gap = torch.cdist(obj_position[:, :2], obj_position[:, :2])
+        return -0.5 * ((gap - 0.6) / 0.3) ** 2  # strict upper triangle: each pair once
+
+    movable = torch.tensor([False, True, False])
+    placements = Placements(places.expand(n, p, 3).clone(), place_yaw.expand(n, p).clone(),
+                            torch.ones(n, p, dtype=torch.bool), movable, pair_log_potential)
+    problem = GibbsProblem(problem.candidates, alpha_h=problem.alpha_h, alpha_psi=1.0,
+                           prior=PRIOR, placements=placements)
+    state = init_state(problem, state.obj_position, state.obj_yaw, state.theta, state.omega,
+                       generator, z=state.z, y=torch.zeros(n, dtype=torch.long))
+    joint = []
+    for k in range(p):
+        position, yaw = state.obj_position.clone(), state.obj_yaw.clone()
+        position[1], yaw[1] = places[k], place_yaw[k]
+        model_state = ILCRFState(state.z, state.h, state.omega, state.theta).canonical(
+            omega_fixed=True)
+        joint.append(float(log_joint(model_state, position, yaw, problem.candidates,
+                                     object_potentials=object_potentials,
+                                     **model_kwargs(problem, "fixed", 3))))
+    exact = dict(enumerate(torch.softmax(torch.tensor(joint), 0).tolist()))
+    samples = []
+    for _ in range(6000):
+        moved, _ = update_y(state, generator)
+        samples.append(int(moved.y[1]))
+        assert torch.equal(moved.obj_position[[0, 2]], state.obj_position[[0, 2]])
+    assert total_variation(exact, samples) < 0.03
+    np.testing.assert_allclose(moved.log_psi.numpy(), log_psi_table(
+        moved.obj_position, moved.obj_yaw, problem.reference, problem.human_yaw, moved.theta,
+        types=moved.omega).numpy())
+
+
+# -- 2. exact enumeration ------------------------------------------------------------------
+def set_partitions(n: int):
+    """All canonical labellings of n items."""
+    def extend(prefix, top):
+        if len(prefix) == n:
+            yield tuple(prefix)
+            return
+        for label in range(top + 2):
+            yield from extend([*prefix, label], max(top, label))
+    yield from extend([0], 0)
+
+
+def exact_z_h_posterior(table: np.ndarray, alpha: float):
+    """p(partition, humans of its tables) ∝ EPPF * C^-K * prod psi, by enumeration."""
+    n, c = table.shape
+    states, log_p = [], []
+    for labels in set_partitions(n):
+        k = max(labels) + 1
+        counts = torch.bincount(torch.tensor(labels), minlength=n)
+        prior = float(log_eppf(counts, torch.tensor(alpha, dtype=DT))) - k * math.log(c)
+        for humans in itertools.product(range(c), repeat=k):
+            states.append((labels, humans))
+            log_p.append(prior + sum(table[i, humans[labels[i]]] for i in range(n)))
+    log_p = np.array(log_p)
+    p = np.exp(log_p - log_p.max())
+    return dict(zip(states, p / p.sum(), strict=True))
+
+
+def total_variation(exact: dict, samples: list) -> float:
+    counts = Counter(samples)
+    keys = set(exact) | set(counts)
+    return 0.5 * sum(abs(exact.get(k, 0.0) - counts.get(k, 0) / len(samples)) for k in keys)
+
+
+def marginal(joint: dict, key) -> dict:
+    out: dict = {}
+    for state, p in joint.items():
+        out[key(state)] = out.get(key(state), 0.0) + p
+    return out
+
+
+@pytest.mark.parametrize("num_aux", [1, 3])
+def test_z_and_h_chain_matches_exact_enumeration(num_aux):
+    n, c = 3, 3
+    candidates = make_candidates(c, seed=7)
+    position, yaw = make_objects(n, seed=7)
+    theta, omega = sharp_theta(2), torch.tensor([0, 1, 0])
+    problem = GibbsProblem(candidates, alpha_h=1.2, alpha_psi=1.0, prior=PRIOR, num_aux=num_aux)
+    generator = torch.Generator().manual_seed(11)
+    state = init_state(problem, position, yaw, theta, omega, generator)
+    exact = exact_z_h_posterior(state.log_psi.numpy(), problem.alpha_h)
+    samples = []
+    for step in range(24_000):
+        state, _ = update_z(state, generator)
+        state, _ = update_h(state, generator)
+        if step >= 500:
+            labels, order = canonicalize(state.z)
+            k = int(labels.max()) + 1
+            samples.append((tuple(labels.tolist()), tuple(state.h[order][:k].tolist())))
+    assert total_variation(exact, samples) < 0.03  # the joint of (partition, humans): 57 states
+    assert total_variation(marginal(exact, lambda s: s[0]), [s[0] for s in samples]) < 0.03
+    for i in range(n):
+        human_of_i = lambda s, i=i: s[1][s[0][i]]  # noqa: E731
+        assert total_variation(marginal(exact, human_of_i), [human_of_i(s) for s in samples]) \
+            < 0.03
+
+
+def test_omega_chain_with_fixed_types_matches_exact_enumeration():
+    n, c, m = 4, 5, 3
+    candidates = make_candidates(c, seed=3)
+    position, yaw = make_objects(n, seed=3)
+    theta = sharp_theta(m)
+    problem = GibbsProblem(candidates, alpha_h=1.0, alpha_psi=1.5, prior=PRIOR,
+                           omega_mode="types")
+    generator = torch.Generator().manual_seed(5)
+    state = init_state(problem, position, yaw, theta, torch.zeros(n, dtype=torch.long),
+                       generator, z=torch.tensor([0, 0, 1, 2]))
+    features = gibbs.human_features(state)
+    from ilcrf_pyro.affordances import affordance_log_density
+
+    slot_log_psi = affordance_log_density(features, theta).numpy()
+    concentration = torch.full((m,), problem.alpha_psi / m, dtype=DT)
+    exact, log_p = [], []
+    for labels in itertools.product(range(m), repeat=n):
+        counts = torch.bincount(torch.tensor(labels), minlength=m)
+        exact.append(labels)
+        log_p.append(float(log_dirichlet_categorical(counts, concentration))
+                     + sum(slot_log_psi[i, labels[i]] for i in range(n)))
+    p = np.exp(np.array(log_p) - max(log_p))
+    exact = dict(zip(exact, p / p.sum(), strict=True))
+    samples = []
+    for _ in range(20_000):
+        state, _ = update_omega(state, generator)
+        samples.append(tuple(state.omega.tolist()))
+    assert total_variation(exact, samples) < 0.03  # 81 label vectors
+    # omega is what changed: the table rows follow it
+    np.testing.assert_allclose(state.log_psi.numpy(), log_psi_table(
+        state.obj_position, state.obj_yaw, problem.reference, problem.human_yaw, theta,
+        types=state.omega).numpy())
+
+
+def crp_labels(n: int, alpha: float, rng: np.random.Generator) -> np.ndarray:
+    """A canonical CRP(alpha) draw of n labels (sequential seating), for forward sampling."""
+    labels, counts = np.zeros(n, dtype=int), []
+    for i in range(n):
+        weights = np.array([*counts, alpha], dtype=float)
+        table = rng.choice(len(weights), p=weights / weights.sum())
+        if table == len(counts):
+            counts.append(0)
+        counts[table] += 1
+        labels[i] = table
+    return labels
+
+
+# -- 3. Geweke joint-distribution test --------------------------------------------------------
+def test_geweke_forward_and_successive_conditional_agree():
+    """z ~ CRP, h ~ B_h, placements y_i ~ psi(., h_{z_i}) normalised over P places.
+
+    Forward draws vs the chain that alternates update_y and the (z, h) sweep on the
+    table log psi(y_i, c) - log Z_c (Z_c the normaliser over places, which makes
+    the joint a proper generative model). Statistics: the number of humans, the mean
+    distance of an object to its human, and whether objects 0 and 1 share a human;
+    they must agree within 4 standard errors (batch means for the chain).
+    """
+    n, c, p = 4, 6, 8
+    candidates = make_candidates(c, seed=21)
+    places, place_yaw = make_objects(p, seed=21)
+    theta, omega = sharp_theta(1), torch.zeros(n, dtype=torch.long)
+    placements = Placements(places.expand(n, p, 3).clone(), place_yaw.expand(n, p).clone(),
+                            torch.ones(n, p, dtype=torch.bool), torch.ones(n, dtype=torch.bool))
+    problem = GibbsProblem(candidates, alpha_h=1.0, alpha_psi=1.0, prior=PRIOR, num_aux=2,
+                           placements=placements)
+    place_log_psi = log_psi_table(places, place_yaw, problem.reference, problem.human_yaw,
+                                  theta, types=torch.zeros(p, dtype=torch.long))  # (P, C)
+    log_z = torch.logsumexp(place_log_psi, 0)  # (C,)
+    reference = problem.reference.numpy()
+
+    def statistics(labels, humans_of_objects, y):
+        d = np.linalg.norm(places.numpy()[y] - reference[humans_of_objects], axis=1).mean()
+        return [len(set(labels)), d, float(labels[0] == labels[1])]
+
+    rng = np.random.default_rng(2)
+    place_psi = np.exp(place_log_psi.numpy() - log_z.numpy())  # (P, C), columns sum to 1
+    forward = []
+    for _ in range(8000):
+        labels = crp_labels(n, problem.alpha_h, rng)
+        humans = rng.integers(c, size=n)[labels]
+        y = np.array([rng.choice(p, p=place_psi[:, human]) for human in humans])
+        forward.append(statistics(labels, humans, y))
+
+    generator = torch.Generator().manual_seed(2)
+    state = init_state(problem, places[:n], place_yaw[:n], theta, omega, generator)
+    chain = []
+    for _ in range(8000):
+        state, _ = update_y(state, generator)
+        state = state.replace(log_psi=state.log_psi - log_z)
+        state, _ = update_z(state, generator)
+        state, _ = update_h(state, generator)
+        chain.append(statistics(state.z.numpy(), state.h[state.z].numpy(), state.y.numpy()))
+    forward, chain = np.array(forward), np.array(chain)
+    batches = chain.reshape(40, -1, chain.shape[1]).mean(1)
+    se = np.sqrt(forward.var(0) / len(forward) + batches.var(0, ddof=1) / len(batches))
+    assert np.all(np.abs(forward.mean(0) - chain.mean(0)) < 4 * se), (forward.mean(0),
+                                                                      chain.mean(0), se)
+
+
+# -- 4. determinism, Pyro's MCMC driver, errors ---------------------------------------------
+def test_same_seed_same_chain():
+    first, _ = random_state(4, "dp", sweeps=5)
+    second, _ = random_state(4, "dp", sweeps=5)
+    for name in ("z", "h", "omega", "log_psi"):
+        assert torch.equal(getattr(first, name), getattr(second, name))
+    assert torch.equal(first.theta.unconstrained, second.theta.unconstrained)
+    third, _ = random_state(5, "dp", sweeps=5)
+    assert not torch.equal(first.log_psi, third.log_psi)
+
+
+def test_updates_are_pure():
+    state, generator = random_state(6, "dp")
+    before = {name: getattr(state, name).clone() for name in ("z", "h", "omega", "log_psi")}
+    sweep(state, generator, ("z", "h", "omega", "theta"))
+    for name, value in before.items():
+        assert torch.equal(getattr(state, name), value)
+
+
+def test_pyro_mcmc_drives_the_kernel():
+    state, _ = random_state(8, "types", sweeps=0)
+    kernel = ILCRFGibbs(state.problem, state.obj_position, state.obj_yaw, state.theta,
+                        state.omega, updates=("labeling", "testing"), seed=3)
+    mcmc = MCMC(kernel, num_samples=15, warmup_steps=5, disable_progbar=True)
+    mcmc.run()
+    samples = mcmc.get_samples()
+    assert samples["z"].shape == (15, state.num_objects)
+    assert samples["theta"].shape == (15, 3, 8)
+    assert torch.isfinite(samples["log_joint"]).all()
+    assert (samples["num_humans"] >= 1).all()
+    assert len(kernel.diagnostics()["log_joint"]) == 20
+    again = MCMC(ILCRFGibbs(state.problem, state.obj_position, state.obj_yaw, state.theta,
+                            state.omega, updates=("labeling", "testing"), seed=3),
+                 num_samples=15, warmup_steps=5, disable_progbar=True)
+    again.run()
+    assert torch.equal(again.get_samples()["z"], samples["z"])
+
+
+def test_bad_input_gives_clear_errors():
+    candidates = make_candidates(4, seed=0)
+    generator = torch.Generator().manual_seed(0)
+    with pytest.raises(ValueError, match="alpha_h"):
+        GibbsProblem(candidates, alpha_h=0.0, alpha_psi=1.0, prior=PRIOR)
+    with pytest.raises(ValueError, match="omega_mode"):
+        GibbsProblem(candidates, alpha_h=1.0, alpha_psi=1.0, prior=PRIOR, omega_mode="free")
+    with pytest.raises(ValueError, match="num_aux"):
+        GibbsProblem(candidates, alpha_h=1.0, alpha_psi=1.0, prior=PRIOR, num_aux=0)
+    problem = GibbsProblem(candidates, alpha_h=1.0, alpha_psi=1.0, prior=PRIOR)
+    empty = torch.zeros(0, 3, dtype=DT)
+    with pytest.raises(ValueError, match="no objects"):
+        init_state(problem, empty, torch.zeros(0, dtype=DT), sharp_theta(1),
+                   torch.zeros(0, dtype=torch.long), generator)
+    position, yaw = make_objects(2, seed=0)
+    position[1, 0] = float("nan")
+    with pytest.raises(ValueError, match="finite"):
+        init_state(problem, position, yaw, sharp_theta(1), torch.zeros(2, dtype=torch.long),
+                   generator)
+    with pytest.raises(ValueError, match="kappa_r"):
+        AffordanceParams.from_constrained(mu_d=0, sigma_d=1, mu_r=0, kappa_r=0.0, mu_o=0,
+                                          kappa_o=1, mu_v=0, sigma_v=1)
+    with pytest.raises(ValueError, match="sigma_v"):
+        AffordanceParams.from_constrained(mu_d=0, sigma_d=1, mu_r=0, kappa_r=1, mu_o=0,
+                                          kappa_o=1, mu_v=0, sigma_v=-1.0)
+    with pytest.raises(ValueError, match="mu_d"):
+        AffordanceParams.from_constrained(mu_d=float("nan"), sigma_d=1, mu_r=0, kappa_r=1,
+                                          mu_o=0, kappa_o=1, mu_v=0, sigma_v=1)
+    with pytest.raises(ValueError, match="unknown phase"):
+        sweep(init_state(problem, *make_objects(2, 0), sharp_theta(1),
+                         torch.zeros(2, dtype=torch.long), generator), generator,
+              gibbs.resolve_updates(("labeling", "guessing")))
