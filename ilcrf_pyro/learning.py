@@ -1,0 +1,455 @@
+"""Learning object affordances from training scenes (Section 4.4, Table 1 training phase).
+
+During training the object labels are given and the affordance type of every small
+object is its class, omega_i = y_i (``omega_mode="fixed"``, one Theta slot per class).
+The humans are never observed: each training scene s carries its own chain over the
+human assignments z (Eq. 13, Neal's Algorithm 8 over the DP(alpha_h, B_h)) and the
+human configurations h (Eq. 14, exact draws over the scene's candidate set C of B_h,
+:func:`~ilcrf_pyro.humans.human_candidates`). One *iteration* of
+:func:`fit_affordances` is
+
+1. ``sweeps_per_iteration`` Gibbs sweeps over z and h in every scene
+   (:func:`~ilcrf_pyro.inference.gibbs.sweep` with the training phase's updates minus
+   the per-scene Theta step), Theta held fixed;
+2. ONE pooled MAP update of Theta (Eq. 16, Section 4.4) over the objects of all scenes,
+   each relative to its currently sampled human
+   (:func:`~ilcrf_pyro.inference.gibbs.map_theta`): affordances are shared by all
+   scenes, so the MAP pools their sufficient statistics;
+3. every scene's log-psi table is rebuilt for the new Theta
+   (:func:`~ilcrf_pyro.inference.gibbs.with_theta`).
+
+The traces record, after each iteration, the Pyro model's log joint
+(:func:`~ilcrf_pyro.inference.gibbs.log_joint`) summed over scenes, and the total
+number of occupied humans.
+
+Choices
+-------
+* Start: Theta starts at :func:`initial_theta`, the prior mode of B_psi with a flat
+  orientation term (objects about 1 m from the torso, in front of it, at its height, in
+  any orientation), and each object starts with its own human at a uniform random
+  candidate (:func:`~ilcrf_pyro.inference.gibbs.init_state`); the first z-draws merge
+  them. On data with known humans, Theta = the MAP for those random humans, and the
+  plain prior mode (whose kappa_o = 1 favours humans facing the way their objects
+  face), settled in worse modes more often; starting all objects of a room with one
+  human ended at a lower log joint on AI2-THOR (-285,063 against -284,775).
+* Identifiability: turning every human about its torso by the same angle changes r and o
+  by the same amount and leaves d, v unchanged; the candidate sets of B_h are (nearly)
+  invariant to such turns (all yaws at every place), so mu_r and mu_o are identified only up to a
+  common rotation (the nearly flat B_psi hardly breaks the tie); their difference, the
+  kappas, d and v are identified.
+* Classes: ``classes=None`` learns every category with at least ``min_count`` objects
+  (sorted by name); categories with fewer objects are skipped, and so are their objects
+  (they take no part in the chains). An explicit ``classes`` list must name categories
+  that occur; its classes with fewer than ``min_count`` objects are skipped too. Scenes
+  with no object of a learned class get no chain.
+* One ``torch.Generator`` (seeded with ``seed``) drives all chains, scene after scene,
+  so a run is reproducible and, with its state saved, resumable exactly:
+  ``fit(10)`` equals ``fit(5) -> save -> load -> resume 5 more``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from torch import Tensor
+from tqdm.auto import tqdm
+
+from ilcrf_pyro.affordances import (
+    FIELDS,
+    KAPPA_MIN,
+    LOG_KAPPA_O,
+    AffordanceParams,
+    AffordancePrior,
+)
+from ilcrf_pyro.humans import human_candidates
+from ilcrf_pyro.inference.gibbs import (
+    PHASES,
+    GibbsProblem,
+    GibbsState,
+    human_features,
+    init_state,
+    log_joint,
+    map_theta,
+    sweep,
+    with_theta,
+)
+from ilcrf_pyro.io import atomic_output
+from ilcrf_pyro.scene import Scene
+
+#: The per-scene updates of the training phase; Theta is updated once, pooled, per iteration.
+SCENE_UPDATES = tuple(name for name in PHASES[("arrangement", "training")] if name != "theta")
+
+#: Defaults of the settings that a resumed run takes from the saved one.
+DEFAULTS = {
+    "sweeps_per_iteration": 2,
+    "grid_step": 0.25,
+    "num_yaws": 8,
+    "alpha_h": 1.0,
+    "num_aux": 3,
+    "seed": 0,
+    "min_count": 1,
+    "dtype": "float32",
+}
+
+_FORMAT = "ilcrf_pyro.LearnedAffordances"
+_VERSION = 1
+
+
+@dataclass(eq=False)
+class LearnedAffordances:
+    """The result of :func:`fit_affordances`: Theta per class plus what resuming needs.
+
+    Attributes:
+        classes: the M learned class names; row m of ``theta`` is ``classes[m]``.
+        theta: :class:`~ilcrf_pyro.affordances.AffordanceParams` ``(M, 8)``.
+        counts: training objects per class, ``(M,)`` ints.
+        settings: every argument that fixes the run (``DEFAULTS`` keys, ``classes``,
+            ``prior`` as ``{"loc", "scale"}`` lists); plain Python values.
+        log_joint_trace: per iteration, the log joint summed over scenes.
+        num_humans_trace: per iteration, the occupied humans summed over scenes.
+        chains: per trained scene, ``{"scene_id", "object_ids", "z" (N,), "h" (N,),
+            "sitting" (N,) bool}``: the final chain state (z, h as in
+            :class:`~ilcrf_pyro.inference.gibbs.GibbsState`) and whether each object's
+            human is a sitting configuration.
+        generator_state: the ``torch.Generator`` state after the last iteration.
+    """
+
+    classes: list[str]
+    theta: AffordanceParams
+    counts: list[int]
+    settings: dict
+    log_joint_trace: list[float] = field(default_factory=list)
+    num_humans_trace: list[int] = field(default_factory=list)
+    chains: list[dict] = field(default_factory=list)
+    generator_state: Tensor | None = None
+
+    @property
+    def num_iterations(self) -> int:
+        """Iterations run so far (over all resumed runs)."""
+        return len(self.log_joint_trace)
+
+    def constrained(self) -> dict[str, dict[str, float]]:
+        """``{class: {field: value}}`` of the constrained Theta (:data:`FIELDS` order)."""
+        values = self.theta.constrained.double().tolist()
+        return {name: dict(zip(FIELDS, row, strict=True))
+                for name, row in zip(self.classes, values, strict=True)}
+
+    def to_dict(self) -> dict:
+        """Plain tensors, lists and dicts (loadable with ``weights_only=True``)."""
+        return {
+            "format": _FORMAT, "version": _VERSION, "classes": list(self.classes),
+            "theta": self.theta.to("cpu").state_dict(), "counts": list(self.counts),
+            "settings": dict(self.settings), "log_joint_trace": list(self.log_joint_trace),
+            "num_humans_trace": list(self.num_humans_trace),
+            "chains": [{key: value.cpu() if isinstance(value, Tensor) else value
+                        for key, value in chain.items()} for chain in self.chains],
+            "generator_state": self.generator_state,
+        }
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write to ``path`` atomically with ``torch.save``; return the path."""
+        with atomic_output(path) as tmp:
+            torch.save(self.to_dict(), tmp)
+        return Path(path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> LearnedAffordances:
+        """Read a file written by :meth:`save`.
+
+        Raises:
+            FileNotFoundError: no file at ``path``.
+            ValueError: the file is not a saved :class:`LearnedAffordances` (the message
+                names the path).
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"no learned affordances file at {str(path)!r}")
+        try:
+            data = torch.load(path, weights_only=True)
+        except Exception as error:
+            raise ValueError(f"{str(path)!r} is not a readable learned affordances file: "
+                             f"{error}") from error
+        if not isinstance(data, dict) or data.get("format") != _FORMAT:
+            raise ValueError(f"{str(path)!r} is not a saved LearnedAffordances "
+                             f"(format {_FORMAT!r} expected)")
+        try:
+            return cls(classes=list(data["classes"]),
+                       theta=AffordanceParams.from_state_dict(data["theta"]),
+                       counts=list(data["counts"]), settings=dict(data["settings"]),
+                       log_joint_trace=list(data["log_joint_trace"]),
+                       num_humans_trace=list(data["num_humans_trace"]),
+                       chains=list(data["chains"]), generator_state=data["generator_state"])
+        except (KeyError, TypeError, ValueError) as error:
+            raise ValueError(f"{str(path)!r}: corrupt learned affordances file "
+                             f"({type(error).__name__}: {error})") from error
+
+
+@dataclass(frozen=True, eq=False)
+class _Chain:
+    """One training scene's chain: the scene id, the ids of its learned objects, its state."""
+
+    scene_id: str
+    object_ids: list[str]
+    state: GibbsState
+
+
+def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int = 20,
+                    sweeps_per_iteration: int | None = None, grid_step: float | None = None,
+                    num_yaws: int | None = None, alpha_h: float | None = None,
+                    num_aux: int | None = None, prior: AffordancePrior | None = None,
+                    seed: int | None = None, classes: Sequence[str] | None = None,
+                    min_count: int | None = None, progress: bool = True,
+                    device: torch.device | str | None = None,
+                    dtype: torch.dtype | None = None,
+                    resume: LearnedAffordances | None = None) -> LearnedAffordances:
+    """Learn Theta per class from training scenes (module docstring for the algorithm).
+
+    Args:
+        scenes: the training scenes; only their furniture (for C) and small objects
+            (``category``, ``position``, ``yaw``) are read.
+        num_iterations: iterations to run now (each: sweeps, one pooled MAP).
+        sweeps_per_iteration: z/h sweeps per scene between MAP updates (default 2).
+        grid_step, num_yaws: the candidate set C of each scene (defaults 0.25 m, 8).
+        alpha_h: DP concentration of the humans (default 1).
+        num_aux: m, auxiliary humans per Algorithm 8 step (default 3).
+        prior: B_psi (default ``AffordancePrior()``).
+        seed: seed of the one generator that drives all chains (default 0).
+        classes: class names to learn (default: every category with >= ``min_count``
+            objects).
+        min_count: classes with fewer training objects are skipped (default 1).
+        progress: show a tqdm bar over iterations with the summed log joint.
+        device: where the chains run (default CPU); dtype: float dtype (default float32).
+        resume: a previous result for the same scenes: its chains, Theta, generator state
+            and settings continue; the settings arguments must then be left None or equal
+            to the saved ones.
+
+    Returns:
+        :class:`LearnedAffordances` (traces extend ``resume``'s).
+
+    Raises:
+        ValueError: no scenes, no object of a learned class, a class in ``classes``
+            that no scene has (named), a bad argument, or a ``resume`` that does not
+            match the scenes or the settings.
+    """
+    if isinstance(num_iterations, bool) or not isinstance(num_iterations, int) \
+            or num_iterations < 0:
+        raise ValueError(f"num_iterations must be an integer >= 0, got {num_iterations!r}")
+    given = {"sweeps_per_iteration": sweeps_per_iteration, "grid_step": grid_step,
+             "num_yaws": num_yaws, "alpha_h": alpha_h, "num_aux": num_aux, "seed": seed,
+             "min_count": min_count, "dtype": None if dtype is None else _dtype_name(dtype),
+             "classes": None if classes is None else list(classes),
+             "prior": None if prior is None else _prior_settings(prior)}
+    scenes = list(scenes)
+    if not scenes:
+        raise ValueError("fit_affordances: no training scenes")
+    settings = _resolve_settings(given, resume)
+    device = torch.device("cpu") if device is None else torch.device(device)
+    generator = torch.Generator(device=device)
+    chains, learned, counts = _start(scenes, settings, device, generator, resume)
+    log_joints = [] if resume is None else list(resume.log_joint_trace)
+    num_humans = [] if resume is None else list(resume.num_humans_trace)
+    bar = tqdm(range(num_iterations), desc="learning affordances", disable=not progress)
+    for _ in bar:
+        chains = _iterate(chains, settings["sweeps_per_iteration"], generator)
+        log_joints.append(sum(float(log_joint(chain.state)) for chain in chains))
+        num_humans.append(sum(chain.state.num_humans for chain in chains))
+        bar.set_postfix(log_joint=f"{log_joints[-1]:.1f}", humans=num_humans[-1])
+    return LearnedAffordances(
+        classes=learned, theta=chains[0].state.theta.to("cpu"), counts=counts,
+        settings=settings, log_joint_trace=log_joints, num_humans_trace=num_humans,
+        chains=[_chain_record(chain) for chain in chains],
+        generator_state=generator.get_state())
+
+
+def _iterate(chains: list[_Chain], sweeps: int, generator: torch.Generator) -> list[_Chain]:
+    """One iteration: ``sweeps`` z/h sweeps per scene, then one pooled MAP Theta for all."""
+    swept = []
+    for chain in chains:
+        state = chain.state
+        for _ in range(sweeps):
+            state, _info = sweep(state, generator, SCENE_UPDATES)
+        swept.append(state)
+    theta = _pooled_map(swept)
+    return [_Chain(chain.scene_id, chain.object_ids, with_theta(state, theta))
+            for chain, state in zip(chains, swept, strict=True)]
+
+
+def _pooled_map(states: Sequence[GibbsState]) -> AffordanceParams:
+    """Eq. 16 over the objects of all scenes, each relative to its own sampled human."""
+    first = states[0]
+    return map_theta(first.problem.prior, [human_features(s) for s in states],
+                     [s.omega for s in states], first.theta.num_types)
+
+
+def _start(scenes: list[Scene], settings: dict, device: torch.device,
+           generator: torch.Generator, resume: LearnedAffordances | None):
+    """The chains, the learned class names and their counts, fresh or resumed."""
+    learned, counts = _select_classes(scenes, settings["classes"], settings["min_count"])
+    dtype = getattr(torch, settings["dtype"])
+    prior = AffordancePrior(settings["prior"]["loc"], settings["prior"]["scale"], dtype=dtype)
+    index = {name: m for m, name in enumerate(learned)}
+    if resume is None:
+        generator.manual_seed(settings["seed"])
+        theta, saved = initial_theta(prior, len(learned)).to(device, dtype), {}
+    else:
+        _check_resume(resume, learned)
+        theta = resume.theta.to(device, dtype)
+        saved = {chain["scene_id"]: chain for chain in resume.chains}
+    chains = []
+    for scene in scenes:
+        objects = [obj for obj in scene.objects if obj.category in index]
+        if not objects:
+            continue
+        if resume is not None and scene.id not in saved:
+            raise ValueError(f"resume: scene {scene.id!r} has no saved chain")
+        problem = GibbsProblem(
+            human_candidates(scene, settings["grid_step"], settings["num_yaws"], device=device,
+                             dtype=dtype),
+            alpha_h=settings["alpha_h"], alpha_psi=1.0, prior=prior,
+            num_aux=settings["num_aux"], omega_mode="fixed")
+        position = torch.tensor([obj.position for obj in objects], dtype=dtype, device=device)
+        yaw = torch.tensor([obj.yaw for obj in objects], dtype=dtype, device=device)
+        omega = torch.tensor([index[obj.category] for obj in objects], device=device)
+        ids = [obj.id for obj in objects]
+        if resume is None:
+            state = init_state(problem, position, yaw, theta, omega, generator)
+        else:
+            state = _resumed_state(problem, position, yaw, theta, omega, saved[scene.id],
+                                   scene.id, ids)
+        chains.append(_Chain(scene.id, ids, state))
+    if resume is not None:
+        if len(chains) != len(resume.chains):
+            raise ValueError(f"resume: {len(resume.chains)} saved chains but {len(chains)} "
+                             "training scenes with learned objects")
+        generator.set_state(resume.generator_state)
+    return chains, learned, counts
+
+
+def initial_theta(prior: AffordancePrior, num_types: int) -> AffordanceParams:
+    """The starting Theta ``(M, 8)``: the prior mode with a flat orientation term.
+
+    The mode of the default B_psi says: objects about 1 m from the torso (mu_d = 0),
+    at its height, in front (mu_r = 0, kappa_r = 1). Its orientation term (mu_o = 0,
+    kappa_o = 1) would say that objects face the way their human faces, which is wrong
+    for the classes that face their user (a tv, a monitor): started there, the chains
+    settle in humans that turn their backs on such objects. kappa_o = KAPPA_MIN leaves
+    the orientation to be learned.
+    """
+    mode = prior.mode().unconstrained.expand(num_types, 8).clone()
+    mode[:, LOG_KAPPA_O] = math.log(KAPPA_MIN)
+    return AffordanceParams(mode)
+
+
+def _resumed_state(problem: GibbsProblem, position: Tensor, yaw: Tensor,
+                   theta: AffordanceParams, omega: Tensor, saved: dict, scene_id: str,
+                   ids: list[str]) -> GibbsState:
+    """A state with the saved z and h (its table built for ``theta``, as after a MAP step)."""
+    if list(saved["object_ids"]) != ids:
+        raise ValueError(f"resume: scene {scene_id!r} has other objects than the saved chain")
+    if int(saved["h"].max()) >= problem.num_candidates:
+        raise ValueError(f"resume: scene {scene_id!r} has other candidates than the saved chain "
+                         "(grid_step / num_yaws / furniture changed?)")
+    device = problem.device
+    # init_state draws random humans; they are replaced at once, so a throwaway generator
+    # keeps the chain's own generator untouched.
+    state = init_state(problem, position, yaw, theta, omega, torch.Generator(device=device),
+                       z=saved["z"].to(device))
+    return state.replace(h=saved["h"].to(device))
+
+
+def _select_classes(scenes: list[Scene], classes: list[str] | None,
+                    min_count: int) -> tuple[list[str], list[int]]:
+    """The learned class names (given order, else sorted) and their object counts."""
+    found = Counter(obj.category for scene in scenes for obj in scene.objects)
+    if not found:
+        raise ValueError("fit_affordances: the training scenes have no small objects")
+    if classes is not None:
+        unknown = [name for name in classes if name not in found]
+        if unknown:
+            raise ValueError(f"fit_affordances: class {unknown[0]!r} has no object in the "
+                             f"training scenes (categories: {sorted(found)})")
+        if len(set(classes)) != len(classes):
+            raise ValueError(f"fit_affordances: classes has duplicates: {classes}")
+    names = [name for name in (sorted(found) if classes is None else classes)
+             if found[name] >= min_count]
+    if not names:
+        raise ValueError(f"fit_affordances: no class has at least min_count = {min_count} "
+                         "objects")
+    return names, [found[name] for name in names]
+
+
+def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
+    """Fill defaults (fresh run) or the saved settings (resume); check the values."""
+    if resume is None:
+        settings = {**DEFAULTS, "classes": None, "prior": _prior_settings(AffordancePrior())}
+        settings.update({key: value for key, value in given.items() if value is not None})
+    else:
+        settings = dict(resume.settings)
+        for key, value in given.items():
+            if value is not None and value != settings.get(key):
+                raise ValueError(f"resume: {key}={value!r} differs from the saved run's "
+                                 f"{settings.get(key)!r}; leave it unset to continue")
+    for key in ("sweeps_per_iteration", "num_yaws", "num_aux", "min_count"):
+        value = settings[key]
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{key} must be an integer >= 1, got {value!r}")
+    for key in ("grid_step", "alpha_h"):
+        value = settings[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(value) or value <= 0:
+            raise ValueError(f"{key} must be a finite number > 0, got {value!r}")
+    if isinstance(settings["seed"], bool) or not isinstance(settings["seed"], int):
+        raise ValueError(f"seed must be an integer, got {settings['seed']!r}")
+    return settings
+
+
+def _check_resume(resume: LearnedAffordances, learned: list[str]) -> None:
+    if list(resume.classes) != learned:
+        raise ValueError(f"resume: the saved classes {resume.classes} differ from the "
+                         f"scenes' {learned}")
+    if resume.generator_state is None or not resume.chains:
+        raise ValueError("resume: the saved result has no chain state")
+
+
+def _chain_record(chain: _Chain) -> dict:
+    """The saved part of a chain: ids, z, h and whether each object's human sits."""
+    state = chain.state
+    human = state.h[state.z]
+    return {"scene_id": chain.scene_id, "object_ids": list(chain.object_ids),
+            "z": state.z.cpu(), "h": state.h.cpu(),
+            "sitting": state.problem.candidates.is_sitting[human].cpu()}
+
+
+def _prior_settings(prior: AffordancePrior) -> dict:
+    return {"loc": prior.loc.double().tolist(), "scale": prior.scale.double().tolist()}
+
+
+def _dtype_name(dtype: torch.dtype) -> str:
+    if dtype not in (torch.float32, torch.float64):
+        raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
+    return str(dtype).removeprefix("torch.")
+
+
+class AffordanceLearner:
+    """scikit-learn style estimator over :func:`fit_affordances`.
+
+    ``__init__`` stores the keyword arguments of :func:`fit_affordances` (all but
+    ``scenes`` and ``resume``); :meth:`fit` sets ``affordances_``
+    (:class:`LearnedAffordances`), ``classes_`` and ``log_joint_trace_``.
+    """
+
+    def __init__(self, **params):
+        self.params = params
+
+    def fit(self, scenes: Sequence[Scene]) -> AffordanceLearner:
+        """Learn the affordances of ``scenes``; returns ``self``."""
+        self.affordances_ = fit_affordances(scenes, **self.params)
+        self.classes_ = list(self.affordances_.classes)
+        self.log_joint_trace_ = list(self.affordances_.log_joint_trace)
+        return self
