@@ -188,6 +188,46 @@ def test_omega_conditional_with_fixed_types_is_the_log_joint_difference(seed):
         np.testing.assert_allclose(log_w - log_w[0], np.array(joint) - joint[0], atol=1e-8)
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_omega_dp_conditional_is_the_log_joint_difference(seed):
+    """Eq. 15 with m = 1: moving omega_i to an existing type or to a new one whose Theta is
+    an auxiliary draw from B_psi changes the log joint by the kernel's weights (the
+    auxiliary's own log B_psi cancels against the fresh draw's, as in Algorithm 8)."""
+    from ilcrf_pyro.affordances import affordance_log_density
+
+    state, generator = random_state(seed, "dp")
+    problem, n = state.problem, state.num_objects
+    features = gibbs.human_features(state)
+    aux = PRIOR.sample(1, generator)
+    columns = torch.cat([affordance_log_density(features, state.theta),
+                         affordance_log_density(features, aux)], 1).numpy()
+    slots = state.theta.num_types
+    for i in range(n):
+        counts = state.type_counts.numpy().copy()
+        old = int(state.omega[i])
+        counts[old] -= 1
+        free = old if counts[old] == 0 else int(np.flatnonzero(counts == 0)[0])
+        aux_column = free if counts[old] == 0 else slots
+        occupied = np.flatnonzero(counts)
+        log_w = np.array(gibbs.alg8_log_weights(occupied.tolist(), counts.tolist(), columns[i],
+                                                list(range(slots)), [aux_column],
+                                                math.log(problem.alpha_psi)))
+        targets = []
+        for k in [*occupied.tolist(), free]:
+            omega, values = state.omega.clone(), state.theta.unconstrained.clone()
+            omega[i] = k
+            if k == free and counts[old] != 0:
+                values[free] = aux.unconstrained[0]
+            targets.append(ILCRFState(state.z, state.h, omega, AffordanceParams(values)))
+        joint = np.array([trace_log_joint(t, state.obj_position, state.obj_yaw, problem, "dp")
+                          for t in targets])
+        # the new type's Theta replaced an unoccupied slot's: count both slots' priors out
+        prior_swap = (float(PRIOR.log_prob(aux)[0]) - float(PRIOR.log_prob(state.theta[free])[0])
+                      if counts[old] != 0 else 0.0)
+        joint[-1] -= prior_swap
+        np.testing.assert_allclose(log_w - log_w[0], joint - joint[0], atol=1e-8)
+
+
 def test_theta_map_is_a_stationary_point_of_the_log_joint():
     """Eq. 16: the MAP Theta of the occupied types zeroes the log joint's gradient."""
     state, generator = random_state(3, "fixed", num_objects=8, sweeps=2)
