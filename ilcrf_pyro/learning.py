@@ -130,6 +130,11 @@ class LearnedAffordances:
     generator_state: Tensor | None = None
 
     @property
+    def prior(self) -> AffordancePrior:
+        """B_psi of the run, in Theta's dtype (test-time samplers use the same prior)."""
+        return _prior_from_settings(self.settings, self.theta.dtype)
+
+    @property
     def num_iterations(self) -> int:
         """Iterations run so far (over all resumed runs)."""
         return len(self.log_joint_trace)
@@ -292,7 +297,7 @@ def _start(scenes: list[Scene], settings: dict, device: torch.device,
     """The chains, the learned class names and their counts, fresh or resumed."""
     learned, counts = _select_classes(scenes, settings["classes"], settings["min_count"])
     dtype = getattr(torch, settings["dtype"])
-    prior = AffordancePrior(settings["prior"]["loc"], settings["prior"]["scale"], dtype=dtype)
+    prior = _prior_from_settings(settings, dtype)
     index = {name: m for m, name in enumerate(learned)}
     if resume is None:
         generator.manual_seed(settings["seed"])
@@ -424,6 +429,10 @@ def _chain_record(chain: _Chain) -> dict:
     return {"scene_id": chain.scene_id, "object_ids": list(chain.object_ids),
             "z": state.z.cpu(), "h": state.h.cpu(),
             "sitting": state.problem.candidates.is_sitting[human].cpu()}
+
+
+def _prior_from_settings(settings: dict, dtype: torch.dtype) -> AffordancePrior:
+    return AffordancePrior(settings["prior"]["loc"], settings["prior"]["scale"], dtype=dtype)
 
 
 def _prior_settings(prior: AffordancePrior) -> dict:
