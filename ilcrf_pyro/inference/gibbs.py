@@ -16,7 +16,9 @@ object, ``theta`` the affordance parameters of the type slots; plus the
 sufficient statistics the updates need: ``human_counts`` (N,), ``type_counts``
 (S,) and the table ``log_psi`` (N, C) = log psi_{omega_i}(x_i, c) of every
 object against every candidate human, built once per (scene, Theta, omega) and
-patched row by row when omega or a placement changes. Labels are slot numbers,
+patched row by row when omega or a placement changes (with fixed learned types the
+tables under every type, ``type_tables`` (S, N, C), are kept so that a change of
+omega_i is a row copy). Labels are slot numbers,
 not canonical; :meth:`GibbsState.to_model_state` relabels for the Pyro model.
 
 The updates
@@ -25,11 +27,13 @@ The updates
   auxiliary humans drawn from B_h. Existing human k has weight n_{-i,k} psi,
   each auxiliary (alpha_h / m) psi; when object i was alone, its human is the
   first auxiliary. Sequential over objects by nature, so each step is a few
-  numpy scalar operations on columns of the table gathered once per pass.
+  scalar operations on short Python lists, from columns of the table gathered
+  once per pass.
 * :func:`update_h` (Eq. 14): an exact draw of every occupied human from
   B_h(h) prod_{i: z_i = k} psi(x_i, h) over all C candidates: the table's rows
-  are summed per human (one ``index_add_`` over the table) and each row sampled
-  by inverse CDF. Unoccupied slots are redrawn from B_h (their exact conditional).
+  are summed per human (one ``index_add_`` over the table) and each row drawn
+  exactly by rejection under a block-maximum envelope (:func:`sample_rows`).
+  Unoccupied slots are redrawn from B_h (their exact conditional).
 * :func:`update_omega` (Eq. 15): ``omega_mode="dp"``: Algorithm 8 over types
   with m auxiliary Theta drawn from B_psi; ``omega_mode="types"``: the learned
   types are fixed (testing, Table 1) and omega_i has the Dirichlet-categorical
