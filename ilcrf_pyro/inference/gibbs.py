@@ -495,13 +495,15 @@ def update_omega(state: GibbsState, generator: torch.Generator) -> tuple[GibbsSt
     changed = torch.nonzero(omega != state.omega).squeeze(1)
     table = state.log_psi
     if changed.numel():
-        table = table.clone()
         if state.type_tables is not None:
-            table[changed] = state.type_tables[omega[changed], changed]
+            slots, _, width = state.type_tables.shape
+            rows = state.type_tables.view(slots * n, width).index_select(
+                0, omega[changed] * n + changed)
         else:
-            table[changed] = log_psi_table(state.obj_position[changed], state.obj_yaw[changed],
-                                           problem.reference, problem.human_yaw, theta,
-                                           types=omega[changed])
+            rows = log_psi_table(state.obj_position[changed], state.obj_yaw[changed],
+                                 problem.reference, problem.human_yaw, theta,
+                                 types=omega[changed])
+        table = table.index_copy(0, changed, rows)
     log_prior = state.theta_log_prior if theta is state.theta else _log_prior(problem, theta)
     new = state.replace(omega=omega, theta=theta, theta_log_prior=log_prior,
                         type_counts=_long(counts, problem),
@@ -511,13 +513,19 @@ def update_omega(state: GibbsState, generator: torch.Generator) -> tuple[GibbsSt
 
 def _dirichlet_pass(labels: np.ndarray, counts: np.ndarray, log_psi: np.ndarray,
                     concentration: np.ndarray, uniforms: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Sequential Dirichlet-categorical Gibbs over fixed types: weights (n_{-i,m} + a_m) psi_m."""
-    labels, counts = labels.copy(), counts.copy()
-    for i in range(labels.shape[0]):
+    """Sequential Dirichlet-categorical Gibbs over fixed types: weights (n_{-i,m} + a_m) psi_m.
+
+    Like :func:`_crp_pass`, each step is scalar Python on short lists (M types).
+    """
+    labels, counts, uniforms = labels.tolist(), counts.tolist(), uniforms.tolist()
+    concentration, rows = concentration.tolist(), log_psi.tolist()
+    for i, row in enumerate(rows):
         counts[labels[i]] -= 1
-        labels[i] = _categorical(np.log(counts + concentration) + log_psi[i], uniforms[i])
+        log_w = [math.log(n + a) + value for n, a, value in zip(counts, concentration, row,
+                                                                 strict=True)]
+        labels[i] = _categorical(log_w, uniforms[i])
         counts[labels[i]] += 1
-    return labels, counts
+    return np.asarray(labels, dtype=np.int64), np.asarray(counts, dtype=np.int64)
 
 
 def _type_concentration(state: GibbsState) -> Tensor:
