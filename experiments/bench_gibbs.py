@@ -167,7 +167,7 @@ def pyro_z_conditional(state, i: int, aux: torch.Tensor) -> np.ndarray:
     if alone:
         aux[0] = state.h[old]
     new_slot = old if alone else int(torch.nonzero(counts == 0)[0])
-    dtype = state.log_psi.dtype
+    dtype = state.theta.dtype
     concentration = _type_concentration(state).to(state.obj_position.device, dtype)
     log_m = math.log(problem.num_aux)
 
@@ -262,7 +262,8 @@ def measure(num_objects: int, num_candidates: int, *, device: str = "cpu", seed:
     result["omega_update_s"] = timed(lambda: gibbs.update_omega(fixed, generator), device,
                                      budget_s=budget_s / 4)
     result["log_joint_s"] = timed(lambda: gibbs.log_joint(fixed), device, budget_s=budget_s / 4)
-    same_bytes = torch.rand(fixed.log_psi.shape, dtype=fixed.log_psi.dtype, device=device)
+    table = gibbs.object_table(fixed)  # the (N, C) rows the h-update reads
+    same_bytes = torch.rand(table.shape, dtype=table.dtype, device=device)
     result["floor_s"] = timed(lambda: torch.sum(same_bytes), device, budget_s=budget_s / 4,
                               min_repeats=20)
     result["floor_ratio"] = result["h_update_s"] / result["floor_s"]
@@ -279,7 +280,7 @@ def measure(num_objects: int, num_candidates: int, *, device: str = "cpu", seed:
     result["pyro_kernel_max_abs_diff"] = max(differences)
     result["num_humans"] = fixed.num_humans
     result["torch_threads"] = torch.get_num_threads()
-    result["table_mb"] = fixed.log_psi.numel() * fixed.log_psi.element_size() / 2**20
+    result["table_mb"] = table.numel() * table.element_size() / 2**20
     result["baseline_mem_mb"] = baseline_kb / 1024
     result["peak_mem_mb"] = peak_kb / 1024
     if device.startswith("cuda"):

@@ -385,7 +385,7 @@ def test_omega_chain_with_fixed_types_matches_exact_enumeration():
         samples.append(tuple(state.omega.tolist()))
     assert total_variation(exact, samples) < 0.03  # 81 label vectors
     # omega is what changed: the table rows follow it
-    np.testing.assert_allclose(state.log_psi.numpy(), log_psi_table(
+    np.testing.assert_allclose(gibbs.object_table(state).numpy(), log_psi_table(
         state.obj_position, state.obj_yaw, problem.reference, problem.human_yaw, theta,
         types=state.omega).numpy())
 

@@ -14,11 +14,13 @@ the number of objects N): ``z`` (N,) the human slot of each object, ``h`` (N,)
 the candidate index of each human slot, ``omega`` (N,) the type slot of each
 object, ``theta`` the affordance parameters of the type slots; plus the
 sufficient statistics the updates need: ``human_counts`` (N,), ``type_counts``
-(S,) and the table ``log_psi`` (N, C) = log psi_{omega_i}(x_i, c) of every
-object against every candidate human, built once per (scene, Theta, omega) and
-patched row by row when omega or a placement changes (with fixed learned types the
-tables under every type, ``type_tables`` (S, N, C), are kept so that a change of
-omega_i is a row copy). Labels are slot numbers,
+(S,) and the table log psi_{omega_i}(x_i, c) of every object against every
+candidate human, ``log_psi`` (N, C), built once per (scene, Theta, omega) and
+patched row by row when omega or a placement changes. With fixed learned types
+(``omega_mode="types"``, Theta constant) the state keeps the tables under every
+type instead, ``type_tables`` (S, N, C), and reads object i's row at
+``(omega_i, i)``: a change of omega_i then costs nothing
+(:func:`object_table` materialises the (N, C) view). Labels are slot numbers,
 not canonical; :meth:`GibbsState.to_model_state` relabels for the Pyro model.
 
 The updates
@@ -55,6 +57,7 @@ computed from the statistics. No ``pyro.sample`` and no trace in any update.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
@@ -185,7 +188,7 @@ class GibbsState:
     theta: AffordanceParams  # (S, 8)
     human_counts: Tensor  # (N,) long
     type_counts: Tensor  # (S,) long
-    log_psi: Tensor  # (N, C)
+    log_psi: Tensor | None  # (N, C); None when type_tables holds the rows
     y: Tensor | None = None  # (N,) long placement index per object, arrangement only
     type_tables: Tensor | None = None  # (S, N, C) log psi under every type ("types" mode)
     theta_log_prior: Tensor | None = None  # sum_m log B_psi(Theta_m), kept with theta
@@ -271,7 +274,62 @@ def _tables(problem: GibbsProblem, obj_position: Tensor, obj_yaw: Tensor,
                              theta, types=omega), None
     type_tables = log_psi_table(obj_position, obj_yaw, problem.reference, problem.human_yaw,
                                 theta).permute(2, 0, 1).contiguous()
-    return type_tables[omega, torch.arange(omega.shape[0], device=omega.device)], type_tables
+    return None, type_tables
+
+
+def object_table(state: GibbsState) -> Tensor:
+    """log psi_{omega_i}(x_i, c) of every object under its own type, ``(N, C)``."""
+    if state.log_psi is not None:
+        return state.log_psi
+    return _flat_type_tables(state).index_select(0, _type_rows(state))
+
+
+def _flat_type_tables(state: GibbsState) -> Tensor:
+    slots, n, width = state.type_tables.shape
+    return state.type_tables.view(slots * n, width)
+
+
+def _type_rows(state: GibbsState) -> Tensor:
+    """Row of object i's table in the flattened ``(S N, C)`` type tables: omega_i N + i."""
+    n = state.num_objects
+    return state.omega * n + torch.arange(n, device=state.omega.device)
+
+
+def _table_columns(state: GibbsState, candidates: Tensor) -> Tensor:
+    """``(N, Q)``: every object's log psi at the given candidate indices ``(Q,)``."""
+    if state.log_psi is not None:
+        return state.log_psi.index_select(1, candidates)
+    return _flat_type_tables(state).index_select(1, candidates)[_type_rows(state)]
+
+
+def _human_row_sums(state: GibbsState, human: Tensor, num_humans: int) -> Tensor:
+    """``(K, C)``: sum of the table rows of each human's objects (``human`` ``(N,)`` in [0, K)).
+
+    One pass over the rows: ``index_add_`` over the table, or, from the type tables, a
+    sparse (K, S N) selection matrix times the flattened tables, which reads only the N
+    rows in use and allocates no (N, C) table.
+    """
+    if state.log_psi is not None:
+        return torch.zeros(num_humans, state.log_psi.shape[1], dtype=state.log_psi.dtype,
+                           device=state.log_psi.device).index_add_(0, human, state.log_psi)
+    flat, rows = _flat_type_tables(state), _type_rows(state)
+    order = torch.argsort(human * flat.shape[0] + rows)  # CSR: by row, columns ascending
+    crow = torch.zeros(num_humans + 1, dtype=torch.long, device=human.device)
+    crow[1:] = torch.cumsum(torch.bincount(human, minlength=num_humans), 0)
+    with warnings.catch_warnings():  # "sparse CSR support is in beta": it is exact here
+        warnings.simplefilter("ignore", UserWarning)
+        selection = torch.sparse_csr_tensor(crow, rows[order],
+                                            torch.ones_like(human, dtype=flat.dtype),
+                                            size=(num_humans, flat.shape[0]))
+        return selection @ flat
+
+
+def _psi_at_humans(state: GibbsState) -> Tensor:
+    """``(N,)``: log psi of each object at its own human h_{z_i}."""
+    candidate = state.h[state.z]
+    if state.log_psi is not None:
+        return state.log_psi.gather(1, candidate[:, None]).squeeze(1)
+    return _flat_type_tables(state)[_type_rows(state), candidate]
 
 
 # ------------------------------------------------------------------------------ z (Eq. 13)
@@ -285,7 +343,7 @@ def update_z(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState,
     # gathered by one index_select of the (N, C) table ((N, N + N m) values; much faster
     # than advanced indexing ``table[:, values]`` on the CPU)
     values = torch.cat([state.h, aux.reshape(-1)])
-    columns = state.log_psi.index_select(1, values)
+    columns = _table_columns(state, values)
     values = values.cpu().numpy()
     z, column_of_slot, counts = _crp_pass(
         labels=state.z.cpu().numpy(), counts=state.human_counts.cpu().numpy(),
@@ -399,8 +457,7 @@ def update_h(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState,
     compact = torch.full_like(state.human_counts, -1)
     compact[occupied] = torch.arange(occupied.shape[0], device=problem.device)
     # one pass over the table: (K, C) sums of the rows of each occupied human
-    summed = torch.zeros(occupied.shape[0], problem.num_candidates, dtype=state.log_psi.dtype,
-                         device=problem.device).index_add_(0, compact[state.z], state.log_psi)
+    summed = _human_row_sums(state, compact[state.z], occupied.shape[0])
     h = torch.randint(problem.num_candidates, state.h.shape, generator=generator,
                       device=problem.device)
     h[occupied] = sample_rows(summed, generator)
@@ -494,16 +551,10 @@ def update_omega(state: GibbsState, generator: torch.Generator) -> tuple[GibbsSt
     omega = _long(omega, problem)
     changed = torch.nonzero(omega != state.omega).squeeze(1)
     table = state.log_psi
-    if changed.numel():
-        if state.type_tables is not None:
-            slots, _, width = state.type_tables.shape
-            rows = state.type_tables.view(slots * n, width).index_select(
-                0, omega[changed] * n + changed)
-        else:
-            rows = log_psi_table(state.obj_position[changed], state.obj_yaw[changed],
-                                 problem.reference, problem.human_yaw, theta,
-                                 types=omega[changed])
-        table = table.index_copy(0, changed, rows)
+    if changed.numel() and table is not None:  # with type_tables the rows follow omega
+        table = table.index_copy(0, changed, log_psi_table(
+            state.obj_position[changed], state.obj_yaw[changed], problem.reference,
+            problem.human_yaw, theta, types=omega[changed]))
     log_prior = state.theta_log_prior if theta is state.theta else _log_prior(problem, theta)
     new = state.replace(omega=omega, theta=theta, theta_log_prior=log_prior,
                         type_counts=_long(counts, problem),
@@ -570,7 +621,7 @@ def map_theta(prior: AffordancePrior, features: Sequence, omegas: Sequence[Tenso
 
 def with_theta(state: GibbsState, theta: AffordanceParams) -> GibbsState:
     """The state with new Theta and the table rebuilt for it."""
-    theta = theta.to(state.problem.device, state.log_psi.dtype)
+    theta = theta.to(state.problem.device, state.theta.dtype)
     table, type_tables = _tables(state.problem, state.obj_position, state.obj_yaw, theta,
                                  state.omega)
     return state.replace(theta=theta, log_psi=table, type_tables=type_tables,
@@ -612,17 +663,16 @@ def update_y(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState,
                                generator)[0]
             position[i], yaw[i] = placements.position[i, y[i]], placements.yaw[i, y[i]]
     problem = state.problem
-    table, type_tables = state.log_psi.clone(), state.type_tables
+    table, type_tables = state.log_psi, state.type_tables
     if type_tables is None:
-        table[movable] = log_psi_table(position[movable], yaw[movable], problem.reference,
-                                       problem.human_yaw, state.theta,
-                                       types=state.omega[movable])
+        table = table.index_copy(0, movable, log_psi_table(
+            position[movable], yaw[movable], problem.reference, problem.human_yaw,
+            state.theta, types=state.omega[movable]))
     else:
         type_tables = type_tables.clone()
         type_tables[:, movable] = log_psi_table(position[movable], yaw[movable],
                                                 problem.reference, problem.human_yaw,
                                                 state.theta).permute(2, 0, 1)
-        table[movable] = type_tables[state.omega[movable], movable]
     return state.replace(obj_position=position, obj_yaw=yaw, y=y, log_psi=table,
                          type_tables=type_tables), {}
 
@@ -690,7 +740,7 @@ def log_joint(state: GibbsState) -> Tensor:
     absent (``"fixed"``). psi_oo factors (arrangement) are not included.
     """
     problem = state.problem
-    dtype = state.log_psi.dtype
+    dtype = state.theta.dtype
     total = log_eppf(state.human_counts, torch.as_tensor(problem.alpha_h, dtype=dtype,
                                                          device=problem.device))
     total = total - state.num_objects * math.log(problem.num_candidates)
@@ -701,8 +751,7 @@ def log_joint(state: GibbsState) -> Tensor:
         total = total + log_dirichlet_categorical(state.type_counts,
                                                   _type_concentration(state).to(dtype))
     total = total + state.theta_log_prior
-    candidate = state.h[state.z]
-    return total + state.log_psi.gather(1, candidate[:, None]).sum()
+    return total + _psi_at_humans(state).sum()
 
 
 def _long(values: np.ndarray, problem: GibbsProblem) -> Tensor:
