@@ -1,0 +1,178 @@
+"""psi_oo: E_Y from co-occurrence, fitted relative-pose Gaussians, and agreement of the
+``update_y`` closure with the Pyro model's ``object_potentials`` hook."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from ilcrf_pyro.affordances import AffordanceParams, AffordancePrior
+from ilcrf_pyro.arrangement import ObjectContext, SupportModel, placement_candidates, to_placements
+from ilcrf_pyro.arrangement.context import relative_pose
+from ilcrf_pyro.data import make_synthetic
+from ilcrf_pyro.humans import HumanCandidates
+from ilcrf_pyro.inference import gibbs
+from ilcrf_pyro.inference.gibbs import GibbsProblem, init_state
+from ilcrf_pyro.model import ILCRFState, log_joint
+from ilcrf_pyro.scene import Scene, SceneObject
+
+DT = torch.float64
+
+
+@pytest.fixture(scope="module")
+def train_scenes() -> list[Scene]:
+    return make_synthetic(30, seed=0)
+
+
+@pytest.fixture(scope="module")
+def context(train_scenes) -> ObjectContext:
+    return ObjectContext().fit(train_scenes)
+
+
+def planted_scene(seed: int, with_vase: bool = False) -> Scene:
+    """A keyboard at a random pose with a mouse always 0.3 m to its right (-y in its frame)."""
+    rng = np.random.default_rng(seed)
+    xy, yaw = rng.uniform(1.0, 3.0, 2), float(rng.uniform(-math.pi, math.pi))
+    mouse_xy = xy + 0.3 * np.array([math.sin(yaw), -math.cos(yaw)])
+    objects = [SceneObject("keyboard", "keyboard", (*xy, 0.76), yaw, (0.15, 0.45, 0.02)),
+               SceneObject("mouse", "mouse", (*mouse_xy, 0.77), yaw, (0.1, 0.06, 0.04))]
+    if with_vase:
+        vase_xy = rng.uniform(0.5, 3.5, 2)
+        objects.append(SceneObject("vase", "vase", (*vase_xy, 0.9), 0.0, (0.1, 0.1, 0.3)))
+    return Scene(f"planted_{seed}", "office", ((0, 0), (4, 0), (4, 4), (0, 4)),
+                 objects=tuple(objects))
+
+
+def test_planted_relation_is_recovered():
+    scenes = [planted_scene(seed, with_vase=seed < 8) for seed in range(20)]
+    context = ObjectContext(min_cooccurrence=2, ridge=1e-3).fit(scenes)
+    assert context.has_edge("mouse", "keyboard") and context.has_edge("keyboard", "mouse")
+    mean = context.mean_["keyboard", "mouse"]
+    np.testing.assert_allclose(mean.numpy(), [0.0, -0.3, 0.01, 1.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(context.covariance_["keyboard", "mouse"].numpy(),
+                               1e-3 * np.eye(5), atol=1e-12)
+    assert context.variance("keyboard", "mouse") < context.variance("keyboard", "vase")
+    assert context.num_samples_["keyboard", "mouse"] == 20
+    # the planted place scores best, in either argument order
+    key = torch.tensor([2.0, 2.0, 0.76], dtype=DT)
+    yaw = torch.tensor(0.5, dtype=DT)
+    right = key + 0.3 * torch.tensor([math.sin(0.5), -math.cos(0.5), 0.0], dtype=DT)
+    right[2] += 0.01
+    left = key - 0.3 * torch.tensor([math.sin(0.5), -math.cos(0.5), 0.0], dtype=DT)
+    best = context.log_potential("keyboard", key, yaw, "mouse", right, yaw)
+    assert best > context.log_potential("keyboard", key, yaw, "mouse", left, yaw) + 10
+    assert torch.allclose(best, context.log_potential("mouse", right, yaw, "keyboard", key, yaw))
+
+
+def test_edges_need_cooccurrence_and_samples():
+    scenes = [planted_scene(seed, with_vase=seed < 3) for seed in range(6)]
+    assert ObjectContext(min_cooccurrence=3).fit(scenes).has_edge("keyboard", "vase")
+    strict = ObjectContext(min_cooccurrence=4).fit(scenes)
+    assert strict.cooccurrence_["keyboard", "vase"] == 3
+    assert not strict.has_edge("vase", "keyboard") and strict.has_edge("keyboard", "mouse")
+    assert not ObjectContext(min_samples=7).fit(scenes).pairs_
+    with pytest.raises(ValueError, match="not an edge"):
+        strict.log_potential("keyboard", torch.zeros(3), torch.zeros(()), "vase",
+                             torch.ones(3), torch.zeros(()))
+
+
+def test_covariances_are_positive_definite(context):
+    assert len(context.pairs_) > 20
+    assert all(a <= b for a, b in context.pairs_)
+    for pair in context.pairs_:
+        assert torch.linalg.eigvalsh(context.covariance_[pair]).min() > 0.5e-3
+        assert context.num_samples_[pair] >= context.min_samples
+        assert context.cooccurrence_[pair] >= context.min_cooccurrence
+    assert context.has_edge("keyboard", "mouse") and context.has_edge("book", "book")
+
+
+def test_log_potential_is_batched_and_symmetric(context):
+    gen = torch.Generator().manual_seed(0)
+    pos_a, pos_b = torch.rand(4, 1, 3, generator=gen), torch.rand(1, 5, 3, generator=gen)
+    yaw_a, yaw_b = torch.rand(4, 1, generator=gen), torch.rand(1, 5, generator=gen)
+    for a, b in [("keyboard", "mouse"), ("book", "book")]:
+        value = context.log_potential(a, pos_a, yaw_a, b, pos_b, yaw_b)
+        assert value.shape == (4, 5) and value.dtype == torch.float32
+        swapped = context.log_potential(b, pos_b, yaw_b, a, pos_a, yaw_a)
+        torch.testing.assert_close(value, swapped)
+
+
+def test_relative_pose_frame():
+    pose = relative_pose(torch.tensor([1.0, 1.0, 0.0]), torch.tensor(math.pi / 2),
+                         torch.tensor([1.0, 2.0, 0.5]), torch.tensor(math.pi))
+    torch.testing.assert_close(pose, torch.tensor([1.0, 0.0, 0.5, 0.0, 1.0]))
+
+
+def test_update_y_weights_equal_model_log_joint_differences(context, train_scenes):
+    """Eq. 17: update_y's log weights over one object's candidates (psi_ho + the closure)
+    differ by the same amounts as the Pyro model's log joint with the hook."""
+    scene = next(s for s in make_synthetic(6, seed=1) if s.room_type == "office")
+    objects = list(scene.objects)
+    categories = [o.category for o in objects]
+    i = next(k for k, c in enumerate(categories) if c == "mouse" or c == "book")
+    assert any(context.has_edge(categories[i], c) for j, c in enumerate(categories) if j != i)
+    support = SupportModel().fit(train_scenes)
+    cands = placement_candidates(scene, categories[i], support, grid_step=0.3,
+                                 exclude=[objects[i].id])
+    kinds = sorted(set(categories))
+    omega = torch.tensor([kinds.index(c) for c in categories])
+    n = len(objects)
+    theta = AffordanceParams.from_constrained(
+        mu_d=torch.linspace(-0.2, 0.6, len(kinds)), sigma_d=0.4, mu_r=0.3, kappa_r=1.5,
+        mu_o=-1.0, kappa_o=0.8, mu_v=0.0, sigma_v=0.6, dtype=DT)
+    rng = np.random.default_rng(0)
+    humans = HumanCandidates.from_tensors(rng.uniform(0, 4, (9, 2)), np.zeros(9),
+                                          rng.uniform(-3, 3, 9), rng.integers(0, 3, 9), dtype=DT)
+    movable = torch.zeros(n, dtype=torch.bool)
+    movable[i] = True
+    closure = context.pair_log_potential_fn(categories)
+    placements = to_placements([cands if k == i else None for k in range(n)], movable,
+                               pair_log_potential=closure)
+    prior = AffordancePrior(dtype=DT)
+    problem = GibbsProblem(humans, alpha_h=0.8, alpha_psi=1.0, prior=prior,
+                           placements=placements)
+    position = torch.tensor([o.position for o in objects], dtype=DT)
+    yaw = torch.tensor([o.yaw for o in objects], dtype=DT)
+    generator = torch.Generator().manual_seed(0)
+    state = init_state(problem, position, yaw, theta, omega, generator,
+                       y=torch.zeros(n, dtype=torch.long))
+    num = min(len(cands), 25)
+    weights = (gibbs._placement_log_weights(state, torch.tensor([i]))[0, :num]
+               + closure(i, placements.position[i, :num], placements.yaw[i, :num],
+                         state.obj_position, state.obj_yaw))
+    hook = context.object_potentials_fn(categories)
+    model_state = ILCRFState(state.z, state.h, state.omega, theta).canonical(omega_fixed=True)
+    joint = []
+    for k in range(num):
+        moved_position, moved_yaw = state.obj_position.clone(), state.obj_yaw.clone()
+        moved_position[i], moved_yaw[i] = placements.position[i, k], placements.yaw[i, k]
+        joint.append(log_joint(model_state, moved_position, moved_yaw, humans, alpha_h=0.8,
+                               alpha_psi=1.0, prior=prior, omega_fixed=True,
+                               object_potentials=hook))
+    joint = torch.stack(joint)
+    assert float(weights.std()) > 0.1  # the comparison is not vacuous
+    torch.testing.assert_close(weights - weights[0], joint - joint[0], rtol=0, atol=1e-8)
+    moved, _ = gibbs.update_y(state, generator)  # the closure runs inside the kernel
+    assert bool(placements.valid[i, moved.y[i]])
+    torch.testing.assert_close(moved.obj_position[i], placements.position[i, moved.y[i]])
+    assert torch.equal(moved.obj_position[~movable], state.obj_position[~movable])
+
+
+def test_hook_matrix(context):
+    categories = ["keyboard", "mouse", "vase", "mouse"]
+    hook = context.object_potentials_fn(categories)
+    gen = torch.Generator().manual_seed(1)
+    position, yaw = torch.rand(4, 3, generator=gen, dtype=DT), torch.rand(4, generator=gen,
+                                                                          dtype=DT)
+    matrix = hook(position, yaw)
+    assert matrix.shape == (4, 4)
+    torch.testing.assert_close(matrix, matrix.T)
+    assert (matrix.diagonal() == 0).all()
+    expected = context.log_potential("keyboard", position[0], yaw[0], "mouse", position[3],
+                                     yaw[3])
+    torch.testing.assert_close(matrix[0, 3], expected)
+    assert context.has_edge("mouse", "mouse") == bool(matrix[1, 3] != 0)
+    assert context.has_edge("keyboard", "vase") == bool(matrix[0, 2] != 0)
