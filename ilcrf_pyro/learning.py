@@ -80,7 +80,7 @@ from ilcrf_pyro.inference.gibbs import (
     with_theta,
 )
 from ilcrf_pyro.io import atomic_output
-from ilcrf_pyro.scene import Scene
+from ilcrf_pyro.scene import Scene, SceneObject
 
 #: The per-scene updates of the training phase; Theta is updated once, pooled, per iteration.
 SCENE_UPDATES = tuple(name for name in PHASES[("arrangement", "training")] if name != "theta")
@@ -128,6 +128,12 @@ class LearnedAffordances:
     num_humans_trace: list[int] = field(default_factory=list)
     chains: list[dict] = field(default_factory=list)
     generator_state: Tensor | None = None
+
+    def object_tensors(self, objects: Sequence[SceneObject],
+                       device: torch.device | str | None = None) -> tuple[Tensor, Tensor, Tensor]:
+        """The Gibbs inputs of ``objects`` of learned classes, in Theta's dtype: see
+        :func:`object_tensors`."""
+        return object_tensors(objects, self.classes, dtype=self.theta.dtype, device=device)
 
     @property
     def prior(self) -> AffordancePrior:
@@ -318,9 +324,7 @@ def _start(scenes: list[Scene], settings: dict, device: torch.device,
                              dtype=dtype),
             alpha_h=settings["alpha_h"], alpha_psi=1.0, prior=prior,
             num_aux=settings["num_aux"], omega_mode="fixed")
-        position = torch.tensor([obj.position for obj in objects], dtype=dtype, device=device)
-        yaw = torch.tensor([obj.yaw for obj in objects], dtype=dtype, device=device)
-        omega = torch.tensor([index[obj.category] for obj in objects], device=device)
+        position, yaw, omega = object_tensors(objects, learned, dtype=dtype, device=device)
         ids = [obj.id for obj in objects]
         if resume is None:
             state = init_state(problem, position, yaw, theta, omega, generator)
@@ -334,6 +338,19 @@ def _start(scenes: list[Scene], settings: dict, device: torch.device,
                              "training scenes with learned objects")
         generator.set_state(resume.generator_state)
     return chains, learned, counts
+
+
+def object_tensors(objects: Sequence[SceneObject], classes: Sequence[str], *,
+                   dtype: torch.dtype, device: torch.device | str | None = None,
+                   ) -> tuple[Tensor, Tensor, Tensor]:
+    """``(position (N, 3), yaw (N,), omega (N,))`` of objects whose categories are in
+    ``classes``: box centres, yaws and the class index of each (the fixed omega = class)."""
+    index = {name: m for m, name in enumerate(classes)}
+    position = torch.tensor([obj.position for obj in objects], dtype=dtype, device=device)
+    yaw = torch.tensor([obj.yaw for obj in objects], dtype=dtype, device=device)
+    omega = torch.tensor([index[obj.category] for obj in objects], dtype=torch.long,
+                         device=device)
+    return position.reshape(-1, 3), yaw, omega
 
 
 def initial_theta(prior: AffordancePrior, num_types: int) -> AffordanceParams:

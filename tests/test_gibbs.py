@@ -19,7 +19,12 @@ import pytest
 import torch
 from pyro.infer import MCMC
 
-from ilcrf_pyro.affordances import AffordanceParams, AffordancePrior, log_psi_table
+from ilcrf_pyro.affordances import (
+    AffordanceParams,
+    AffordancePrior,
+    affordance_log_density,
+    log_psi_table,
+)
 from ilcrf_pyro.humans import HumanCandidates
 from ilcrf_pyro.inference import gibbs
 from ilcrf_pyro.inference.gibbs import (
@@ -170,8 +175,6 @@ def test_omega_conditional_with_fixed_types_is_the_log_joint_difference(seed):
     """Eq. 15 over learned types: log(n_{-i,m} + a_m) + log psi_m, against the trace."""
     state, _ = random_state(seed, "types")
     features = gibbs.human_features(state)
-    from ilcrf_pyro.affordances import affordance_log_density
-
     slot_log_psi = affordance_log_density(features, state.theta).numpy()
     concentration = gibbs._type_concentration(state).numpy()
     for i in range(state.num_objects):
@@ -193,8 +196,6 @@ def test_omega_dp_conditional_is_the_log_joint_difference(seed):
     """Eq. 15 with m = 1: moving omega_i to an existing type or to a new one whose Theta is
     an auxiliary draw from B_psi changes the log joint by the kernel's weights (the
     auxiliary's own log B_psi cancels against the fresh draw's, as in Algorithm 8)."""
-    from ilcrf_pyro.affordances import affordance_log_density
-
     state, generator = random_state(seed, "dp")
     problem, n = state.problem, state.num_objects
     features = gibbs.human_features(state)
@@ -367,8 +368,6 @@ def test_omega_chain_with_fixed_types_matches_exact_enumeration():
     state = init_state(problem, position, yaw, theta, torch.zeros(n, dtype=torch.long),
                        generator, z=torch.tensor([0, 0, 1, 2]))
     features = gibbs.human_features(state)
-    from ilcrf_pyro.affordances import affordance_log_density
-
     slot_log_psi = affordance_log_density(features, theta).numpy()
     concentration = torch.full((m,), problem.alpha_psi / m, dtype=DT)
     exact, log_p = [], []

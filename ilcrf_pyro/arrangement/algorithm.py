@@ -236,12 +236,12 @@ def _problem(scene: Scene, categories: list[str], candidates: list[PlacementCand
     index = {name: m for m, name in enumerate(affordances.classes)}
     fixed = [obj for obj in scene.objects if obj.category in index]
     node_categories = [obj.category for obj in fixed] + categories
-    position = torch.zeros(len(node_categories), 3, dtype=dtype)
-    yaw = torch.zeros(len(node_categories), dtype=dtype)
-    if fixed:
-        position[:len(fixed)] = torch.tensor([obj.position for obj in fixed], dtype=dtype)
-        yaw[:len(fixed)] = torch.tensor([obj.yaw for obj in fixed], dtype=dtype)
-    omega = torch.tensor([index[cat] for cat in node_categories])
+    position, yaw, omega = affordances.object_tensors(fixed)
+    # the movable objects' positions are set by init_state from their placements
+    position = torch.cat([position, position.new_zeros(len(categories), 3)])
+    yaw = torch.cat([yaw, yaw.new_zeros(len(categories))])
+    omega = torch.cat([omega, torch.tensor([index[cat] for cat in categories],
+                                           dtype=torch.long)])
     pair = (None if model.context is None
             else model.context.pair_log_potential_fn(node_categories))
     placements = to_placements([None] * len(fixed) + candidates,
