@@ -22,6 +22,11 @@ _LAZY = {
     "ILCRFGibbs": "ilcrf_pyro.inference.mcmc",
     "LearnedAffordances": "ilcrf_pyro.learning",
     "fit_affordances": "ilcrf_pyro.learning",
+    "ArrangementModel": "ilcrf_pyro.arrangement",
+    "arrange": "ilcrf_pyro.arrangement",
+    "ModelVariant": "ilcrf_pyro.variants",
+    "available_models": "ilcrf_pyro.variants",
+    "load_model": "ilcrf_pyro.variants",
 }
 
 

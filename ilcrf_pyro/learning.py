@@ -69,6 +69,7 @@ from ilcrf_pyro.affordances import (
 )
 from ilcrf_pyro.humans import human_candidates
 from ilcrf_pyro.inference.gibbs import (
+    HUMAN_PRIORS,
     PHASES,
     GibbsProblem,
     GibbsState,
@@ -95,6 +96,8 @@ DEFAULTS = {
     "seed": 0,
     "min_count": 1,
     "dtype": "float32",
+    "human_prior": "dp",
+    "num_humans": None,
 }
 
 _FORMAT = "ilcrf_pyro.LearnedAffordances"
@@ -218,6 +221,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int = 20,
                     min_count: int | None = None, progress: bool = True,
                     device: torch.device | str | None = None,
                     dtype: torch.dtype | None = None,
+                    human_prior: str | None = None, num_humans: int | None = None,
                     resume: LearnedAffordances | None = None) -> LearnedAffordances:
     """Learn Theta per class from training scenes (module docstring for the algorithm).
 
@@ -236,6 +240,9 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int = 20,
         min_count: classes with fewer training objects are skipped (default 1).
         progress: show a tqdm bar over iterations with the summed log joint.
         device: where the chains run (default CPU); dtype: float dtype (default float32).
+        human_prior, num_humans: the humans of each scene (default ``"dp"``; ``"fixed"``
+            with K = ``num_humans`` is the FLCRF, ``"per_object"`` the ILCRF-NSH; see
+            :data:`~ilcrf_pyro.inference.gibbs.HUMAN_PRIORS`, ``"none"`` learns nothing).
         resume: a previous result for the same scenes: its chains, Theta, generator state
             and settings continue; the settings arguments must then be left None or equal
             to the saved ones.
@@ -254,6 +261,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int = 20,
     given = {"sweeps_per_iteration": sweeps_per_iteration, "grid_step": grid_step,
              "num_yaws": num_yaws, "alpha_h": alpha_h, "num_aux": num_aux, "seed": seed,
              "min_count": min_count, "dtype": None if dtype is None else _dtype_name(dtype),
+             "human_prior": human_prior, "num_humans": num_humans,
              "classes": None if classes is None else list(classes),
              "prior": None if prior is None else _prior_settings(prior)}
     scenes = list(scenes)
@@ -323,7 +331,8 @@ def _start(scenes: list[Scene], settings: dict, device: torch.device,
             human_candidates(scene, settings["grid_step"], settings["num_yaws"], device=device,
                              dtype=dtype),
             alpha_h=settings["alpha_h"], alpha_psi=1.0, prior=prior,
-            num_aux=settings["num_aux"], omega_mode="fixed")
+            num_aux=settings["num_aux"], omega_mode="fixed",
+            human_prior=settings["human_prior"], num_humans=settings["num_humans"])
         position, yaw, omega = object_tensors(objects, learned, dtype=dtype, device=device)
         ids = [obj.id for obj in objects]
         if resume is None:
@@ -412,7 +421,7 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
         settings = {**DEFAULTS, "classes": None, "prior": _prior_settings(AffordancePrior())}
         settings.update({key: value for key, value in given.items() if value is not None})
     else:
-        settings = dict(resume.settings)
+        settings = {"human_prior": "dp", "num_humans": None, **resume.settings}
         for key, value in given.items():
             if value is not None and value != settings.get(key):
                 raise ValueError(f"resume: {key}={value!r} differs from the saved run's "
@@ -426,6 +435,9 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
         if isinstance(value, bool) or not isinstance(value, (int, float)) \
                 or not math.isfinite(value) or value <= 0:
             raise ValueError(f"{key} must be a finite number > 0, got {value!r}")
+    if settings["human_prior"] not in HUMAN_PRIORS or settings["human_prior"] == "none":
+        raise ValueError(f"human_prior must be one of {HUMAN_PRIORS[:-1]} to learn affordances, "
+                         f"got {settings['human_prior']!r}")
     if isinstance(settings["seed"], bool) or not isinstance(settings["seed"], int):
         raise ValueError(f"seed must be an integer, got {settings['seed']!r}")
     return settings

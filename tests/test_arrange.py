@@ -61,7 +61,7 @@ def test_deterministic_for_a_seed(model, living_room):
 
 
 def test_without_context(model, living_room):
-    plain = ArrangementModel(model.affordances, model.support, None)
+    plain = ArrangementModel(model.support, model.affordances, None)
     result = arrange(living_room, ["laptop", "laptop"], plain, **SETTINGS)
     assert len(result.placements) == 2
 

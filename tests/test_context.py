@@ -171,8 +171,12 @@ def test_hook_matrix(context):
     assert matrix.shape == (4, 4)
     torch.testing.assert_close(matrix, matrix.T)
     assert (matrix.diagonal() == 0).all()
+    weight = context.edge_weights(categories)
     expected = context.log_potential("keyboard", position[0], yaw[0], "mouse", position[3],
-                                     yaw[3])
+                                     yaw[3]) * weight[0, 3]
     torch.testing.assert_close(matrix[0, 3], expected)
+    partners = (weight > 0).sum(1).to(DT)
+    torch.testing.assert_close(weight[0, 3], 0.5 * (1 / partners[0] + 1 / partners[3]))
+    torch.testing.assert_close(weight, weight.T)
     assert context.has_edge("mouse", "mouse") == bool(matrix[1, 3] != 0)
     assert context.has_edge("keyboard", "vase") == bool(matrix[0, 2] != 0)

@@ -5,39 +5,51 @@ Gibbs chain of the arrangement testing phase (the notes' Table 1: z, h and y are
 sampled, omega is the class, Theta is the learned one and fixed):
 
 1. Nodes. The objects to place (``categories``, repeats allowed) are *movable*; every
-   small object already in the room whose category has a learned Theta is a *fixed*
-   node: it has its own z and h but its placement is never resampled. Objects of
-   unlearned categories are no nodes (no psi, no psi_oo), but they still block
-   placements (they are obstacles of
+   small object already in the room whose category has a learned Theta (all of them
+   with a shared affordance or without humans) is a *fixed* node: it has its own z and
+   h but its placement is never resampled. Other objects are no nodes, but they still
+   block placements (they are obstacles of
    :func:`~ilcrf_pyro.arrangement.placements.placement_candidates`).
 2. Candidates. Each movable object gets its collision-free candidate placements on
    the support types its category uses (``grid_step``, ``num_yaws``); the humans get
    the room's candidate set C (``human_grid_step``, ``num_yaws``). Movable objects are
    not obstacles to each other (their candidate sets are built before any of them is
-   placed), so two requested objects may end up overlapping; psi_oo, when the model
-   has an :class:`ObjectContext`, scores their relative poses.
+   placed); psi_oo, when the model has an :class:`ObjectContext`, scores their
+   relative poses.
 3. Chain. :func:`~ilcrf_pyro.inference.gibbs.init_state` puts every movable object at
-   a uniform random candidate and every node with its own human at a random
-   candidate; ``num_sweeps`` sweeps of z, h, y follow, of which the first ``burn_in``
-   are discarded. One ``torch.Generator`` seeded with ``seed`` drives everything, so
-   a result is a function of its arguments.
-4. Answer. For each movable object, the kept samples' placements are a sample of its
-   placement density; the answer is its mode within a neighbourhood
-   (:func:`neighbourhood_mode`): the sampled placement with the most kept samples
-   within ``mode_radius`` metres horizontally (default 0.25 m, about one object
-   footprint), ties to the earliest sample. The returned placement (position, yaw,
-   support) is that sample's candidate, so it is always a valid placement.
+   a uniform random candidate; ``num_sweeps`` sweeps of z, h and the blocked (z, y)
+   update (:func:`~ilcrf_pyro.inference.gibbs.update_zy`) follow, of which the first
+   ``burn_in`` are discarded. One ``torch.Generator`` seeded with ``seed`` drives
+   everything, so a result is a function of its arguments.
+4. Answer. Each kept sweep is one sampled CRF; its conditional p(y_i | rest) over the
+   object's candidates is averaged over the kept sweeps (``num_crfs`` of them, evenly
+   spaced, if given: Fig. 16), a Rao-Blackwellised estimate of the placement density
+   with far less noise than counting sampled placements. The answer is its mode within
+   a neighbourhood (:func:`neighbourhood_mode`): the candidate whose ``mode_radius``
+   neighbourhood (default 0.25 m, about one object footprint) holds the most density,
+   ties to the lowest index. It is always a valid placement.
+
+The baselines of Section 6.2 are settings of the same model (:class:`ArrangementModel`):
+the human prior (``humans``: DP, fixed K, one per object, none), one shared affordance,
+psi_oo on or off, and three engines besides the chain: ``"chance"`` (a uniform random
+candidate), ``"obj"`` (:func:`~ilcrf_pyro.arrangement.baselines.obj_densities`) and
+``"mix"`` (Human+obj: ``mix_weight`` times the Obj density plus the rest times the
+chain's, without psi_oo in the chain).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
+from ilcrf_pyro.affordances import AffordancePrior
+from ilcrf_pyro.arrangement.baselines import obj_densities, uniform_density
 from ilcrf_pyro.arrangement.context import ObjectContext
 from ilcrf_pyro.arrangement.placements import (
     PlacementCandidates,
@@ -46,50 +58,108 @@ from ilcrf_pyro.arrangement.placements import (
     to_placements,
 )
 from ilcrf_pyro.humans import human_candidates
-from ilcrf_pyro.inference.gibbs import PHASES, GibbsProblem, init_state, sweep
+from ilcrf_pyro.inference.gibbs import HUMAN_PRIORS, PHASES, GibbsProblem, init_state, sweep
 from ilcrf_pyro.learning import LearnedAffordances, fit_affordances
 from ilcrf_pyro.scene import Scene, SceneObject
 
 UPDATES = PHASES[("arrangement", "testing")]
+#: How a model turns a room into placement densities (module docstring).
+ENGINES = ("gibbs", "chance", "obj", "mix")
+#: The one class name of a shared affordance (ILCRF-Aff).
+SHARED_CLASS = "object"
 
 
 @dataclass(eq=False)
 class ArrangementModel:
-    """What arrangement needs after training.
+    """What arrangement needs after training, and which variant of the model it is.
 
     Attributes:
-        affordances: the learned Theta per class (:func:`fit_affordances`).
         support: the fitted :class:`SupportModel` (support types and sizes).
+        affordances: the learned Theta per class (:func:`fit_affordances`); None for the
+            variants without humans.
         context: the psi_oo Gaussians, or None for no object-object edges.
+        engine: one of :data:`ENGINES`.
+        humans: the human prior, one of
+            :data:`~ilcrf_pyro.inference.gibbs.HUMAN_PRIORS`; num_humans: its K for
+            ``"fixed"``.
+        shared_affordance: one affordance for all classes (learned as
+            :data:`SHARED_CLASS`).
+        alpha_h: DP concentration of the humans at arrangement time.
+        mix_weight: weight of the Obj density in the ``"mix"`` engine.
     """
 
-    affordances: LearnedAffordances
     support: SupportModel
+    affordances: LearnedAffordances | None = None
     context: ObjectContext | None = None
+    engine: str = "gibbs"
+    humans: str = "dp"
+    num_humans: int | None = None
+    shared_affordance: bool = False
+    alpha_h: float = 1.0
+    mix_weight: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {self.engine!r}")
+        if self.humans not in HUMAN_PRIORS:
+            raise ValueError(f"humans must be one of {HUMAN_PRIORS}, got {self.humans!r}")
+        if self.uses_humans and self.affordances is None:
+            raise ValueError(f"engine={self.engine!r} with humans={self.humans!r} needs "
+                             "learned affordances")
+        if self.engine in ("obj", "mix") and self.context is None:
+            raise ValueError(f"engine={self.engine!r} needs an ObjectContext")
+        if self.engine == "gibbs" and self.humans == "none" and self.context is None:
+            raise ValueError("a chain with no humans and no object context scores nothing")
+        if not 0.0 <= self.mix_weight <= 1.0:
+            raise ValueError(f"mix_weight must lie in [0, 1], got {self.mix_weight!r}")
+
+    @property
+    def uses_humans(self) -> bool:
+        return self.engine in ("gibbs", "mix") and self.humans != "none"
 
     @classmethod
-    def fit(cls, train_scenes: Sequence[Scene], *, use_context: bool = True,
+    def fit(cls, train_scenes: Sequence[Scene], *, engine: str = "gibbs", humans: str = "dp",
+            num_humans: int | None = None, object_context: bool = True,
+            shared_affordance: bool = False, alpha_h: float = 1.0, mix_weight: float = 0.5,
             **learning_kwargs) -> ArrangementModel:
-        """Fit affordances, support model and (if ``use_context``) the object context.
+        """Fit the support model, the object context (if used) and the affordances (if
+        the variant has humans) on ``train_scenes``.
 
-        ``learning_kwargs`` go to :func:`fit_affordances` (``progress`` defaults to False).
+        ``learning_kwargs`` go to :func:`fit_affordances` (``progress`` defaults to False);
+        the human prior and ``alpha_h`` are the model's.
         """
         train_scenes = list(train_scenes)
+        if not train_scenes:
+            raise ValueError("ArrangementModel.fit: no training scenes")
         learning_kwargs.setdefault("progress", False)
-        return cls(fit_affordances(train_scenes, **learning_kwargs),
-                   SupportModel().fit(train_scenes),
-                   ObjectContext().fit(train_scenes) if use_context else None)
+        uses_context = object_context or engine in ("obj", "mix")
+        affordances = None
+        if engine in ("gibbs", "mix") and humans != "none":
+            scenes = [_shared(scene) for scene in train_scenes] if shared_affordance \
+                else train_scenes
+            affordances = fit_affordances(scenes, human_prior=humans, num_humans=num_humans,
+                                          alpha_h=alpha_h, **learning_kwargs)
+        return cls(SupportModel().fit(train_scenes), affordances,
+                   ObjectContext().fit(train_scenes) if uses_context else None,
+                   engine=engine, humans=humans, num_humans=num_humans,
+                   shared_affordance=shared_affordance, alpha_h=alpha_h, mix_weight=mix_weight)
+
+    def affordance_class(self, category: str) -> str:
+        """The learned class whose Theta scores ``category``."""
+        return SHARED_CLASS if self.shared_affordance else category
 
     @property
     def categories(self) -> list[str]:
-        """Sorted categories that can be placed: learned Theta and a known support."""
-        return sorted(set(self.affordances.classes) & set(self.support.categories_))
+        """Sorted categories that can be placed: a known support (and a learned Theta)."""
+        known = set(self.support.categories_)
+        if self.uses_humans and not self.shared_affordance:
+            known &= set(self.affordances.classes)
+        return sorted(known)
 
 
-def fit_arrangement_model(train_scenes: Sequence[Scene], *, use_context: bool = True,
-                          **learning_kwargs) -> ArrangementModel:
+def fit_arrangement_model(train_scenes: Sequence[Scene], **settings) -> ArrangementModel:
     """:meth:`ArrangementModel.fit` as a function."""
-    return ArrangementModel.fit(train_scenes, use_context=use_context, **learning_kwargs)
+    return ArrangementModel.fit(train_scenes, **settings)
 
 
 @dataclass(frozen=True, eq=False)
@@ -117,86 +187,145 @@ class ArrangementResult:
 
     Attributes:
         placements: one :class:`ArrangedObject` per requested object, in order.
-        sample_density: per requested object, ``{"candidate": (U,), "position": (U, 3),
-            "count": (U,)}``: the distinct sampled candidate placements (index into the
-            object's candidates, position) and how many kept sweeps chose them.
-        sampled_humans: ``{"candidate": (H,), "count": (H,)}``: distinct candidate
-            indices of the occupied humans over the kept sweeps, and in how many sweeps
-            each was occupied.
-        log_joint_trace: per sweep (burn-in included), the chain's log joint (without
-            the psi_oo factors, see :func:`~ilcrf_pyro.inference.gibbs.log_joint`).
+        candidates: per requested object, its :class:`PlacementCandidates`.
+        density: per requested object, ``(P_i,)`` its placement density over its
+            candidates (sums to 1): the averaged conditionals of the chain, the Obj
+            Gaussian, their mix, or uniform (Chance).
+        sample_density: (chain engines) per requested object, ``{"candidate": (U,),
+            "position": (U, 3), "count": (U,)}``: the distinct sampled candidate
+            placements and how many kept sweeps chose them.
+        sampled_humans: (chain engines) ``{"candidate": (H,), "count": (H,)}``: distinct
+            candidate indices of the occupied humans over the kept sweeps, and in how
+            many sweeps each was occupied.
+        log_joint_trace: (chain engines) per sweep, burn-in included, the chain's log
+            joint (without the psi_oo factors, see
+            :func:`~ilcrf_pyro.inference.gibbs.log_joint`).
     """
 
     placements: list[ArrangedObject]
+    candidates: list[PlacementCandidates] = field(default_factory=list)
+    density: list[np.ndarray] = field(default_factory=list)
     sample_density: list[dict[str, np.ndarray]] = field(default_factory=list)
     sampled_humans: dict[str, np.ndarray] = field(default_factory=dict)
     log_joint_trace: list[float] = field(default_factory=list)
 
 
-def neighbourhood_mode(points: np.ndarray, radius: float) -> tuple[int, np.ndarray]:
-    """Mode of a sample set within a neighbourhood.
+def neighbourhood_mode(points: np.ndarray, radius: float,
+                       weights: np.ndarray | None = None) -> tuple[int, np.ndarray]:
+    """Mode of a weighted point set within a neighbourhood.
 
     Args:
-        points: ``(K, 2)`` sampled horizontal positions (K >= 1).
-        radius: neighbourhood radius, metres (a sample counts itself).
+        points: ``(K, 2)`` horizontal positions (K >= 1).
+        radius: neighbourhood radius, metres (a point counts itself).
+        weights: ``(K,)`` weights (default 1 each: a sample count).
 
     Returns:
-        the index of the sample with the most samples within ``radius`` (ties: the
-        lowest index) and those counts ``(K,)``.
+        the index whose ``radius`` neighbourhood holds the most weight (ties: the lowest
+        index) and those neighbourhood weights ``(K,)``. A KD-tree finds the pairs, so
+        memory grows with the pairs within ``radius``, not with K^2.
     """
     points = np.asarray(points, dtype=float)
-    gap = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=-1)
-    counts = (gap <= radius).sum(1)
-    return int(np.argmax(counts)), counts
+    weights = np.ones(len(points)) if weights is None else np.asarray(weights, dtype=float)
+    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
+    score = weights.copy()
+    np.add.at(score, pairs[:, 0], weights[pairs[:, 1]])
+    np.add.at(score, pairs[:, 1], weights[pairs[:, 0]])
+    return int(np.argmax(score)), score
 
 
 def arrange(scene: Scene, categories: Sequence[str], model: ArrangementModel, *,
             num_sweeps: int = 60, burn_in: int = 20, seed: int = 0, grid_step: float = 0.1,
             num_yaws: int = 8, human_grid_step: float = 0.25, mode_radius: float = 0.25,
-            alpha_h: float = 1.0) -> ArrangementResult:
+            num_crfs: int | None = None) -> ArrangementResult:
     """Place objects of ``categories`` in ``scene`` (Algorithm 2, module docstring).
 
     Args:
         scene: the room; its small objects stay where they are.
         categories: the N_new categories to place (repeats allowed).
-        model: a fitted :class:`ArrangementModel`.
-        num_sweeps: z, h, y sweeps in all; burn_in: the first ones, discarded.
-        seed: seed of the chain's generator.
+        model: a fitted :class:`ArrangementModel` (any variant).
+        num_sweeps: z, h, (z, y) sweeps in all; burn_in: the first ones, discarded.
+        seed: seed of the generator (the chain, Chance's draws).
         grid_step, num_yaws: placement candidates per support surface.
         human_grid_step: lattice step of the human candidates C (same ``num_yaws``).
         mode_radius: neighbourhood radius of the answer's mode, metres.
-        alpha_h: DP concentration of the humans.
+        num_crfs: average the densities of this many kept sweeps (sampled CRFs), evenly
+            spaced; default all of them.
 
     Raises:
         ValueError: an unknown category (listing the known ones), a scene with no
             usable support surface for a category, or bad sweep counts.
     """
     categories = list(categories)
-    _check_settings(categories, model, num_sweeps, burn_in)
+    _check_settings(categories, model, num_sweeps, burn_in, num_crfs)
     if not categories:
         return ArrangementResult([])
     candidates = [placement_candidates(scene, cat, model.support, grid_step=grid_step,
                                        num_yaws=num_yaws) for cat in categories]
-    problem, position, yaw, omega = _problem(scene, categories, candidates, model,
-                                             human_grid_step, num_yaws, alpha_h)
     generator = torch.Generator().manual_seed(seed)
-    state = init_state(problem, position, yaw, model.affordances.theta, omega, generator)
+
+    def mode(cands: PlacementCandidates, density: np.ndarray) -> int:
+        return neighbourhood_mode(cands.position[:, :2], mode_radius, density)[0]
+
+    result = ArrangementResult([], candidates)
+    if model.engine == "chance":
+        result.density = [uniform_density(cands) for cands in candidates]
+        chosen = [int(torch.randint(len(cands), (), generator=generator))
+                  for cands in candidates]
+    elif model.engine == "obj":
+        result.density, chosen = obj_densities(scene, categories, candidates, model.context,
+                                               mode)
+    else:
+        chain_model = model if model.engine == "gibbs" else dataclasses.replace(
+            model, engine="gibbs", context=None)
+        _run_chain(result, scene, categories, chain_model, generator, num_sweeps, burn_in,
+                   human_grid_step, num_yaws, num_crfs)
+        if model.engine == "mix":
+            obj, _ = obj_densities(scene, categories, candidates, model.context, mode)
+            w = model.mix_weight
+            result.density = [w * a + (1.0 - w) * b for a, b in zip(obj, result.density,
+                                                                    strict=True)]
+        chosen = [mode(cands, density) for cands, density in zip(candidates, result.density,
+                                                                 strict=True)]
+    result.placements = [_answer(cat, cands, index, model.support)
+                         for cat, cands, index in zip(categories, candidates, chosen,
+                                                      strict=True)]
+    return result
+
+
+def _run_chain(result: ArrangementResult, scene: Scene, categories: list[str],
+               model: ArrangementModel, generator: torch.Generator, num_sweeps: int,
+               burn_in: int, human_grid_step: float, num_yaws: int,
+               num_crfs: int | None) -> None:
+    """Run the Gibbs chain; fill the densities, sample counts, humans and trace."""
+    candidates = result.candidates
+    problem, position, yaw, omega, theta = _problem(scene, categories, candidates, model,
+                                                    human_grid_step, num_yaws)
+    state = init_state(problem, position, yaw, theta, omega, generator)
     movable = torch.nonzero(problem.placements.movable).squeeze(1)
-    samples, humans, trace = [], [], []
+    kept = _kept_sweeps(num_sweeps, burn_in, num_crfs)
+    density = torch.zeros(len(categories), problem.placements.valid.shape[1],
+                          dtype=torch.float64)
+    samples, humans = [], []
     for step in range(num_sweeps):
         state, info = sweep(state, generator, UPDATES)
-        trace.append(info["log_joint"])
-        if step >= burn_in:
+        result.log_joint_trace.append(info["log_joint"])
+        if step in kept:
+            density += info["placement_density"].to(torch.float64)
             samples.append(state.y[movable].clone())
             humans.append(torch.unique(state.h[state.z]))
     samples = torch.stack(samples, 1).numpy()  # (N_new, K)
-    return ArrangementResult(
-        placements=[_answer(cat, cands, row, mode_radius, model.support)
-                    for cat, cands, row in zip(categories, candidates, samples, strict=True)],
-        sample_density=[_density(cands, row) for cands, row in zip(candidates, samples,
-                                                                      strict=True)],
-        sampled_humans=_counts(torch.cat(humans).numpy(), "candidate"),
-        log_joint_trace=trace)
+    result.density = [row[:len(cands)].numpy() / float(row.sum())
+                      for row, cands in zip(density, candidates, strict=True)]
+    result.sample_density = [_density(cands, row) for cands, row in zip(candidates, samples,
+                                                                       strict=True)]
+    result.sampled_humans = (_counts(torch.cat(humans).numpy(), "candidate")
+                             if model.humans != "none" else {})
+
+
+def _kept_sweeps(num_sweeps: int, burn_in: int, num_crfs: int | None) -> set[int]:
+    if num_crfs is None or num_crfs >= num_sweeps - burn_in:
+        return set(range(burn_in, num_sweeps))
+    return {round(v) for v in np.linspace(burn_in, num_sweeps - 1, num_crfs)}
 
 
 def placements_to_scene(scene: Scene, result: ArrangementResult) -> Scene:
@@ -214,7 +343,7 @@ def placements_to_scene(scene: Scene, result: ArrangementResult) -> Scene:
 
 # ------------------------------------------------------------------------------ helpers
 def _check_settings(categories: list[str], model: ArrangementModel, num_sweeps: int,
-                    burn_in: int) -> None:
+                    burn_in: int, num_crfs: int | None) -> None:
     unknown = sorted(set(categories) - set(model.categories))
     if unknown:
         raise ValueError(f"unknown object categories {unknown}; the model can place "
@@ -223,41 +352,65 @@ def _check_settings(categories: list[str], model: ArrangementModel, num_sweeps: 
             and 0 <= burn_in < num_sweeps):
         raise ValueError(f"need integers 0 <= burn_in < num_sweeps, got burn_in={burn_in!r}, "
                          f"num_sweeps={num_sweeps!r}")
+    if num_crfs is not None and (isinstance(num_crfs, bool) or not isinstance(num_crfs, int)
+                                 or num_crfs < 1):
+        raise ValueError(f"num_crfs must be None or an integer >= 1, got {num_crfs!r}")
+
+
+def _shared(scene: Scene) -> Scene:
+    """``scene`` with every small object of class :data:`SHARED_CLASS` (ILCRF-Aff)."""
+    return dataclasses.replace(scene, objects=tuple(
+        dataclasses.replace(obj, category=SHARED_CLASS) for obj in scene.objects))
 
 
 def _problem(scene: Scene, categories: list[str], candidates: list[PlacementCandidates],
-             model: ArrangementModel, human_grid_step: float, num_yaws: int, alpha_h: float):
-    """The chain's problem and its nodes: fixed learned objects first, then the movable.
+             model: ArrangementModel, human_grid_step: float, num_yaws: int):
+    """The chain's problem and its nodes: fixed objects first, then the movable.
 
-    Returns ``(GibbsProblem, position (N, 3), yaw (N,), omega (N,))``.
+    Returns ``(GibbsProblem, position (N, 3), yaw (N,), omega (N,), theta)``.
     """
-    affordances = model.affordances
-    dtype = affordances.theta.dtype
-    index = {name: m for m, name in enumerate(affordances.classes)}
-    fixed = [obj for obj in scene.objects if obj.category in index]
+    if model.humans == "none":  # no psi_ho: one placeholder type, every object a node
+        theta_source, classes = None, None
+    else:
+        theta_source = model.affordances
+        classes = set(theta_source.classes)
+    fixed = [obj for obj in scene.objects
+             if classes is None or model.affordance_class(obj.category) in classes]
     node_categories = [obj.category for obj in fixed] + categories
-    position, yaw, omega = affordances.object_tensors(fixed)
-    # the movable objects' positions are set by init_state from their placements
-    position = torch.cat([position, position.new_zeros(len(categories), 3)])
-    yaw = torch.cat([yaw, yaw.new_zeros(len(categories))])
-    omega = torch.cat([omega, torch.tensor([index[cat] for cat in categories],
-                                           dtype=torch.long)])
+    if theta_source is None:
+        prior = AffordancePrior()
+        theta = prior.mode()
+        dtype = theta.dtype
+        omega = torch.zeros(len(node_categories), dtype=torch.long)
+        position = torch.tensor(np.array([o.position for o in fixed] + [[0.0] * 3] * len(
+            categories)), dtype=dtype)
+        yaw = torch.tensor([o.yaw for o in fixed] + [0.0] * len(categories), dtype=dtype)
+    else:
+        prior, theta, dtype = theta_source.prior, theta_source.theta, theta_source.theta.dtype
+        index = {name: m for m, name in enumerate(theta_source.classes)}
+        shared = [dataclasses.replace(obj, category=model.affordance_class(obj.category))
+                  for obj in fixed]
+        position, yaw, omega = theta_source.object_tensors(shared)
+        # the movable objects' positions are set by init_state from their placements
+        position = torch.cat([position, position.new_zeros(len(categories), 3)])
+        yaw = torch.cat([yaw, yaw.new_zeros(len(categories))])
+        omega = torch.cat([omega, torch.tensor([index[model.affordance_class(cat)]
+                                                for cat in categories], dtype=torch.long)])
     pair = (None if model.context is None
             else model.context.pair_log_potential_fn(node_categories))
     placements = to_placements([None] * len(fixed) + candidates,
                                [False] * len(fixed) + [True] * len(categories),
                                pair_log_potential=pair, dtype=dtype)
     problem = GibbsProblem(human_candidates(scene, human_grid_step, num_yaws, dtype=dtype),
-                           alpha_h=alpha_h, alpha_psi=1.0, prior=affordances.prior,
-                           omega_mode="fixed", placements=placements)
-    return problem, position, yaw, omega
+                           alpha_h=model.alpha_h, alpha_psi=1.0, prior=prior,
+                           omega_mode="fixed", placements=placements, human_prior=model.humans,
+                           num_humans=model.num_humans)
+    return problem, position, yaw, omega, theta
 
 
-def _answer(category: str, candidates: PlacementCandidates, samples: np.ndarray,
-            radius: float, support: SupportModel) -> ArrangedObject:
-    """The neighbourhood mode of one object's sampled candidate indices ``(K,)``."""
-    best, _ = neighbourhood_mode(candidates.position[samples, :2], radius)
-    chosen = int(samples[best])
+def _answer(category: str, candidates: PlacementCandidates, chosen: int,
+            support: SupportModel) -> ArrangedObject:
+    """The :class:`ArrangedObject` at candidate ``chosen``."""
     return ArrangedObject(category, candidates.position[chosen].copy(),
                           float(candidates.yaw[chosen]),
                           candidates.support_ids[candidates.support_index[chosen]],
@@ -276,6 +429,8 @@ def _counts(values: np.ndarray, name: str) -> dict[str, np.ndarray]:
 
 
 __all__ = [
+    "ENGINES",
+    "SHARED_CLASS",
     "ArrangedObject",
     "ArrangementModel",
     "ArrangementResult",

@@ -19,8 +19,15 @@ types that co-occur in training scenes. Choices:
   identity (default 1e-3: at least ~3 cm standard deviation on the location
   coordinates), so the covariance is positive definite even for a rigid relation.
   Pairs with fewer than ``min_samples`` samples are dropped from E_Y.
-* In a scene, every pair of instances whose categories form an edge contributes
-  ``log psi_oo`` (Eq. 1), not just the nearest one.
+* In a scene, every pair of instances (i, j) whose categories form an edge contributes
+  ``w_ij log psi_oo`` (Eq. 1) with the edge weight w_ij = (1/n_i + 1/n_j) / 2, n_i the
+  number of object i's partners: each object's context counts as one averaged
+  Gaussian, however many instances of its partner types the room holds. With plain
+  weights (w = 1) a kitchen with twenty partners multiplies twenty Gaussians, each
+  fitted to the *nearest* pair only, and the product pins an object to the centroid
+  of all of them; on AI2-THOR rooms that made CRF and ILCRF worse than one Gaussian
+  from one reference (the Obj baseline). The weights depend on the categories only,
+  so the potential stays pairwise and the hooks below agree.
 
 :meth:`ObjectContext.object_potentials_fn` (the Pyro model's ``object_potentials``
 hook) and :meth:`ObjectContext.pair_log_potential_fn` (``update_y``'s closure) are
@@ -144,21 +151,33 @@ class ObjectContext:
             raise ValueError(f"({cat_a!r}, {cat_b!r}) is not an edge of E_Y")
         return float(self.covariance_[key][:3, :3].trace())
 
+    def edge_weights(self, categories: Sequence[str]) -> Tensor:
+        """``(N, N)`` float64 edge weights w_ij (module docstring); 0 off E_Y and on the
+        diagonal."""
+        categories = list(categories)
+        n = len(categories)
+        edge = torch.tensor([[i != j and self.has_edge(a, b) for j, b in enumerate(categories)]
+                             for i, a in enumerate(categories)], dtype=torch.bool).reshape(n, n)
+        inverse = 1.0 / edge.sum(1).clamp(min=1).to(torch.float64)
+        return torch.where(edge, 0.5 * (inverse[:, None] + inverse[None, :]), 0.0)
+
     def pair_log_potential_fn(self, categories: Sequence[str]) -> PairLogPotential:
         """``update_y``'s psi_oo closure for a scene whose objects have ``categories`` (N,).
 
         ``(i, positions (P, 3), yaws (P,), obj_position (N, 3), obj_yaw (N,)) -> (P,)``:
-        sum over the other objects j with {c_i, c_j} in E_Y of log psi_oo(y, y_j).
+        sum over the other objects j with {c_i, c_j} in E_Y of w_ij log psi_oo(y, y_j).
         """
         categories = list(categories)
+        weight = self.edge_weights(categories)
 
         def pair_log_potential(i: int, positions: Tensor, yaws: Tensor, obj_position: Tensor,
                                obj_yaw: Tensor) -> Tensor:
             total = positions.new_zeros(positions.shape[0])
             for cat, index in _partners(categories, i, self).items():
-                total = total + self.log_potential(
+                total = total + (self.log_potential(
                     categories[i], positions[:, None], yaws[:, None], cat,
-                    obj_position[index][None], obj_yaw[index][None]).sum(1)
+                    obj_position[index][None], obj_yaw[index][None])
+                    * weight[i, index].to(positions.dtype)).sum(1)
             return total
 
         return pair_log_potential
@@ -167,12 +186,13 @@ class ObjectContext:
         """The Pyro model's ``object_potentials`` hook for objects of ``categories`` (N,).
 
         ``(obj_position (N, 3), obj_yaw (N,)) -> (N, N)``, symmetric, zero diagonal, entry
-        (i, j) = log psi_oo(y_i, y_j) for edges of E_Y, 0 otherwise.
+        (i, j) = w_ij log psi_oo(y_i, y_j) for edges of E_Y, 0 otherwise.
         """
         categories = list(categories)
         index = {c: torch.tensor([k for k, d in enumerate(categories) if d == c])
                  for c in set(categories)}
         edges = [(a, b) for a, b in self.pairs_ if a in index and b in index]
+        weight = self.edge_weights(categories)
 
         def object_potentials(obj_position: Tensor, obj_yaw: Tensor) -> Tensor:
             n = obj_position.shape[0]
@@ -183,7 +203,7 @@ class ObjectContext:
                                            b, obj_position[ib][None], obj_yaw[ib][None])
                 out[ia[:, None], ib[None]] = block
                 out[ib[:, None], ia[None]] = block.T
-            return out.fill_diagonal_(0.0)
+            return (out * weight.to(out.dtype)).fill_diagonal_(0.0)
 
         return object_potentials
 

@@ -1,6 +1,7 @@
 """Inference engines over the one ILCRF model: the custom Gibbs kernels and their Pyro adapter."""
 
 from ilcrf_pyro.inference.gibbs import (
+    HUMAN_PRIORS,
     PHASES,
     GibbsProblem,
     GibbsState,
@@ -13,9 +14,11 @@ from ilcrf_pyro.inference.gibbs import (
     update_theta,
     update_y,
     update_z,
+    update_zy,
 )
 
 __all__ = [
+    "HUMAN_PRIORS",
     "PHASES",
     "GibbsProblem",
     "GibbsState",
@@ -28,4 +31,5 @@ __all__ = [
     "update_theta",
     "update_y",
     "update_z",
+    "update_zy",
 ]

@@ -48,6 +48,15 @@ The updates
   placement among its candidate placements, weighted by psi_{omega_i}(y,
   h_{z_i}) times the object-object potential hook; the object's table row is
   recomputed at its new place.
+* :func:`update_zy` (Eq. 13 + 17, blocked): the human and the placement of each
+  movable object drawn together; the arrangement testing phase uses it in place of
+  a y-update because it mixes (its docstring says why).
+
+Human priors (``human_prior``, the arrangement baselines of Section 6.2): ``"dp"``
+(the ILCRF; the state has N human slots), ``"fixed"`` (FLCRF: K = ``num_humans``
+slots, z from a symmetric Dirichlet(alpha_h / K)-categorical, every slot's human
+drawn even when empty), ``"per_object"`` (ILCRF-NSH: z_i = i, never updated) and
+``"none"`` (CRF: no humans; z and h are never updated and psi_ho is left out).
 
 :func:`log_joint` is the log joint of the state in the Pyro model's terms
 (:func:`ilcrf_pyro.model.log_joint_direct` of :meth:`GibbsState.to_model_state`),
@@ -77,13 +86,16 @@ from ilcrf_pyro.humans import HumanCandidates
 from ilcrf_pyro.model import ILCRFState, log_dirichlet_categorical, log_eppf
 
 OMEGA_MODES = ("fixed", "types", "dp")
+#: The human prior of the arrangement baselines (Section 6.2): the DP (ILCRF), a fixed number
+#: K of humans per scene (FLCRF), one human per object (ILCRF-NSH), or no humans (CRF).
+HUMAN_PRIORS = ("dp", "fixed", "per_object", "none")
 
 #: Which variables each phase samples (the notes' Table 1); ``theta`` is a MAP step.
 PHASES: dict[tuple[str, str], tuple[str, ...]] = {
     ("labeling", "training"): ("z", "h", "theta"),
     ("labeling", "testing"): ("z", "h", "omega"),
     ("arrangement", "training"): ("z", "h", "theta"),
-    ("arrangement", "testing"): ("z", "h", "y"),
+    ("arrangement", "testing"): ("z", "h", "zy"),
 }
 
 #: ``(i, positions (P, 3), yaws (P,), obj_position (N, 3), obj_yaw (N,)) -> (P,)``: the log
@@ -137,7 +149,9 @@ class GibbsProblem:
         omega_mode: ``"fixed"``, ``"types"`` or ``"dp"`` (module docstring).
         type_concentration: ``(S,)`` Dirichlet weights a_m for ``omega_mode="types"``;
             default ``alpha_psi / S`` each.
-        placements: candidate placements for :func:`update_y`, or None.
+        placements: candidate placements for :func:`update_y` / :func:`update_zy`, or None.
+        human_prior: one of :data:`HUMAN_PRIORS` (module docstring).
+        num_humans: K, the human slots of ``human_prior="fixed"`` (None otherwise).
     """
 
     candidates: HumanCandidates
@@ -148,6 +162,8 @@ class GibbsProblem:
     omega_mode: str = "fixed"
     type_concentration: Tensor | None = None
     placements: Placements | None = None
+    human_prior: str = "dp"
+    num_humans: int | None = None
     reference: Tensor = field(init=False, repr=False)
     human_yaw: Tensor = field(init=False, repr=False)
 
@@ -160,6 +176,17 @@ class GibbsProblem:
             raise ValueError(f"num_aux must be an integer >= 1, got {self.num_aux!r}")
         if self.omega_mode not in OMEGA_MODES:
             raise ValueError(f"omega_mode must be one of {OMEGA_MODES}, got {self.omega_mode!r}")
+        if self.human_prior not in HUMAN_PRIORS:
+            raise ValueError(f"human_prior must be one of {HUMAN_PRIORS}, got "
+                             f"{self.human_prior!r}")
+        if self.human_prior == "fixed":
+            if isinstance(self.num_humans, bool) or not isinstance(self.num_humans, int) \
+                    or self.num_humans < 1:
+                raise ValueError("human_prior='fixed' needs num_humans, an integer >= 1, got "
+                                 f"{self.num_humans!r}")
+        elif self.num_humans is not None:
+            raise ValueError(f"num_humans is only for human_prior='fixed', got "
+                             f"{self.num_humans!r} with human_prior={self.human_prior!r}")
         object.__setattr__(self, "reference", self.candidates.reference_points())
         object.__setattr__(self, "human_yaw", self.candidates.yaw)
 
@@ -211,6 +238,9 @@ class GibbsState:
 
     def to_model_state(self) -> ILCRFState:
         """The same state as the Pyro model's canonical :class:`~ilcrf_pyro.model.ILCRFState`."""
+        if self.problem.human_prior != "dp":
+            raise ValueError(f"to_model_state: the Pyro model has the DP human prior only, "
+                             f"this chain has human_prior={self.problem.human_prior!r}")
         omega_fixed = self.problem.omega_mode != "dp"
         return ILCRFState(self.z, self.h, self.omega, self.theta).canonical(
             omega_fixed=omega_fixed)
@@ -244,8 +274,19 @@ def init_state(problem: GibbsProblem, obj_position: Tensor, obj_yaw: Tensor, the
     if int(omega.min()) < 0 or int(omega.max()) >= theta.num_types:
         raise ValueError(f"init_state: omega must lie in [0, {theta.num_types})")
     device = problem.device
-    z = torch.arange(n, device=device) if z is None else z.to(device)
-    h = torch.randint(problem.num_candidates, (n,), generator=generator, device=device)
+    slots = problem.num_humans if problem.human_prior == "fixed" else n
+    if z is not None:
+        z = z.to(device)
+    elif problem.human_prior == "fixed":
+        z = torch.randint(slots, (n,), generator=generator, device=device)
+    else:
+        z = torch.arange(n, device=device)
+    if problem.human_prior == "per_object" and not torch.equal(z, torch.arange(n, device=device)):
+        raise ValueError("init_state: human_prior='per_object' needs z = 0..N-1 (each object "
+                         "its own human)")
+    if int(z.min()) < 0 or int(z.max()) >= slots:
+        raise ValueError(f"init_state: z must lie in [0, {slots})")
+    h = torch.randint(problem.num_candidates, (slots,), generator=generator, device=device)
     placements = problem.placements
     if placements is not None:
         if y is None:
@@ -253,7 +294,7 @@ def init_state(problem: GibbsProblem, obj_position: Tensor, obj_yaw: Tensor, the
         obj_position, obj_yaw = _placed(placements, y, obj_position, obj_yaw)
     table, type_tables = _tables(problem, obj_position, obj_yaw, theta, omega)
     return GibbsState(problem, obj_position, obj_yaw, z, h, omega, theta,
-                      torch.bincount(z, minlength=n), torch.bincount(omega,
+                      torch.bincount(z, minlength=slots), torch.bincount(omega,
                                                                     minlength=theta.num_types),
                       table, y, type_tables, _log_prior(problem, theta))
 
@@ -334,8 +375,24 @@ def _psi_at_humans(state: GibbsState) -> Tensor:
 
 # ------------------------------------------------------------------------------ z (Eq. 13)
 def update_z(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState, dict]:
-    """Resample every z_i in turn (Neal's Algorithm 8, m auxiliary humans from B_h)."""
+    """Resample every z_i in turn (Neal's Algorithm 8, m auxiliary humans from B_h).
+
+    With ``human_prior="fixed"`` the K slots are a symmetric Dirichlet(alpha_h / K)
+    categorical: weights (n_{-i,k} + alpha_h / K) psi(x_i, h_k), empty slots included
+    (their humans are draws from B_h). ``"per_object"`` and ``"none"``: z is fixed.
+    """
     problem, n, m = state.problem, state.num_objects, state.problem.num_aux
+    if problem.human_prior in ("per_object", "none"):
+        return state, {"num_humans": state.num_humans}
+    if problem.human_prior == "fixed":
+        k = problem.num_humans
+        uniforms = torch.rand(n, generator=generator, dtype=torch.float64)
+        z, counts = _dirichlet_pass(
+            state.z.cpu().numpy(), state.human_counts.cpu().numpy(),
+            _table_columns(state, state.h).cpu().numpy().astype(np.float64),
+            np.full(k, problem.alpha_h / k), uniforms.numpy())
+        new = state.replace(z=_long(z, problem), human_counts=_long(counts, problem))
+        return new, {"num_humans": new.num_humans}
     aux = torch.randint(problem.num_candidates, (n, m), generator=generator,
                         device=problem.device)
     uniforms = torch.rand(n, generator=generator, device=problem.device, dtype=torch.float64)
@@ -451,8 +508,13 @@ def _categorical(log_w, uniform: float) -> int:
 
 # ------------------------------------------------------------------------------ h (Eq. 14)
 def update_h(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState, dict]:
-    """Draw every occupied human exactly over all C candidates; unoccupied ones from B_h."""
+    """Draw every occupied human exactly over all C candidates; unoccupied ones from B_h.
+
+    ``human_prior="none"``: there are no humans; the state is returned unchanged.
+    """
     problem = state.problem
+    if problem.human_prior == "none":
+        return state, {"num_humans": 0}
     occupied = torch.nonzero(state.human_counts > 0).squeeze(1)  # (K,)
     compact = torch.full_like(state.human_counts, -1)
     compact[occupied] = torch.arange(occupied.shape[0], device=problem.device)
@@ -657,24 +719,124 @@ def update_y(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState,
         for k in range(movable.numel()):
             i = int(movable[k])
             log_w = _placement_log_weights(state, movable[k:k + 1])[0]
-            log_w = log_w + placements.pair_log_potential(i, placements.position[i],
-                                                          placements.yaw[i], position, yaw)
+            log_w = log_w + _pair_term(placements, i, position, yaw)
             y[i] = sample_rows(log_w.masked_fill(~placements.valid[i], -math.inf)[None],
                                generator)[0]
             position[i], yaw[i] = placements.position[i, y[i]], placements.yaw[i, y[i]]
+    table, type_tables = _moved_rows(state, movable, position, yaw)
+    return state.replace(obj_position=position, obj_yaw=yaw, y=y, log_psi=table,
+                         type_tables=type_tables), {}
+
+
+def update_zy(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState, dict]:
+    """Draw (z_i, y_i) jointly for every movable object in turn: a blocked Eq. 13 + 17.
+
+    Drawing y given its human and then the human given y mixes badly: an object far from
+    every human takes a fresh auxiliary human next to it, and the pair random-walks.
+    The blocked step draws the human option and the placement together from
+
+        p(k, y) ∝ w_k psi_{omega_i}(y, h_k) prod_{j ~ i} psi_oo(y, y_j)
+
+    over the options k of the human prior, object i removed: ``"dp"``, the occupied
+    humans (w_k = n_{-i,k}) and m auxiliary humans from B_h (w = alpha_h / m; a singleton's
+    own human is the first, as in Algorithm 8); ``"fixed"``, the K slots (w_k = n_{-i,k} +
+    alpha_h / K); ``"per_object"``, the object's own human and m - 1 auxiliaries, equal
+    weights (the auxiliary-variable form of a draw of h_i from B_h); ``"none"``, no human
+    term (the CRF baseline). Each step is one ``(options, P)`` table.
+
+    Returns ``info["placement_density"]``: ``(n_movable, P)`` the conditional p(y_i | rest)
+    of each movable object at its step (summed over the options; zero at invalid
+    candidates), the Rao-Blackwellised sample of the placement density that Algorithm 2
+    averages.
+    """
+    problem = state.problem
+    placements = problem.placements
+    if placements is None:
+        raise ValueError("update_zy needs GibbsProblem.placements (arrangement)")
+    movable = torch.nonzero(placements.movable).squeeze(1)
+    position, yaw, y = state.obj_position.clone(), state.obj_yaw.clone(), state.y.clone()
+    z, h, counts = state.z.clone(), state.h.clone(), state.human_counts.clone()
+    densities = []
+    for k in range(movable.numel()):
+        i = int(movable[k])
+        log_w = _pair_term(placements, i, position, yaw)
+        slot_of_option = None
+        if problem.human_prior != "none":
+            counts[z[i]] -= 1
+            slot_of_option, human, log_prior = _human_options(problem, z, h, counts, i,
+                                                              generator)
+            features = relative_features(placements.position[i][None], placements.yaw[i][None],
+                                         problem.reference[human][:, None],
+                                         problem.human_yaw[human][:, None])
+            log_w = (log_prior[:, None] + affordance_log_density(features, state.theta,
+                                                                 types=state.omega[i])
+                     + log_w[None])
+        log_w = log_w.reshape(-1, placements.valid.shape[1]).masked_fill(
+            ~placements.valid[i], -math.inf)
+        choice = int(sample_rows(log_w.reshape(1, -1), generator)[0])
+        option, y[i] = divmod(choice, log_w.shape[1])
+        densities.append(torch.softmax(log_w.reshape(-1), 0).reshape(log_w.shape).sum(0))
+        if slot_of_option is not None:
+            slot = slot_of_option[option]
+            if slot < 0:  # an auxiliary human: the first free slot (object i's if it was alone)
+                slot = int(z[i]) if int(counts[z[i]]) == 0 else int(
+                    torch.nonzero(counts == 0)[0])
+            z[i], h[slot] = slot, human[option]
+            counts[slot] += 1
+        position[i], yaw[i] = placements.position[i, y[i]], placements.yaw[i, y[i]]
+    table, type_tables = _moved_rows(state, movable, position, yaw)
+    new = state.replace(obj_position=position, obj_yaw=yaw, y=y, z=z, h=h, human_counts=counts,
+                        log_psi=table, type_tables=type_tables)
+    return new, {"placement_density": torch.stack(densities) if densities else
+                 position.new_zeros(0, placements.valid.shape[1]),
+                 "num_humans": new.num_humans}
+
+
+def _pair_term(placements: Placements, i: int, position: Tensor, yaw: Tensor) -> Tensor:
+    """``(P,)`` log psi_oo of object i at each candidate, the others where they are."""
+    if placements.pair_log_potential is None:
+        return placements.yaw.new_zeros(placements.valid.shape[1])
+    return placements.pair_log_potential(i, placements.position[i], placements.yaw[i],
+                                         position, yaw)
+
+
+def _human_options(problem: GibbsProblem, z: Tensor, h: Tensor, counts: Tensor, i: int,
+                   generator: torch.Generator) -> tuple[list[int], Tensor, Tensor]:
+    """Human options of object i (removed from ``counts``) for :func:`update_zy`.
+
+    Returns the slot of each option (-1: an auxiliary human, which takes a free slot), the
+    options' candidate indices ``(Q,)`` and their log prior weights ``(Q,)``.
+    """
+    m, dtype = problem.num_aux, problem.reference.dtype
+    aux = torch.randint(problem.num_candidates, (m,), generator=generator,
+                        device=problem.device)
+    if problem.human_prior == "fixed":
+        weight = counts.to(dtype) + problem.alpha_h / problem.num_humans
+        return list(range(h.numel())), h, weight.log()
+    if problem.human_prior == "per_object":
+        aux[0] = h[z[i]]
+        return [int(z[i])] * m, aux, torch.zeros(m, dtype=dtype, device=problem.device)
+    occupied = torch.nonzero(counts > 0).squeeze(1)
+    if int(counts[z[i]]) == 0:  # Neal: a singleton's own human is the first auxiliary
+        aux[0] = h[z[i]]
+    log_prior = torch.cat([counts[occupied].to(dtype).log(),
+                           torch.full((m,), math.log(problem.alpha_h / m), dtype=dtype,
+                                      device=problem.device)])
+    return occupied.tolist() + [-1] * m, torch.cat([h[occupied], aux]), log_prior
+
+
+def _moved_rows(state: GibbsState, movable: Tensor, position: Tensor, yaw: Tensor):
+    """The tables with the rows of ``movable`` recomputed at their new placements."""
     problem = state.problem
     table, type_tables = state.log_psi, state.type_tables
     if type_tables is None:
-        table = table.index_copy(0, movable, log_psi_table(
+        return table.index_copy(0, movable, log_psi_table(
             position[movable], yaw[movable], problem.reference, problem.human_yaw,
-            state.theta, types=state.omega[movable]))
-    else:
-        type_tables = type_tables.clone()
-        type_tables[:, movable] = log_psi_table(position[movable], yaw[movable],
-                                                problem.reference, problem.human_yaw,
-                                                state.theta).permute(2, 0, 1)
-    return state.replace(obj_position=position, obj_yaw=yaw, y=y, log_psi=table,
-                         type_tables=type_tables), {}
+            state.theta, types=state.omega[movable])), None
+    type_tables = type_tables.clone()
+    type_tables[:, movable] = log_psi_table(position[movable], yaw[movable], problem.reference,
+                                            problem.human_yaw, state.theta).permute(2, 0, 1)
+    return table, type_tables
 
 
 def _placement_log_weights(state: GibbsState, objects: Tensor) -> Tensor:
@@ -707,6 +869,7 @@ def _placed(placements: Placements, y: Tensor, obj_position: Tensor, obj_yaw: Te
 # ------------------------------------------------------------------------------ sweeps
 UPDATES: dict[str, Callable[[GibbsState, torch.Generator], tuple[GibbsState, dict]]] = {
     "z": update_z, "h": update_h, "omega": update_omega, "theta": update_theta, "y": update_y,
+    "zy": update_zy,
 }
 
 
@@ -737,13 +900,13 @@ def log_joint(state: GibbsState) -> Tensor:
 
     EPPF(z) - N log C + [omega prior] + sum log B_psi(Theta) + sum_i log psi[i, h_{z_i}];
     the omega prior is the EPPF (``"dp"``), the Dirichlet-categorical (``"types"``) or
-    absent (``"fixed"``). psi_oo factors (arrangement) are not included.
+    absent (``"fixed"``). The z prior follows ``human_prior`` (the Dirichlet-categorical
+    and K log C for ``"fixed"``, none for ``"per_object"``; ``"none"`` has no humans and no
+    psi). psi_oo factors (arrangement) are not included.
     """
     problem = state.problem
     dtype = state.theta.dtype
-    total = log_eppf(state.human_counts, torch.as_tensor(problem.alpha_h, dtype=dtype,
-                                                         device=problem.device))
-    total = total - state.num_objects * math.log(problem.num_candidates)
+    total = _log_human_prior(state)
     if problem.omega_mode == "dp":
         total = total + log_eppf(state.type_counts, torch.as_tensor(
             problem.alpha_psi, dtype=dtype, device=problem.device))
@@ -751,7 +914,24 @@ def log_joint(state: GibbsState) -> Tensor:
         total = total + log_dirichlet_categorical(state.type_counts,
                                                   _type_concentration(state).to(dtype))
     total = total + state.theta_log_prior
+    if problem.human_prior == "none":
+        return total
     return total + _psi_at_humans(state).sum()
+
+
+def _log_human_prior(state: GibbsState) -> Tensor:
+    """log p(z) + sum over human slots of log B_h(h_k), by ``human_prior``."""
+    problem, counts = state.problem, state.human_counts
+    alpha = torch.as_tensor(problem.alpha_h, dtype=state.theta.dtype, device=problem.device)
+    log_b_h = -math.log(problem.num_candidates)
+    if problem.human_prior == "dp":
+        return log_eppf(counts, alpha) + state.num_objects * log_b_h
+    if problem.human_prior == "fixed":
+        k = problem.num_humans
+        return log_dirichlet_categorical(counts, alpha.expand(k) / k) + k * log_b_h
+    if problem.human_prior == "per_object":
+        return alpha.new_tensor(state.num_objects * log_b_h)
+    return alpha.new_zeros(())
 
 
 def _long(values: np.ndarray, problem: GibbsProblem) -> Tensor:
