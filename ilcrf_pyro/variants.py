@@ -29,6 +29,7 @@ Adding a variant is a new file; a new mechanism is one new engine or human prior
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import tomllib
 from collections.abc import Sequence
@@ -94,12 +95,16 @@ class ModelVariant:
             if not isinstance(getattr(self, key), bool):
                 raise ValueError(f"{where}: {key} must be true or false, got "
                                  f"{getattr(self, key)!r}")
-        for key in ("alpha_h", "mix_weight"):
+        for key, low, high, text in (("alpha_h", 0.0, math.inf, "a number > 0"),
+                                     ("mix_weight", 0.0, 1.0, "a number in [0, 1]")):
             value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0 \
-                    or (key == "alpha_h" and value == 0):
-                raise ValueError(f"{where}: {key} must be a number > 0, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not low <= value <= high or (key == "alpha_h" and value == 0):
+                raise ValueError(f"{where}: {key} must be {text}, got {value!r}")
         for table, allowed in (("learning", _LEARNING_KEYS), ("arrangement", _ARRANGEMENT_KEYS)):
+            if not isinstance(getattr(self, table), dict):
+                raise ValueError(f"{where}: [{table}] must be a table, got "
+                                 f"{getattr(self, table)!r}")
             unknown = sorted(set(getattr(self, table)) - allowed)
             if unknown:
                 raise ValueError(f"{where}: unknown [{table}] keys {unknown}; allowed: "
@@ -109,6 +114,10 @@ class ModelVariant:
         """A copy with settings changed: top-level keys, ``learning={...}`` /
         ``arrangement={...}`` merged into the tables, or flat keys of either table
         (keys that both tables have, such as ``grid_step``, go to ``arrangement``)."""
+        for table in ("learning", "arrangement"):
+            if not isinstance(overrides.get(table, {}), dict):
+                raise ValueError(f"model {self.name!r}: {table} must be a dict, got "
+                                 f"{overrides[table]!r}")
         learning = {**self.learning, **overrides.pop("learning", {})}
         arrangement = {**self.arrangement, **overrides.pop("arrangement", {})}
         top = {}

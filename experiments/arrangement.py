@@ -1,0 +1,204 @@
+"""Table 3: arrange objects in held-out rooms with the nine variants (Section 6.2).
+
+    python experiments/arrangement.py --dataset thor|synthetic --out DIR
+        [--models chance,obj,...] [--folds 5] [--rooms main|apartments] [--types paper|all]
+        [--workers 2] [--seed S] [--quick]
+
+Cross-validates every variant of ``models/`` (default: the paper's nine) by room
+(:func:`ilcrf_pyro.arrangement.evaluation.cross_validate`) in the two scenarios,
+partially filled and empty, and writes, atomically:
+
+* ``DIR/table3.json``: ``{"partially_filled": {name: {"location_m", "location_std",
+  "height_m", "height_std", "per_fold"}}, "empty": {...}, "settings": {...},
+  "folds": [...], "categories": {...}, "ratios": {...}, "seconds": ...}``;
+* ``DIR/table3.md``: the table in the paper's layout, our numbers first and the
+  paper's (their synthetic rooms) in a second block;
+* ``DIR/table3.png``: location and height errors per variant and scenario;
+* ``DIR/predictions.json``: per variant, every task's room, fold, categories,
+  predicted and true positions and errors.
+
+THOR rooms: ``main`` = the living rooms, bedrooms and kitchens; ``apartments`` = the
+RoboTHOR apartments. ``--types paper`` arranges the paper's 19 categories;
+``all`` every small-object type with at least 20 instances in the rooms.
+``--quick``: a few rooms, 2 folds, short chains (under 2 minutes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from ilcrf_pyro.arrangement.evaluation import SCENARIOS, cross_validate
+from ilcrf_pyro.data import load_thor, make_synthetic
+from ilcrf_pyro.data.synthetic import OBJECT_CATEGORIES
+from ilcrf_pyro.io import atomic_write_text
+from ilcrf_pyro.plots import save_figure
+from ilcrf_pyro.variants import PAPER_VARIANTS, load_model
+
+#: Table 3 of the paper (their synthetic rooms): (location m, height m) per scenario.
+PAPER_TABLE3 = {
+    "chance": ((2.35, 0.41), (2.31, 0.42)), "obj": ((1.71, 0.13), (2.33, 0.44)),
+    "crf": ((1.69, 0.12), (2.17, 0.39)), "ilcrf_h": ((1.48, 0.11), (1.65, 0.12)),
+    "human_obj": ((1.44, 0.09), (1.63, 0.11)), "ilcrf_aff": ((1.59, 0.14), (1.60, 0.15)),
+    "ilcrf_nsh": ((1.64, 0.15), (1.77, 0.16)), "flcrf": ((1.55, 0.12), (1.63, 0.14)),
+    "ilcrf": ((1.33, 0.09), (1.52, 0.10)),
+}
+THOR_MAIN = ("living_room", "bedroom", "kitchen")
+MIN_INSTANCES = 20
+#: Settings of the full and the quick runs (chains, grids).
+FULL = {"num_sweeps": 20, "burn_in": 5, "grid_step": 0.15, "human_grid_step": 0.3}
+QUICK = {"num_sweeps": 6, "burn_in": 2, "grid_step": 0.3, "human_grid_step": 0.5,
+         "num_iterations": 2}
+QUICK_ROOMS_PER_TYPE = 2
+
+
+def load_rooms(dataset: str, rooms: str, quick: bool, seed: int) -> list:
+    """The rooms of the experiment (quick: a few of each type)."""
+    if dataset == "synthetic":
+        return make_synthetic(6 if quick else 40, seed=seed)
+    scenes = load_thor(THOR_MAIN if rooms == "main" else ("robothor",))
+    if not quick:
+        return scenes
+    seen: Counter = Counter()
+    picked = []
+    for scene in scenes:
+        if seen[scene.room_type] < QUICK_ROOMS_PER_TYPE:
+            picked.append(scene)
+            seen[scene.room_type] += 1
+    return picked
+
+
+def evaluated_types(scenes: list, types: str) -> list[str]:
+    """The paper's categories, or every type with >= :data:`MIN_INSTANCES` instances."""
+    if types == "paper":
+        return list(OBJECT_CATEGORIES)
+    counts = Counter(obj.category for scene in scenes for obj in scene.objects)
+    return sorted(cat for cat, n in counts.items() if n >= MIN_INSTANCES)
+
+
+def run(args: argparse.Namespace) -> dict:
+    settings = dict(QUICK if args.quick else FULL)
+    names = args.models.split(",") if args.models else list(PAPER_VARIANTS)
+    variants = [load_model(name, **settings) for name in names]
+    rooms = load_rooms(args.dataset, args.rooms, args.quick, args.seed)
+    types = evaluated_types(rooms, args.types)
+    folds = 2 if args.quick else args.folds
+    start = time.perf_counter()
+    result = cross_validate(variants, rooms, num_folds=folds, types=types, seed=args.seed,
+                            workers=args.workers, progress=not args.quick)
+    seconds = time.perf_counter() - start
+    table = result["table"]
+    summary = {**table, "ratios": ratios(table), "seconds": round(seconds, 1),
+               "settings": {"dataset": args.dataset, "rooms": args.rooms, "types": args.types,
+                            "num_rooms": len(rooms), "folds": folds, "seed": args.seed,
+                            "quick": args.quick, "workers": args.workers, **settings},
+               "folds": result["folds"], "categories": result["categories"]}
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "table3.json", json.dumps(summary, indent=2) + "\n")
+    atomic_write_text(out / "table3.md", markdown(summary))
+    atomic_write_text(out / "predictions.json", json.dumps(result["predictions"]) + "\n")
+    save_figure(figure(table), out / "table3.png")
+    return summary
+
+
+def ratios(table: dict) -> dict:
+    """ILCRF / Chance and ILCRF vs the best non-human baseline, per scenario (if present)."""
+    out = {}
+    for scenario, rows in table.items():
+        if "ilcrf" not in rows:
+            continue
+        ilcrf = rows["ilcrf"]["location_m"]
+        entry = {}
+        if "chance" in rows:
+            entry["ilcrf_over_chance"] = ilcrf / rows["chance"]["location_m"]
+        others = [rows[n]["location_m"] for n in ("obj", "crf") if n in rows]
+        if others:
+            entry["gain_over_best_non_human"] = 1.0 - ilcrf / min(others)
+        best = min(rows, key=lambda n: rows[n]["location_m"])
+        entry["lowest_location"] = best
+        entry["lowest_height"] = min(rows, key=lambda n: rows[n]["height_m"])
+        out[scenario] = entry
+    return out
+
+
+def markdown(summary: dict) -> str:
+    s = summary["settings"]
+    lines = [f"# Table 3: arrangement ({s['dataset']}, {s['rooms']} rooms, {s['num_rooms']} "
+             f"rooms, {s['folds']}-fold CV, types: {s['types']})", "",
+             "Location error (m) / height error (m), mean +- std over folds.", "",
+             "| model | partially filled | empty |", "|---|---|---|"]
+    for name in summary["partially_filled"]:
+        cells = []
+        for scenario in SCENARIOS:
+            r = summary[scenario][name]
+            cells.append(f"{r['location_m']:.2f} +- {r['location_std']:.2f} / "
+                         f"{r['height_m']:.2f} +- {r['height_std']:.2f}")
+        lines.append(f"| {name} | {cells[0]} | {cells[1]} |")
+    lines += ["", "Ratios (ours): " + json.dumps(
+        {k: {a: (round(b, 3) if isinstance(b, float) else b) for a, b in v.items()}
+         for k, v in summary["ratios"].items()}), "",
+        "## The paper's Table 3 (their synthetic rooms, for side-by-side reading)", "",
+        "| model | partially filled | empty |", "|---|---|---|"]
+    for name, (partial, empty) in PAPER_TABLE3.items():
+        lines.append(f"| {name} | {partial[0]:.2f} / {partial[1]:.2f} | "
+                     f"{empty[0]:.2f} / {empty[1]:.2f} |")
+    lines += ["", f"Run time: {summary['seconds']} s."]
+    return "\n".join(lines) + "\n"
+
+
+def figure(table: dict):
+    names = list(table["partially_filled"])
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    x = np.arange(len(names))
+    for ax, metric, label in ((axes[0], "location", "location error (m)"),
+                              (axes[1], "height", "height error (m)")):
+        for k, scenario in enumerate(SCENARIOS):
+            rows = table[scenario]
+            ax.bar(x + (k - 0.5) * 0.38, [rows[n][f"{metric}_m"] for n in names], 0.38,
+                   yerr=[rows[n][f"{metric}_std"] for n in names], capsize=2,
+                   label=scenario.replace("_", " "))
+        ax.set_xticks(x, names, rotation=45, ha="right")
+        ax.set_ylabel(label)
+    axes[0].legend()
+    fig.suptitle("Arrangement errors per variant (mean and std over folds)")
+    return fig
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--dataset", choices=("thor", "synthetic"), required=True)
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--models", default=None, help="comma-separated variant names")
+    parser.add_argument("--folds", type=int, default=5)
+    parser.add_argument("--rooms", choices=("main", "apartments"), default="main")
+    parser.add_argument("--types", choices=("paper", "all"), default="paper")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--quick", action="store_true", help="few rooms, short chains")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        summary = run(args)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    print(markdown(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,243 @@
+"""The paper's arrangement evaluation (Section 6.2): scenarios, metrics, cross-validation.
+
+* Folds: rooms are split into ``num_folds`` folds by a seeded permutation; each fold's
+  rooms are the test rooms of one split and are never seen by its training.
+* Scenarios: ``"partially_filled"``: for each evaluated type present in a test room,
+  every instance of it is removed and that many objects of the type are arranged back
+  (the rest of the room stays); ``"empty"``: all small objects are removed and the
+  room's objects of the evaluated types are arranged all together.
+* Metrics (the notes): each predicted object's *location error* is the horizontal
+  distance to the nearest ground-truth instance of its type, its *height error* the
+  absolute height difference to that instance; averaged over the objects of a type,
+  then over the types of a room (one arrangement task), then over the test rooms of a
+  fold; the table reports the mean and the standard deviation over folds.
+* Evaluated types: categories that every compared variant can place in the fold
+  (a known support type and, for human variants, a learned Theta), restricted to
+  ``types`` (e.g. the paper's 19 categories).
+
+Work is split into (fold, variant) tasks, each a fit on the fold's training rooms
+and the arrangements of its test rooms; ``workers`` > 1 runs them in processes.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from ilcrf_pyro.arrangement.placements import SupportModel, placement_candidates
+from ilcrf_pyro.scene import Scene
+from ilcrf_pyro.variants import ARRANGEMENT_DEFAULTS, ModelVariant
+
+SCENARIOS = ("partially_filled", "empty")
+
+
+def folds(rooms: Sequence[Scene], num_folds: int, seed: int = 0) -> list[list[int]]:
+    """Room indices of each test fold: a seeded permutation cut into ``num_folds`` parts."""
+    if isinstance(num_folds, bool) or not isinstance(num_folds, int) or \
+            not 2 <= num_folds <= len(rooms):
+        raise ValueError(f"num_folds must be an integer in [2, {len(rooms)}] (the number of "
+                         f"rooms), got {num_folds!r}")
+    order = np.random.default_rng(seed).permutation(len(rooms))
+    return [sorted(part.tolist()) for part in np.array_split(order, num_folds)]
+
+
+def placement_errors(predicted: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
+    """Mean location and height error of ``predicted`` ``(n, 3)`` against ``truth`` ``(m, 3)``."""
+    predicted, truth = np.asarray(predicted, float), np.asarray(truth, float)
+    gap = np.linalg.norm(predicted[:, None, :2] - truth[None, :, :2], axis=-1)
+    nearest = gap.argmin(1)
+    location = gap[np.arange(len(predicted)), nearest]
+    height = np.abs(predicted[:, 2] - truth[nearest, 2])
+    return float(location.mean()), float(height.mean())
+
+
+def tasks(room: Scene, scenario: str, types: Iterable[str], support: SupportModel, *,
+          grid_step: float = 0.1, num_yaws: int = 8,
+          ) -> list[tuple[Scene, list[str], np.ndarray]]:
+    """The arrangement tasks of one room: ``(input scene, categories, truth (n, 3))``.
+
+    ``partially_filled``: one task per evaluated type present (truth: its instances);
+    ``empty``: one task with every evaluated object (truth: all of them, matched per type
+    by :func:`score`). A type is left out of a room when the room has no surface of the
+    support types ``support`` learned for it (a book in a room without shelf, desk or
+    table, or none with a free placement at ``grid_step``, ``num_yaws``): no variant
+    could place it.
+    """
+    grid = {"grid_step": grid_step, "num_yaws": num_yaws}
+    types = set(types)
+    present = sorted({obj.category for obj in room.objects} & types)
+    if scenario == "partially_filled":
+        out = []
+        for cat in present:
+            scene = room.without_objects({cat})
+            if _placeable(scene, cat, support, grid):
+                truth = np.array([o.position for o in room.objects if o.category == cat])
+                out.append((scene, [cat] * len(truth), truth))
+        return out
+    if scenario == "empty":
+        scene = room.without_objects(None)
+        usable = {cat for cat in present if _placeable(scene, cat, support, grid)}
+        objects = [o for o in room.objects if o.category in usable]
+        if not objects:
+            return []
+        return [(scene, [o.category for o in objects], np.array([o.position for o in objects]))]
+    raise ValueError(f"unknown scenario {scenario!r}; use one of {SCENARIOS}")
+
+
+def _placeable(scene: Scene, category: str, support: SupportModel, grid: dict) -> bool:
+    try:
+        placement_candidates(scene, category, support, **grid)
+    except ValueError:
+        return False
+    return True
+
+
+def score(categories: list[str], predicted: np.ndarray, truth: np.ndarray,
+          ) -> tuple[float, float]:
+    """One task's errors: per type, predicted vs the true instances of that type; mean over
+    types."""
+    categories = np.asarray(categories)
+    rows = [placement_errors(predicted[categories == cat], truth[categories == cat])
+            for cat in sorted(set(categories.tolist()))]
+    return float(np.mean([r[0] for r in rows])), float(np.mean([r[1] for r in rows]))
+
+
+def evaluate_fold(variant: ModelVariant, train: Sequence[Scene], test: Sequence[Scene],
+                  scenarios: Sequence[str], types: Iterable[str] | None, *,
+                  known: Sequence[str] | None = None, seed: int = 0) -> dict:
+    """Fit ``variant`` on ``train``; arrange every task of ``test``.
+
+    Args:
+        known: the types to evaluate (default: those the fitted variant can place,
+            within ``types``).
+
+    Returns ``{"categories": [...], "rows": [{"room", "scenario", "categories",
+    "predicted", "truth", "location_m", "height_m"}, ...]}``.
+    """
+    torch.set_num_threads(1)
+    fitted = variant.fit(train)
+    settings = {**ARRANGEMENT_DEFAULTS, **variant.arrangement}
+    grid = {key: settings[key] for key in ("grid_step", "num_yaws") if key in settings}
+    evaluated = set(fitted.categories) if known is None else set(known) & set(
+        fitted.categories)
+    if types is not None:
+        evaluated &= set(types)
+    rows = []
+    for room_index, room in enumerate(test):
+        for scenario in scenarios:
+            for task_index, (scene, categories, truth) in enumerate(
+                    tasks(room, scenario, evaluated, fitted.model.support, **grid)):
+                result = fitted.arrange(scene, categories,
+                                        seed=seed + 1000 * room_index + task_index)
+                predicted = np.array([p.position for p in result.placements])
+                location, height = score(categories, predicted, truth)
+                rows.append({"room": room.id, "scenario": scenario, "categories": categories,
+                             "predicted": predicted.round(4).tolist(),
+                             "truth": truth.round(4).tolist(), "location_m": location,
+                             "height_m": height})
+    return {"categories": sorted(evaluated), "rows": rows}
+
+
+def fold_means(rows: list[dict], scenario: str) -> tuple[float, float]:
+    """Room-averaged errors of one fold's rows for ``scenario`` (tasks averaged per room)."""
+    per_room: dict[str, list[tuple[float, float]]] = {}
+    for row in rows:
+        if row["scenario"] == scenario:
+            per_room.setdefault(row["room"], []).append((row["location_m"], row["height_m"]))
+    if not per_room:
+        return math.nan, math.nan
+    rooms = [np.mean(v, axis=0) for v in per_room.values()]
+    return float(np.mean([r[0] for r in rooms])), float(np.mean([r[1] for r in rooms]))
+
+
+def cross_validate(variants: Sequence[ModelVariant], rooms: Sequence[Scene], *,
+                   num_folds: int = 5, scenarios: Sequence[str] = SCENARIOS,
+                   types: Iterable[str] | None = None, seed: int = 0, workers: int = 1,
+                   progress: bool = True,
+                   common: Callable[[int], Sequence[str]] | None = None) -> dict:
+    """Cross-validate every variant (module docstring).
+
+    Args:
+        variants: the variants to compare (distinct names).
+        rooms: all rooms; folds are cut from them.
+        types: the types that may be evaluated (default: any placeable).
+        common: ``fold -> types`` to evaluate in that fold (default: the types that a
+            support model fitted on the fold's training rooms knows, within ``types``);
+            the same set for every variant, so that their numbers are comparable.
+        workers: processes for the (fold, variant) tasks.
+
+    Returns ``{"table": {scenario: {name: {"location_m", "location_std", "height_m",
+    "height_std", "per_fold": [[loc, height], ...]}}}, "folds": [[room ids]],
+    "categories": {fold: [...]}, "predictions": {name: [rows with "fold"]}}``.
+    """
+    names = [v.name for v in variants]
+    if len(set(names)) != len(names):
+        raise ValueError(f"variant names must be distinct, got {names}")
+    for scenario in scenarios:
+        if scenario not in SCENARIOS:
+            raise ValueError(f"unknown scenario {scenario!r}; use one of {SCENARIOS}")
+    parts = folds(rooms, num_folds, seed)
+    jobs = []
+    for f, test_index in enumerate(parts):
+        test = [rooms[i] for i in test_index]
+        train = [room for i, room in enumerate(rooms) if i not in set(test_index)]
+        known = _common_types(train, types) if common is None else list(common(f))
+        jobs += [(f, v, train, test, known) for v in variants]
+    outputs = _run(jobs, list(scenarios), types, seed, workers, progress)
+    table: dict = {s: {} for s in scenarios}
+    predictions: dict = {name: [] for name in names}
+    categories: dict = {}
+    for (f, variant, *_), output in zip(jobs, outputs, strict=True):
+        categories[f] = output["categories"]
+        predictions[variant.name] += [{**row, "fold": f} for row in output["rows"]]
+    for scenario in scenarios:
+        for name in names:
+            per_fold = [fold_means([r for r in predictions[name] if r["fold"] == f], scenario)
+                        for f in range(num_folds)]
+            values = np.array(per_fold, dtype=float)
+            table[scenario][name] = {
+                "location_m": float(np.nanmean(values[:, 0])),
+                "location_std": float(np.nanstd(values[:, 0])),
+                "height_m": float(np.nanmean(values[:, 1])),
+                "height_std": float(np.nanstd(values[:, 1])),
+                "per_fold": values.round(5).tolist()}
+    return {"table": table, "folds": [[rooms[i].id for i in part] for part in parts],
+            "categories": categories, "predictions": predictions}
+
+
+def _common_types(train: Sequence[Scene], types: Iterable[str] | None) -> list[str]:
+    """Types with a support known from ``train`` and at least one training instance."""
+    known = set(SupportModel().fit(train).categories_)
+    return sorted(known if types is None else known & set(types))
+
+
+def _run(jobs: list, scenarios: list[str], types, seed: int, workers: int, progress: bool):
+    bar = tqdm(total=len(jobs), desc="folds x variants", disable=not progress)
+    if workers <= 1:
+        outputs = []
+        for _fold, variant, train, test, known in jobs:
+            outputs.append(evaluate_fold(variant, train, test, scenarios, types, known=known,
+                                         seed=seed))
+            bar.update()
+        bar.close()
+        return outputs
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=context) as pool:
+        futures = [pool.submit(evaluate_fold, variant, train, test, scenarios, types,
+                               known=known, seed=seed)
+                   for _fold, variant, train, test, known in jobs]
+        for future in futures:
+            future.add_done_callback(lambda _: bar.update())
+        outputs = [future.result() for future in futures]
+    bar.close()
+    return outputs
+
+
+__all__ = ["SCENARIOS", "cross_validate", "evaluate_fold", "folds", "placement_errors",
+           "score", "tasks"]
