@@ -56,9 +56,12 @@ PAPER_TABLE3 = {
 THOR_MAIN = ("living_room", "bedroom", "kitchen")
 MIN_INSTANCES = 20
 #: Settings of the full and the quick runs (chains, grids).
-FULL = {"num_sweeps": 20, "burn_in": 5, "grid_step": 0.15, "human_grid_step": 0.3}
-QUICK = {"num_sweeps": 6, "burn_in": 2, "grid_step": 0.3, "human_grid_step": 0.5,
-         "num_iterations": 2}
+#: An empty-room chain costs N^2 P per sweep (psi_oo between all N objects, P candidates
+#: each), so the full run uses a 0.2 m placement grid with 4 yaws and 16 sweeps.
+FULL = {"num_sweeps": 16, "burn_in": 4, "grid_step": 0.2, "num_yaws": 4,
+        "human_grid_step": 0.3}
+QUICK = {"num_sweeps": 6, "burn_in": 2, "grid_step": 0.3, "num_yaws": 4,
+         "human_grid_step": 0.5, "num_iterations": 2}
 QUICK_ROOMS_PER_TYPE = 2
 
 

@@ -11,6 +11,7 @@ A variant file names settings of the one ILCRF (no model code lives in it)::
     shared_affordance = false       # one affordance for all classes
     alpha_h = 1.0                   # DP concentration of the humans
     mix_weight = 0.5                # Obj share of the "mix" engine
+    support_prior = true            # psi_o: weigh placements by support-type frequency
 
     [learning]                      # keyword arguments of fit_affordances
     num_iterations = 10
@@ -73,6 +74,7 @@ class ModelVariant:
     shared_affordance: bool = False
     alpha_h: float = 1.0
     mix_weight: float = 0.5
+    support_prior: bool = True
     learning: dict = field(default_factory=dict)
     arrangement: dict = field(default_factory=dict)
     source: str = ""
@@ -91,7 +93,7 @@ class ModelVariant:
                 self.num_humans, int) or self.num_humans < 1):
             raise ValueError(f"{where}: num_humans must be an integer >= 1, got "
                              f"{self.num_humans!r}")
-        for key in ("object_context", "shared_affordance"):
+        for key in ("object_context", "shared_affordance", "support_prior"):
             if not isinstance(getattr(self, key), bool):
                 raise ValueError(f"{where}: {key} must be true or false, got "
                                  f"{getattr(self, key)!r}")
@@ -138,12 +140,13 @@ class ModelVariant:
         model = ArrangementModel.fit(
             train_scenes, engine=self.engine, humans=self.humans, num_humans=self.num_humans,
             object_context=self.object_context, shared_affordance=self.shared_affordance,
-            alpha_h=self.alpha_h, mix_weight=self.mix_weight, progress=progress, **learning)
+            alpha_h=self.alpha_h, mix_weight=self.mix_weight, support_prior=self.support_prior,
+            progress=progress, **learning)
         return FittedVariant(self, model)
 
 
 _TOP_KEYS = frozenset({"description", "engine", "humans", "num_humans", "object_context",
-                       "shared_affordance", "alpha_h", "mix_weight"})
+                       "shared_affordance", "alpha_h", "mix_weight", "support_prior"})
 
 
 @dataclass(eq=False)

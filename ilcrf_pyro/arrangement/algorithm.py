@@ -86,6 +86,8 @@ class ArrangementModel:
             :data:`SHARED_CLASS`).
         alpha_h: DP concentration of the humans at arrangement time.
         mix_weight: weight of the Obj density in the ``"mix"`` engine.
+        support_prior: the chain weighs placements by psi_o, the learned support-type
+            frequencies (:meth:`SupportModel.log_prior`); False: uniform.
     """
 
     support: SupportModel
@@ -97,6 +99,7 @@ class ArrangementModel:
     shared_affordance: bool = False
     alpha_h: float = 1.0
     mix_weight: float = 0.5
+    support_prior: bool = True
 
     def __post_init__(self) -> None:
         if self.engine not in ENGINES:
@@ -121,7 +124,7 @@ class ArrangementModel:
     def fit(cls, train_scenes: Sequence[Scene], *, engine: str = "gibbs", humans: str = "dp",
             num_humans: int | None = None, object_context: bool = True,
             shared_affordance: bool = False, alpha_h: float = 1.0, mix_weight: float = 0.5,
-            **learning_kwargs) -> ArrangementModel:
+            support_prior: bool = True, **learning_kwargs) -> ArrangementModel:
         """Fit the support model, the object context (if used) and the affordances (if
         the variant has humans) on ``train_scenes``.
 
@@ -142,7 +145,8 @@ class ArrangementModel:
         return cls(SupportModel().fit(train_scenes), affordances,
                    ObjectContext().fit(train_scenes) if uses_context else None,
                    engine=engine, humans=humans, num_humans=num_humans,
-                   shared_affordance=shared_affordance, alpha_h=alpha_h, mix_weight=mix_weight)
+                   shared_affordance=shared_affordance, alpha_h=alpha_h, mix_weight=mix_weight,
+                   support_prior=support_prior)
 
     def affordance_class(self, category: str) -> str:
         """The learned class whose Theta scores ``category``."""
@@ -398,9 +402,12 @@ def _problem(scene: Scene, categories: list[str], candidates: list[PlacementCand
                                                 for cat in categories], dtype=torch.long)])
     pair = (None if model.context is None
             else model.context.pair_log_potential_fn(node_categories))
+    log_priors = [model.support.log_prior(cat, cands) if model.support_prior else None
+                  for cat, cands in zip(categories, candidates, strict=True)]
     placements = to_placements([None] * len(fixed) + candidates,
                                [False] * len(fixed) + [True] * len(categories),
-                               pair_log_potential=pair, dtype=dtype)
+                               pair_log_potential=pair, log_priors=[None] * len(fixed)
+                               + log_priors, dtype=dtype)
     problem = GibbsProblem(human_candidates(scene, human_grid_step, num_yaws, dtype=dtype),
                            alpha_h=model.alpha_h, alpha_psi=1.0, prior=prior,
                            omega_mode="fixed", placements=placements, human_prior=model.humans,

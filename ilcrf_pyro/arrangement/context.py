@@ -36,6 +36,7 @@ built from the same :meth:`ObjectContext.log_potential`, so they score the same 
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Iterable, Sequence
 
@@ -166,21 +167,70 @@ class ObjectContext:
 
         ``(i, positions (P, 3), yaws (P,), obj_position (N, 3), obj_yaw (N,)) -> (P,)``:
         sum over the other objects j with {c_i, c_j} in E_Y of w_ij log psi_oo(y, y_j).
+        The same number as :meth:`log_potential` (the tests compare them through the
+        Pyro model's hook), computed in one batch over all of i's partner terms: each
+        term's Gaussian is kept as mean, whitening matrix and log normaliser, so a call
+        is a few ``(P, J, 5)`` tensor operations instead of one distribution per partner
+        category (the hot loop of an empty-room arrangement).
         """
         categories = list(categories)
         weight = self.edge_weights(categories)
+        terms = [self._terms(categories, i, weight) for i in range(len(categories))]
 
         def pair_log_potential(i: int, positions: Tensor, yaws: Tensor, obj_position: Tensor,
                                obj_yaw: Tensor) -> Tensor:
             total = positions.new_zeros(positions.shape[0])
-            for cat, index in _partners(categories, i, self).items():
-                total = total + (self.log_potential(
-                    categories[i], positions[:, None], yaws[:, None], cat,
-                    obj_position[index][None], obj_yaw[index][None])
-                    * weight[i, index].to(positions.dtype)).sum(1)
+            for as_reference, (j, mean, whiten, log_norm, w) in terms[i].items():
+                if j.numel() == 0:
+                    continue
+                p, q = (positions[None], yaws[None]), (obj_position[j][:, None],
+                                                       obj_yaw[j][:, None])
+                pose = relative_pose(*p, *q) if as_reference else relative_pose(*q, *p)
+                dtype = pose.dtype  # (J, P, 5), whitened by one batched matmul
+                white = torch.bmm(pose - mean.to(dtype)[:, None], whiten.to(dtype))
+                quad = (white * white).sum(-1)  # (J, P)
+                total = total + (w.to(dtype) @ (log_norm.to(dtype)[:, None] - 0.5 * quad))
             return total
 
         return pair_log_potential
+
+    def _terms(self, categories: list[str], i: int, weight: Tensor) -> dict[bool, tuple]:
+        """Object i's psi_oo terms, split by whether i is the edge's reference a (the
+        Gaussian is of b relative to a): partner indices ``(J,)``, means ``(J, 5)``,
+        whitening matrices ``(J, 5, 5)``, log normalisers ``(J,)`` and weights ``(J,)``.
+        A same-category pair gives a term in each direction at half weight (the
+        symmetrised potential)."""
+        out: dict[bool, list] = {True: [], False: []}
+        for j, cat in enumerate(categories):
+            if j == i or not self.has_edge(categories[i], cat):
+                continue
+            key = _key(categories[i], cat)
+            w = float(weight[i, j])
+            if categories[i] == cat:
+                out[True].append((j, key, 0.5 * w))
+                out[False].append((j, key, 0.5 * w))
+            else:
+                out[key[0] == categories[i]].append((j, key, w))
+        return {side: self._stack(rows) for side, rows in out.items()}
+
+    def _stack(self, rows: list) -> tuple:
+        if not rows:
+            return (torch.zeros(0, dtype=torch.long),) + (None,) * 4
+        gaussians = [self._whitened(key) for _, key, _ in rows]
+        return (torch.tensor([j for j, _, _ in rows]), *(torch.stack(parts) for parts in
+                                                       zip(*gaussians, strict=True)),
+                torch.tensor([w for _, _, w in rows], dtype=torch.float64))
+
+    def _whitened(self, key: tuple[str, str]) -> tuple[Tensor, Tensor, Tensor]:
+        """Edge ``key``'s mean ``(5,)``, whitening matrix inv(L)^T ``(5, 5)`` (L the
+        Cholesky factor of its covariance) and log normaliser, computed once per edge."""
+        cache = self.__dict__.setdefault("_whitened_cache", {})
+        if key not in cache:
+            dist = self.distributions_[key]
+            cache[key] = (dist.loc, torch.linalg.inv(dist.scale_tril).T,
+                          -dist.scale_tril.diagonal().log().sum()
+                          - 0.5 * len(FEATURES) * math.log(2 * math.pi))
+        return cache[key]
 
     def object_potentials_fn(self, categories: Sequence[str]) -> ObjectPotentials:
         """The Pyro model's ``object_potentials`` hook for objects of ``categories`` (N,).

@@ -104,6 +104,25 @@ class SupportModel:
         self._check(category)
         return self.size_[category]
 
+    def log_prior(self, category: str, candidates: PlacementCandidates) -> np.ndarray:
+        """psi_o of Eq. 17: ``(P,)`` log prior of each candidate placement of ``category``.
+
+        The learned support-type probabilities, renormalised over the types the room has
+        candidates on, each spread evenly over that type's candidates:
+        log p(type) - log(number of candidates of the type). Without it a placement is
+        uniform over candidates, so a big surface (a bed) outweighs the small one the
+        category usually rests on (a desk) by its area.
+        """
+        types = self.support_types(category)
+        kinds = candidates.support_category
+        present = sorted(set(kinds.tolist()))
+        total = sum(types[kind] for kind in present)
+        out = np.empty(len(candidates))
+        for kind in present:
+            mask = kinds == kind
+            out[mask] = math.log(types[kind] / total) - math.log(int(mask.sum()))
+        return out
+
     def _check(self, category: str) -> None:
         if not hasattr(self, "support_types_"):
             raise ValueError("SupportModel is not fitted; call fit(train_scenes) first")
@@ -193,6 +212,7 @@ def placement_candidates(scene: Scene, category: str, support_model: SupportMode
 
 def to_placements(candidate_lists: Sequence[PlacementCandidates | None], movable, *,
                   pair_log_potential: PairLogPotential | None = None,
+                  log_priors: Sequence[np.ndarray | None] | None = None,
                   dtype: torch.dtype = torch.float64) -> Placements:
     """Pad per-object candidate sets into :class:`~ilcrf_pyro.inference.gibbs.Placements`.
 
@@ -200,6 +220,8 @@ def to_placements(candidate_lists: Sequence[PlacementCandidates | None], movable
         candidate_lists: length N, the candidates of each object (None: none, fixed).
         movable: ``(N,)`` bool, the objects whose placement is sampled.
         pair_log_potential: the psi_oo closure passed through to ``Placements``.
+        log_priors: optional, length N, each ``(P_i,)`` psi_o of the candidates
+            (:meth:`SupportModel.log_prior`) or None (uniform).
 
     Returns ``Placements`` with ``position (N, P_max, 3)``, ``yaw (N, P_max)`` and
     ``valid (N, P_max)``; padding entries are zeros and not valid.
@@ -216,7 +238,13 @@ def to_placements(candidate_lists: Sequence[PlacementCandidates | None], movable
             yaw[i, :p] = torch.as_tensor(cands.yaw, dtype=dtype)
             valid[i, :p] = True
     movable = torch.as_tensor(movable, dtype=torch.bool).reshape(n)
-    return Placements(position, yaw, valid, movable, pair_log_potential)
+    log_prior = None
+    if log_priors is not None and any(v is not None for v in log_priors):
+        log_prior = torch.zeros(n, p_max, dtype=dtype)
+        for i, values in enumerate(log_priors):
+            if values is not None:
+                log_prior[i, :len(values)] = torch.as_tensor(values, dtype=dtype)
+    return Placements(position, yaw, valid, movable, pair_log_potential, log_prior)
 
 
 # ------------------------------------------------------------------------------ helpers

@@ -46,7 +46,8 @@ The updates
   features relative to their humans; the table is rebuilt.
 * :func:`update_y` (Eq. 17): a categorical draw of each movable object's
   placement among its candidate placements, weighted by psi_{omega_i}(y,
-  h_{z_i}) times the object-object potential hook; the object's table row is
+  h_{z_i}) times psi_o (``Placements.log_prior``) times the object-object
+  potential hook; the object's table row is
   recomputed at its new place.
 * :func:`update_zy` (Eq. 13 + 17, blocked): the human and the placement of each
   movable object drawn together; the arrangement testing phase uses it in place of
@@ -115,6 +116,8 @@ class Placements:
             all False.
         movable: ``(N,)`` bool, the objects whose placement is sampled.
         pair_log_potential: optional psi_oo hook, see :data:`PairLogPotential`.
+        log_prior: optional ``(N, P)`` psi_o, the log prior of each candidate placement
+            (Eq. 17's object term); None: uniform.
     """
 
     position: Tensor
@@ -122,9 +125,13 @@ class Placements:
     valid: Tensor
     movable: Tensor
     pair_log_potential: PairLogPotential | None = None
+    log_prior: Tensor | None = None
 
     def __post_init__(self) -> None:
         n, p = self.yaw.shape
+        if self.log_prior is not None and self.log_prior.shape != (n, p):
+            raise ValueError(f"placements: log_prior must be (N, P) = {(n, p)}, got "
+                             f"{tuple(self.log_prior.shape)}")
         if self.position.shape != (n, p, 3) or self.valid.shape != (n, p):
             raise ValueError(f"placements: position must be (N, P, 3) and valid (N, P) for "
                              f"yaw {(n, p)}, got {tuple(self.position.shape)} and "
@@ -712,14 +719,17 @@ def update_y(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState,
     position, yaw, y = state.obj_position.clone(), state.obj_yaw.clone(), state.y.clone()
     movable = torch.nonzero(placements.movable).squeeze(1)
     if placements.pair_log_potential is None:
-        y[movable] = sample_rows(_placement_log_weights(state, movable), generator)
+        log_w = _placement_log_weights(state, movable)
+        if placements.log_prior is not None:
+            log_w = log_w + placements.log_prior[movable]
+        y[movable] = sample_rows(log_w, generator)
         position[movable] = placements.position[movable, y[movable]]
         yaw[movable] = placements.yaw[movable, y[movable]]
     else:
         for k in range(movable.numel()):
             i = int(movable[k])
             log_w = _placement_log_weights(state, movable[k:k + 1])[0]
-            log_w = log_w + _pair_term(placements, i, position, yaw)
+            log_w = log_w + _object_terms(placements, i, position, yaw)
             y[i] = sample_rows(log_w.masked_fill(~placements.valid[i], -math.inf)[None],
                                generator)[0]
             position[i], yaw[i] = placements.position[i, y[i]], placements.yaw[i, y[i]]
@@ -759,7 +769,7 @@ def update_zy(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState
     densities = []
     for k in range(movable.numel()):
         i = int(movable[k])
-        log_w = _pair_term(placements, i, position, yaw)
+        log_w = _object_terms(placements, i, position, yaw)
         slot_of_option = None
         if problem.human_prior != "none":
             counts[z[i]] -= 1
@@ -792,12 +802,15 @@ def update_zy(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState
                  "num_humans": new.num_humans}
 
 
-def _pair_term(placements: Placements, i: int, position: Tensor, yaw: Tensor) -> Tensor:
-    """``(P,)`` log psi_oo of object i at each candidate, the others where they are."""
+def _object_terms(placements: Placements, i: int, position: Tensor, yaw: Tensor) -> Tensor:
+    """``(P,)`` log psi_o + log psi_oo of object i at each candidate, the others where they
+    are."""
+    out = (placements.yaw.new_zeros(placements.valid.shape[1]) if placements.log_prior is None
+           else placements.log_prior[i])
     if placements.pair_log_potential is None:
-        return placements.yaw.new_zeros(placements.valid.shape[1])
-    return placements.pair_log_potential(i, placements.position[i], placements.yaw[i],
-                                         position, yaw)
+        return out
+    return out + placements.pair_log_potential(i, placements.position[i], placements.yaw[i],
+                                               position, yaw)
 
 
 def _human_options(problem: GibbsProblem, z: Tensor, h: Tensor, counts: Tensor, i: int,
