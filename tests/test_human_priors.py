@@ -54,8 +54,11 @@ def tiny(human_prior: str, num_humans: int | None = None, context: bool = True, 
     movable = torch.tensor([False, False, True])
     valid = torch.ones(N, P, dtype=torch.bool)
     valid[2, 1] = False  # a padded candidate is never drawn
+    log_prior = torch.zeros(N, P, dtype=DT)
+    log_prior[2] = torch.tensor([0.7, 0.0, -0.4, 0.2], dtype=DT)  # psi_o
     placements = Placements(places.expand(N, P, 3).clone(), place_yaw.expand(N, P).clone(),
-                            valid, movable, pair_log_potential if context else None)
+                            valid, movable, pair_log_potential if context else None,
+                            log_prior)
     problem = GibbsProblem(candidates, alpha_h=1.3, alpha_psi=1.0, prior=PRIOR, num_aux=num_aux,
                            placements=placements, human_prior=human_prior,
                            num_humans=num_humans)
@@ -63,7 +66,8 @@ def tiny(human_prior: str, num_humans: int | None = None, context: bool = True, 
 
 
 def tables_by_placement(problem, position, yaw, theta, omega):
-    """Per valid placement y of the movable object: (log psi table (N, C), log psi_oo)."""
+    """Per valid placement y of the movable object: (log psi table (N, C), log psi_o +
+    log psi_oo)."""
     out = {}
     for y in range(P):
         if not bool(problem.placements.valid[2, y]):
@@ -75,7 +79,7 @@ def tables_by_placement(problem, position, yaw, theta, omega):
                               problem.reference, problem.human_yaw, theta, types=omega).numpy()
         pair = float(pair_log_potential(2, moved[2:3], yaw[2:3], moved, yaw)[0]) \
             if problem.placements.pair_log_potential is not None else 0.0
-        out[y] = (table, pair)
+        out[y] = (table, pair + float(problem.placements.log_prior[2, y]))
     return out
 
 

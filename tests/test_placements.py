@@ -219,3 +219,28 @@ def test_thor_room():
         assert set(cands.support_category) <= set(model.support_types(obj.category))
         assert_no_overlap(cands, model.size(obj.category),
                           [o for o in scene.objects if o.id != obj.id])
+
+
+def test_support_log_prior_is_a_distribution_over_candidates():
+    """psi_o: exp sums to 1; each support type gets its learned share (renormalised over
+    the types the room has), spread evenly over its candidates."""
+    rooms = make_synthetic(8, seed=5)
+    support = SupportModel().fit(rooms)
+    for room in rooms[:3]:
+        for category in sorted({o.category for o in room.objects} & set(support.categories_)):
+            scene = room.without_objects({category})
+            try:
+                cands = placement_candidates(scene, category, support, grid_step=0.2)
+            except ValueError:
+                continue
+            log_prior = support.log_prior(category, cands)
+            assert log_prior.shape == (len(cands),) and np.isfinite(log_prior).all()
+            assert np.exp(log_prior).sum() == pytest.approx(1.0)
+            kinds = cands.support_category
+            types = support.support_types(category)
+            present = sorted(set(kinds.tolist()))
+            total = sum(types[k] for k in present)
+            for kind in present:
+                mask = kinds == kind
+                assert np.exp(log_prior[mask]).sum() == pytest.approx(types[kind] / total)
+                assert np.ptp(log_prior[mask]) == pytest.approx(0.0, abs=1e-12)
