@@ -331,7 +331,7 @@ def segment_cloud(cloud, *, plane_distance: float = 0.02, plane_angle_deg: float
                   seed: int = 0) -> np.ndarray:
     """Segment a cloud without labels: RANSAC planes first, then DBSCAN on the rest.
 
-    1. Up to ``max_planes`` times, RANSAC (``segment_plane``) fits the plane with
+    1. Up to ``max_planes`` times, RANSAC (:func:`ransac_plane`) fits the plane with
        most inliers among the unassigned points. Inliers are points within
        ``plane_distance`` metres whose normal is within ``plane_angle_deg`` of the
        plane normal (so the lowest rim of a box standing on the floor stays with
@@ -347,8 +347,7 @@ def segment_cloud(cloud, *, plane_distance: float = 0.02, plane_angle_deg: float
         eps: DBSCAN neighbourhood radius (metres); None picks 5 x the median
             nearest-neighbour distance, which keeps about 15-20 neighbours on a
             uniformly sampled surface. Objects closer than ``eps`` merge.
-        seed: reseeds open3d's (global) random generator before RANSAC, so the
-            result is reproducible.
+        seed: seed of the RANSAC draws, so the result is reproducible.
 
     Returns:
         ``(P,)`` int64 segment ids: planes first (``0 .. planes-1``), then clusters;
@@ -368,7 +367,7 @@ def segment_cloud(cloud, *, plane_distance: float = 0.02, plane_angle_deg: float
                              "(duplicate points); pass eps")
     eps = _check_positive(eps, "eps")
     cloud = _with_normals(cloud, normal_neighbours)
-    o3d.utility.random.seed(int(seed))
+    rng = np.random.default_rng(int(seed))
     points = np.asarray(cloud.points)
     normals = np.asarray(cloud.normals)
     labels = np.full(len(points), -1, dtype=np.int64)
@@ -380,8 +379,8 @@ def segment_cloud(cloud, *, plane_distance: float = 0.02, plane_angle_deg: float
         free = np.flatnonzero(labels < 0)
         if len(free) < min_plane:
             break
-        patches = _plane_patches(cloud, free, normals, plane_distance, cos_angle, eps,
-                                 min_points, min_plane)
+        patches = _plane_patches(points, free, normals, plane_distance, cos_angle, eps,
+                                 min_points, min_plane, rng)
         if not patches:
             break
         for patch in patches:
@@ -394,17 +393,68 @@ def segment_cloud(cloud, *, plane_distance: float = 0.02, plane_angle_deg: float
     return labels
 
 
-def _plane_patches(cloud: o3d.geometry.PointCloud, free: np.ndarray, normals: np.ndarray,
+def ransac_plane(points: np.ndarray, distance: float, rng: np.random.Generator, *,
+                 num_iterations: int = 1000, chunk: int = 64,
+                 probability: float = 0.99999999,
+                 ) -> tuple[np.ndarray, float, np.ndarray]:
+    """The plane with the most points within ``distance``, by RANSAC over point triples.
+
+    open3d's ``segment_plane`` runs its iterations in threads and keeps whichever best
+    model a thread reports first, so equal-fitness planes make it irreproducible under
+    load even with a fixed seed (isl-org/Open3D#5647, #7270); here the ``num_iterations``
+    triples come from ``rng``, are scored in vectorised chunks, and ties go to the first.
+    As in open3d, the run stops once log(1 - ``probability``) / log(1 - fitness^3)
+    triples have been tried (a plane holding 40 % of the points needs about 280).
+
+    Args:
+        points: ``(P, 3)``, P >= 3; distance: inlier threshold (m).
+
+    Returns:
+        ``normal (3,)``, ``offset`` of the plane n . x + offset = 0 (unit n), and the
+        inlier indices ``(K,)``, ascending.
+    """
+    triples = rng.integers(0, len(points), size=(num_iterations, 3))
+    points = np.asarray(points, dtype=np.float64)
+    best, best_count, needed = None, -1, num_iterations
+    for start in range(0, num_iterations, chunk):
+        if start >= needed:
+            break
+        a, b, c = (points[triples[start:start + chunk, k]] for k in range(3))
+        normal = np.cross(b - a, c - a)
+        length = np.linalg.norm(normal, axis=1)
+        ok = length > 1e-12
+        normal = normal[ok] / length[ok, None]
+        offset = -(normal * a[ok]).sum(1)
+        counts = (np.abs(points @ normal.T + offset) <= distance).sum(0)
+        if len(counts) and counts.max() > best_count:
+            k = int(np.argmax(counts))
+            best, best_count = (normal[k], float(offset[k])), int(counts[k])
+            fitness = best_count / len(points)
+            if fitness >= 1.0:
+                break
+            miss = math.log1p(-(fitness ** 3)) if fitness > 0 else 0.0
+            if miss < 0:
+                needed = min(num_iterations, math.ceil(math.log1p(-probability) / miss))
+    if best is None:
+        raise ValueError("ransac_plane: every sampled triple is degenerate (collinear points)")
+    normal, offset = best
+    return normal, offset, np.flatnonzero(np.abs(points @ normal + offset) <= distance)
+
+
+def _plane_patches(points: np.ndarray, free: np.ndarray, normals: np.ndarray,
                    distance: float, cos_angle: float, eps: float, min_points: int,
-                   min_plane: int) -> list[np.ndarray]:
-    """Connected patches (index arrays into ``cloud``) of the best RANSAC plane among ``free``."""
-    model, inliers = cloud.select_by_index(free).segment_plane(distance, 3, 1000)
-    inliers = free[np.asarray(inliers, dtype=np.int64)]
-    normal = np.asarray(model[:3]) / np.linalg.norm(model[:3])
+                   min_plane: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """Connected patches (index arrays into ``points``) of the best RANSAC plane among
+    ``free``."""
+    try:
+        normal, _, inliers = ransac_plane(points[free], distance, rng)
+    except ValueError:
+        return []
+    inliers = free[inliers]
     inliers = inliers[np.abs(normals[inliers] @ normal) >= cos_angle]
     if len(inliers) < min_plane:
         return []
-    patch_ids = _dbscan(np.asarray(cloud.points)[inliers], eps, min_points)
+    patch_ids = _dbscan(points[inliers], eps, min_points)
     sizes = np.bincount(patch_ids[patch_ids >= 0]) if (patch_ids >= 0).any() else np.zeros(0)
     return [inliers[patch_ids == k] for k in np.flatnonzero(sizes >= min_plane)]
 
