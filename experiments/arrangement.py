@@ -86,7 +86,11 @@ def evaluated_types(scenes: list, types: str) -> list[str]:
     if types == "paper":
         return list(OBJECT_CATEGORIES)
     counts = Counter(obj.category for scene in scenes for obj in scene.objects)
-    return sorted(cat for cat, n in counts.items() if n >= MIN_INSTANCES)
+    found = sorted(cat for cat, n in counts.items() if n >= MIN_INSTANCES)
+    if not found:
+        raise ValueError(f"--types all: no object type has >= {MIN_INSTANCES} instances in the "
+                         f"{len(scenes)} rooms (most: {counts.most_common(3)})")
+    return found
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -119,6 +123,7 @@ def ratios(table: dict) -> dict:
     """ILCRF / Chance and ILCRF vs the best non-human baseline, per scenario (if present)."""
     out = {}
     for scenario, rows in table.items():
+        rows = {n: r for n, r in rows.items() if r["location_m"] is not None}
         if "ilcrf" not in rows:
             continue
         ilcrf = rows["ilcrf"]["location_m"]
@@ -144,9 +149,10 @@ def markdown(summary: dict) -> str:
     for name in summary["partially_filled"]:
         cells = []
         for scenario in SCENARIOS:
-            r = summary[scenario][name]
-            cells.append(f"{r['location_m']:.2f} +- {r['location_std']:.2f} / "
-                         f"{r['height_m']:.2f} +- {r['height_std']:.2f}")
+            r = {k: ("n/a" if v is None else f"{v:.2f}")
+                 for k, v in summary[scenario][name].items() if k != "per_fold"}
+            cells.append(f"{r['location_m']} +- {r['location_std']} / "
+                         f"{r['height_m']} +- {r['height_std']}")
         lines.append(f"| {name} | {cells[0]} | {cells[1]} |")
     lines += ["", "Ratios (ours): " + json.dumps(
         {k: {a: (round(b, 3) if isinstance(b, float) else b) for a, b in v.items()}
@@ -168,8 +174,11 @@ def figure(table: dict):
                               (axes[1], "height", "height error (m)")):
         for k, scenario in enumerate(SCENARIOS):
             rows = table[scenario]
-            ax.bar(x + (k - 0.5) * 0.38, [rows[n][f"{metric}_m"] for n in names], 0.38,
-                   yerr=[rows[n][f"{metric}_std"] for n in names], capsize=2,
+            value = [np.nan if rows[n][f"{metric}_m"] is None else rows[n][f"{metric}_m"]
+                     for n in names]
+            spread = [np.nan if rows[n][f"{metric}_std"] is None else rows[n][f"{metric}_std"]
+                      for n in names]
+            ax.bar(x + (k - 0.5) * 0.38, value, 0.38, yerr=spread, capsize=2,
                    label=scenario.replace("_", " "))
         ax.set_xticks(x, names, rotation=45, ha="right")
         ax.set_ylabel(label)

@@ -160,3 +160,11 @@ def test_analyses_quick_are_complete_and_finite(command, tmp_path):
     if command == "num_crfs":
         assert set(summary["table"]) == {"empty"}
     assert (tmp_path / f"{command}.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_types_all_needs_enough_instances(tmp_path):
+    done, _ = run_script("arrangement.py", "--dataset", "thor", "--out", str(tmp_path),
+                         "--quick", "--types", "all")
+    assert done.returncode == 2
+    assert "no object type has >= 20 instances in the 6 rooms" in done.stderr
+    assert "Traceback" not in done.stderr

@@ -174,7 +174,8 @@ def cross_validate(variants: Sequence[ModelVariant], rooms: Sequence[Scene], *,
 
     Returns ``{"table": {scenario: {name: {"location_m", "location_std", "height_m",
     "height_std", "per_fold": [[loc, height], ...]}}}, "folds": [[room ids]],
-    "categories": {fold: [...]}, "predictions": {name: [rows with "fold"]}}``.
+    "categories": {fold: [...]}, "predictions": {name: [rows with "fold"]}}``; a
+    statistic is None (JSON null) where no fold had a task of its scenario.
     """
     names = [v.name for v in variants]
     if len(set(names)) != len(names):
@@ -202,13 +203,20 @@ def cross_validate(variants: Sequence[ModelVariant], rooms: Sequence[Scene], *,
                         for f in range(num_folds)]
             values = np.array(per_fold, dtype=float)
             table[scenario][name] = {
-                "location_m": float(np.nanmean(values[:, 0])),
-                "location_std": float(np.nanstd(values[:, 0])),
-                "height_m": float(np.nanmean(values[:, 1])),
-                "height_std": float(np.nanstd(values[:, 1])),
-                "per_fold": values.round(5).tolist()}
+                "location_m": _stat(values[:, 0], np.mean),
+                "location_std": _stat(values[:, 0], np.std),
+                "height_m": _stat(values[:, 1], np.mean),
+                "height_std": _stat(values[:, 1], np.std),
+                "per_fold": [[None if math.isnan(v) else round(float(v), 5) for v in row]
+                             for row in values]}
     return {"table": table, "folds": [[rooms[i].id for i in part] for part in parts],
             "categories": categories, "predictions": predictions}
+
+
+def _stat(column: np.ndarray, statistic) -> float | None:
+    """``statistic`` over the folds that had tasks (None if none had: a JSON null)."""
+    finite = column[np.isfinite(column)]
+    return float(statistic(finite)) if len(finite) else None
 
 
 def _common_types(train: Sequence[Scene], types: Iterable[str] | None) -> list[str]:
