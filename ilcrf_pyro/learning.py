@@ -421,7 +421,9 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
         settings = {**DEFAULTS, "classes": None, "prior": _prior_settings(AffordancePrior())}
         settings.update({key: value for key, value in given.items() if value is not None})
     else:
-        settings = {"human_prior": "dp", "num_humans": None, **resume.settings}
+        # runs saved before the human prior was a setting had the DP
+        settings = {"human_prior": DEFAULTS["human_prior"],
+                    "num_humans": DEFAULTS["num_humans"], **resume.settings}
         for key, value in given.items():
             if value is not None and value != settings.get(key):
                 raise ValueError(f"resume: {key}={value!r} differs from the saved run's "

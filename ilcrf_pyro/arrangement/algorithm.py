@@ -59,7 +59,7 @@ from ilcrf_pyro.arrangement.placements import (
 )
 from ilcrf_pyro.humans import human_candidates
 from ilcrf_pyro.inference.gibbs import HUMAN_PRIORS, PHASES, GibbsProblem, init_state, sweep
-from ilcrf_pyro.learning import LearnedAffordances, fit_affordances
+from ilcrf_pyro.learning import LearnedAffordances, fit_affordances, object_tensors
 from ilcrf_pyro.scene import Scene, SceneObject
 
 UPDATES = PHASES[("arrangement", "testing")]
@@ -374,32 +374,27 @@ def _problem(scene: Scene, categories: list[str], candidates: list[PlacementCand
     Returns ``(GibbsProblem, position (N, 3), yaw (N,), omega (N,), theta)``.
     """
     if model.humans == "none":  # no psi_ho: one placeholder type, every object a node
-        theta_source, classes = None, None
-    else:
-        theta_source = model.affordances
-        classes = set(theta_source.classes)
-    fixed = [obj for obj in scene.objects
-             if classes is None or model.affordance_class(obj.category) in classes]
-    node_categories = [obj.category for obj in fixed] + categories
-    if theta_source is None:
         prior = AffordancePrior()
-        theta = prior.mode()
-        dtype = theta.dtype
-        omega = torch.zeros(len(node_categories), dtype=torch.long)
-        position = torch.tensor(np.array([o.position for o in fixed] + [[0.0] * 3] * len(
-            categories)), dtype=dtype)
-        yaw = torch.tensor([o.yaw for o in fixed] + [0.0] * len(categories), dtype=dtype)
+        theta, classes = prior.mode(), [SHARED_CLASS]
+
+        def label(category: str) -> str:
+            return SHARED_CLASS
     else:
-        prior, theta, dtype = theta_source.prior, theta_source.theta, theta_source.theta.dtype
-        index = {name: m for m, name in enumerate(theta_source.classes)}
-        shared = [dataclasses.replace(obj, category=model.affordance_class(obj.category))
-                  for obj in fixed]
-        position, yaw, omega = theta_source.object_tensors(shared)
-        # the movable objects' positions are set by init_state from their placements
-        position = torch.cat([position, position.new_zeros(len(categories), 3)])
-        yaw = torch.cat([yaw, yaw.new_zeros(len(categories))])
-        omega = torch.cat([omega, torch.tensor([index[model.affordance_class(cat)]
-                                                for cat in categories], dtype=torch.long)])
+        prior, theta = model.affordances.prior, model.affordances.theta
+        classes, label = model.affordances.classes, model.affordance_class
+    learned = set(classes)
+    fixed = [obj for obj in scene.objects if label(obj.category) in learned]
+    node_categories = [obj.category for obj in fixed] + categories
+    dtype = theta.dtype
+    position, yaw, omega = object_tensors(
+        [dataclasses.replace(obj, category=label(obj.category)) for obj in fixed], classes,
+        dtype=dtype)
+    # the movable objects' positions are set by init_state from their placements
+    index = {name: m for m, name in enumerate(classes)}
+    position = torch.cat([position, position.new_zeros(len(categories), 3)])
+    yaw = torch.cat([yaw, yaw.new_zeros(len(categories))])
+    omega = torch.cat([omega, torch.tensor([index[label(cat)] for cat in categories],
+                                           dtype=torch.long)])
     pair = (None if model.context is None
             else model.context.pair_log_potential_fn(node_categories))
     log_priors = [model.support.log_prior(cat, cands) if model.support_prior else None

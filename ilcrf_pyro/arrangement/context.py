@@ -289,13 +289,4 @@ def _nearest_pairs(group_a: tuple[Tensor, Tensor], group_b: tuple[Tensor, Tensor
     return relative_pose(pos_a, yaw_a, pos_b[j], yaw_b[j])
 
 
-def _partners(categories: list[str], i: int, context: ObjectContext) -> dict[str, Tensor]:
-    """``{category: indices}`` of the objects j != i joined to object i by an edge."""
-    out: dict[str, list[int]] = {}
-    for j, cat in enumerate(categories):
-        if j != i and context.has_edge(categories[i], cat):
-            out.setdefault(cat, []).append(j)
-    return {cat: torch.tensor(js) for cat, js in out.items()}
-
-
 __all__ = ["FEATURES", "ObjectContext", "relative_pose"]
