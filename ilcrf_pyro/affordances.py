@@ -436,9 +436,7 @@ def _log_psi(geometry: tuple[Tensor, ...], params: AffordanceParams,
                   + _log_i0e(kappa_r) + _log_i0e(kappa_o))
     z_d = (log_d - mu_d) * torch.exp(-log_sigma_d)
     z_v = (v - mu_v) * torch.exp(-log_sigma_v)
-    import os
-    jac = float(os.environ.get('JAC','0'))
-    return -(normaliser + (1+jac)*log_d + 0.5 * (z_d * z_d + z_v * z_v
+    return -(normaliser + log_d + 0.5 * (z_d * z_d + z_v * z_v
                                          + kappa_r * _chord2(cos_r, sin_r, mu_r)
                                          + kappa_o * _chord2(cos_o, sin_o, mu_o)))
 
