@@ -1,0 +1,483 @@
+"""The labeler head: a log-linear CRF over segments, trained max-margin (Eq. 1).
+
+The score of a labeling ``y`` of a scene's segments is
+
+    score(y) = sum_i theta_o^{y_i} . phi_o(x_i)
+               + sum_{(i, j) in E} theta_oo^{y_i y_j} . phi_oo(x_i, x_j)
+
+with node features ``phi_o`` (appearance, optionally extended with the affordance
+topic proportions of Algorithm 1) and edge features ``phi_oo`` (Koppula et al. 2011).
+Edge weights (``context``):
+
+* ``"none"``: node-only; the edges are ignored and inference is exact (per segment).
+* ``"full"``: a weight vector per ordered class pair (k, l) on every edge feature.
+* ``"parsimonious"``: the first ``num_assoc`` ("associative") edge features only carry
+  weights for class pairs that are parts of one object (``same_object``, from
+  ``objectmap.txt``; the diagonal included); the other edge features carry weights for
+  every pair, as in ``"full"``.
+
+Training minimises the structured hinge (n-slack, margin rescaling)
+
+    J(W) = 1/2 ||W||^2 + C / n * sum_g [ max_y (score_g(y) + Delta_g(y, y_g)) - score_g(y_g) ]
+
+over the training graphs g, n being the number of labeled segments, with the Hamming
+loss Delta = sum_i w_i [y_i != y_g,i]: ``loss="micro"`` weighs every segment 1,
+``loss="macro"`` weighs a segment of class k by n / (K_seen n_k), so that every class
+carries the same total weight (as the macro measures do).
+
+The problem is solved by block-coordinate Frank-Wolfe on its dual
+(Lacoste-Julien et al., ICML 2013; the solver of pystruct's ``FrankWolfeSSVM``): one
+block per training graph; each step decodes the graph's loss-augmented argmax and moves
+the weights towards it with the exact line search, so there is no step size to tune, the
+objective decreases monotonically for exact decoding, and the duality gap bounds the
+distance to the optimum (the run stops when it is below ``tolerance`` times the
+objective, or after ``max_epochs`` passes). The loss-augmented argmax is exact for
+``context="none"`` and :func:`~ilcrf_pyro.labeling.inference.approximate_map` otherwise
+(started from the true labels too, so the hinge is never below its value there;
+``inference="exact"`` enumerates, for tiny graphs and the tests). Unlabeled segments
+(label ``UNLABELED``) are removed from the training graphs with their edges; they are
+still labelled by :meth:`CRFLabeler.predict`.
+
+Everything random (ICM restarts) is seeded by ``seed``; the same graphs and settings
+give the same weights.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import pickle
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import Tensor
+from tqdm.auto import tqdm
+
+from ilcrf_pyro.io import atomic_output
+from ilcrf_pyro.labeling.graphs import UNLABELED, SegmentGraph, check_consistent
+from ilcrf_pyro.labeling.inference import (
+    approximate_map,
+    exact_map_graphs,
+    graph_scores,
+    greedy_colouring,
+)
+
+CONTEXTS = ("none", "full", "parsimonious")
+LOSSES = ("micro", "macro")
+INFERENCES = ("approximate", "exact")
+_FORMAT = "ilcrf_pyro.CRFLabeler"
+_VERSION = 1
+
+
+@dataclass(frozen=True)
+class GraphBatch:
+    """Graphs as one disjoint union, in tensors.
+
+    Attributes:
+        nodes: ``(N, D + 1)`` node features with a trailing bias column of ones.
+        edges: ``(E, 2)`` long node indices into the union.
+        edge_features: ``(E, F)``.
+        labels: ``(N,)`` long (``UNLABELED`` where unknown).
+        node_graph: ``(N,)`` long graph index of each node.
+        colours: ``(N,)`` long greedy colouring (no edge within a colour).
+        num_graphs: G.
+    """
+
+    nodes: Tensor
+    edges: Tensor
+    edge_features: Tensor
+    labels: Tensor
+    node_graph: Tensor
+    colours: Tensor
+    num_graphs: int
+
+    @classmethod
+    def from_graphs(cls, graphs: Sequence[SegmentGraph], *, use_edges: bool,
+                    dtype: torch.dtype, device: torch.device) -> GraphBatch:
+        offsets = np.cumsum([0] + [g.num_nodes for g in graphs])
+        nodes = np.concatenate([g.node_features for g in graphs])
+        nodes = np.hstack([nodes, np.ones((len(nodes), 1))])
+        if use_edges:
+            edges = np.concatenate([g.edges + offset
+                                    for g, offset in zip(graphs, offsets[:-1], strict=True)])
+            edge_features = np.concatenate([g.edge_features for g in graphs])
+        else:
+            edges = np.zeros((0, 2), dtype=np.int64)
+            edge_features = np.zeros((0, graphs[0].edge_features.shape[1]))
+        labels = np.concatenate([g.labels if g.labels is not None
+                                 else np.full(g.num_nodes, UNLABELED) for g in graphs])
+        node_graph = np.repeat(np.arange(len(graphs)), [g.num_nodes for g in graphs])
+        colours = greedy_colouring(len(nodes), edges)
+
+        def tensor(array, kind):
+            return torch.as_tensor(np.array(array), dtype=kind, device=device)
+
+        return cls(tensor(nodes, dtype), tensor(edges, torch.long),
+                   tensor(edge_features, dtype), tensor(labels, torch.long),
+                   tensor(node_graph, torch.long), tensor(colours, torch.long), len(graphs))
+
+
+def structured_hinge(unary: Tensor, pairwise: Tensor, edges: Tensor, labels: Tensor,
+                     loss_weights: Tensor, *, inference: str = "exact",
+                     colours: Tensor | None = None, node_graph: Tensor | None = None,
+                     num_graphs: int = 1, seed: int = 0) -> Tensor:
+    """Sum over graphs of max_y [score(y) + Delta(y)] - score(labels), a 0-d tensor.
+
+    ``unary`` ``(N, K)``, ``pairwise`` ``(E, K, K)``, ``edges`` ``(E, 2)``, ``labels``
+    ``(N,)``, ``loss_weights`` ``(N,)`` (the Hamming weights w_i). The loss-augmented
+    argmax is found without gradient; the result is differentiable in ``unary`` and
+    ``pairwise`` (its gradient is a subgradient of the hinge).
+    """
+    augmented = unary + loss_weights[:, None] * (
+        1.0 - torch.nn.functional.one_hot(labels, unary.shape[1]).to(unary.dtype))
+    with torch.no_grad():
+        worst = _argmax(augmented, pairwise, edges, inference, colours, node_graph,
+                        num_graphs, seed, restarts=0, extra_starts=(labels,))
+    loss = (loss_weights * (worst != labels).to(unary.dtype)).sum()
+    node_graph = (torch.zeros(len(unary), dtype=torch.long, device=unary.device)
+                  if node_graph is None else node_graph)
+    return (graph_scores(unary, pairwise, edges, worst, node_graph, num_graphs).sum() + loss
+            - graph_scores(unary, pairwise, edges, labels, node_graph, num_graphs).sum())
+
+
+def _argmax(unary: Tensor, pairwise: Tensor, edges: Tensor, inference: str,
+            colours: Tensor | None, node_graph: Tensor | None, num_graphs: int,
+            seed: int, **approximate) -> Tensor:
+    if not len(edges):
+        return unary.argmax(1)
+    if inference == "exact":
+        return exact_map_graphs(unary, pairwise, edges, node_graph, num_graphs)
+    if colours is None:
+        colours = torch.as_tensor(greedy_colouring(len(unary), edges.cpu().numpy()),
+                                  device=unary.device)
+    return approximate_map(unary, pairwise, edges, colours, node_graph, num_graphs, seed=seed,
+                           **approximate)
+
+
+class CRFLabeler:
+    """Log-linear CRF labeler head, scikit-learn style (module docstring for the model).
+
+    Args:
+        context: ``"none"`` (node-only), ``"full"`` or ``"parsimonious"``.
+        num_classes: K; default: 1 + the largest label seen in :meth:`fit`.
+        same_object: ``(K, K)`` bool, class pairs that are parts of one object (needed
+            by ``"parsimonious"``).
+        num_assoc: leading associative edge feature columns (``"parsimonious"``).
+        C: weight of the average per-segment hinge against 1/2 ||W||^2, > 0.
+        loss: ``"micro"`` or ``"macro"`` Hamming loss weights.
+        max_epochs: passes over the training graphs (each decodes every graph once).
+        tolerance: stop when the duality gap is below ``tolerance`` times the objective.
+        inference: ``"approximate"`` (BP + ICM) or ``"exact"`` (enumeration; tiny graphs).
+        seed: seeds the ICM restarts.
+        progress: show a tqdm bar over epochs.
+        dtype: ``"float32"`` or ``"float64"``; device: where tensors live (default CPU).
+
+    Attributes (after :meth:`fit`):
+        classes_: ``(K,)`` class indices ``0..K-1``.
+        n_features_in_: D, node feature columns; n_edge_features_in_: F.
+        weights_: ``{"node": (D + 1, K), "edge": (F - A, K K), "assoc": (A, K K)}``
+            (the last row of ``"node"`` is the bias; edge tensors absent for node-only).
+        objective_trace_: J at the start of each pass (from that pass's decodings).
+        duality_gap_trace_: the duality gap of each pass, in units of J.
+    """
+
+    def __init__(self, context: str = "none", *, num_classes: int | None = None,
+                 same_object=None, num_assoc: int = 0, C: float = 1.0, loss: str = "micro",
+                 max_epochs: int = 100, tolerance: float = 1e-3,
+                 inference: str = "approximate", seed: int = 0, progress: bool = False,
+                 dtype: str = "float32", device: str | None = None):
+        self.context = context
+        self.num_classes = num_classes
+        self.same_object = same_object
+        self.num_assoc = num_assoc
+        self.C = C
+        self.loss = loss
+        self.max_epochs = max_epochs
+        self.tolerance = tolerance
+        self.inference = inference
+        self.seed = seed
+        self.progress = progress
+        self.dtype = dtype
+        self.device = device
+
+    _PARAMS = ("context", "num_classes", "same_object", "num_assoc", "C", "loss", "max_epochs",
+               "tolerance", "inference", "seed", "progress", "dtype", "device")
+
+    def get_params(self) -> dict:
+        """The constructor arguments."""
+        return {name: getattr(self, name) for name in self._PARAMS}
+
+    def __repr__(self) -> str:
+        changed = {k: v for k, v in self.get_params().items()
+                   if k != "same_object" and v != _DEFAULTS[k]}
+        return f"CRFLabeler({', '.join(f'{k}={v!r}' for k, v in changed.items())})"
+
+    # ------------------------------------------------------------------ fitting
+    def fit(self, graphs: Sequence[SegmentGraph]) -> CRFLabeler:
+        """Learn the weights from labeled graphs; returns ``self``."""
+        graphs = list(graphs)
+        num_node, num_edge = check_consistent(graphs, "CRFLabeler.fit")
+        self._check_settings(num_edge)
+        unlabeled = [g.name for g in graphs if g.labels is None]
+        if unlabeled:
+            raise ValueError(f"CRFLabeler.fit: graphs {unlabeled[:5]} have no labels")
+        seen = [int(g.labels.max()) for g in graphs if g.labeled.any()]
+        if not seen:
+            raise ValueError("CRFLabeler.fit: no labeled segment in any graph")
+        num_classes = self.num_classes if self.num_classes is not None else max(seen) + 1
+        _check_labels(graphs, num_classes)
+        self.classes_ = np.arange(num_classes)
+        self.n_features_in_, self.n_edge_features_in_ = num_node, num_edge
+        self._same_object = self._object_mask(num_classes)
+        train = [g.labeled_subgraph() for g in graphs if g.labeled.any()]
+        dtype, device = self._torch_dtype(), self._device()
+        use_edges = self.context != "none"
+        batches = [GraphBatch.from_graphs([g], use_edges=use_edges, dtype=dtype, device=device)
+                   for g in train]
+        labels = torch.cat([b.labels for b in batches])
+        weights = self._loss_weights(labels, num_classes).split([len(b.labels) for b in batches])
+        self.weights_ = self._initial_weights(num_node, num_edge, num_classes)
+        self._block_frank_wolfe(batches, list(weights))
+        return self
+
+    def _block_frank_wolfe(self, batches: list[GraphBatch], loss_weights: list[Tensor]) -> None:
+        """Minimise J by BCFW (module docstring); sets ``weights_`` and the traces.
+
+        In BCFW's form J / (C n / N) = lambda/2 ||w||^2 + 1/n sum_g H_g(w), n the number
+        of graphs, N the labeled segments and lambda = N / (C n); each graph keeps its
+        share ``w_g`` of ``w = sum_g w_g`` and ``l_g`` of the loss term.
+        """
+        names = list(self.weights_)
+        shapes = [self.weights_[name].shape for name in names]
+        sizes = [int(np.prod(shape)) for shape in shapes]
+
+        def unflatten(flat: Tensor) -> dict[str, Tensor]:
+            return {name: block.reshape(shape) for name, block, shape in
+                    zip(names, flat.split(sizes), shapes, strict=True)}
+
+        n = len(batches)
+        total = float(sum(len(w) for w in loss_weights))
+        lam = total / (self.C * n)
+        to_j = self.C * n / total
+        w = torch.zeros(sum(sizes), dtype=self._torch_dtype(), device=self._device())
+        w_g = torch.zeros(n, len(w), dtype=w.dtype, device=w.device)
+        loss_g = torch.zeros(n, dtype=w.dtype, device=w.device)
+        rng = np.random.default_rng(self.seed)
+        objectives, gaps = [], []
+        bar = tqdm(range(self.max_epochs), desc="training labeler", disable=not self.progress)
+        for _ in bar:
+            hinge_sum, gap = 0.0, 0.0
+            for g in rng.permutation(n):
+                self.weights_ = unflatten(w)
+                truth, worst, loss = self._loss_augmented(batches[g], loss_weights[g])
+                psi = (self._joint_features(batches[g], truth)
+                       - self._joint_features(batches[g], worst))
+                w_s, loss_s = psi / (lam * n), loss / n
+                hinge_sum += float(loss - psi @ w)
+                difference = w_g[g] - w_s
+                gap_g = float(lam * (difference @ w) - loss_g[g] + loss_s)
+                gap += gap_g
+                norm = float(difference @ difference)
+                step = min(max(gap_g / (lam * norm), 0.0), 1.0) if norm > 0 else 0.0
+                new = (1 - step) * w_g[g] + step * w_s
+                w += new - w_g[g]
+                w_g[g] = new
+                loss_g[g] = (1 - step) * loss_g[g] + step * loss_s
+            objectives.append(to_j * (0.5 * lam * float(w @ w) + hinge_sum / n))
+            gaps.append(to_j * gap)
+            bar.set_postfix(objective=f"{objectives[-1]:.4f}", gap=f"{gaps[-1]:.2e}")
+            if gaps[-1] <= self.tolerance * max(objectives[-1], 1e-12):
+                break
+        self.weights_ = {name: block.clone() for name, block in unflatten(w).items()}
+        self.objective_trace_, self.duality_gap_trace_ = objectives, gaps
+
+    def _loss_augmented(self, batch: GraphBatch,
+                        weights: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """(truth, loss-augmented argmax, its Hamming loss) of one graph."""
+        unary, pairwise = self._potentials(batch)
+        truth = batch.labels
+        augmented = unary + weights[:, None] * (
+            1.0 - torch.nn.functional.one_hot(truth, unary.shape[1]).to(unary.dtype))
+        worst = _argmax(augmented, pairwise, batch.edges, self.inference, batch.colours,
+                        None, 1, self.seed, restarts=0, extra_starts=(truth,))
+        return truth, worst, (weights * (worst != truth).to(weights.dtype)).sum()
+
+    def _joint_features(self, batch: GraphBatch, labels: Tensor) -> Tensor:
+        """Psi(x, y) ``(P,)``, flat like the weights: score(y) = <w, Psi(x, y)>."""
+        k = len(self.classes_)
+        dtype = batch.nodes.dtype
+        parts = [batch.nodes.T @ torch.nn.functional.one_hot(labels, k).to(dtype)]
+        if self.context != "none":
+            pair = torch.nn.functional.one_hot(labels[batch.edges[:, 0]] * k
+                                               + labels[batch.edges[:, 1]], k * k).to(dtype)
+            a = self._assoc_columns()
+            parts.append(batch.edge_features[:, a:].T @ pair)
+            if a:
+                mask = self._same_object.reshape(1, -1).to(dtype)
+                parts.append((batch.edge_features[:, :a].T @ pair) * mask)
+        return torch.cat([part.reshape(-1) for part in parts])
+
+    # ------------------------------------------------------------------ prediction
+    def predict(self, graphs: Sequence[SegmentGraph]) -> list[np.ndarray]:
+        """Per graph, the ``(N,)`` predicted class index of every segment."""
+        graphs = self._checked(graphs, "CRFLabeler.predict")
+        batch = GraphBatch.from_graphs(graphs, use_edges=self.context != "none",
+                                       dtype=self._torch_dtype(), device=self._device())
+        with torch.no_grad():
+            unary, pairwise = self._potentials(batch)
+            labels = _argmax(unary, pairwise, batch.edges, self.inference, batch.colours,
+                             batch.node_graph, batch.num_graphs, self.seed).cpu().numpy()
+        return np.split(labels, np.cumsum([g.num_nodes for g in graphs])[:-1])
+
+    def score(self, graphs: Sequence[SegmentGraph]) -> float:
+        """Accuracy (micro P/R) over the labeled segments of ``graphs``."""
+        graphs = self._checked(graphs, "CRFLabeler.score")
+        _check_labels(graphs, len(self.classes_))
+        predicted = np.concatenate(self.predict(graphs))
+        truth = np.concatenate([g.labels if g.labels is not None
+                                else np.full(g.num_nodes, UNLABELED) for g in graphs])
+        keep = truth != UNLABELED
+        if not keep.any():
+            raise ValueError("CRFLabeler.score: no labeled segment to score")
+        return float(np.mean(predicted[keep] == truth[keep]))
+
+    def _checked(self, graphs: Sequence[SegmentGraph], what: str) -> list[SegmentGraph]:
+        if not hasattr(self, "weights_"):
+            raise ValueError(f"{what}: this CRFLabeler is not fitted; call fit(graphs) first")
+        graphs = list(graphs)
+        dims = check_consistent(graphs, what)
+        if dims != (self.n_features_in_, self.n_edge_features_in_):
+            raise ValueError(f"{what}: graphs have {dims[0]} node and {dims[1]} edge feature "
+                             f"columns; the labeler was fitted on {self.n_features_in_} and "
+                             f"{self.n_edge_features_in_}")
+        return graphs
+
+    # ------------------------------------------------------------------ the model
+    def _potentials(self, batch: GraphBatch) -> tuple[Tensor, Tensor]:
+        """``unary (N, K)`` and ``pairwise (E, K, K)`` of the batch under ``weights_``."""
+        k = len(self.classes_)
+        unary = batch.nodes @ self.weights_["node"]
+        if self.context == "none" or not len(batch.edges):
+            return unary, unary.new_zeros(0, k, k)
+        a = self._assoc_columns()
+        pairwise = batch.edge_features[:, a:] @ self.weights_["edge"]
+        if a:
+            mask = self._same_object.reshape(1, -1).to(unary.dtype)
+            pairwise = pairwise + (batch.edge_features[:, :a] @ self.weights_["assoc"]) * mask
+        return unary, pairwise.reshape(-1, k, k)
+
+    def _assoc_columns(self) -> int:
+        return self.num_assoc if self.context == "parsimonious" else 0
+
+    def _initial_weights(self, num_node: int, num_edge: int, k: int) -> dict[str, Tensor]:
+        dtype, device = self._torch_dtype(), self._device()
+        weights = {"node": torch.zeros(num_node + 1, k, dtype=dtype, device=device)}
+        if self.context != "none":
+            a = self._assoc_columns()
+            weights["edge"] = torch.zeros(num_edge - a, k * k, dtype=dtype, device=device)
+            if a:
+                weights["assoc"] = torch.zeros(a, k * k, dtype=dtype, device=device)
+        return weights
+
+    def _loss_weights(self, labels: Tensor, k: int) -> Tensor:
+        if self.loss == "micro":
+            return torch.ones(len(labels), dtype=self._torch_dtype(), device=labels.device)
+        counts = torch.bincount(labels, minlength=k).to(self._torch_dtype())
+        present = int((counts > 0).sum())
+        return (len(labels) / (present * counts))[labels]
+
+    def _object_mask(self, k: int) -> Tensor:
+        if self.context != "parsimonious":
+            return torch.ones(k, k, dtype=torch.bool, device=self._device())
+        mask = np.asarray(self.same_object, dtype=bool) | np.eye(k, dtype=bool)
+        return torch.as_tensor(mask, device=self._device())
+
+    def _check_settings(self, num_edge: int) -> None:
+        for name, allowed in (("context", CONTEXTS), ("loss", LOSSES),
+                              ("inference", INFERENCES), ("dtype", ("float32", "float64"))):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"CRFLabeler: {name} must be one of {allowed}, got "
+                                 f"{getattr(self, name)!r}")
+        if not (isinstance(self.C, int | float) and math.isfinite(self.C) and self.C > 0):
+            raise ValueError(f"CRFLabeler: C must be a finite number > 0, got {self.C!r}")
+        if not isinstance(self.max_epochs, int) or self.max_epochs < 1:
+            raise ValueError(f"CRFLabeler: max_epochs must be an integer >= 1, got "
+                             f"{self.max_epochs!r}")
+        if self.context == "parsimonious":
+            if not isinstance(self.num_assoc, int) or not 0 <= self.num_assoc <= num_edge:
+                raise ValueError(f"CRFLabeler: num_assoc must be an integer in 0..{num_edge} "
+                                 f"(the edge feature columns), got {self.num_assoc!r}")
+            if self.same_object is None:
+                raise ValueError("CRFLabeler: context='parsimonious' needs same_object, the "
+                                 "(K, K) class pairs that are parts of one object")
+            k = self.num_classes
+            shape = np.shape(self.same_object)
+            if len(shape) != 2 or shape[0] != shape[1] or (k is not None and shape[0] != k):
+                raise ValueError(f"CRFLabeler: same_object must be (K, K), got shape {shape}")
+
+    def _torch_dtype(self) -> torch.dtype:
+        return getattr(torch, self.dtype)
+
+    def _device(self) -> torch.device:
+        return torch.device(self.device or "cpu")
+
+    # ------------------------------------------------------------------ files
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the fitted labeler to ``path`` (``torch.save``, atomically)."""
+        if not hasattr(self, "weights_"):
+            raise ValueError("CRFLabeler.save: not fitted")
+        params = self.get_params()
+        if params["same_object"] is not None:
+            params["same_object"] = np.asarray(params["same_object"], dtype=bool).tolist()
+        data = {"format": _FORMAT, "version": _VERSION, "params": params,
+                "num_classes": len(self.classes_), "n_features_in_": self.n_features_in_,
+                "n_edge_features_in_": self.n_edge_features_in_,
+                "weights": {k: v.cpu() for k, v in self.weights_.items()},
+                "objective_trace": list(self.objective_trace_)}
+        with atomic_output(path) as tmp:
+            torch.save(data, tmp)
+        return Path(path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> CRFLabeler:
+        """Read a labeler written by :meth:`save`."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"labeler file not found: {path}")
+        try:
+            data = torch.load(path, weights_only=True)
+            if data.get("format") != _FORMAT or data.get("version") != _VERSION:
+                raise ValueError(f"not a {_FORMAT} version {_VERSION} file")
+            labeler = cls(**data["params"])
+            labeler.classes_ = np.arange(int(data["num_classes"]))
+            labeler.n_features_in_ = int(data["n_features_in_"])
+            labeler.n_edge_features_in_ = int(data["n_edge_features_in_"])
+            labeler._same_object = labeler._object_mask(len(labeler.classes_))
+            labeler.weights_ = {k: v.to(labeler._device(), labeler._torch_dtype())
+                                for k, v in data["weights"].items()}
+            labeler.objective_trace_ = list(data["objective_trace"])
+        except (KeyError, TypeError, AttributeError, RuntimeError, ValueError, EOFError,
+                pickle.UnpicklingError) as error:
+            raise ValueError(f"{str(path)!r}: not a readable CRFLabeler file "
+                             f"({type(error).__name__}: {error})") from None
+        return labeler
+
+
+_DEFAULTS = {name: CRFLabeler.__init__.__kwdefaults__.get(name, "none")
+             for name in CRFLabeler._PARAMS}
+
+
+def _check_labels(graphs: Sequence[SegmentGraph], num_classes: int) -> None:
+    """``ValueError`` naming the first graph and segment with a label >= ``num_classes``."""
+    for graph in graphs:
+        if graph.labels is None:
+            continue
+        bad = np.flatnonzero(graph.labels >= num_classes)
+        if bad.size:
+            i = int(bad[0])
+            raise ValueError(f"graph {graph.name!r}: segment {graph.segment_ids[i]} has unknown "
+                             f"class {graph.labels[i]}; the labeler knows {num_classes} classes "
+                             f"(0..{num_classes - 1})")

@@ -1,0 +1,65 @@
+"""Labeling measures of the paper's Table 2: micro P/R, macro precision, macro recall.
+
+One label is predicted per segment, so micro precision = micro recall = accuracy over
+the labeled segments. The macro measures follow the published majority-class rows
+(26.23 / 26.23 / 5.88 on office): **macro precision** is the mean precision over the
+classes that are predicted at least once (a class never predicted has no precision),
+**macro recall** the mean recall over the classes present in the truth (K = 17 on
+Cornell, hence 100 / 17 = 5.88 for a constant predictor). Unlabeled segments
+(``UNLABELED``) are left out of every count. All values are percentages.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from sklearn.metrics import confusion_matrix
+
+from ilcrf_pyro.labeling.graphs import UNLABELED
+
+
+def labeling_metrics(truth, predicted, num_classes: int) -> dict:
+    """Table 2's measures of ``predicted`` against ``truth`` (both ``(S,)`` class indices).
+
+    Returns ``{"micro", "macro_precision", "macro_recall"}`` (percent), ``"confusion"``
+    ``(K, K)`` counts (rows: truth, columns: prediction), per-class ``"precision"`` and
+    ``"recall"`` (percent, None where undefined), ``"support"`` (true segments per
+    class) and ``"num_segments"`` (labeled segments scored).
+    """
+    truth, predicted = np.asarray(truth), np.asarray(predicted)
+    if truth.shape != predicted.shape or truth.ndim != 1:
+        raise ValueError(f"labeling_metrics: truth and predicted must be (S,) arrays of one "
+                         f"shape, got {truth.shape} and {predicted.shape}")
+    keep = truth != UNLABELED
+    truth, predicted = truth[keep], predicted[keep]
+    if not len(truth):
+        raise ValueError("labeling_metrics: no labeled segment to score")
+    for name, values in (("truth", truth), ("predicted", predicted)):
+        if values.min() < 0 or values.max() >= num_classes:
+            raise ValueError(f"labeling_metrics: {name} holds classes outside "
+                             f"0..{num_classes - 1}: {sorted(set(values.tolist()))[:5]}")
+    confusion = confusion_matrix(truth, predicted, labels=np.arange(num_classes))
+    correct = np.diag(confusion).astype(float)
+    predicted_count, true_count = confusion.sum(0), confusion.sum(1)
+    precision = np.where(predicted_count > 0, correct / np.maximum(predicted_count, 1), np.nan)
+    recall = np.where(true_count > 0, correct / np.maximum(true_count, 1), np.nan)
+    return {
+        "micro": 100.0 * float(correct.sum() / len(truth)),
+        "macro_precision": 100.0 * float(np.nanmean(precision)),
+        "macro_recall": 100.0 * float(np.nanmean(recall)),
+        "confusion": confusion.tolist(),
+        "precision": [None if np.isnan(p) else 100.0 * float(p) for p in precision],
+        "recall": [None if np.isnan(r) else 100.0 * float(r) for r in recall],
+        "support": true_count.tolist(),
+        "num_segments": len(truth),
+    }
+
+
+def most_confused(confusion, class_names, top: int = 5) -> list[dict]:
+    """The ``top`` largest off-diagonal cells: ``{"truth", "predicted", "count"}``."""
+    confusion = np.asarray(confusion)
+    off = confusion.copy()
+    np.fill_diagonal(off, 0)
+    order = np.argsort(off, axis=None)[::-1][:top]
+    rows, cols = np.unravel_index(order, off.shape)
+    return [{"truth": class_names[r], "predicted": class_names[c], "count": int(off[r, c])}
+            for r, c in zip(rows, cols, strict=True) if off[r, c] > 0]
