@@ -1,0 +1,191 @@
+"""Affordance topic proportions of a test scene's segments (Algorithm 1, steps 1-3).
+
+With the learned Theta fixed (one affordance type per class), Gibbs sampling draws the
+humans z, h and the affordance types omega of the segments (Table 1, labeling /
+testing: :data:`~ilcrf_pyro.inference.gibbs.PHASES` ``("labeling", "testing")``); the
+histogram of each segment's omega over the sweeps kept after burn-in is its extra node
+feature for the labeler.
+
+Choices (where the paper is silent):
+
+* Step 1: h is drawn from B_h (``init_state``), z_i uniform in 1..N (the paper's "random
+  integers between 1 and N"), omega_i a uniform random type (with fixed learned types
+  "the same as z_i" would index no type).
+* omega (Eq. 15) over the M fixed learned types has the Dirichlet-categorical weights
+  (n_{-i,m} + a_m) psi_m with a_m = ``type_concentration`` (default 1 each: a uniform
+  prior on the room's type proportions). The CRP's alpha_psi ~ 1 would say that a room
+  holds few types, but a room holds tens of classes; a_m = 1 lets each segment's
+  affordance likelihood speak, while the counts still share types within a room.
+* Orientation: segments carry no yaw (points do not give an object's front), so with
+  ``use_orientation=False`` every type's kappa_o is set to ``KAPPA_MIN`` in a copy of
+  Theta: psi_ori is then flat (uniform in o) and the segments' yaw (0) plays no role.
+* The floor segment is included like any other: the floor is a class of the label set
+  (as in the paper's), its affordance is learned from its segment (the floor's centroid,
+  at z = 0) like every class's, and every segment gets the same feature columns.
+* All sampling draws from one ``torch.Generator`` seeded with ``seed``: same seed, same
+  histogram.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Protocol
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from ilcrf_pyro.affordances import KAPPA_MIN, LOG_KAPPA_O, AffordanceParams, AffordancePrior
+from ilcrf_pyro.humans import HumanCandidates, human_candidates
+from ilcrf_pyro.inference.gibbs import PHASES, GibbsProblem, init_state, sweep
+from ilcrf_pyro.learning import LearnedAffordances
+from ilcrf_pyro.scene import Scene
+
+#: The updates of a test sweep (Table 1): z, h and omega; Theta stays fixed.
+TEST_UPDATES = PHASES[("labeling", "testing")]
+
+
+class SceneSegments(Protocol):
+    """What Algorithm 1 reads of a room (:class:`~ilcrf_pyro.labeling.segments.RoomSegments`
+    has it): ``positions`` ``(S, 3)``, the label-free ``scene`` of B_h; optionally
+    ``yaws`` ``(S,)`` (absent or None: unknown)."""
+
+    positions: np.ndarray
+    scene: Scene
+
+
+def affordance_feature_names(affordances: LearnedAffordances) -> tuple[str, ...]:
+    """``"affordance_<class>"`` for each learned class, in Theta's row order."""
+    return tuple(f"affordance_{name}" for name in affordances.classes)
+
+
+def flat_orientation(theta: AffordanceParams) -> AffordanceParams:
+    """A copy of ``theta`` with every kappa_o = ``KAPPA_MIN`` (psi_ori flat)."""
+    values = theta.unconstrained.clone()
+    values[:, LOG_KAPPA_O] = math.log(KAPPA_MIN)
+    return AffordanceParams(values)
+
+
+def affordance_features(scene_segments: SceneSegments, affordances: LearnedAffordances, *,
+                        num_sweeps: int = 30, burn_in: int = 10, seed: int = 0,
+                        grid_step: float = 0.3, num_yaws: int = 8, alpha_h: float = 1.0,
+                        num_aux: int = 3, use_orientation: bool = False,
+                        type_concentration: float = 1.0) -> np.ndarray:
+    """Each segment's histogram of sampled affordance types, ``(S, M)`` float64.
+
+    Args:
+        scene_segments: positions ``(S, 3)``, the label-free ``scene`` (B_h's candidates
+            ``human_candidates(scene, grid_step, num_yaws)``), optional ``yaws`` ``(S,)``.
+        affordances: the learned Theta, M = ``len(affordances.classes)``.
+        num_sweeps: sweeps in all; the last ``num_sweeps - burn_in`` are counted.
+        use_orientation: score the objects' yaws (needs ``yaws``); False flattens psi_ori.
+        Others: see :func:`omega_histogram`.
+
+    Returns:
+        Rows sum to 1; column m is ``affordance_feature_names(affordances)[m]``.
+
+    Raises:
+        ValueError: naming the scene and the field (bad positions / yaws, no candidate).
+    """
+    scene = scene_segments.scene
+    where = f"scene {getattr(scene, 'id', '?')!r}"
+    positions = _positions(scene_segments.positions, where)
+    yaws = getattr(scene_segments, "yaws", None)
+    if use_orientation and yaws is None:
+        raise ValueError(f"{where}: field 'yaws' is needed with use_orientation=True (the "
+                         "segments carry no orientation)")
+    if yaws is None or not use_orientation:
+        yaws = np.zeros(len(positions))
+    yaws = np.asarray(yaws, dtype=np.float64)
+    if yaws.shape != (len(positions),) or not np.isfinite(yaws).all():
+        raise ValueError(f"{where}: field 'yaws' must be ({len(positions)},) finite, got "
+                         f"shape {yaws.shape}")
+    theta = affordances.theta if use_orientation else flat_orientation(affordances.theta)
+    candidates = human_candidates(scene, grid_step, num_yaws, dtype=theta.dtype)
+    return omega_histogram(positions, yaws, candidates, theta, affordances.prior,
+                           num_sweeps=num_sweeps, burn_in=burn_in, seed=seed, alpha_h=alpha_h,
+                           num_aux=num_aux, type_concentration=type_concentration)
+
+
+def omega_histogram(positions: np.ndarray, yaws: np.ndarray, candidates: HumanCandidates,
+                    theta: AffordanceParams, prior: AffordancePrior, *, num_sweeps: int = 30,
+                    burn_in: int = 10, seed: int = 0, alpha_h: float = 1.0, num_aux: int = 3,
+                    type_concentration: float = 1.0) -> np.ndarray:
+    """Algorithm 1 on given candidates: ``(S, M)`` fractions of the kept omega samples.
+
+    Args:
+        positions: ``(S, 3)``; yaws: ``(S,)`` the segments.
+        candidates: C, the support of B_h.
+        theta: the M fixed affordance types; prior: B_psi (enters the log joint only).
+        num_sweeps, burn_in: integers, ``0 <= burn_in < num_sweeps``.
+        seed: of the ``torch.Generator`` that drives every draw.
+        alpha_h: the humans' DP concentration; num_aux: m auxiliary humans (Eq. 13).
+        type_concentration: a_m > 0 of every type (module docstring).
+    """
+    for name, value, low in (("num_sweeps", num_sweeps, 1), ("burn_in", burn_in, 0)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    if burn_in >= num_sweeps:
+        raise ValueError(f"burn_in ({burn_in}) must be below num_sweeps ({num_sweeps}): no "
+                         "sweep would be counted")
+    if not (isinstance(type_concentration, (int, float)) and type_concentration > 0
+            and math.isfinite(type_concentration)):
+        raise ValueError(f"type_concentration must be a finite number > 0, got "
+                         f"{type_concentration!r}")
+    num_types, n = theta.num_types, len(positions)
+    problem = GibbsProblem(candidates, alpha_h=alpha_h, alpha_psi=type_concentration * num_types,
+                           prior=prior, num_aux=num_aux, omega_mode="types",
+                           type_concentration=torch.full((num_types,), float(type_concentration),
+                                                         dtype=torch.float64))
+    generator = torch.Generator().manual_seed(seed)
+    z = torch.randint(n, (n,), generator=generator)
+    omega = torch.randint(num_types, (n,), generator=generator)
+    state = init_state(problem, torch.as_tensor(positions, dtype=theta.dtype),
+                       torch.as_tensor(yaws, dtype=theta.dtype), theta, omega, generator, z=z)
+    counts = torch.zeros(n, num_types, dtype=torch.float64)
+    rows = torch.arange(n)
+    for s in range(num_sweeps):
+        state, _ = sweep(state, generator, TEST_UPDATES)
+        if s >= burn_in:
+            counts[rows, state.omega] += 1.0
+    return (counts / (num_sweeps - burn_in)).numpy()
+
+
+def dataset_affordance_features(rooms: Sequence[SceneSegments],
+                                affordances: LearnedAffordances, *, seed: int = 0,
+                                progress: bool | None = None, **kwargs) -> list[np.ndarray]:
+    """:func:`affordance_features` of every room; room k's chain is seeded ``seed + k``.
+
+    ``progress``: a tqdm bar (default: with 10 rooms or more); ``kwargs`` go to
+    :func:`affordance_features`.
+    """
+    rooms = list(rooms)
+    if progress is None:
+        progress = len(rooms) >= 10
+    bar = tqdm(rooms, desc="affordance features", disable=not progress)
+    return [affordance_features(room, affordances, seed=seed + k, **kwargs)
+            for k, room in enumerate(bar)]
+
+
+def _positions(value, where: str) -> np.ndarray:
+    positions = np.array(value, dtype=np.float64)  # a writable copy: torch shares it
+    if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) == 0:
+        raise ValueError(f"{where}: field 'positions' must be (S, 3) with S >= 1, got shape "
+                         f"{positions.shape}")
+    bad = np.flatnonzero(~np.isfinite(positions).all(axis=1))
+    if bad.size:
+        raise ValueError(f"{where}: segment {int(bad[0])} has non-finite field 'positions' "
+                         f"{positions[bad[0]].tolist()}")
+    return positions
+
+
+__all__ = [
+    "TEST_UPDATES",
+    "SceneSegments",
+    "affordance_feature_names",
+    "affordance_features",
+    "dataset_affordance_features",
+    "flat_orientation",
+    "omega_histogram",
+]
