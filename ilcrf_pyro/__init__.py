@@ -27,6 +27,9 @@ _LAZY = {
     "ModelVariant": "ilcrf_pyro.variants",
     "available_models": "ilcrf_pyro.variants",
     "load_model": "ilcrf_pyro.variants",
+    "CRFLabeler": "ilcrf_pyro.labeling",
+    "SegmentGraph": "ilcrf_pyro.labeling",
+    "affordance_features": "ilcrf_pyro.labeling",
 }
 
 

@@ -96,14 +96,16 @@ class GraphBatch:
 
     @classmethod
     def from_graphs(cls, graphs: Sequence[SegmentGraph], *, use_edges: bool,
-                    dtype: torch.dtype, device: torch.device) -> GraphBatch:
+                    dtype: torch.dtype, device: torch.device,
+                    edge_scale: float = 1.0) -> GraphBatch:
+        """The union of ``graphs``; edge features times ``edge_scale``."""
         offsets = np.cumsum([0] + [g.num_nodes for g in graphs])
         nodes = np.concatenate([g.node_features for g in graphs])
         nodes = np.hstack([nodes, np.ones((len(nodes), 1))])
         if use_edges:
             edges = np.concatenate([g.edges + offset
                                     for g, offset in zip(graphs, offsets[:-1], strict=True)])
-            edge_features = np.concatenate([g.edge_features for g in graphs])
+            edge_features = edge_scale * np.concatenate([g.edge_features for g in graphs])
         else:
             edges = np.zeros((0, 2), dtype=np.int64)
             edge_features = np.zeros((0, graphs[0].edge_features.shape[1]))
@@ -167,6 +169,9 @@ class CRFLabeler:
             by ``"parsimonious"``).
         num_assoc: leading associative edge feature columns (``"parsimonious"``).
         C: weight of the average per-segment hinge against 1/2 ||W||^2, > 0.
+        edge_C: the same for the edge weights alone (default ``C``): the regulariser is
+            1/2 ||W_node||^2 + 1/2 (C / edge_C) ||W_edge||^2, so ``edge_C < C`` shrinks
+            the many edge weights (K^2 per edge feature) more than the node weights.
         loss: ``"micro"`` or ``"macro"`` Hamming loss weights.
         max_epochs: passes over the training graphs (each decodes every graph once).
         tolerance: stop when the duality gap is below ``tolerance`` times the objective.
@@ -185,7 +190,8 @@ class CRFLabeler:
     """
 
     def __init__(self, context: str = "none", *, num_classes: int | None = None,
-                 same_object=None, num_assoc: int = 0, C: float = 1.0, loss: str = "micro",
+                 same_object=None, num_assoc: int = 0, C: float = 1.0,
+                 edge_C: float | None = None, loss: str = "micro",
                  max_epochs: int = 100, tolerance: float = 1e-3,
                  inference: str = "approximate", seed: int = 0, progress: bool = False,
                  dtype: str = "float32", device: str | None = None):
@@ -194,6 +200,7 @@ class CRFLabeler:
         self.same_object = same_object
         self.num_assoc = num_assoc
         self.C = C
+        self.edge_C = edge_C
         self.loss = loss
         self.max_epochs = max_epochs
         self.tolerance = tolerance
@@ -203,8 +210,8 @@ class CRFLabeler:
         self.dtype = dtype
         self.device = device
 
-    _PARAMS = ("context", "num_classes", "same_object", "num_assoc", "C", "loss", "max_epochs",
-               "tolerance", "inference", "seed", "progress", "dtype", "device")
+    _PARAMS = ("context", "num_classes", "same_object", "num_assoc", "C", "edge_C", "loss",
+               "max_epochs", "tolerance", "inference", "seed", "progress", "dtype", "device")
 
     def get_params(self) -> dict:
         """The constructor arguments."""
@@ -235,12 +242,18 @@ class CRFLabeler:
         train = [g.labeled_subgraph() for g in graphs if g.labeled.any()]
         dtype, device = self._torch_dtype(), self._device()
         use_edges = self.context != "none"
-        batches = [GraphBatch.from_graphs([g], use_edges=use_edges, dtype=dtype, device=device)
-                   for g in train]
+        # Training sees the edge features times sqrt(edge_C / C); the weights learned for
+        # them are rescaled below, so weights_ act on the features as given.
+        scale = math.sqrt((self.edge_C or self.C) / self.C)
+        batches = [GraphBatch.from_graphs([g], use_edges=use_edges, dtype=dtype, device=device,
+                                          edge_scale=scale) for g in train]
         labels = torch.cat([b.labels for b in batches])
         weights = self._loss_weights(labels, num_classes).split([len(b.labels) for b in batches])
         self.weights_ = self._initial_weights(num_node, num_edge, num_classes)
         self._block_frank_wolfe(batches, list(weights))
+        for name in ("edge", "assoc"):
+            if name in self.weights_:
+                self.weights_[name] = self.weights_[name] * scale
         return self
 
     def _block_frank_wolfe(self, batches: list[GraphBatch], loss_weights: list[Tensor]) -> None:
@@ -401,8 +414,13 @@ class CRFLabeler:
             if getattr(self, name) not in allowed:
                 raise ValueError(f"CRFLabeler: {name} must be one of {allowed}, got "
                                  f"{getattr(self, name)!r}")
-        if not (isinstance(self.C, int | float) and math.isfinite(self.C) and self.C > 0):
-            raise ValueError(f"CRFLabeler: C must be a finite number > 0, got {self.C!r}")
+        for name in ("C", "edge_C"):
+            value = getattr(self, name)
+            if name == "edge_C" and value is None:
+                continue
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ValueError(f"CRFLabeler: {name} must be a finite number > 0, got "
+                                 f"{value!r}")
         if not isinstance(self.max_epochs, int) or self.max_epochs < 1:
             raise ValueError(f"CRFLabeler: max_epochs must be an integer >= 1, got "
                              f"{self.max_epochs!r}")

@@ -16,6 +16,20 @@ from sklearn.metrics import confusion_matrix
 
 from ilcrf_pyro.labeling.graphs import UNLABELED
 
+#: The paper's Table 2 (object labeling on Cornell RGB-D), percent: row -> (office micro,
+#: macro P, macro R, home micro, macro P, macro R). ``appearance_context`` is the
+#: "Koppula et al." row (parsimonious object-object context). The paper prints 26.33 for
+#: the office majority class; the data give 181 / 690 = 26.23 (the data README's number).
+PAPER_TABLE2 = {
+    "chance": (5.88, 5.88, 5.88, 5.88, 5.88, 5.88),
+    "max_class": (26.33, 26.33, 5.88, 29.38, 29.38, 5.88),
+    "affordances": (29.13, 16.28, 16.67, 33.62, 16.37, 15.30),
+    "appearance": (77.97, 69.44, 66.23, 56.50, 37.18, 34.73),
+    "affordances_appearance": (79.71, 73.45, 69.76, 59.00, 38.86, 37.54),
+    "appearance_context": (84.06, 80.52, 72.64, 73.38, 56.81, 54.80),
+    "ilcrf": (85.22, 83.20, 74.11, 72.50, 59.07, 56.02),
+}
+
 
 def labeling_metrics(truth, predicted, num_classes: int) -> dict:
     """Table 2's measures of ``predicted`` against ``truth`` (both ``(S,)`` class indices).
