@@ -1,0 +1,392 @@
+"""Table 2 on AI2-THOR point-cloud rooms: object labeling with and without human context.
+
+:func:`thor_labeling_cv` runs the rows of the paper's Table 2 (object labeling) with
+``num_folds``-fold cross-validation *by room* on THOR rooms sampled into point clouds
+(:mod:`ilcrf_pyro.labeling.segments`); every room is a test room exactly once, and the
+metrics are pooled over all test segments of all folds (``per_fold`` keeps each fold's).
+
+Rows (names fixed, :data:`ROWS`):
+
+* ``chance``: a uniform random class per segment (seeded);
+* ``max_class``: the training folds' most frequent class;
+* ``affordances``: node-only CRF (``context="none"``) on the affordance features alone;
+* ``appearance``: node-only CRF on the binned appearance features;
+* ``affordances_appearance``: node-only CRF on binned appearance + affordance features;
+* ``appearance_context``: ``context="full"`` CRF on binned appearance with binned edge
+  features (Koppula et al.'s object-object context; "full" rather than "parsimonious":
+  THOR segments are whole objects, so there is no part-of-one-object map);
+* ``ilcrf``: ``context="full"`` on binned appearance + affordance features + edges.
+
+Per fold (nothing from the test rooms' labels enters training):
+
+1. the graphs are built once for all rooms (:func:`thor_label_dataset`), not per fold;
+2. :class:`QuantileStumps` (node and edge features) is fitted on the training graphs;
+3. affordances are learned by :func:`~ilcrf_pyro.learning.fit_affordances` on
+   ``room.training_scene()`` of the training rooms, for the classes that have a labeled
+   segment in them;
+4. Algorithm 1 (:func:`affordance_features`) runs with that fold's affordances on the
+   training rooms *and* the test rooms, label-free both times, so the labeler is trained
+   on features produced exactly as at test time;
+5. the affordance columns follow the global class list; a class not learned in the fold
+   gets a zero column, so every fold has the same columns.
+
+Affordance features are appended as the **raw topic fractions** (each row sums to 1),
+not binned: they are already bounded histograms whose scale is meaningful (the paper
+appends the topic proportions as they are), binning ``M`` more columns into 9 stumps each
+would add ``9 M`` node features (≈ 600 here) for few training segments per class, and the
+many all-zero columns (classes a room's humans never explain) would get degenerate
+quantiles.
+
+Classes: by default :func:`thor_label_classes` of the rooms used (``min_count`` from the
+settings): the label vocabulary is fixed before the folds are cut, as Cornell's 17
+classes are; K = ``len(classes)`` for every labeler so all folds share it.
+
+Labeler settings are taken from the Cornell rows (``C`` = 10, ``edge_C`` = 1), not tuned
+on THOR; 30 BCFW passes per fit.
+
+Seeds: everything derives from ``seed`` (room clouds, fold split, learning chains,
+Algorithm 1 chains, CRF restarts, chance); the same seed and settings give the same dict
+(``timings`` aside).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from ilcrf_pyro.arrangement.evaluation import folds as room_folds
+from ilcrf_pyro.labeling.affordance_features import affordance_features
+from ilcrf_pyro.labeling.binning import QuantileStumps
+from ilcrf_pyro.labeling.crf import CRFLabeler
+from ilcrf_pyro.labeling.graphs import UNLABELED, SegmentGraph
+from ilcrf_pyro.labeling.metrics import PAPER_TABLE2, labeling_metrics, most_confused
+from ilcrf_pyro.labeling.segments import RoomSegments, thor_label_classes, thor_label_dataset
+from ilcrf_pyro.learning import fit_affordances
+from ilcrf_pyro.scene import Scene
+
+#: Table 2's rows, in the order they are printed.
+ROWS = ("chance", "max_class", "affordances", "appearance", "affordances_appearance",
+        "appearance_context", "ilcrf")
+#: Row -> (node features, context) of the CRF rows.
+CRF_ROWS = {
+    "affordances": ("affordances", "none"),
+    "appearance": ("appearance", "none"),
+    "affordances_appearance": ("both", "none"),
+    "appearance_context": ("appearance", "full"),
+    "ilcrf": ("both", "full"),
+}
+#: The room types of the "main" THOR rooms (30 each), as in the arrangement experiment.
+THOR_MAIN = ("living_room", "bedroom", "kitchen")
+
+#: Full settings. ``num_rooms`` None = every given room; an integer = a balanced subset
+#: (round-robin over room types, in the given order).
+DEFAULTS: dict = {
+    "num_rooms": None,
+    "min_count": 20,          # classes: >= this many segments over the rooms used
+    "num_bins": 10,           # quantile stumps per raw column (9 stumps)
+    # learning affordances (fit_affordances)
+    "num_iterations": 10,
+    "sweeps_per_iteration": 2,
+    "learn_grid_step": 0.3,
+    "num_yaws": 8,
+    # Algorithm 1 (affordance_features)
+    "num_sweeps": 30,
+    "burn_in": 10,
+    "feature_grid_step": 0.3,
+    # the CRF labelers
+    "C": 10.0,
+    "edge_C": 1.0,            # edge weights regularised 10x more (as on Cornell)
+    "max_epochs": 30,         # BCFW passes
+    "tolerance": 1e-3,
+}
+#: A small configuration (12 rooms, 2 folds, short chains) that runs in well under 60 s.
+QUICK: dict = {
+    "num_rooms": 12,
+    "min_count": 4,
+    "num_bins": 5,
+    "num_iterations": 2,
+    "sweeps_per_iteration": 1,
+    "learn_grid_step": 0.6,
+    "num_yaws": 4,
+    "num_sweeps": 4,
+    "burn_in": 1,
+    "feature_grid_step": 0.6,
+    "C": 10.0,
+    "edge_C": 1.0,
+    "max_epochs": 4,
+    "tolerance": 1e-3,
+}
+QUICK_FOLDS = 2
+
+ROW_TITLES = {
+    "chance": "chance",
+    "max_class": "max class",
+    "affordances": "Affordances (human context)",
+    "appearance": "Appearance",
+    "affordances_appearance": "Afford. + Appear.",
+    "appearance_context": "Appearance + obj-obj context (Koppula et al.)",
+    "ilcrf": "Our ILCRF",
+}
+
+
+def main_thor_rooms() -> list[Scene]:
+    """The 90 "main" THOR rooms: 30 living rooms, 30 bedrooms, 30 kitchens."""
+    from ilcrf_pyro.data import load_thor
+
+    return list(load_thor(THOR_MAIN))
+
+
+def balanced_subset(scenes: Sequence[Scene], num_rooms: int | None) -> list[Scene]:
+    """``num_rooms`` of ``scenes``, round-robin over room types in the given order."""
+    scenes = list(scenes)
+    if num_rooms is None or num_rooms >= len(scenes):
+        return scenes
+    by_type: dict[str, list[Scene]] = {}
+    for scene in scenes:
+        by_type.setdefault(scene.room_type, []).append(scene)
+    picked: list[Scene] = []
+    queues = [list(v) for v in by_type.values()]
+    while len(picked) < num_rooms:
+        for queue in queues:
+            if queue and len(picked) < num_rooms:
+                picked.append(queue.pop(0))
+    chosen = {id(s) for s in picked}
+    return [s for s in scenes if id(s) in chosen]  # keep the given order
+
+
+def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int = 0,
+                     classes: Sequence[str] | None = None, settings: dict | None = None,
+                     progress: bool = True) -> dict:
+    """Table 2's rows by ``num_folds``-fold cross-validation by room (module docstring).
+
+    Args:
+        scenes: THOR rooms (e.g. :func:`main_thor_rooms`).
+        num_folds: folds (>= 2, at most the number of rooms).
+        seed: the one seed of everything random.
+        classes: label vocabulary (default: :func:`thor_label_classes` of the rooms used,
+            with ``settings["min_count"]``).
+        settings: overrides of :data:`DEFAULTS` (e.g. :data:`QUICK`); unknown keys raise.
+        progress: tqdm bars over folds and rooms.
+
+    Returns:
+        A JSON-ready dict: ``rows`` (row -> micro / macro_precision / macro_recall pooled
+        over all test segments, and ``per_fold``), ``classes``, ``num_rooms``,
+        ``num_segments`` (labeled segments scored), ``settings``, ``folds`` (room ids),
+        ``confusion`` (for ``appearance_context`` and ``ilcrf``), ``per_class``,
+        ``helped_classes`` / ``hurt_classes`` (largest recall changes of ILCRF against
+        appearance + context), ``most_confused`` (ILCRF) and ``timings`` (seconds).
+    """
+    unknown = sorted(set(settings or {}) - set(DEFAULTS))
+    if unknown:
+        raise ValueError(f"thor_labeling_cv: unknown settings {unknown}; known: "
+                         f"{sorted(DEFAULTS)}")
+    knobs = {**DEFAULTS, **(settings or {})}
+    start = time.perf_counter()
+    timings: dict = {}
+    scenes = balanced_subset(scenes, knobs["num_rooms"])
+    if not scenes:
+        raise ValueError("thor_labeling_cv: no scenes")
+    classes = (thor_label_classes(scenes, knobs["min_count"]) if classes is None
+               else tuple(classes))
+    k = len(classes)
+
+    tick = time.perf_counter()
+    rooms = thor_label_dataset(scenes, classes, seed=seed, progress=progress)
+    timings["graphs_s"] = time.perf_counter() - tick
+    parts = room_folds(scenes, num_folds, seed)
+
+    truth_all: dict[str, list[np.ndarray]] = {row: [] for row in ROWS}
+    pred_all: dict[str, list[np.ndarray]] = {row: [] for row in ROWS}
+    per_fold: dict[str, list[dict]] = {row: [] for row in ROWS}
+    fold_bar = tqdm(list(enumerate(parts)), desc="folds", disable=not progress)
+    for f, test_index in fold_bar:
+        test_set = set(test_index)
+        train = [rooms[i] for i in range(len(rooms)) if i not in test_set]
+        test = [rooms[i] for i in test_index]
+        fold_seed = _derived_seed(seed, f)
+        predictions = _run_fold(train, test, classes, knobs, fold_seed, progress, timings)
+        truth = np.concatenate([r.graph.labels for r in test])
+        keep = truth != UNLABELED
+        for row in ROWS:
+            predicted = np.concatenate(predictions[row])
+            truth_all[row].append(truth[keep])
+            pred_all[row].append(predicted[keep])
+            per_fold[row].append(_summary(labeling_metrics(truth[keep], predicted[keep], k)))
+
+    pooled = {row: labeling_metrics(np.concatenate(truth_all[row]),
+                                    np.concatenate(pred_all[row]), k) for row in ROWS}
+    result = {
+        "rows": {row: {**_summary(pooled[row]), "per_fold": per_fold[row]} for row in ROWS},
+        "classes": list(classes),
+        "num_rooms": len(scenes),
+        "num_folds": num_folds,
+        "seed": seed,
+        "num_segments": pooled["ilcrf"]["num_segments"],
+        "settings": knobs,
+        "folds": [[scenes[i].id for i in part] for part in parts],
+        "confusion": {row: pooled[row]["confusion"] for row in ("appearance_context", "ilcrf")},
+        "per_class": _per_class(pooled, classes),
+        "most_confused": most_confused(pooled["ilcrf"]["confusion"], list(classes), top=10),
+    }
+    helped, hurt = _changes(result["per_class"])
+    result["helped_classes"], result["hurt_classes"] = helped, hurt
+    timings["total_s"] = time.perf_counter() - start
+    result["timings"] = {key: round(value, 3) for key, value in timings.items()}
+    return result
+
+
+def _run_fold(train: list[RoomSegments], test: list[RoomSegments], classes: tuple[str, ...],
+              knobs: dict, fold_seed: int, progress: bool, timings: dict) -> dict:
+    """Every row's predictions on the fold's test rooms (lists of ``(N,)`` arrays)."""
+    k = len(classes)
+    train_labels = np.concatenate([r.graph.labels for r in train])
+    train_labels = train_labels[train_labels != UNLABELED]
+    predictions: dict[str, list[np.ndarray]] = {}
+
+    rng = np.random.default_rng(fold_seed)
+    predictions["chance"] = [rng.integers(0, k, r.num_segments) for r in test]
+    counts = np.bincount(train_labels, minlength=k)
+    majority = int(np.argmax(counts))
+    predictions["max_class"] = [np.full(r.num_segments, majority) for r in test]
+
+    # binned appearance and edges: thresholds from the training graphs only
+    tick = time.perf_counter()
+    stumps = QuantileStumps(knobs["num_bins"], nodes=True, edges=True).fit(
+        [r.graph for r in train])
+    binned_train = stumps.transform([r.graph for r in train])
+    binned_test = stumps.transform([r.graph for r in test])
+    _add(timings, "binning_s", tick)
+
+    # affordances learned on the training rooms, for the classes present there
+    tick = time.perf_counter()
+    present = [classes[c] for c in np.flatnonzero(counts)]
+    learned = fit_affordances([r.training_scene() for r in train],
+                              num_iterations=knobs["num_iterations"],
+                              sweeps_per_iteration=knobs["sweeps_per_iteration"],
+                              grid_step=knobs["learn_grid_step"], num_yaws=knobs["num_yaws"],
+                              seed=fold_seed % (2 ** 31), classes=present, progress=progress)
+    _add(timings, "learning_s", tick)
+
+    # Algorithm 1 on training and test rooms alike, label-free
+    tick = time.perf_counter()
+    column = {name: m for m, name in enumerate(classes)}
+    learned_columns = [column[name] for name in learned.classes]
+    bar = tqdm(train + test, desc="affordance features", disable=not progress, leave=False)
+    features = []
+    for j, room in enumerate(bar):
+        omega = affordance_features(room, learned, num_sweeps=knobs["num_sweeps"],
+                                    burn_in=knobs["burn_in"],
+                                    seed=_derived_seed(fold_seed, j) % (2 ** 31),
+                                    grid_step=knobs["feature_grid_step"],
+                                    num_yaws=knobs["num_yaws"])
+        full = np.zeros((room.num_segments, k))
+        full[:, learned_columns] = omega
+        features.append(full)
+    afford_train, afford_test = features[:len(train)], features[len(train):]
+    _add(timings, "affordance_features_s", tick)
+
+    names = tuple(f"affordance_{name}" for name in classes)
+
+    def node_graphs(kind: str, binned: list[SegmentGraph], afford: list[np.ndarray]):
+        if kind == "appearance":
+            return binned
+        if kind == "both":
+            return [g.with_node_features(a, names if g.feature_names is not None else None)
+                    for g, a in zip(binned, afford, strict=True)]
+        return [SegmentGraph(g.name, a, g.edges, g.edge_features, g.labels, g.segment_ids)
+                for g, a in zip(binned, afford, strict=True)]
+
+    for row, (kind, context) in CRF_ROWS.items():
+        tick = time.perf_counter()
+        labeler = CRFLabeler(context, num_classes=k, C=knobs["C"], edge_C=knobs["edge_C"],
+                             max_epochs=knobs["max_epochs"], tolerance=knobs["tolerance"],
+                             seed=fold_seed % (2 ** 31), progress=False)
+        labeler.fit(node_graphs(kind, binned_train, afford_train))
+        predictions[row] = [np.asarray(p) for p in
+                            labeler.predict(node_graphs(kind, binned_test, afford_test))]
+        _add(timings, f"crf_{row}_s", tick)
+        if progress:
+            tqdm.write(f"  {row}: {time.perf_counter() - tick:.0f} s")
+    return predictions
+
+
+def _derived_seed(seed: int, index: int) -> int:
+    return int(np.random.SeedSequence([seed, 7919, index]).generate_state(1)[0])
+
+
+def _add(timings: dict, key: str, tick: float) -> None:
+    timings[key] = timings.get(key, 0.0) + time.perf_counter() - tick
+
+
+def _summary(metrics: dict) -> dict:
+    return {"micro": metrics["micro"], "macro_precision": metrics["macro_precision"],
+            "macro_recall": metrics["macro_recall"], "num_segments": metrics["num_segments"]}
+
+
+def _per_class(pooled: dict, classes: tuple[str, ...]) -> dict:
+    out = {}
+    for c, name in enumerate(classes):
+        entry = {"support": int(pooled["ilcrf"]["support"][c])}
+        for row in ("appearance", "affordances_appearance", "appearance_context", "ilcrf"):
+            entry[f"recall_{row}"] = pooled[row]["recall"][c]
+            entry[f"precision_{row}"] = pooled[row]["precision"][c]
+        out[name] = entry
+    return out
+
+
+def _changes(per_class: dict, top: int = 8) -> tuple[list[dict], list[dict]]:
+    """Classes whose recall ILCRF changes most against appearance + context."""
+    deltas = []
+    for name, entry in per_class.items():
+        if entry["support"] and entry["recall_ilcrf"] is not None:
+            delta = entry["recall_ilcrf"] - entry["recall_appearance_context"]
+            deltas.append({"class": name, "support": entry["support"],
+                           "recall_appearance_context": entry["recall_appearance_context"],
+                           "recall_ilcrf": entry["recall_ilcrf"], "delta": delta})
+    deltas.sort(key=lambda d: (-d["delta"], d["class"]))
+    helped = [d for d in deltas if d["delta"] > 0][:top]
+    hurt = [d for d in reversed(deltas) if d["delta"] < 0][:top]
+    return helped, hurt
+
+
+def format_thor_table(result: dict) -> str:
+    """Markdown: the THOR rows beside the paper's Table 2 (Cornell RGB-D, not THOR)."""
+    k = len(result["classes"])
+    lines = [
+        f"Object labeling on AI2-THOR point-cloud rooms: {result['num_rooms']} rooms, "
+        f"{result['num_segments']} labeled segments, K = {k} classes, "
+        f"{result.get('num_folds', len(result['rows']['ilcrf']['per_fold']))}-fold "
+        "cross-validation by room (metrics pooled over all test segments).",
+        "",
+        "The paper's columns are its Table 2 on the **Cornell RGB-D** office / home scenes "
+        "(17 classes), **not THOR**: for reference only.",
+        "",
+        "| algorithm | THOR micro P/R | THOR macro P | THOR macro R | "
+        "paper office micro | office macro P | office macro R | "
+        "paper home micro | home macro P | home macro R |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in ROWS:
+        ours = result["rows"][row]
+        paper = PAPER_TABLE2[row]
+        cells = [f"{ours['micro']:.2f}", f"{ours['macro_precision']:.2f}",
+                 f"{ours['macro_recall']:.2f}"] + [f"{v:.2f}" for v in paper]
+        lines.append(f"| {ROW_TITLES[row]} | " + " | ".join(cells) + " |")
+    rows = result["rows"]
+    ilcrf, context = rows["ilcrf"], rows["appearance_context"]
+    gains = ", ".join(f"{label} {ilcrf[key] - context[key]:+.2f}" for label, key in
+                      (("micro", "micro"), ("macro P", "macro_precision"),
+                       ("macro R", "macro_recall")))
+    lines += ["", f"Chance level on THOR is 100 / K = {100 / k:.2f}. ILCRF vs appearance + "
+              f"context: {gains}."]
+    if result.get("timings", {}).get("total_s") is not None:
+        lines.append(f"Run time: {result['timings']['total_s']:.0f} s.")
+    return "\n".join(lines)
+
+
+__all__ = ["CRF_ROWS", "DEFAULTS", "QUICK", "QUICK_FOLDS", "ROWS",
+           "THOR_MAIN", "balanced_subset", "format_thor_table", "main_thor_rooms",
+           "thor_labeling_cv"]

@@ -1,0 +1,105 @@
+"""Table 2's evaluations: the published majority rows, the Cornell graphs, the script."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ilcrf_pyro.data.cornell import load_cornell
+from ilcrf_pyro.labeling.cornell_evaluation import cornell_cv, scene_graph
+
+EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
+MEASURES = ("micro", "macro_precision", "macro_recall")
+
+
+@pytest.mark.parametrize("room, expected", [("home", (29.38, 29.38, 5.88)),
+                                            ("office", (26.23, 26.23, 5.88))])
+def test_majority_row_reproduces_the_published_numbers(room, expected):
+    result = cornell_cv(load_cornell(room), rows=["majority"], progress=False)
+    row = result["rows"]["majority"]
+    assert tuple(round(row[m], 2) for m in MEASURES) == expected
+    assert sum(row["support"]) == result["num_evaluated"]
+
+
+def test_cornell_graphs_keep_unevaluated_segments_unlabeled():
+    dataset = load_cornell("home")
+    scene = dataset.scenes[0]
+    graph = scene_graph(scene, "home", "svmstruct")
+    assert graph.num_nodes == scene.num_segments
+    assert np.array_equal(graph.labeled, scene.evaluated)
+    assert graph.num_edges == len(scene.edges)
+    assert np.isfinite(graph.node_features).all()
+    raw = scene_graph(scene, "home", "raw")
+    assert raw.node_features.shape == (scene.num_segments, 52) and raw.num_edges == 0
+    with pytest.raises(ValueError, match="only home has them"):
+        scene_graph(load_cornell("office").scenes[0], "office", "svmstruct")
+
+
+def test_office_context_is_reported_as_impossible_not_faked():
+    result = cornell_cv(load_cornell("office"), rows=["context"], progress=False)
+    assert result["rows"]["context"] is None
+    assert "no segment position" in result["rows_reason"]["context"]
+
+
+def test_unknown_rows_are_rejected():
+    with pytest.raises(ValueError, match="unknown rows"):
+        cornell_cv(load_cornell("office"), rows=["svm"], progress=False)
+
+
+def _run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(EXPERIMENTS / "labeling.py"), *args],
+                          capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+def test_cornell_quick_run_writes_table2(tmp_path):
+    done = _run("--dataset", "cornell", "--room", "office", "--quick", "--out", str(tmp_path),
+                cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    done = _run("--dataset", "cornell", "--room", "home", "--quick", "--out", str(tmp_path),
+                cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    table = json.loads((tmp_path / "table2.json").read_text())
+    assert set(table) == {"home", "office"}  # the second run kept the first room
+    for room in ("home", "office"):
+        for row in ("majority", "node_only", "node_only_raw"):
+            assert all(0.0 <= table[room][row][m] <= 100.0 for m in MEASURES)
+        assert (tmp_path / f"confusion_{room}.png").stat().st_size > 10_000
+        details = json.loads((tmp_path / f"cornell_{room}.json").read_text())
+        assert len(details["rows"]["node_only"]["per_fold"]) == 2
+    assert all(0.0 <= table["home"]["context"][m] <= 100.0 for m in MEASURES)
+    assert table["office"]["context"] is None and table["office"]["context_reason"]
+    markdown = (tmp_path / "table2.md").read_text()
+    assert "published: SVM node only" in markdown and "77.97" in markdown
+    assert not list(tmp_path.glob(".*"))  # no temp files left behind
+
+
+def test_thor_quick_run_writes_its_table(tmp_path):
+    done = _run("--dataset", "thor", "--quick", "--out", str(tmp_path), cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    result = json.loads((tmp_path / "table2_thor.json").read_text())
+    assert {"chance", "appearance", "appearance_context", "ilcrf"} <= set(result["rows"])
+    for name in ("ilcrf", "appearance_context"):
+        assert (tmp_path / f"confusion_thor_{name}.png").stat().st_size > 10_000
+    assert "Cornell" in (tmp_path / "table2_thor.md").read_text()
+
+
+def test_bad_data_folder_is_one_clear_error(tmp_path):
+    done = _run("--dataset", "cornell", "--room", "home", "--quick", "--out", str(tmp_path),
+                "--cornell-root", str(tmp_path / "nowhere"), cwd=tmp_path)
+    assert done.returncode == 2
+    assert done.stderr.startswith("error: Cornell RGB-D data folder not found")
+    assert "Traceback" not in done.stderr
+
+
+def test_confusion_figure_is_drawn_and_checks_its_input(tmp_path):
+    from ilcrf_pyro.plots import save_confusion
+
+    path = save_confusion([[3, 1], [0, 2]], ["wall", "floor"], tmp_path / "c.png", title="t")
+    assert path.stat().st_size > 5_000
+    with pytest.raises(ValueError, match="confusion must be"):
+        save_confusion([[1, 2]], ["wall"], tmp_path / "bad.png")

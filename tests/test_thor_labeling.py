@@ -1,0 +1,102 @@
+"""Table 2 on THOR point-cloud rooms (ilcrf_pyro.labeling.thor_evaluation), QUICK settings."""
+
+import json
+
+import numpy as np
+import pytest
+
+from ilcrf_pyro.labeling.thor_evaluation import (
+    DEFAULTS,
+    QUICK,
+    QUICK_FOLDS,
+    ROW_TITLES,
+    ROWS,
+    balanced_subset,
+    format_thor_table,
+    main_thor_rooms,
+    thor_labeling_cv,
+)
+
+TINY = {**QUICK, "num_rooms": 6, "max_epochs": 2, "num_iterations": 1, "num_sweeps": 3}
+
+
+@pytest.fixture(scope="module")
+def rooms():
+    return main_thor_rooms()
+
+
+@pytest.fixture(scope="module")
+def quick(rooms):
+    return thor_labeling_cv(rooms, num_folds=QUICK_FOLDS, seed=0, settings=QUICK,
+                            progress=False)
+
+
+def test_main_rooms_are_thirty_of_each_type(rooms):
+    assert len(rooms) == 90
+    counts = {t: sum(r.room_type == t for r in rooms) for t in ("living_room", "bedroom",
+                                                                 "kitchen")}
+    assert counts == {"living_room": 30, "bedroom": 30, "kitchen": 30}
+    subset = balanced_subset(rooms, 12)
+    assert len(subset) == 12 and sum(r.room_type == "kitchen" for r in subset) == 4
+
+
+def test_quick_has_every_row_with_metrics_in_range(quick):
+    assert tuple(quick["rows"]) == ROWS
+    assert quick["num_rooms"] == QUICK["num_rooms"]
+    for row, entry in quick["rows"].items():
+        for key in ("micro", "macro_precision", "macro_recall"):
+            assert 0.0 <= entry[key] <= 100.0, (row, key)
+        assert len(entry["per_fold"]) == QUICK_FOLDS
+        assert sum(f["num_segments"] for f in entry["per_fold"]) == quick["num_segments"]
+    assert quick["settings"] == {**DEFAULTS, **QUICK}
+    json.dumps(quick)  # JSON-ready
+
+
+def test_chance_and_max_class_are_at_their_levels(quick):
+    k = len(quick["classes"])
+    chance = quick["rows"]["chance"]["micro"]
+    assert 100.0 / k / 5 < chance < 100.0 / k * 5
+    # the majority class of the training folds predicts one class per fold
+    present = sum(entry["support"] > 0 for entry in quick["per_class"].values())
+    assert quick["rows"]["max_class"]["macro_recall"] <= 100.0 * QUICK_FOLDS / present + 1e-9
+    # appearance is far above chance even in the quick setting
+    assert quick["rows"]["appearance"]["micro"] > 2 * chance
+
+
+def test_confusions_count_every_scored_segment(quick):
+    k = len(quick["classes"])
+    for row in ("appearance_context", "ilcrf"):
+        confusion = np.array(quick["confusion"][row])
+        assert confusion.shape == (k, k)
+        assert confusion.sum() == quick["num_segments"]
+        micro = 100.0 * np.trace(confusion) / confusion.sum()
+        assert micro == pytest.approx(quick["rows"][row]["micro"])
+    supports = sum(entry["support"] for entry in quick["per_class"].values())
+    assert supports == quick["num_segments"]
+    for entry in quick["helped_classes"]:
+        assert entry["delta"] > 0
+    for entry in quick["hurt_classes"]:
+        assert entry["delta"] < 0
+    for cell in quick["most_confused"]:
+        assert cell["truth"] != cell["predicted"] and cell["count"] > 0
+
+
+def test_table_names_every_row_and_says_the_paper_is_cornell(quick):
+    table = format_thor_table(quick)
+    for row in ROWS:
+        assert ROW_TITLES[row] in table
+    assert "Cornell" in table and "not THOR" in table
+
+
+def test_same_seed_same_result_other_seed_other(rooms):
+    a = thor_labeling_cv(rooms, num_folds=2, seed=3, settings=TINY, progress=False)
+    b = thor_labeling_cv(rooms, num_folds=2, seed=3, settings=TINY, progress=False)
+    a.pop("timings"), b.pop("timings")
+    assert a == b
+    c = thor_labeling_cv(rooms, num_folds=2, seed=4, settings=TINY, progress=False)
+    assert c["folds"] != a["folds"] or c["rows"]["chance"] != a["rows"]["chance"]
+
+
+def test_unknown_setting_raises(rooms):
+    with pytest.raises(ValueError, match="unknown settings"):
+        thor_labeling_cv(rooms, settings={"max_epoch": 3}, progress=False)
