@@ -5,6 +5,8 @@ from __future__ import annotations
 import copy
 import json
 import math
+import os
+import stat
 
 import numpy as np
 import pytest
@@ -56,6 +58,15 @@ def test_file_round_trip_is_atomic_and_exact(tmp_path):
     assert Scene.from_json(path) == scene
     assert Scene.from_json(str(path)) == scene
     assert sorted(p.name for p in path.parent.iterdir()) == ["room.json"]  # no temp left
+
+
+def test_written_files_get_the_mode_a_plain_open_would(tmp_path):
+    umask = os.umask(0o022)
+    try:
+        path = Scene.from_dict(good_scene_dict()).save(tmp_path / "room.json")
+    finally:
+        os.umask(umask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o644  # not mkstemp's private 0600
 
 
 def test_without_objects_drops_category_and_dangling_supports():
