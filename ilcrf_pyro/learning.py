@@ -19,8 +19,10 @@ human configurations h (Eq. 14, exact draws over the scene's candidate set C of 
    (:func:`~ilcrf_pyro.inference.gibbs.with_theta`).
 
 The traces record, after each iteration, the Pyro model's log joint
-(:func:`~ilcrf_pyro.inference.gibbs.log_joint`) summed over scenes, and the total
-number of occupied humans.
+(:func:`~ilcrf_pyro.inference.gibbs.log_joint`) summed over scenes, the total
+number of occupied humans, Theta (after the iteration's MAP update) and, per scene,
+the candidate indices of its occupied humans (for figures of the learning progress,
+the paper's Fig. 7).
 
 Choices
 -------
@@ -116,6 +118,13 @@ class LearnedAffordances:
             ``prior`` as ``{"loc", "scale"}`` lists); plain Python values.
         log_joint_trace: per iteration, the log joint summed over scenes.
         num_humans_trace: per iteration, the occupied humans summed over scenes.
+        theta_trace: per iteration, Theta after its MAP update: an ``(M, 8)`` CPU tensor
+            of unconstrained coordinates (rows as ``theta``; the last equals ``theta``).
+            Empty for files saved before it was recorded.
+        humans_trace: per iteration, ``{scene_id: (K_s,) long}``: the distinct candidate
+            indices (into the scene's :func:`~ilcrf_pyro.humans.human_candidates` with the
+            run's ``grid_step`` and ``num_yaws``) of the occupied humans of each chain after
+            the iteration. Empty for files saved before it was recorded.
         chains: per trained scene, ``{"scene_id", "object_ids", "z" (N,), "h" (N,),
             "sitting" (N,) bool}``: the final chain state (z, h as in
             :class:`~ilcrf_pyro.inference.gibbs.GibbsState`) and whether each object's
@@ -131,6 +140,8 @@ class LearnedAffordances:
     num_humans_trace: list[int] = field(default_factory=list)
     chains: list[dict] = field(default_factory=list)
     generator_state: Tensor | None = None
+    theta_trace: list[Tensor] = field(default_factory=list)
+    humans_trace: list[dict[str, Tensor]] = field(default_factory=list)
 
     def object_tensors(self, objects: Sequence[SceneObject],
                        device: torch.device | str | None = None) -> tuple[Tensor, Tensor, Tensor]:
@@ -164,6 +175,9 @@ class LearnedAffordances:
             "chains": [{key: value.cpu() if isinstance(value, Tensor) else value
                         for key, value in chain.items()} for chain in self.chains],
             "generator_state": self.generator_state,
+            "theta_trace": [theta.cpu() for theta in self.theta_trace],
+            "humans_trace": [{scene: index.cpu() for scene, index in humans.items()}
+                             for humans in self.humans_trace],
         }
 
     def save(self, path: str | os.PathLike) -> Path:
@@ -189,8 +203,14 @@ class LearnedAffordances:
         except Exception as error:
             raise ValueError(f"{str(path)!r} is not a readable learned affordances file: "
                              f"{error}") from error
+        return cls.from_dict(data, source=repr(str(path)))
+
+    @classmethod
+    def from_dict(cls, data, source: str = "learned affordances") -> LearnedAffordances:
+        """The result that :meth:`to_dict` described; ``ValueError`` naming ``source`` if
+        ``data`` is not one."""
         if not isinstance(data, dict) or data.get("format") != _FORMAT:
-            raise ValueError(f"{str(path)!r} is not a saved LearnedAffordances "
+            raise ValueError(f"{source} is not a saved LearnedAffordances "
                              f"(format {_FORMAT!r} expected)")
         try:
             return cls(classes=list(data["classes"]),
@@ -198,9 +218,11 @@ class LearnedAffordances:
                        counts=list(data["counts"]), settings=dict(data["settings"]),
                        log_joint_trace=list(data["log_joint_trace"]),
                        num_humans_trace=list(data["num_humans_trace"]),
-                       chains=list(data["chains"]), generator_state=data["generator_state"])
+                       chains=list(data["chains"]), generator_state=data["generator_state"],
+                       theta_trace=list(data.get("theta_trace", [])),
+                       humans_trace=[dict(h) for h in data.get("humans_trace", [])])
         except (KeyError, TypeError, ValueError) as error:
-            raise ValueError(f"{str(path)!r}: corrupt learned affordances file "
+            raise ValueError(f"{source}: corrupt learned affordances "
                              f"({type(error).__name__}: {error})") from error
 
 
@@ -273,17 +295,22 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int = 20,
     chains, learned, counts = _start(scenes, settings, device, generator, resume)
     log_joints = [] if resume is None else list(resume.log_joint_trace)
     num_humans = [] if resume is None else list(resume.num_humans_trace)
+    thetas = [] if resume is None else list(resume.theta_trace)
+    humans = [] if resume is None else list(resume.humans_trace)
     bar = tqdm(range(num_iterations), desc="learning affordances", disable=not progress)
     for _ in bar:
         chains = _iterate(chains, settings["sweeps_per_iteration"], generator)
         log_joints.append(sum(float(log_joint(chain.state)) for chain in chains))
         num_humans.append(sum(chain.state.num_humans for chain in chains))
+        thetas.append(chains[0].state.theta.unconstrained.detach().to("cpu").clone())
+        humans.append({chain.scene_id: torch.unique(chain.state.h[chain.state.z]).cpu()
+                       for chain in chains})
         bar.set_postfix(log_joint=f"{log_joints[-1]:.1f}", humans=num_humans[-1])
     return LearnedAffordances(
         classes=learned, theta=chains[0].state.theta.to("cpu"), counts=counts,
         settings=settings, log_joint_trace=log_joints, num_humans_trace=num_humans,
         chains=[_chain_record(chain) for chain in chains],
-        generator_state=generator.get_state())
+        generator_state=generator.get_state(), theta_trace=thetas, humans_trace=humans)
 
 
 def _iterate(chains: list[_Chain], sweeps: int, generator: torch.Generator) -> list[_Chain]:
