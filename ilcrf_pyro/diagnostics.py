@@ -1,0 +1,469 @@
+"""Convergence diagnostics of the Gibbs chains: several chains, ArviZ R-hat and ESS.
+
+One chain of the testing phase cannot tell whether it has mixed; several independent
+chains from random starts can. This module runs them and hands their traces to ArviZ.
+
+* A *chain setup* (:class:`ChainSetup`) is what one chain needs: the
+  :class:`~ilcrf_pyro.inference.gibbs.GibbsProblem`, the objects, Theta, omega and the
+  updates of a sweep. A *factory* is a picklable callable returning one (it is called
+  once in every worker process, so the problem, e.g. the human candidate set, is built
+  there and never pickled). Two factories are provided:
+
+  - :class:`ArrangementChains` (the main entry point, :func:`arrangement_diagnostics`):
+    the chain of :func:`~ilcrf_pyro.arrangement.algorithm.arrange` (arrangement testing:
+    z, h and the blocked (z, y) update, Theta learned and fixed), built by the same
+    code. Its traces carry every placed object's candidate index and position.
+  - :class:`LabelingChains` (:func:`labeling_diagnostics`): labeling testing (z, h and
+    omega over the learned types, ``omega_mode="types"``, Theta fixed), the chain of
+    :func:`~ilcrf_pyro.labeling.affordance_features.omega_histogram`, on a scene's
+    small objects, started as it is (z and omega uniform random).
+
+* :func:`run_chains` runs ``num_chains`` chains, chain ``c`` seeded with
+  :func:`chain_seeds` (``numpy.random.SeedSequence(seed).spawn``: independent streams,
+  and chain c's seed does not depend on ``num_chains``), in ``workers`` processes
+  (``ProcessPoolExecutor``, "spawn" context; ``workers=1`` in-process). Each chain is a
+  pure function of (setup, its seed, ``num_sweeps``), so the traces are identical for
+  any ``workers``. Per sweep it records ``num_humans``, ``num_types``, ``log_joint``
+  and, when the chain has placements, ``placement`` (candidate index) and ``position``
+  (x, y, z) of every movable object.
+* :func:`to_inference_data` stacks the traces into an ArviZ ``InferenceData`` (arviz
+  0.x; a ``DataTree`` under arviz 1.x) with dims ``(chain, draw[, object[, axis]])``,
+  dropping ``burn_in`` sweeps; :func:`summary` gives rank-normalised split R-hat and
+  bulk / tail ESS per scalar (``name`` or ``name[object,axis]``).
+
+Reading them: ``num_types`` is constant in arrangement (omega is the class), so its
+R-hat is NaN (no variance); ``placement`` is a candidate index, whose order is
+arbitrary, so use ``position`` for placement mixing. R-hat < 1.01 (Vehtari et al.
+2021) is the usual bar; short chains of a multimodal posterior will not reach it, which
+is what the diagnostic is for.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import math
+import multiprocessing
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from ilcrf_pyro.affordances import AffordanceParams
+from ilcrf_pyro.inference.gibbs import PHASES, GibbsProblem, init_state, resolve_updates, sweep
+from ilcrf_pyro.scene import Scene
+
+#: The per-sweep scalars every trace holds.
+SCALARS = ("num_humans", "num_types", "log_joint")
+#: The per-object variables of chains with placements.
+PLACEMENT_VARIABLES = ("placement", "position")
+AXES = ("x", "y", "z")
+
+
+@dataclass(frozen=True, eq=False)
+class ChainSetup:
+    """Everything one chain needs but its seed.
+
+    Attributes:
+        problem: the scene's :class:`GibbsProblem`.
+        obj_position: ``(N, 3)``; obj_yaw: ``(N,)``; theta: ``(S, 8)``; omega: ``(N,)``:
+            the arguments of :func:`~ilcrf_pyro.inference.gibbs.init_state`.
+        updates: the sweep's update names (or a phase key of ``PHASES``).
+        random_start: draw z uniform in 0..N-1 and omega uniform over the S types before
+            ``init_state`` (labeling testing, Algorithm 1 step 1); else ``init_state``'s
+            start (each object its own human; placements uniform).
+        object_names: names of the movable objects (the ``object`` coordinate), default
+            ``object_<k>``.
+    """
+
+    problem: GibbsProblem
+    obj_position: Tensor
+    obj_yaw: Tensor
+    theta: AffordanceParams
+    omega: Tensor
+    updates: Sequence[str] | tuple[str, str] = ("z", "h", "omega")
+    random_start: bool = False
+    object_names: Sequence[str] | None = None
+
+
+def chain_seeds(seed: int, num_chains: int) -> list[int]:
+    """The torch seeds of chains 0..num_chains-1 derived from ``seed`` (SeedSequence)."""
+    children = np.random.SeedSequence(seed).spawn(num_chains)
+    return [int(child.generate_state(1, dtype=np.uint64)[0]) for child in children]
+
+
+def run_chain(setup: ChainSetup, seed: int, num_sweeps: int) -> dict[str, np.ndarray]:
+    """One chain of ``num_sweeps`` sweeps from a fresh start seeded with ``seed``.
+
+    Returns ``{"num_humans": (D,) int64, "num_types": (D,) int64, "log_joint": (D,)
+    float64}`` plus, with placements, ``"placement": (D, M) int64``, ``"position":
+    (D, M, 3) float64`` of the M movable objects, and ``"object_names"`` (M names).
+    """
+    _check_int("num_sweeps", num_sweeps, 1)
+    updates = resolve_updates(setup.updates)
+    generator = torch.Generator(device=setup.problem.device).manual_seed(seed)
+    n = setup.obj_position.shape[0]
+    omega, z = setup.omega, None
+    if setup.random_start:
+        z = torch.randint(n, (n,), generator=generator, device=setup.problem.device)
+        omega = torch.randint(setup.theta.num_types, (n,), generator=generator,
+                              device=setup.problem.device)
+    state = init_state(setup.problem, setup.obj_position, setup.obj_yaw, setup.theta, omega,
+                       generator, z=z)
+    placements = setup.problem.placements
+    movable = (torch.nonzero(placements.movable).squeeze(1) if placements is not None
+               else None)
+    trace: dict[str, list] = {name: [] for name in SCALARS}
+    if movable is not None:
+        trace |= {"placement": [], "position": []}
+    for _ in range(num_sweeps):
+        state, info = sweep(state, generator, updates)
+        for name in SCALARS:
+            trace[name].append(info[name])
+        if movable is not None:
+            trace["placement"].append(state.y[movable].cpu().numpy())
+            trace["position"].append(state.obj_position[movable].double().cpu().numpy())
+    out = {"num_humans": np.asarray(trace["num_humans"], dtype=np.int64),
+           "num_types": np.asarray(trace["num_types"], dtype=np.int64),
+           "log_joint": np.asarray(trace["log_joint"], dtype=np.float64)}
+    if movable is not None:
+        m = len(movable)
+        out["placement"] = np.asarray(trace["placement"], dtype=np.int64).reshape(-1, m)
+        out["position"] = np.asarray(trace["position"], dtype=np.float64).reshape(-1, m, 3)
+        names = (list(setup.object_names) if setup.object_names is not None
+                 else [f"object_{k}" for k in range(m)])
+        if len(names) != m:
+            raise ValueError(f"object_names: {len(names)} names for {m} movable objects")
+        out["object_names"] = np.asarray(names, dtype=object)
+    return out
+
+
+def _run_group(factory: Callable[[], ChainSetup], seeds: Sequence[int],
+               num_sweeps: int) -> list[dict[str, np.ndarray]]:
+    """Build the setup once and run the chains of ``seeds`` (one worker's share)."""
+    torch.set_num_threads(1)
+    setup = factory()
+    if not isinstance(setup, ChainSetup):
+        raise TypeError(f"the chain factory must return a ChainSetup, got "
+                        f"{type(setup).__name__}")
+    return [run_chain(setup, s, num_sweeps) for s in seeds]
+
+
+def run_chains(factory: Callable[[], ChainSetup], *, num_chains: int = 4,
+               num_sweeps: int = 50, seed: int = 0,
+               workers: int = 2) -> list[dict[str, np.ndarray]]:
+    """``num_chains`` independent chains of ``num_sweeps`` sweeps (module docstring).
+
+    Args:
+        factory: picklable zero-argument callable returning a :class:`ChainSetup`
+            (:class:`ArrangementChains`, :class:`LabelingChains` or your own module-level
+            function / ``functools.partial``), called once per worker.
+        num_chains: >= 1; num_sweeps: >= 1 (every sweep is recorded; burn-in is dropped
+            by :func:`to_inference_data`).
+        seed: the root seed (:func:`chain_seeds`).
+        workers: processes (>= 1); 1 runs in this process. At most ``num_chains`` are
+            used; chains are split into contiguous groups, one per process.
+
+    Returns:
+        one trace dict per chain, in chain order (:func:`run_chain`).
+    """
+    _check_int("num_chains", num_chains, 1)
+    _check_int("num_sweeps", num_sweeps, 1)
+    _check_int("workers", workers, 1)
+    if not callable(factory):
+        raise TypeError(f"factory must be a callable returning a ChainSetup, got "
+                        f"{type(factory).__name__}")
+    seeds = chain_seeds(seed, num_chains)
+    workers = min(workers, num_chains)
+    if workers == 1:
+        return _run_group(factory, seeds, num_sweeps)
+    groups = [list(part) for part in np.array_split(np.asarray(seeds, dtype=object), workers)]
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context) as pool:
+        futures = [pool.submit(_run_group, factory, group, num_sweeps) for group in groups]
+        return [trace for future in futures for trace in future.result()]
+
+
+# ------------------------------------------------------------------------------ ArviZ
+def _arviz():
+    with warnings.catch_warnings():  # arviz 0.23 warns about its 1.0 refactor on import
+        warnings.simplefilter("ignore", FutureWarning)
+        import arviz
+    return arviz
+
+
+def _arviz_major() -> int:
+    return int(_arviz().__version__.split(".")[0])
+
+
+def to_inference_data(traces: Sequence[dict[str, np.ndarray]], *, burn_in: int = 0):
+    """Stack chain traces into ArviZ data: ``posterior`` with dims ``(chain, draw, ...)``.
+
+    Variables: ``num_humans``, ``num_types``, ``log_joint`` ``(chain, draw)``; with
+    placements ``placement`` ``(chain, draw, object)`` and ``position`` ``(chain, draw,
+    object, axis)``, coordinates ``object`` (the names) and ``axis`` (x, y, z). The first
+    ``burn_in`` sweeps of every chain are dropped (draw d is sweep ``burn_in + d``).
+
+    Returns an ``arviz.InferenceData`` (arviz 0.x) or ``xarray.DataTree`` (arviz >= 1).
+    Raises ``ValueError`` for no traces, chains of different lengths or variables, or
+    ``burn_in`` not below the chain length.
+    """
+    traces = list(traces)
+    if not traces:
+        raise ValueError("to_inference_data: no traces (need at least one chain)")
+    keys = set(traces[0])
+    missing = [name for name in SCALARS if name not in keys]
+    if missing:
+        raise ValueError(f"to_inference_data: traces lack {missing} (use run_chains' output)")
+    for c, trace in enumerate(traces):
+        if set(trace) != keys:
+            raise ValueError(f"to_inference_data: chain {c} has variables {sorted(trace)}, "
+                             f"chain 0 has {sorted(keys)}")
+    lengths = {len(trace["log_joint"]) for trace in traces}
+    if len(lengths) != 1:
+        raise ValueError(f"to_inference_data: chains have different lengths {sorted(lengths)}")
+    length = lengths.pop()
+    _check_int("burn_in", burn_in, 0)
+    if burn_in >= length:
+        raise ValueError(f"burn_in ({burn_in}) must be below the chain length ({length})")
+    names = [name for name in (*SCALARS, *PLACEMENT_VARIABLES) if name in keys]
+    posterior = {name: np.stack([np.asarray(trace[name])[burn_in:] for trace in traces])
+                 for name in names}
+    dims, coords = {}, {}
+    if "placement" in posterior:
+        objects = [str(v) for v in traces[0]["object_names"]]
+        if len(set(objects)) != len(objects):
+            objects = [f"{name}_{k}" for k, name in enumerate(objects)]
+        dims = {"placement": ["object"], "position": ["object", "axis"]}
+        coords = {"object": objects, "axis": list(AXES)}
+    az = _arviz()
+    if _arviz_major() >= 1:
+        return az.from_dict({"posterior": posterior}, coords=coords, dims=dims)
+    return az.from_dict(posterior=posterior, coords=coords, dims=dims)
+
+
+def _posterior(idata):
+    """The posterior group as an ``xarray.Dataset`` (InferenceData or DataTree)."""
+    post = idata["posterior"] if not hasattr(idata, "posterior") else idata.posterior
+    return post.to_dataset() if hasattr(post, "to_dataset") else post
+
+
+def summary(idata, var_names: Sequence[str] | None = None) -> dict[str, dict[str, float]]:
+    """R-hat and ESS per scalar of the posterior: ``{key: {"mean", "sd", "rhat",
+    "ess_bulk", "ess_tail"}}``.
+
+    ``key`` is the variable name for scalars and ``name[object]`` / ``name[object,axis]``
+    for the per-object variables. R-hat is ArviZ's rank-normalised split R-hat, the ESS
+    its bulk and tail ESS; a constant variable has ``rhat`` NaN. ``var_names`` selects
+    variables (default all); an unknown one raises ``ValueError``.
+    """
+    az = _arviz()
+    post = _posterior(idata)
+    available = list(post.data_vars)
+    names = available if var_names is None else list(var_names)
+    unknown = [name for name in names if name not in available]
+    if unknown:
+        raise ValueError(f"summary: unknown variables {unknown}; the posterior has "
+                         f"{available}")
+    post = post[names].astype(np.float64)
+    with warnings.catch_warnings():  # constant variables: 0/0 inside ArviZ
+        warnings.simplefilter("ignore", RuntimeWarning)
+        stats = {"rhat": az.rhat(post, method="rank"),
+                 "ess_bulk": az.ess(post, method="bulk"),
+                 "ess_tail": az.ess(post, method="tail")}
+        # arviz 1.x may hand back a DataTree; take its dataset
+        stats = {k: v if hasattr(v, "data_vars") else v.to_dataset() for k, v in stats.items()}
+        means = post.mean(("chain", "draw"))
+        sds = post.std(("chain", "draw"), ddof=1 if _draws(post) > 1 else 0)
+    out: dict[str, dict[str, float]] = {}
+    for name in names:
+        array = means[name]
+        labels = [[str(v) for v in array[dim].values] if dim in array.coords
+                  else [str(v) for v in range(array.sizes[dim])] for dim in array.dims]
+        for index in np.ndindex(*array.shape):
+            key = name if not index else (
+                f"{name}[{','.join(labels[d][i] for d, i in enumerate(index))}]")
+            out[key] = {"mean": float(array.values[index]),
+                        "sd": float(sds[name].values[index]),
+                        **{k: float(np.asarray(v[name].values)[index]) for k, v in stats.items()}}
+    return out
+
+
+def _draws(post) -> int:
+    return int(post.sizes["chain"] * post.sizes["draw"])
+
+
+# ------------------------------------------------------------------------------ setups
+@dataclass(frozen=True, eq=False)
+class ArrangementChains:
+    """Factory of the arrangement testing chain of
+    :func:`~ilcrf_pyro.arrangement.algorithm.arrange` (same problem, same updates).
+
+    ``model`` must use the Gibbs engine (``"gibbs"`` or ``"mix"``, whose chain runs
+    without psi_oo, as in :func:`arrange`). Settings as in :func:`arrange`.
+    """
+
+    scene: Scene
+    categories: Sequence[str]
+    model: object  # ArrangementModel (imported lazily: arrangement imports heavy modules)
+    grid_step: float = 0.1
+    num_yaws: int = 8
+    human_grid_step: float = 0.25
+
+    def __post_init__(self) -> None:
+        from ilcrf_pyro.arrangement.algorithm import _check_settings
+
+        object.__setattr__(self, "categories", tuple(self.categories))
+        if not self.categories:
+            raise ValueError("ArrangementChains: no categories to place")
+        if self.model.engine not in ("gibbs", "mix"):
+            raise ValueError(f"ArrangementChains: engine={self.model.engine!r} runs no "
+                             "chain; use 'gibbs' or 'mix'")
+        _check_settings(list(self.categories), self.model, 2, 0, None)
+
+    def __call__(self) -> ChainSetup:
+        import dataclasses
+
+        from ilcrf_pyro.arrangement.algorithm import _problem
+        from ilcrf_pyro.arrangement.placements import placement_candidates
+
+        model = self.model if self.model.engine == "gibbs" else dataclasses.replace(
+            self.model, engine="gibbs", context=None)
+        categories = list(self.categories)
+        candidates = [placement_candidates(self.scene, cat, model.support,
+                                           grid_step=self.grid_step, num_yaws=self.num_yaws)
+                      for cat in categories]
+        problem, position, yaw, omega, theta = _problem(self.scene, categories, candidates,
+                                                        model, self.human_grid_step,
+                                                        self.num_yaws)
+        names = [f"{cat}_{k}" for k, cat in enumerate(categories)]
+        return ChainSetup(problem, position, yaw, theta, omega,
+                          PHASES[("arrangement", "testing")], object_names=names)
+
+
+@dataclass(frozen=True, eq=False)
+class LabelingChains:
+    """Factory of the labeling testing chain (z, h, omega; learned Theta fixed) on the
+    small objects of ``scene``, as :func:`~ilcrf_pyro.labeling.affordance_features.
+    omega_histogram` runs it on segments (random z and omega start, Dirichlet weights
+    ``type_concentration`` over the learned types).
+
+    ``affordances`` is a :class:`~ilcrf_pyro.learning.LearnedAffordances`; the objects'
+    positions (and, with ``use_orientation``, yaws) are scored; the human candidates are
+    ``human_candidates(scene, grid_step, num_yaws)``.
+    """
+
+    scene: Scene
+    affordances: object  # LearnedAffordances
+    grid_step: float = 0.3
+    num_yaws: int = 8
+    alpha_h: float = 1.0
+    num_aux: int = 3
+    type_concentration: float = 1.0
+    use_orientation: bool = False
+    objects: Sequence[str] | None = field(default=None)
+
+    def __post_init__(self) -> None:
+        if not self.scene.objects:
+            raise ValueError(f"LabelingChains: scene {self.scene.id!r} has no small objects")
+        if not (isinstance(self.type_concentration, (int, float))
+                and math.isfinite(self.type_concentration) and self.type_concentration > 0):
+            raise ValueError(f"type_concentration must be a finite number > 0, got "
+                             f"{self.type_concentration!r}")
+
+    def __call__(self) -> ChainSetup:
+        from ilcrf_pyro.humans import human_candidates
+        from ilcrf_pyro.labeling.affordance_features import flat_orientation
+
+        objs = (list(self.scene.objects) if self.objects is None
+                else [self.scene.get(i) for i in self.objects])
+        theta = (self.affordances.theta if self.use_orientation
+                 else flat_orientation(self.affordances.theta))
+        num_types = theta.num_types
+        problem = GibbsProblem(
+            human_candidates(self.scene, self.grid_step, self.num_yaws, dtype=theta.dtype),
+            alpha_h=self.alpha_h, alpha_psi=self.type_concentration * num_types,
+            prior=self.affordances.prior, num_aux=self.num_aux, omega_mode="types",
+            type_concentration=torch.full((num_types,), float(self.type_concentration),
+                                          dtype=torch.float64))
+        position = torch.tensor([o.position for o in objs], dtype=theta.dtype)
+        yaw = (torch.tensor([o.yaw for o in objs], dtype=theta.dtype) if self.use_orientation
+               else torch.zeros(len(objs), dtype=theta.dtype))
+        return ChainSetup(problem, position, yaw, theta,
+                          torch.zeros(len(objs), dtype=torch.long),
+                          PHASES[("labeling", "testing")], random_start=True)
+
+
+@dataclass(eq=False)
+class ChainDiagnostics:
+    """What :func:`chain_diagnostics` returns: the raw traces, the ArviZ data, the table."""
+
+    traces: list[dict[str, np.ndarray]]
+    idata: object
+    summary: dict[str, dict[str, float]]
+    burn_in: int
+    seconds: float = 0.0
+
+
+def chain_diagnostics(factory: Callable[[], ChainSetup], *, num_chains: int = 4,
+                      num_sweeps: int = 60, burn_in: int = 20, seed: int = 0,
+                      workers: int = 2) -> ChainDiagnostics:
+    """:func:`run_chains`, :func:`to_inference_data` (dropping ``burn_in``), :func:`summary`."""
+    import time
+
+    _check_int("burn_in", burn_in, 0)
+    if burn_in >= num_sweeps:
+        raise ValueError(f"burn_in ({burn_in}) must be below num_sweeps ({num_sweeps})")
+    start = time.perf_counter()
+    traces = run_chains(factory, num_chains=num_chains, num_sweeps=num_sweeps, seed=seed,
+                        workers=workers)
+    idata = to_inference_data(traces, burn_in=burn_in)
+    return ChainDiagnostics(traces, idata, summary(idata), burn_in,
+                            time.perf_counter() - start)
+
+
+def arrangement_diagnostics(scene: Scene, categories: Sequence[str], model, *,
+                            num_chains: int = 4, num_sweeps: int = 60, burn_in: int = 20,
+                            seed: int = 0, workers: int = 2, grid_step: float = 0.1,
+                            num_yaws: int = 8,
+                            human_grid_step: float = 0.25) -> ChainDiagnostics:
+    """Several chains of :func:`~ilcrf_pyro.arrangement.algorithm.arrange`'s sampler for
+    placing ``categories`` in ``scene`` with ``model``: mixing of the humans, the log
+    joint and every placed object's position (module docstring)."""
+    return chain_diagnostics(ArrangementChains(scene, categories, model, grid_step, num_yaws,
+                                               human_grid_step),
+                             num_chains=num_chains, num_sweeps=num_sweeps, burn_in=burn_in,
+                             seed=seed, workers=workers)
+
+
+def labeling_diagnostics(scene: Scene, affordances, *, num_chains: int = 4,
+                         num_sweeps: int = 30, burn_in: int = 10, seed: int = 0,
+                         workers: int = 2, **settings) -> ChainDiagnostics:
+    """Several labeling testing chains (z, h, omega) on ``scene``'s small objects;
+    ``settings`` go to :class:`LabelingChains`."""
+    return chain_diagnostics(LabelingChains(scene, affordances, **settings),
+                             num_chains=num_chains, num_sweeps=num_sweeps, burn_in=burn_in,
+                             seed=seed, workers=workers)
+
+
+def _check_int(name: str, value, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+
+
+__all__ = [
+    "ArrangementChains",
+    "ChainDiagnostics",
+    "ChainSetup",
+    "LabelingChains",
+    "arrangement_diagnostics",
+    "chain_diagnostics",
+    "chain_seeds",
+    "labeling_diagnostics",
+    "run_chain",
+    "run_chains",
+    "summary",
+    "to_inference_data",
+]
