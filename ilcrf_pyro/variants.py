@@ -37,16 +37,25 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import torch
+
 from ilcrf_pyro.arrangement.algorithm import (
     ENGINES,
     ArrangementModel,
     ArrangementResult,
     arrange,
 )
+from ilcrf_pyro.arrangement.context import ObjectContext
+from ilcrf_pyro.arrangement.placements import SupportModel
 from ilcrf_pyro.inference.gibbs import HUMAN_PRIORS
+from ilcrf_pyro.io import atomic_output
+from ilcrf_pyro.learning import LearnedAffordances
 from ilcrf_pyro.scene import Scene
 
 ENV_VAR = "ILCRF_MODELS_DIR"
+#: Format tag and version of a saved :class:`FittedVariant`.
+MODEL_FORMAT = "ilcrf_pyro.FittedVariant"
+MODEL_VERSION = 1
 #: The repository's ``models/`` folder (present in a checkout / editable install).
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 #: The nine variants of the paper's Table 3, in its row order.
@@ -169,6 +178,65 @@ class FittedVariant:
         """:func:`~ilcrf_pyro.arrangement.arrange` with the variant's settings."""
         settings = {**ARRANGEMENT_DEFAULTS, **self.variant.arrangement, **overrides}
         return arrange(scene, categories, self.model, seed=seed, **settings)
+
+    def save(self, path: str | os.PathLike, *, data: str = "") -> Path:
+        """Write the variant's settings and its fitted parts (support model, psi_oo
+        Gaussians, learned affordances) as plain tensors and dicts, atomically; ``data``
+        records what it was fitted on."""
+        model = self.model
+        record = {
+            "format": MODEL_FORMAT, "version": MODEL_VERSION, "data": data,
+            "variant": dataclasses.asdict(self.variant),
+            "support": model.support.to_dict(),
+            "context": None if model.context is None else model.context.to_dict(),
+            "affordances": None if model.affordances is None else model.affordances.to_dict(),
+        }
+        with atomic_output(path) as tmp:
+            torch.save(record, tmp)
+        return Path(path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> FittedVariant:
+        """Read a file written by :meth:`save` (``ilcrf fit``).
+
+        Raises:
+            FileNotFoundError: no file at ``path``.
+            ValueError: not a model file, or a corrupt one (the message names the path).
+        """
+        record = read_model_record(path)
+        if record.get("format") != MODEL_FORMAT:
+            raise ValueError(f"{str(path)!r} is not an ilcrf model file (write one with "
+                             "FittedVariant.save or 'ilcrf fit')")
+        try:
+            variant = ModelVariant(**record["variant"])
+            affordances = (None if record["affordances"] is None else
+                           LearnedAffordances.from_dict(record["affordances"], repr(str(path))))
+            context = (None if record["context"] is None
+                       else ObjectContext.from_dict(record["context"]))
+            model = ArrangementModel(
+                SupportModel.from_dict(record["support"]), affordances, context,
+                engine=variant.engine, humans=variant.humans, num_humans=variant.num_humans,
+                shared_affordance=variant.shared_affordance, alpha_h=variant.alpha_h,
+                mix_weight=variant.mix_weight, support_prior=variant.support_prior)
+        except (KeyError, TypeError, AttributeError) as error:
+            raise ValueError(f"{str(path)!r}: corrupt model file ({type(error).__name__}: "
+                             f"{error})") from error
+        return cls(variant, model)
+
+
+def read_model_record(path: str | os.PathLike) -> dict:
+    """The dict that :meth:`FittedVariant.save` (or ``LearnedAffordances.save``) wrote."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no such file: {str(path)!r}")
+    try:
+        record = torch.load(path, weights_only=True)
+    except Exception as error:  # torch raises many types for a file that is not its own
+        raise ValueError(f"{str(path)!r} is not a readable model file "
+                         f"({type(error).__name__})") from error
+    if not isinstance(record, dict):
+        raise ValueError(f"{str(path)!r} is not an ilcrf model file")
+    return record
 
 
 def available_models(directory: str | os.PathLike | None = None) -> list[str]:

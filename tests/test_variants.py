@@ -419,3 +419,27 @@ def test_obj_placed_objects_become_references(obj_setup):
     assert i == 0  # argmax of a uniform density: the first candidate
     assert not np.allclose(second, uniform_density(cands))  # the first one is its reference
     assert math.isclose(float(second.sum()), 1.0)
+
+
+@pytest.mark.parametrize("name", ["ilcrf", "obj", "chance"])
+def test_saved_fitted_variant_arranges_exactly_as_before(name, fitted, task, tmp_path):
+    scene, categories = task
+    path = fitted[name].save(tmp_path / f"{name}.pt", data="synthetic:4")
+    loaded = FittedVariant.load(path)
+    assert loaded.variant == fitted[name].variant
+    before = fitted[name].arrange(scene, categories, seed=3)
+    after = loaded.arrange(scene, categories, seed=3)
+    for a, b in zip(before.placements, after.placements, strict=True):
+        assert np.array_equal(a.position, b.position) and a.yaw == b.yaw
+    assert list(tmp_path.iterdir()) == [path]
+
+
+def test_loading_a_non_model_file_names_it(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        FittedVariant.load(tmp_path / "missing.pt")
+    (tmp_path / "junk.pt").write_bytes(b"junk")
+    with pytest.raises(ValueError, match=r"junk\.pt' is not a readable model file"):
+        FittedVariant.load(tmp_path / "junk.pt")
+    torch.save({"format": "something else"}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="is not an ilcrf model file"):
+        FittedVariant.load(tmp_path / "other.pt")

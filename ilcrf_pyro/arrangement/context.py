@@ -110,11 +110,34 @@ class ObjectContext:
             centred = data - mean
             cov = centred.T @ centred / len(data) + self.ridge * torch.eye(len(FEATURES),
                                                                            dtype=data.dtype)
-            self.num_samples_[pair], self.mean_[pair], self.covariance_[pair] = (
-                len(data), mean, cov)
-            self.distributions_[pair] = MultivariateNormal(mean, covariance_matrix=cov)
+            self._add_edge(pair, len(data), mean, cov)
         self.pairs_ = sorted(self.distributions_)
         return self
+
+    def _add_edge(self, pair: tuple[str, str], num_samples: int, mean: Tensor,
+                  cov: Tensor) -> None:
+        self.num_samples_[pair], self.mean_[pair], self.covariance_[pair] = (
+            num_samples, mean, cov)
+        self.distributions_[pair] = MultivariateNormal(mean, covariance_matrix=cov)
+
+    def to_dict(self) -> dict:
+        """The fitted model as plain tensors and lists (loadable with ``weights_only``)."""
+        return {"min_cooccurrence": self.min_cooccurrence, "min_samples": self.min_samples,
+                "ridge": self.ridge,
+                "cooccurrence": [[a, b, n] for (a, b), n in self.cooccurrence_.items()],
+                "edges": [[a, b, self.num_samples_[a, b], self.mean_[a, b],
+                           self.covariance_[a, b]] for a, b in self.pairs_]}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> ObjectContext:
+        """The model that :meth:`to_dict` described."""
+        model = cls(data["min_cooccurrence"], data["min_samples"], data["ridge"])
+        model.cooccurrence_ = {(a, b): n for a, b, n in data["cooccurrence"]}
+        model.num_samples_, model.mean_, model.covariance_, model.distributions_ = {}, {}, {}, {}
+        for a, b, num_samples, mean, cov in data["edges"]:
+            model._add_edge((a, b), num_samples, mean, cov)
+        model.pairs_ = sorted(model.distributions_)
+        return model
 
     def has_edge(self, cat_a: str, cat_b: str) -> bool:
         """Whether {cat_a, cat_b} is an edge of E_Y."""

@@ -81,13 +81,31 @@ class SupportModel:
         if not counts:
             raise ValueError("SupportModel.fit: no small object with a known support in the "
                              "training scenes")
+        return self._learned(counts, {cat: np.median(np.asarray(s), axis=0)
+                                      for cat, s in sizes.items()})
+
+    def _learned(self, counts: dict[str, Counter], size: dict[str, np.ndarray]) -> SupportModel:
+        """Set the learned attributes from the counts and the median sizes; return self."""
         self.support_counts_ = counts
         self.support_types_ = {
             cat: {sup: n / sum(c.values()) for sup, n in sorted(c.items())}
             for cat, c in counts.items()}
-        self.size_ = {cat: np.median(np.asarray(s), axis=0) for cat, s in sizes.items()}
+        self.size_ = size
         self.categories_ = sorted(counts)
         return self
+
+    def to_dict(self) -> dict:
+        """The fitted model as plain dicts and lists (loadable with ``weights_only=True``)."""
+        return {"floor_tolerance": self.floor_tolerance,
+                "counts": {cat: dict(c) for cat, c in self.support_counts_.items()},
+                "size": {cat: [float(v) for v in s] for cat, s in self.size_.items()}}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> SupportModel:
+        """The model that :meth:`to_dict` described."""
+        return cls(data["floor_tolerance"])._learned(
+            {cat: Counter(c) for cat, c in data["counts"].items()},
+            {cat: np.asarray(s, dtype=float) for cat, s in data["size"].items()})
 
     def _support_type(self, obj: SceneObject, furniture: dict[str, str]) -> str | None:
         if obj.support is None:
