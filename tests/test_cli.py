@@ -3,44 +3,250 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
 
 import pytest
 
+COMMANDS = ("demo", "fit", "arrange", "label", "compare", "plot")
+PNG = b"\x89PNG\r\n\x1a\n"
 
-def run_cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+
+def run_cli(*args: str, env: dict | None = None, cwd=None) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "ilcrf_pyro", *args], capture_output=True,
-                          text=True, timeout=300, env={**os.environ, **(env or {})})
+                          text=True, timeout=300, cwd=cwd,
+                          env={**os.environ, "OMP_NUM_THREADS": "1", **(env or {})})
 
 
-def test_demo_writes_summary_and_figure(tmp_path):
-    result = run_cli("demo", "--out", str(tmp_path), "--synthetic", "8", "--quiet")
+def assert_png(path, min_size=5_000):
+    assert path.read_bytes()[:8] == PNG and path.stat().st_size > min_size, path
+
+
+def finite_numbers(value):
+    """Every number in a JSON value (None allowed: undefined statistics)."""
+    if isinstance(value, dict):
+        for item in value.values():
+            yield from finite_numbers(item)
+    elif isinstance(value, list):
+        for item in value:
+            yield from finite_numbers(item)
+    elif isinstance(value, (int, float)) and not isinstance(value, bool):
+        yield value
+
+
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory):
+    """A tiny ILCRF model file and a synthetic scene JSON."""
+    from ilcrf_pyro.data import make_synthetic
+
+    folder = tmp_path_factory.mktemp("cli")
+    result = run_cli("fit", "--data", "synthetic", "--rooms", "6", "--iterations", "2",
+                     "--model", "models/ilcrf.toml", "--out", str(folder / "model.pt"),
+                     "--quiet")
+    assert result.returncode == 0, result.stderr
+    scene = make_synthetic(6)[1]  # an office with a laptop and books
+    scene.save(folder / "scene.json")
+    return folder
+
+
+def test_demo_writes_every_promised_file(tmp_path):
+    result = run_cli("demo", "--out", str(tmp_path), "--synthetic", "8", "--quiet",
+                     "--iterations", "4", "--sweeps", "15", "--label-rooms", "6",
+                     "--epochs", "6", "--diag-sweeps", "12")
     assert result.returncode == 0, result.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())
     rows = {(r["source"], r["room_type"]): r for r in summary["table"]}
     assert rows[("synthetic", "all")]["scenes"] == 8
     assert rows[("ai2thor", "all")]["scenes"] == 195
     assert rows[("ai2thor", "kitchen")]["scenes"] == 30
-    png = tmp_path / "rooms_top.png"
-    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    for name in ("affordances", "relations", "learning_progress", "learning_traces",
+                 "arrangement_ilcrf", "arrangement_obj", "confusion", "rooms_top"):
+        assert summary["figures"][name] == f"{name}.png"
+        assert_png(tmp_path / f"{name}.png")
+        assert f"]({name}.png)" in (tmp_path / "report.md").read_text()
+    assert (tmp_path / "arranged.glb").read_bytes()[:4] == b"glTF"
+    assert (tmp_path / "model.pt").stat().st_size > 0
+    assert (tmp_path / "arranged_scene.json").is_file()
+    numbers = list(finite_numbers({k: summary[k] for k in ("timings", "arrangement",
+                                                           "labeling", "learning")}))
+    assert numbers and all(math.isfinite(v) for v in numbers)
+    assert set(summary["arrangement"]["errors"]) == {"ilcrf", "obj"}
+    for errors in summary["arrangement"]["errors"].values():
+        assert errors["location_m"] >= 0 and errors["height_m"] >= 0
+    assert 0 <= summary["labeling"]["accuracy"] <= 100
+    stats = summary["diagnostics"]["summary"]
+    assert math.isfinite(stats["log_joint"]["rhat"]) and stats["log_joint"]["ess_bulk"] > 0
+    assert set(summary["timings"]) >= {"learn_s", "arrange_s", "label_s", "diagnostics_s",
+                                       "total_s"}
     assert "room_type" in result.stdout and "ai2thor" in result.stdout
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["rooms_top.png", "summary.json"]
 
 
-def test_help_for_every_command():
-    assert "demo" in run_cli("--help").stdout
-    assert "--out" in run_cli("demo", "--help").stdout
+def test_demo_is_deterministic_in_seed(tmp_path):
+    # a light re-run of the cheap steps: same seed, same arrangement numbers
+    outs = []
+    for k in range(2):
+        out = tmp_path / str(k)
+        result = run_cli("demo", "--out", str(out), "--synthetic", "4", "--quiet",
+                         "--iterations", "1", "--sweeps", "4", "--label-rooms", "2",
+                         "--epochs", "1", "--diag-sweeps", "4", "--workers", "1")
+        assert result.returncode == 0, result.stderr
+        summary = json.loads((out / "summary.json").read_text())
+        outs.append((summary["arrangement"], summary["labeling"]["accuracy"],
+                     summary["learning"]["log_joint_trace"]))
+    assert outs[0] == outs[1]
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_help_for_every_command(command):
+    result = run_cli(command, "--help")
+    assert result.returncode == 0 and "--out" in result.stdout
+    assert command in run_cli("--help").stdout
+
+
+def test_fit_then_arrange_round_trip(fitted, tmp_path):
+    out = tmp_path / "result.json"
+    result = run_cli("arrange", "--model", str(fitted / "model.pt"), "--scene",
+                     str(fitted / "scene.json"), "--objects", "laptop,book", "--out", str(out),
+                     "--glb", str(tmp_path / "r.glb"), "--png", str(tmp_path / "r.png"),
+                     "--scene-out", str(tmp_path / "arranged.json"), "--sweeps", "6")
+    assert result.returncode == 0, result.stderr
+    payload = json.loads(out.read_text())
+    assert payload["model"] == "ilcrf"
+    assert [p["category"] for p in payload["placements"]] == ["laptop", "book"]
+    for placed in payload["placements"]:
+        assert len(placed["position"]) == 3 and all(map(math.isfinite, placed["position"]))
+        assert 0 < placed["density"]["mass_within_0.25m"] <= 1 + 1e-9
+        assert sum(t["p"] for t in placed["density"]["top"]) <= 1 + 1e-9
+    assert (tmp_path / "r.glb").read_bytes()[:4] == b"glTF"
+    assert_png(tmp_path / "r.png")
+    from ilcrf_pyro.scene import Scene
+
+    arranged = Scene.from_json(tmp_path / "arranged.json")
+    assert sum(o.id.startswith("arranged_") for o in arranged.objects) == 2
+    again = run_cli("arrange", "--model", str(fitted / "model.pt"), "--scene",
+                    str(fitted / "scene.json"), "--objects", "laptop,book", "--out",
+                    str(tmp_path / "again.json"), "--sweeps", "6")
+    assert again.returncode == 0, again.stderr
+    first = json.loads(out.read_text())
+    second = json.loads((tmp_path / "again.json").read_text())
+    assert first["placements"] == second["placements"]
+
+
+def test_fit_from_a_json_list_and_a_folder(tmp_path):
+    from ilcrf_pyro.data import make_synthetic
+
+    scenes = make_synthetic(3)
+    (tmp_path / "list.json").write_text(json.dumps([s.to_dict() for s in scenes]))
+    folder = tmp_path / "rooms"
+    folder.mkdir()
+    for scene in scenes:
+        scene.save(folder / f"{scene.id}.json")
+    for data in (tmp_path / "list.json", folder):
+        result = run_cli("fit", "--data", str(data), "--model", "obj", "--out",
+                         str(tmp_path / "obj.pt"), "--quiet")
+        assert result.returncode == 0, result.stderr
+        assert "3 rooms" in result.stderr
+
+
+def test_label_tiny(tmp_path):
+    out = tmp_path / "labels.json"
+    result = run_cli("label", "--data", "thor", "--train", "3", "--scene", "bedroom_05",
+                     "--out", str(out), "--epochs", "2", "--iterations", "1", "--quiet")
+    assert result.returncode == 0, result.stderr
+    labels = json.loads(out.read_text())
+    assert labels["scene"] == "bedroom_05" and len(labels["train_rooms"]) == 3
+    assert "bedroom_05" not in labels["train_rooms"]
+    assert 0 <= labels["accuracy"] <= 100
+    assert {s["predicted"] for s in labels["segments"]} <= set(labels["classes"])
+    plotted = run_cli("plot", "confusion", str(out), "--out", str(tmp_path / "c.png"))
+    assert plotted.returncode == 0, plotted.stderr
+    assert_png(tmp_path / "c.png")
+
+
+def test_compare_quick(tmp_path):
+    result = run_cli("compare", "--models", "models/ilcrf.toml", "models/obj.toml", "--data",
+                     "synthetic", "--rooms", "4", "--quick", "--iterations", "1", "--out",
+                     str(tmp_path), "--quiet")
+    assert result.returncode == 0, result.stderr
+    table = json.loads((tmp_path / "compare.json").read_text())["table"]["partially_filled"]
+    assert set(table) == {"ilcrf", "obj"}
+    assert all(math.isfinite(row["location_m"]) for row in table.values())
+    markdown = (tmp_path / "compare.md").read_text()
+    assert "| ilcrf |" in markdown and "| obj |" in markdown
+
+
+@pytest.mark.parametrize("kind", ["affordances", "relations", "traces", "progress"])
+def test_plot_from_a_model_file(fitted, tmp_path, kind):
+    out = tmp_path / f"{kind}.png"
+    result = run_cli("plot", kind, str(fitted / "model.pt"), "--out", str(out),
+                     "--classes", "laptop,book", "--resolution", "0.2")
+    assert result.returncode == 0, result.stderr
+    assert_png(out, 2_000)
+
+
+def test_plot_analysis(tmp_path):
+    row = {"location_m": 1.0, "location_std": 0.1, "height_m": 0.2, "height_std": 0.05}
+    summary = {"command": "flcrf", "values": [1, 2],
+               "table": {"empty": {"flcrf@1": row, "flcrf@2": row, "ilcrf": row}}}
+    (tmp_path / "flcrf.json").write_text(json.dumps(summary))
+    result = run_cli("plot", "analysis", str(tmp_path / "flcrf.json"), "--out",
+                     str(tmp_path / "a.png"))
+    assert result.returncode == 0, result.stderr
+    assert_png(tmp_path / "a.png")
 
 
 @pytest.mark.parametrize("args, env, fragment", [
     (["demo", "--synthetic", "0"], None, "positive integer"),
     (["demo", "--quiet"], {"ILCRF_THOR_METADATA": "/nonexistent/metadata.json"},
      "/nonexistent/metadata.json"),
+    (["fit", "--model", "no_such_model", "--rooms", "2"], None, "unknown model"),
+    (["fit", "--data", "/nonexistent/rooms"], None, "/nonexistent/rooms"),
+    (["compare", "--models", "ilcrf", "no_such_model", "--quick"], None, "unknown model"),
+    (["label", "--scene", "no_such_room", "--train", "2"], None, "no_such_room"),
 ])
 def test_user_errors_are_one_line_without_traceback(tmp_path, args, env, fragment):
-    result = run_cli(*args, "--out", str(tmp_path), env=env)
+    result = run_cli(*args, "--out", str(tmp_path / "out"), env=env)
     assert result.returncode == 2
     assert fragment in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("case", ["missing_model", "not_a_model", "bad_json", "unknown_category",
+                                  "missing_scene"])
+def test_arrange_errors_are_one_line(fitted, tmp_path, case):
+    (tmp_path / "bad.json").write_text("{not json")
+    model, scene, objects = fitted / "model.pt", fitted / "scene.json", "laptop"
+    fragment = {"missing_model": "no such file", "not_a_model": "not a readable model file",
+                "bad_json": "not valid JSON", "unknown_category": "unicorn",
+                "missing_scene": "no such file"}[case]
+    if case == "missing_model":
+        model = tmp_path / "nope.pt"
+    elif case == "not_a_model":
+        model = scene
+    elif case == "bad_json":
+        scene = tmp_path / "bad.json"
+    elif case == "unknown_category":
+        objects = "laptop,unicorn"
+    else:
+        scene = tmp_path / "nope.json"
+    result = run_cli("arrange", "--model", str(model), "--scene", str(scene), "--objects",
+                     objects, "--out", str(tmp_path / "r.json"))
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and fragment in lines[0], result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_debug_shows_the_traceback(fitted, tmp_path):
+    result = run_cli("--debug", "arrange", "--model", str(tmp_path / "nope.pt"), "--scene",
+                     str(fitted / "scene.json"), "--objects", "laptop")
+    assert result.returncode != 0 and "Traceback" in result.stderr
+
+
+def test_plot_unknown_class(fitted, tmp_path):
+    result = run_cli("plot", "affordances", str(fitted / "model.pt"), "--classes", "unicorn",
+                     "--out", str(tmp_path / "x.png"))
+    assert result.returncode == 2 and "unicorn" in result.stderr
     assert "Traceback" not in result.stderr
