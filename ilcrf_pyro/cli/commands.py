@@ -1,0 +1,356 @@
+"""``ilcrf fit``, ``arrange``, ``label``, ``compare`` and ``plot``."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from tqdm.auto import tqdm
+
+from ilcrf_pyro.cli.common import (
+    UserError,
+    load_affordances,
+    load_fitted,
+    load_scenes,
+    read_json,
+    read_scene,
+    write_json,
+)
+
+
+# ------------------------------------------------------------------------------ fit
+def run_fit(args: argparse.Namespace) -> int:
+    variant = _variant(args.model, args)
+    scenes = load_scenes(args.data, rooms=args.rooms, seed=args.seed)
+    print(f"fitting {variant.name} on {len(scenes)} rooms ({args.data})", file=sys.stderr)
+    start = time.perf_counter()
+    fitted = variant.fit(scenes, progress=not args.quiet)
+    path = fitted.save(args.out, data=args.data)
+    print(f"wrote {path} ({variant.name}, {len(fitted.categories)} placeable categories, "
+          f"{time.perf_counter() - start:.1f} s)")
+    return 0
+
+
+def _variant(name: str, args: argparse.Namespace):
+    from ilcrf_pyro.variants import load_model
+
+    learning = {"seed": args.seed}
+    if getattr(args, "iterations", None):
+        learning["num_iterations"] = args.iterations
+    if getattr(args, "learn_grid", None):
+        learning["grid_step"] = args.learn_grid
+    try:
+        return load_model(name, learning=learning)
+    except ValueError as error:
+        raise UserError(str(error)) from error
+
+
+# ------------------------------------------------------------------------------ arrange
+def run_arrange(args: argparse.Namespace) -> int:
+    from ilcrf_pyro.arrangement import placements_to_scene
+
+    fitted = load_fitted(args.model)
+    scene = read_scene(Path(args.scene))
+    categories = [c.strip() for c in args.objects.split(",") if c.strip()]
+    if not categories:
+        raise UserError("--objects: give at least one category, e.g. laptop,mug")
+    unknown = sorted(set(categories) - set(fitted.categories))
+    if unknown:
+        raise UserError(f"unknown object categories {unknown}; the model can place "
+                        f"{fitted.categories}")
+    settings = _arrange_settings(args)
+    start = time.perf_counter()
+    result = fitted.arrange(scene, categories, seed=args.seed, **settings)
+    seconds = time.perf_counter() - start
+    payload = {"model": fitted.name, "scene": scene.id, "seed": args.seed,
+               "settings": settings, "seconds": round(seconds, 3),
+               "placements": placements_json(result)}
+    write_json(Path(args.out), payload)
+    written = [args.out]
+    if args.glb:
+        written.append(str(export_glb(Path(args.glb), scene, result, settings)))
+    if args.png:
+        written.append(str(arrangement_png(Path(args.png), scene, result, settings,
+                                            f"{fitted.name}: {scene.id}")))
+    if args.scene_out:
+        placements_to_scene(scene, result).save(args.scene_out)
+        written.append(args.scene_out)
+    for placed in payload["placements"]:
+        x, y, z = placed["position"]
+        print(f"{placed['category']:>16s} at ({x:6.2f}, {y:6.2f}, {z:5.2f}) on "
+              f"{placed['support'] or 'floor'}  (density mass near it "
+              f"{placed['density']['mass_within_0.25m']:.2f})")
+    print(f"wrote {', '.join(written)}")
+    return 0
+
+
+def _arrange_settings(args: argparse.Namespace) -> dict:
+    settings = {}
+    for key, name in (("num_sweeps", "sweeps"), ("burn_in", "burn_in")):
+        if getattr(args, name, None) is not None:
+            settings[key] = getattr(args, name)
+    if "num_sweeps" in settings and "burn_in" not in settings:
+        settings["burn_in"] = settings["num_sweeps"] // 3
+    return settings
+
+
+def placements_json(result) -> list[dict]:
+    import numpy as np
+
+    out = []
+    for placed, cands, density in zip(result.placements, result.candidates, result.density,
+                                      strict=True):
+        xy = cands.position[:, :2]
+        near = np.linalg.norm(xy - placed.position[:2], axis=1) <= 0.25
+        entropy = float(-(density[density > 0] * np.log(density[density > 0])).sum())
+        top = np.argsort(-density)[:5]
+        out.append({
+            "category": placed.category,
+            "position": [round(float(v), 4) for v in placed.position],
+            "yaw": round(float(placed.yaw), 4), "support": placed.support,
+            "size": [round(float(v), 4) for v in placed.size],
+            "density": {"candidates": len(cands), "max": float(density.max()),
+                        "mass_within_0.25m": float(density[near].sum()),
+                        "entropy_nats": entropy,
+                        "mean_position": [round(float(v), 4)
+                                          for v in density @ cands.position],
+                        "top": [{"position": [round(float(v), 4) for v in cands.position[k]],
+                                 "p": float(density[k])} for k in top]}})
+    return out
+
+
+def _human_set(scene, settings: dict):
+    from ilcrf_pyro.humans import human_candidates
+
+    return human_candidates(scene, settings.get("human_grid_step", 0.25),
+                            settings.get("num_yaws", 8))
+
+
+def export_glb(path: Path, scene, result, settings: dict) -> Path:
+    from ilcrf_pyro.export import export_scene
+
+    humans = None
+    if result.sampled_humans:
+        order = result.sampled_humans["count"].argsort()[::-1][:5]
+        humans = _human_set(scene, settings).subset(
+            result.sampled_humans["candidate"][order].copy())
+    return export_scene(path, scene, humans=humans, placements=result)
+
+
+def arrangement_png(path: Path, scene, result, settings: dict, title: str) -> Path:
+    from ilcrf_pyro.plots import save_arrangement
+
+    humans = _human_set(scene, settings) if result.sampled_humans else None
+    return save_arrangement(scene, result, path, humans=humans, title=title)
+
+
+# ------------------------------------------------------------------------------ label
+def label_room(train_scenes: Sequence, test_scene, *, use_affordances: bool = True,
+               context: str = "none", seed: int = 0, epochs: int = 8,
+               iterations: int = 3, min_count: int = 3, progress: bool = False) -> dict:
+    """Train a :class:`CRFLabeler` on ``train_scenes``' point-cloud segments (binned
+    appearance, plus Algorithm 1's affordance features if ``use_affordances``) and label
+    ``test_scene``'s segments. Returns a JSON-ready dict with per-segment labels, the
+    accuracy on the labeled segments and the confusion matrix."""
+    import numpy as np
+
+    from ilcrf_pyro.labeling import (
+        UNLABELED,
+        CRFLabeler,
+        QuantileStumps,
+        affordance_features,
+        labeling_metrics,
+    )
+    from ilcrf_pyro.labeling.segments import room_segments, thor_label_classes
+    from ilcrf_pyro.learning import fit_affordances
+
+    timings: dict = {}
+    tick = time.perf_counter()
+    classes = thor_label_classes(list(train_scenes), min_count)
+    rooms = [room_segments(scene, classes, seed=seed + k, points_per_m2=250.0)
+             for k, scene in enumerate(tqdm([*train_scenes, test_scene], desc="segment graphs",
+                                            disable=not progress))]
+    train, test = rooms[:-1], rooms[-1]
+    timings["graphs_s"] = time.perf_counter() - tick
+    tick = time.perf_counter()
+    stumps = QuantileStumps(5, nodes=True, edges=context != "none").fit(
+        [r.graph for r in train])
+    graphs = stumps.transform([r.graph for r in rooms])
+    k = len(classes)
+    if use_affordances:
+        labels = np.concatenate([r.graph.labels for r in train])
+        present = sorted({classes[c] for c in labels[labels != UNLABELED]})
+        learned = fit_affordances([r.training_scene() for r in train], num_iterations=iterations,
+                                  sweeps_per_iteration=1, grid_step=0.6, num_yaws=4,
+                                  seed=seed, classes=present, progress=progress)
+        column = {name: m for m, name in enumerate(classes)}
+        cols = [column[name] for name in learned.classes]
+        extra = []
+        for j, room in enumerate(tqdm(rooms, desc="affordance features", disable=not progress)):
+            omega = affordance_features(room, learned, num_sweeps=6, burn_in=2,
+                                        seed=seed + j, grid_step=0.6, num_yaws=4)
+            full = np.zeros((room.num_segments, k))
+            full[:, cols] = omega
+            extra.append(full)
+        names = tuple(f"affordance_{name}" for name in classes)
+        graphs = [g.with_node_features(a, names if g.feature_names is not None else None)
+                  for g, a in zip(graphs, extra, strict=True)]
+    timings["features_s"] = time.perf_counter() - tick
+    tick = time.perf_counter()
+    labeler = CRFLabeler(context, num_classes=k, C=10.0, edge_C=1.0, max_epochs=epochs,
+                         seed=seed, progress=False).fit(graphs[:-1])
+    predicted = np.asarray(labeler.predict([graphs[-1]])[0])
+    timings["crf_s"] = time.perf_counter() - tick
+    truth = test.graph.labels
+    metrics = labeling_metrics(truth, predicted, k)
+    names = [o.id for o in test_scene.all_objects] + ["floor"]
+    segments = [{"segment": int(i), "object": names[i] if i < len(names) else str(i),
+                 "predicted": classes[int(p)],
+                 "truth": None if t == UNLABELED else classes[int(t)]}
+                for i, (p, t) in enumerate(zip(predicted, truth, strict=True))]
+    scored = truth != UNLABELED
+    accuracy = float((predicted[scored] == truth[scored]).mean() * 100) if scored.any() \
+        else math.nan
+    return {"scene": test_scene.id, "train_rooms": [s.id for s in train_scenes],
+            "classes": list(classes), "use_affordances": use_affordances, "context": context,
+            "accuracy": accuracy, "micro": metrics["micro"],
+            "macro_precision": metrics["macro_precision"],
+            "macro_recall": metrics["macro_recall"], "num_scored": int(scored.sum()),
+            "confusion": np.asarray(metrics["confusion"]).tolist(), "segments": segments,
+            "timings": {key: round(v, 3) for key, v in timings.items()}}
+
+
+def run_label(args: argparse.Namespace) -> int:
+    scenes = load_scenes(args.data, seed=args.seed)
+    by_id = {s.id: s for s in scenes}
+    if args.scene in by_id:
+        test = by_id[args.scene]
+    elif args.scene.endswith(".json") or Path(args.scene).exists():
+        test = read_scene(Path(args.scene))
+    else:
+        raise UserError(f"--scene {args.scene!r}: no such scene id in --data {args.data!r} "
+                        f"(e.g. {scenes[0].id!r}) and no such JSON file")
+    from ilcrf_pyro.labeling.thor_evaluation import balanced_subset
+
+    pool = [s for s in scenes if s.id != test.id]
+    if args.train > len(pool):
+        raise UserError(f"--train {args.train}: only {len(pool)} other rooms in {args.data!r}")
+    train = balanced_subset(pool, args.train)
+    result = label_room(train, test, use_affordances=not args.no_affordances,
+                        context=args.context, seed=args.seed, epochs=args.epochs,
+                        iterations=args.iterations, progress=not args.quiet)
+    write_json(Path(args.out), result)
+    print(f"{test.id}: {result['accuracy']:.1f} % of {result['num_scored']} labeled segments "
+          f"correct (trained on {len(train)} rooms); wrote {args.out}")
+    return 0
+
+
+# ------------------------------------------------------------------------------ compare
+def run_compare(args: argparse.Namespace) -> int:
+    from ilcrf_pyro.arrangement.evaluation import cross_validate
+
+    variants = []
+    for name in args.models:
+        variant = _variant(name, args)
+        learning = {"num_iterations": 2, "sweeps_per_iteration": 1, "grid_step": 0.5,
+                    "num_yaws": 4} if args.quick else {}
+        arrangement = {"num_sweeps": 12, "burn_in": 4, "grid_step": 0.2, "num_yaws": 4,
+                       "human_grid_step": 0.5} if args.quick else {}
+        variants.append(variant.with_settings(learning={**learning, **variant.learning,
+                                                        **({"num_iterations": args.iterations}
+                                                           if args.iterations else {})},
+                                              arrangement={**variant.arrangement,
+                                                           **arrangement}))
+    rooms = args.rooms or (6 if args.quick else None)
+    scenes = load_scenes(args.data, rooms=rooms, seed=args.seed)
+    folds = args.folds or (2 if args.quick else 5)
+    if len(scenes) < folds:
+        raise UserError(f"{len(scenes)} rooms cannot make {folds} folds")
+    scenarios = ("partially_filled",) if args.quick else ("partially_filled", "empty")
+    start = time.perf_counter()
+    result = cross_validate(variants, scenes, num_folds=folds, scenarios=scenarios,
+                            seed=args.seed, workers=args.workers, progress=not args.quiet)
+    result["seconds"] = round(time.perf_counter() - start, 2)
+    result["data"], result["quick"] = args.data, bool(args.quick)
+    out = Path(args.out)
+    write_json(out / "compare.json", result)
+    table = _compare_markdown(result, [v.name for v in variants])
+    from ilcrf_pyro.io import atomic_write_text
+
+    atomic_write_text(out / "compare.md", table)
+    print(table)
+    print(f"wrote {out / 'compare.json'} and {out / 'compare.md'}")
+    return 0
+
+
+def _compare_markdown(result: dict, names: list[str]) -> str:
+    lines = [f"# Model swap: arrangement errors ({result['data']}, "
+             f"{len(result['folds'])} folds)", ""]
+    for scenario, rows in result["table"].items():
+        lines += [f"## {scenario.replace('_', ' ')}", "",
+                  "| model | location (m) | height (m) |", "|---|---|---|"]
+        for name in names:
+            row = rows[name]
+            lines.append(f"| {name} | {_pm(row['location_m'], row['location_std'])} | "
+                         f"{_pm(row['height_m'], row['height_std'])} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _pm(mean, std) -> str:
+    return "n/a" if mean is None else f"{mean:.3f} ± {std:.3f}"
+
+
+# ------------------------------------------------------------------------------ plot
+def run_plot(args: argparse.Namespace) -> int:
+    from ilcrf_pyro import plots
+
+    out = Path(args.out)
+    if args.kind == "analysis":
+        path = plots.save_analyses([str(p) for p in args.input], out)
+    elif args.kind == "confusion":
+        data = read_json(Path(args.input[0]))
+        if not isinstance(data, dict) or "confusion" not in data or "classes" not in data:
+            raise UserError(f"{args.input[0]!r} holds no 'confusion' and 'classes' (write "
+                            "one with 'ilcrf label')")
+        confusion = data["confusion"]
+        if isinstance(confusion, dict):
+            confusion = confusion.get("ilcrf") or next(iter(confusion.values()))
+        path = plots.save_confusion(confusion, data["classes"], out)
+    else:
+        affordances = load_affordances(args.input[0])
+        classes = _classes(args.classes, affordances)
+        if args.kind == "affordances":
+            path = plots.save_affordances(affordances, out, classes,
+                                          resolution=args.resolution)
+        elif args.kind == "relations":
+            pairs = ([tuple(p.split(":")) for p in args.pairs.split(",")] if args.pairs
+                     else [(classes[0], classes[min(1, len(classes) - 1)])])
+            for pair in pairs:
+                if len(pair) != 2:
+                    raise UserError(f"--pairs: write pairs as A:B,C:D, got {':'.join(pair)!r}")
+                _classes(",".join(pair), affordances)
+            path = plots.save_relations(affordances, pairs, out,
+                                        resolution=max(args.resolution, 0.1))
+        elif args.kind == "traces":
+            path = plots.save_learning_traces(affordances, out)
+        else:
+            path = plots.save_learning_progress(affordances, classes[0], out)
+    print(f"wrote {path}")
+    return 0
+
+
+def _classes(text: str | None, affordances) -> list[str]:
+    if not text:
+        return list(affordances.classes)[:4]
+    names = [c.strip() for c in text.split(",") if c.strip()]
+    unknown = [c for c in names if c not in affordances.classes]
+    if unknown:
+        raise UserError(f"unknown classes {unknown}; learned: {list(affordances.classes)}")
+    return names
+
+

@@ -1,0 +1,108 @@
+"""What the sub-commands share: user errors, reading rooms and model files, JSON out."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+#: Plot kinds of ``ilcrf plot``.
+PLOT_KINDS = ("affordances", "relations", "traces", "progress", "analysis", "confusion")
+
+class UserError(ValueError):
+    """An error caused by the command's input (reported as one line, exit status 2)."""
+
+
+# ------------------------------------------------------------------------------ data
+def load_scenes(spec: str, *, rooms: int | None = None, seed: int = 0) -> list:
+    """Rooms named by ``spec``: ``thor`` (the AI2-THOR rooms; ``rooms``: a balanced
+    subset), ``synthetic`` (``rooms`` procedural rooms, default 24), a folder of scene
+    JSON files, or one JSON file holding a scene or a list of scenes."""
+    from ilcrf_pyro.data import load_thor, make_synthetic
+    from ilcrf_pyro.labeling.thor_evaluation import balanced_subset
+    from ilcrf_pyro.scene import Scene
+
+    if spec == "thor":
+        return balanced_subset(load_thor(), rooms)
+    if spec == "synthetic":
+        return make_synthetic(rooms or 24, seed=seed)
+    path = Path(spec)
+    if path.is_dir():
+        files = sorted(path.glob("*.json"))
+        if not files:
+            raise UserError(f"folder {spec!r} holds no .json scene files")
+        scenes = [read_scene(f) for f in files]
+    elif path.is_file():
+        data = read_json(path)
+        items = data if isinstance(data, list) else [data]
+        scenes = []
+        for k, item in enumerate(items):
+            try:
+                scenes.append(Scene.from_dict(item))
+            except ValueError as error:
+                raise UserError(f"{spec!r}, scene {k}: {error}") from error
+    else:
+        raise UserError(f"--data {spec!r}: not 'thor', 'synthetic', a folder or a JSON file")
+    if not scenes:
+        raise UserError(f"{spec!r} holds no scenes")
+    return scenes[:rooms] if rooms else scenes
+
+
+def read_json(path: Path):
+    if not path.is_file():
+        raise UserError(f"no such file: {str(path)!r}")
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise UserError(f"{str(path)!r} is not valid JSON ({error})") from error
+
+
+def read_scene(path: Path):
+    from ilcrf_pyro.scene import Scene
+
+    data = read_json(Path(path))
+    try:
+        return Scene.from_dict(data)
+    except ValueError as error:
+        raise UserError(f"{str(path)!r}: not a scene ({error})") from error
+
+
+# ------------------------------------------------------------------------------ model files
+def load_fitted(path: str | os.PathLike):
+    """The :class:`~ilcrf_pyro.variants.FittedVariant` in a model file (``ilcrf fit``)."""
+    from ilcrf_pyro.variants import FittedVariant
+
+    return FittedVariant.load(path)
+
+
+def load_affordances(path: str | os.PathLike):
+    """Learned affordances from a model file (``ilcrf fit``) or a
+    :meth:`~ilcrf_pyro.learning.LearnedAffordances.save` file."""
+    from ilcrf_pyro.learning import LearnedAffordances
+    from ilcrf_pyro.variants import MODEL_FORMAT, read_model_record
+
+    record = read_model_record(path)
+    if record.get("format") == MODEL_FORMAT:
+        if record.get("affordances") is None:
+            raise UserError(f"{str(path)!r}: model {record['variant'].get('name')!r} has no "
+                            "learned affordances (it has no humans)")
+        record = record["affordances"]
+    return LearnedAffordances.from_dict(record, repr(str(path)))
+
+
+def write_json(path: Path, payload) -> None:
+    from ilcrf_pyro.io import atomic_write_text
+
+    atomic_write_text(path, json.dumps(payload, indent=1, default=_json_default))
+
+
+def _json_default(value):
+    import numpy as np
+
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON: {type(value).__name__}")
+
+

@@ -1,0 +1,183 @@
+"""The argument parser of ``ilcrf`` and its entry point."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from ilcrf_pyro.cli.commands import run_arrange, run_compare, run_fit, run_label, run_plot
+from ilcrf_pyro.cli.common import PLOT_KINDS
+from ilcrf_pyro.cli.demo import run_demo
+
+
+# ------------------------------------------------------------------------------ parser
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``ilcrf`` (one sub-command per job)."""
+    hidden = argparse.SUPPRESS
+    parser = argparse.ArgumentParser(
+        prog="ilcrf", description="ilcrf-pyro: 3D indoor scenes modelled through hidden human "
+        "context (Infinite Latent CRFs).")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def common(sub, seed=True):
+        sub.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                         help="show tracebacks of errors")
+        sub.add_argument("--quiet", action="store_true", help="no progress bars")
+        if seed:
+            sub.add_argument("--seed", type=int, default=0,
+                             help="random seed (default: %(default)s)")
+
+    demo = commands.add_parser(
+        "demo", help="the main job on the embedded default data",
+        description="Learn affordances on synthetic rooms, arrange a held-out room with ILCRF "
+        "and the Obj baseline (its objects taken out and put back), label an AI2-THOR room's "
+        "point-cloud segments, run a short 3-chain diagnostic, and write to --out: "
+        "affordances.png, relations.png, learning_progress.png, learning_traces.png, "
+        "arrangement_ilcrf.png, arrangement_obj.png, confusion.png, rooms_top.png, "
+        "arranged.glb, arranged_scene.json, model.pt, summary.json and report.md.")
+    demo.add_argument("--out", default="ilcrf-demo", help="output folder (default: %(default)s)")
+    demo.add_argument("--synthetic", type=_positive_int, default=24,
+                      help="number of synthetic rooms (default: %(default)s)")
+    demo.add_argument("--label-rooms", type=_positive_int, default=12,
+                      help="THOR training rooms of the labeling step (default: %(default)s)")
+    demo.add_argument("--workers", type=_positive_int, default=2,
+                      help="processes of the diagnostic chains (default: %(default)s)")
+    demo.add_argument("--iterations", type=_positive_int, help=hidden)
+    demo.add_argument("--sweeps", type=_positive_int, help=hidden)
+    demo.add_argument("--diag-sweeps", type=_positive_int, default=24, help=hidden)
+    demo.add_argument("--epochs", type=_positive_int, default=20, help=hidden)
+    common(demo)
+    demo.set_defaults(run=run_demo)
+
+    fit = commands.add_parser(
+        "fit", help="fit a model variant on rooms; write a model file",
+        description="Fit a model variant (a models/*.toml file or its name) on rooms: the "
+        "support model, the psi_oo Gaussians and, for variants with humans, the "
+        "affordances. The model file is read by 'ilcrf arrange' and 'ilcrf plot'.")
+    fit.add_argument("--data", default="synthetic",
+                     help="thor, synthetic, a folder of scene JSON files or a JSON file with "
+                     "a list of scenes (default: %(default)s)")
+    fit.add_argument("--model", default="ilcrf",
+                     help="variant file or name, e.g. models/ilcrf.toml (default: %(default)s)")
+    fit.add_argument("--out", default="model.pt", help="model file (default: %(default)s)")
+    fit.add_argument("--rooms", type=_positive_int,
+                     help="number of rooms (synthetic: generated; thor: a balanced subset; "
+                     "files: the first N)")
+    fit.add_argument("--iterations", type=_positive_int,
+                     help="learning iterations (default: the variant's)")
+    fit.add_argument("--learn-grid", type=float, help=hidden)
+    common(fit)
+    fit.set_defaults(run=run_fit)
+
+    arr = commands.add_parser(
+        "arrange", help="place objects in a scene with a fitted model",
+        description="Place the --objects in --scene with a model file from 'ilcrf fit' "
+        "(Algorithm 2). Writes the placements and a summary of each placement density "
+        "(mass near the answer, entropy, mean, top candidates) as JSON; optionally a GLB "
+        "export with the most-sampled humans, a top-view PNG with the placement heatmaps, "
+        "and the arranged scene as JSON.")
+    arr.add_argument("--model", required=True, help="model file written by 'ilcrf fit'")
+    arr.add_argument("--scene", required=True, help="scene JSON file")
+    arr.add_argument("--objects", required=True,
+                     help="comma-separated categories to place (repeats allowed), "
+                     "e.g. laptop,mug")
+    arr.add_argument("--out", default="result.json", help="result JSON (default: %(default)s)")
+    arr.add_argument("--glb", help="also write a GLB export of the arranged room")
+    arr.add_argument("--png", help="also write a top-view PNG with placement heatmaps")
+    arr.add_argument("--scene-out", help="also write the arranged scene as JSON")
+    arr.add_argument("--sweeps", type=_positive_int,
+                     help="Gibbs sweeps (default: the variant's)")
+    arr.add_argument("--burn-in", type=int, help=hidden)
+    common(arr)
+    arr.set_defaults(run=run_arrange)
+
+    lab = commands.add_parser(
+        "label", help="train a CRF labeler on N rooms and label a held-out room",
+        description="Sample --train rooms of --data (a balanced subset, the labeled room left "
+        "out) into point clouds, train a CRFLabeler on their segments (binned appearance "
+        "features plus, unless --no-affordances, Algorithm 1's affordance features from "
+        "affordances learned on those rooms), then label the segments of --scene (a scene "
+        "id of --data, or a scene JSON file). Writes per-segment predicted and true "
+        "classes, the accuracy and the confusion matrix as JSON.")
+    lab.add_argument("--data", default="thor",
+                     help="thor, synthetic, a folder or JSON file of scenes (default: "
+                     "%(default)s)")
+    lab.add_argument("--train", type=_positive_int, default=8,
+                     help="training rooms (default: %(default)s)")
+    lab.add_argument("--scene", required=True, help="scene id in --data, or a scene JSON file")
+    lab.add_argument("--out", default="labels.json", help="result JSON (default: %(default)s)")
+    lab.add_argument("--context", choices=("none", "full"), default="none",
+                     help="CRF edges: none (node-only) or full (default: %(default)s)")
+    lab.add_argument("--no-affordances", action="store_true",
+                     help="appearance features only (no human context)")
+    lab.add_argument("--epochs", type=_positive_int, default=10,
+                     help="BCFW passes (default: %(default)s)")
+    lab.add_argument("--iterations", type=_positive_int, default=3,
+                     help="affordance learning iterations (default: %(default)s)")
+    common(lab)
+    lab.set_defaults(run=run_label)
+
+    cmp_ = commands.add_parser(
+        "compare", help="the model-swap table (cross-validated arrangement errors)",
+        description="Cross-validate model variants on rooms (ilcrf_pyro.arrangement."
+        "evaluation.cross_validate) and write compare.json and compare.md to --out. "
+        "--quick: 6 rooms, 2 folds, the partially-filled scenario, short chains.")
+    cmp_.add_argument("--models", nargs="+", default=["ilcrf", "obj"],
+                      help="variant files or names (default: %(default)s)")
+    cmp_.add_argument("--data", default="thor",
+                      help="thor, synthetic, a folder or JSON file (default: %(default)s)")
+    cmp_.add_argument("--out", default="compare", help="output folder (default: %(default)s)")
+    cmp_.add_argument("--quick", action="store_true", help="small settings (a smoke run)")
+    cmp_.add_argument("--folds", type=_positive_int, help="folds (default: 5; quick: 2)")
+    cmp_.add_argument("--rooms", type=_positive_int, help="rooms used (default: all; quick: 6)")
+    cmp_.add_argument("--workers", type=_positive_int, default=1,
+                      help="processes (default: %(default)s)")
+    cmp_.add_argument("--iterations", type=_positive_int, help=hidden)
+    common(cmp_)
+    cmp_.set_defaults(run=run_compare)
+
+    plot = commands.add_parser(
+        "plot", help="figures from a model / affordances file or an experiment JSON",
+        description="affordances, relations, traces, progress: from a model file ('ilcrf "
+        "fit') or a saved LearnedAffordances; analysis: from experiment JSON summaries "
+        "(FLCRF-K, alpha_h, number of CRFs); confusion: from 'ilcrf label' output or a "
+        "labeling experiment JSON.")
+    plot.add_argument("kind", choices=PLOT_KINDS, help="figure kind")
+    plot.add_argument("input", nargs="+", help="input file(s)")
+    plot.add_argument("--out", required=True, help="PNG file")
+    plot.add_argument("--classes", help="comma-separated classes (default: the first four)")
+    plot.add_argument("--pairs", help="relations: pairs A:B,C:D (P(A | B))")
+    plot.add_argument("--resolution", type=float, default=0.1,
+                      help="heatmap cell size, m (default: %(default)s)")
+    common(plot, seed=False)
+    plot.set_defaults(run=run_plot)
+    return parser
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return value
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``ilcrf``; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except (ValueError, FileNotFoundError, KeyError, OSError) as err:
+        if args.debug:
+            raise
+        message = str(err).splitlines()[0] if str(err) else type(err).__name__
+        print(f"ilcrf {args.command}: error: {message}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
