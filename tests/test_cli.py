@@ -165,6 +165,24 @@ def test_label_tiny(tmp_path):
     assert_png(tmp_path / "c.png")
 
 
+def test_plot_confusion_from_the_labeling_experiments_json(tmp_path):
+    cornell = {"class_names": ["wall", "floor"],
+               "rows": {"majority": None, "node_only": {"confusion": [[3, 1], [0, 2]]},
+                        "context": None}}
+    thor = {"classes": ["wall", "floor"], "confusion": {"appearance_context": [[1, 1], [1, 1]],
+                                                        "ilcrf": [[2, 0], [1, 1]]}}
+    for name, data in (("cornell_home.json", cornell), ("table2_thor.json", thor)):
+        (tmp_path / name).write_text(json.dumps(data))
+        plotted = run_cli("plot", "confusion", str(tmp_path / name), "--out",
+                          str(tmp_path / f"{name}.png"))
+        assert plotted.returncode == 0, plotted.stderr
+        assert_png(tmp_path / f"{name}.png")
+    (tmp_path / "other.json").write_text(json.dumps({"rows": {}}))
+    failed = run_cli("plot", "confusion", str(tmp_path / "other.json"), "--out",
+                     str(tmp_path / "x.png"))
+    assert failed.returncode == 2 and "holds no confusion matrix" in failed.stderr
+
+
 def test_compare_quick(tmp_path):
     result = run_cli("compare", "--models", "models/ilcrf.toml", "models/obj.toml", "--data",
                      "synthetic", "--rooms", "4", "--quick", "--iterations", "1", "--out",

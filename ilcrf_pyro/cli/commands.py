@@ -313,14 +313,8 @@ def run_plot(args: argparse.Namespace) -> int:
     if args.kind == "analysis":
         path = plots.save_analyses([str(p) for p in args.input], out)
     elif args.kind == "confusion":
-        data = read_json(Path(args.input[0]))
-        if not isinstance(data, dict) or "confusion" not in data or "classes" not in data:
-            raise UserError(f"{args.input[0]!r} holds no 'confusion' and 'classes' (write "
-                            "one with 'ilcrf label')")
-        confusion = data["confusion"]
-        if isinstance(confusion, dict):
-            confusion = confusion.get("ilcrf") or next(iter(confusion.values()))
-        path = plots.save_confusion(confusion, data["classes"], out)
+        confusion, classes = _confusion(Path(args.input[0]))
+        path = plots.save_confusion(confusion, classes, out)
     else:
         affordances = load_affordances(args.input[0])
         classes = _classes(args.classes, affordances)
@@ -342,6 +336,23 @@ def run_plot(args: argparse.Namespace) -> int:
             path = plots.save_learning_progress(affordances, classes[0], out)
     print(f"wrote {path}")
     return 0
+
+
+def _confusion(path: Path) -> tuple[list, list[str]]:
+    """(confusion, class names) from ``ilcrf label`` output, ``table2_thor.json`` (its
+    ILCRF row) or ``cornell_<room>.json`` (its best row: context, else node-only)."""
+    data = read_json(path)
+    if isinstance(data, dict) and "confusion" in data and "classes" in data:
+        confusion = data["confusion"]
+        if isinstance(confusion, dict):
+            confusion = confusion.get("ilcrf") or next(iter(confusion.values()))
+        return confusion, data["classes"]
+    if isinstance(data, dict) and "class_names" in data and isinstance(data.get("rows"), dict):
+        row = data["rows"].get("context") or data["rows"].get("node_only")
+        if row and "confusion" in row:
+            return row["confusion"], data["class_names"]
+    raise UserError(f"{str(path)!r} holds no confusion matrix (write one with 'ilcrf label' "
+                    "or experiments/labeling.py)")
 
 
 def _classes(text: str | None, affordances) -> list[str]:
