@@ -25,28 +25,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ilcrf_pyro.humans import JOINT_NAMES, HumanCandidates
+from ilcrf_pyro.humans import BONE_NAMES, BONES, JOINT_NAMES, HumanCandidates
 from ilcrf_pyro.io import atomic_output
 from ilcrf_pyro.scene import Scene
 
 #: File suffixes :func:`export_scene` writes.
 SUFFIXES = (".glb", ".ply")
 
-#: The 15-joint skeleton as bones (pairs of joint names). :mod:`ilcrf_pyro.humans` builds
-#: the joints (Kinect/OpenNI order, :data:`~ilcrf_pyro.humans.JOINT_NAMES`) from these
-#: segments but keeps no bone list, so the tree is spelled out here: head-neck-torso,
-#: shoulders off the neck, arms shoulder-elbow-hand, hips off the torso, legs
-#: hip-knee-foot (14 bones, a tree over the 15 joints).
-BONE_NAMES: tuple[tuple[str, str], ...] = (
-    ("head", "neck"), ("neck", "torso"),
-    ("neck", "left_shoulder"), ("left_shoulder", "left_elbow"), ("left_elbow", "left_hand"),
-    ("neck", "right_shoulder"), ("right_shoulder", "right_elbow"),
-    ("right_elbow", "right_hand"),
-    ("torso", "left_hip"), ("left_hip", "left_knee"), ("left_knee", "left_foot"),
-    ("torso", "right_hip"), ("right_hip", "right_knee"), ("right_knee", "right_foot"),
-)
-#: :data:`BONE_NAMES` as joint indices ``(14, 2)``.
-BONES = np.array([[JOINT_NAMES.index(a), JOINT_NAMES.index(b)] for a, b in BONE_NAMES])
 
 #: RGBA (0-255) of the humans, the arranged objects and the floor.
 HUMAN_COLOUR = (40, 110, 230, 255)

@@ -136,6 +136,18 @@ JOINT_NAMES = (
     "left_hand", "right_hand", "left_hip", "right_hip", "left_knee", "right_knee",
     "left_foot", "right_foot",
 )
+#: The skeleton's 14 bones, a tree over the 15 joints (head-neck-torso, shoulders off the
+#: neck, arms shoulder-elbow-hand, hips off the torso, legs hip-knee-foot), as pairs of
+#: joint names and of :data:`JOINT_NAMES` indices ``(14, 2)``.
+BONE_NAMES: tuple[tuple[str, str], ...] = (
+    ("head", "neck"), ("neck", "torso"),
+    ("neck", "left_shoulder"), ("left_shoulder", "left_elbow"), ("left_elbow", "left_hand"),
+    ("neck", "right_shoulder"), ("right_shoulder", "right_elbow"),
+    ("right_elbow", "right_hand"),
+    ("torso", "left_hip"), ("left_hip", "left_knee"), ("left_knee", "left_foot"),
+    ("torso", "right_hip"), ("right_hip", "right_knee"), ("right_knee", "right_foot"),
+)
+BONES = np.array([[JOINT_NAMES.index(a), JOINT_NAMES.index(b)] for a, b in BONE_NAMES])
 POSE_NAMES = (
     "stand_upright", "stand_reach", "stand_lean", "sit_upright", "sit_work", "sit_recline",
 )

@@ -19,6 +19,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.colors import LinearSegmentedColormap
 
+from ilcrf_pyro.humans import BONES as HUMAN_BONES
 from ilcrf_pyro.humans import JOINT_NAMES
 from ilcrf_pyro.io import atomic_output
 
@@ -31,15 +32,9 @@ SITTING_COLOUR = "#1f5fa8"
 #: Colour map of every density heatmap.
 HEATMAP_CMAP = "magma"
 
-#: Skeleton segments as pairs of joint names (Kinect order, :data:`JOINT_NAMES`).
-BONES = tuple((JOINT_NAMES.index(a), JOINT_NAMES.index(b)) for a, b in (
-    ("head", "neck"), ("neck", "torso"), ("neck", "left_shoulder"), ("neck", "right_shoulder"),
-    ("left_shoulder", "left_elbow"), ("left_elbow", "left_hand"),
-    ("right_shoulder", "right_elbow"), ("right_elbow", "right_hand"),
-    ("torso", "left_hip"), ("torso", "right_hip"), ("left_hip", "right_hip"),
-    ("left_hip", "left_knee"), ("left_knee", "left_foot"),
-    ("right_hip", "right_knee"), ("right_knee", "right_foot"),
-))
+#: Lines drawn for a skeleton: its bones (:data:`~ilcrf_pyro.humans.BONES`) and the pelvis.
+BONES = (*map(tuple, HUMAN_BONES.tolist()),
+         (JOINT_NAMES.index("left_hip"), JOINT_NAMES.index("right_hip")))
 
 
 def category_colour(category: str) -> tuple[float, float, float, float]:
