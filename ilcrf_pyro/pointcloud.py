@@ -612,22 +612,26 @@ def _shape_features(grouped: _Grouped, points: np.ndarray, normals: np.ndarray) 
 
 def _horizontal_extents(grouped: _Grouped, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Long and short sides ``(S,)`` of each segment's minimum-area (x, y) rectangle."""
-    sides = np.array([_min_area_rectangle(xy[s:s + n])
+    sides = np.array([min_area_rectangle(xy[s:s + n])[1]
                       for s, n in zip(grouped.starts, grouped.counts, strict=True)])
-    return sides[:, 0], sides[:, 1]
+    return sides.max(axis=1), sides.min(axis=1)
 
 
-def _min_area_rectangle(xy: np.ndarray) -> tuple[float, float]:
-    """(long, short) sides of the minimum-area rectangle around ``(N, 2)`` points."""
+def min_area_rectangle(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Centre ``(2,)``, sides ``(2,)`` and yaw of the minimum-area rectangle of ``(N, 2)``."""
     try:
-        _, sides = trimesh.bounds.oriented_bounds_2D(xy)
+        transform, sides = trimesh.bounds.oriented_bounds_2D(xy)
+        inverse = np.linalg.inv(transform)
+        return inverse[:2, 2], np.asarray(sides, dtype=float), math.atan2(inverse[1, 0],
+                                                                          inverse[0, 0])
     except QhullError:
         # Collinear or coincident (x, y) (e.g. a noiseless vertical face seen from
         # above): the rectangle degenerates to the ranges along the principal axes.
-        centred = xy - xy.mean(axis=0)
-        _, axes = np.linalg.eigh(centred.T @ centred)
-        sides = np.ptp(centred @ axes, axis=0)
-    return float(max(sides)), float(min(sides))
+        mean = xy.mean(axis=0)
+        _, axes = np.linalg.eigh((xy - mean).T @ (xy - mean))
+        local = (xy - mean) @ axes
+        low, high = local.min(axis=0), local.max(axis=0)
+        return mean + axes @ (0.5 * (low + high)), high - low, math.atan2(axes[1, 0], axes[0, 0])
 
 
 def _colour_features(grouped: _Grouped, colors: np.ndarray, hue_bins: int, sat_bins: int,

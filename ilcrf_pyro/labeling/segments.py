@@ -50,12 +50,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import trimesh
-from scipy.spatial import QhullError, cKDTree
+from scipy.spatial import cKDTree
 from tqdm.auto import tqdm
 
 from ilcrf_pyro.labeling.graphs import UNLABELED, SegmentGraph
-from ilcrf_pyro.pointcloud import FLOOR_LABEL, scene_to_pointcloud, segment_features
+from ilcrf_pyro.pointcloud import (
+    FLOOR_LABEL,
+    min_area_rectangle,
+    scene_to_pointcloud,
+    segment_features,
+)
 from ilcrf_pyro.scene import Scene, SceneObject, Surface, box_footprint
 
 #: Default of :func:`thor_label_classes`: a class needs this many segments over the rooms.
@@ -286,7 +290,7 @@ class _Geometry:
         cov = np.add.reduceat(centred[:, :, None] * centred[:, None, :], starts) / counts[:, None,
                                                                                          None]
         plane_normal = np.linalg.eigh(cov)[1][:, :, 0]
-        rectangles = [_min_area_rectangle(points[s:s + n, :2]) for s, n in
+        rectangles = [min_area_rectangle(points[s:s + n, :2]) for s, n in
                       zip(starts, counts, strict=True)]
         centre, sides, yaw = (np.array(column) for column in zip(*rectangles, strict=True))
         return cls(points, normals, starts, counts, centroid,
@@ -308,22 +312,6 @@ class _Geometry:
     def diagonal(self) -> np.ndarray:
         """``(S,)`` diagonal of each segment's bounding box (rectangle sides, z range)."""
         return np.linalg.norm(np.column_stack([self.sides, self.z_max - self.z_min]), axis=1)
-
-
-def _min_area_rectangle(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Centre ``(2,)``, sides ``(2,)`` and yaw of the minimum-area rectangle of ``(N, 2)``."""
-    try:
-        transform, sides = trimesh.bounds.oriented_bounds_2D(xy)
-        inverse = np.linalg.inv(transform)
-        return inverse[:2, 2], np.asarray(sides, dtype=float), math.atan2(inverse[1, 0],
-                                                                          inverse[0, 0])
-    except QhullError:
-        # collinear (x, y), e.g. a noiseless vertical face: the principal axes' ranges
-        mean = xy.mean(axis=0)
-        _, axes = np.linalg.eigh((xy - mean).T @ (xy - mean))
-        local = (xy - mean) @ axes
-        low, high = local.min(axis=0), local.max(axis=0)
-        return mean + axes @ (0.5 * (low + high)), high - low, math.atan2(axes[1, 0], axes[0, 0])
 
 
 # -- edges ------------------------------------------------------------------------------
