@@ -133,16 +133,31 @@ def structured_hinge(unary: Tensor, pairwise: Tensor, edges: Tensor, labels: Ten
     argmax is found without gradient; the result is differentiable in ``unary`` and
     ``pairwise`` (its gradient is a subgradient of the hinge).
     """
-    augmented = unary + loss_weights[:, None] * (
-        1.0 - torch.nn.functional.one_hot(labels, unary.shape[1]).to(unary.dtype))
     with torch.no_grad():
-        worst = _argmax(augmented, pairwise, edges, inference, colours, node_graph,
-                        num_graphs, seed, restarts=0, extra_starts=(labels,))
-    loss = (loss_weights * (worst != labels).to(unary.dtype)).sum()
+        worst, loss = loss_augmented_argmax(unary, pairwise, edges, labels, loss_weights,
+                                            inference=inference, colours=colours,
+                                            node_graph=node_graph, num_graphs=num_graphs,
+                                            seed=seed)
     node_graph = (torch.zeros(len(unary), dtype=torch.long, device=unary.device)
                   if node_graph is None else node_graph)
     return (graph_scores(unary, pairwise, edges, worst, node_graph, num_graphs).sum() + loss
             - graph_scores(unary, pairwise, edges, labels, node_graph, num_graphs).sum())
+
+
+def loss_augmented_argmax(unary: Tensor, pairwise: Tensor, edges: Tensor, labels: Tensor,
+                          loss_weights: Tensor, *, inference: str, colours: Tensor | None,
+                          node_graph: Tensor | None = None, num_graphs: int = 1,
+                          seed: int = 0) -> tuple[Tensor, Tensor]:
+    """argmax_y [score(y) + Delta(y)] ``(N,)`` and its Hamming loss Delta (0-d).
+
+    The approximate search starts from the true ``labels`` too, so the hinge is never
+    below its value there.
+    """
+    augmented = unary + loss_weights[:, None] * (
+        1.0 - torch.nn.functional.one_hot(labels, unary.shape[1]).to(unary.dtype))
+    worst = _argmax(augmented, pairwise, edges, inference, colours, node_graph, num_graphs,
+                    seed, restarts=0, extra_starts=(labels,))
+    return worst, (loss_weights * (worst != labels).to(loss_weights.dtype)).sum()
 
 
 def _argmax(unary: Tensor, pairwise: Tensor, edges: Tensor, inference: str,
@@ -311,12 +326,10 @@ class CRFLabeler:
                         weights: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """(truth, loss-augmented argmax, its Hamming loss) of one graph."""
         unary, pairwise = self._potentials(batch)
-        truth = batch.labels
-        augmented = unary + weights[:, None] * (
-            1.0 - torch.nn.functional.one_hot(truth, unary.shape[1]).to(unary.dtype))
-        worst = _argmax(augmented, pairwise, batch.edges, self.inference, batch.colours,
-                        None, 1, self.seed, restarts=0, extra_starts=(truth,))
-        return truth, worst, (weights * (worst != truth).to(weights.dtype)).sum()
+        worst, loss = loss_augmented_argmax(unary, pairwise, batch.edges, batch.labels, weights,
+                                            inference=self.inference, colours=batch.colours,
+                                            seed=self.seed)
+        return batch.labels, worst, loss
 
     def _joint_features(self, batch: GraphBatch, labels: Tensor) -> Tensor:
         """Psi(x, y) ``(P,)``, flat like the weights: score(y) = <w, Psi(x, y)>."""
