@@ -158,15 +158,12 @@ def label_room(train_scenes: Sequence, test_scene, *, use_affordances: bool = Tr
     accuracy on the labeled segments and the confusion matrix."""
     import numpy as np
 
-    from ilcrf_pyro.labeling import (
-        UNLABELED,
-        CRFLabeler,
-        QuantileStumps,
-        affordance_features,
-        labeling_metrics,
+    from ilcrf_pyro.labeling import UNLABELED, CRFLabeler, QuantileStumps, labeling_metrics
+    from ilcrf_pyro.labeling.affordance_features import (
+        dataset_affordance_features,
+        fit_room_affordances,
     )
     from ilcrf_pyro.labeling.segments import room_segments, thor_label_classes
-    from ilcrf_pyro.learning import fit_affordances
 
     timings: dict = {}
     tick = time.perf_counter()
@@ -182,20 +179,12 @@ def label_room(train_scenes: Sequence, test_scene, *, use_affordances: bool = Tr
     graphs = stumps.transform([r.graph for r in rooms])
     k = len(classes)
     if use_affordances:
-        labels = np.concatenate([r.graph.labels for r in train])
-        present = sorted({classes[c] for c in labels[labels != UNLABELED]})
-        learned = fit_affordances([r.training_scene() for r in train], num_iterations=iterations,
-                                  sweeps_per_iteration=1, grid_step=0.6, num_yaws=4,
-                                  seed=seed, classes=present, progress=progress)
-        column = {name: m for m, name in enumerate(classes)}
-        cols = [column[name] for name in learned.classes]
-        extra = []
-        for j, room in enumerate(tqdm(rooms, desc="affordance features", disable=not progress)):
-            omega = affordance_features(room, learned, num_sweeps=6, burn_in=2,
-                                        seed=seed + j, grid_step=0.6, num_yaws=4)
-            full = np.zeros((room.num_segments, k))
-            full[:, cols] = omega
-            extra.append(full)
+        learned = fit_room_affordances(train, classes, num_iterations=iterations,
+                                       sweeps_per_iteration=1, grid_step=0.6, num_yaws=4,
+                                       seed=seed, progress=progress)
+        extra = dataset_affordance_features(rooms, learned, seed=seed, classes=classes,
+                                            progress=progress, num_sweeps=6, burn_in=2,
+                                            grid_step=0.6, num_yaws=4)
         names = tuple(f"affordance_{name}" for name in classes)
         graphs = [g.with_node_features(a, names if g.feature_names is not None else None)
                   for g, a in zip(graphs, extra, strict=True)]

@@ -39,7 +39,7 @@ from tqdm.auto import tqdm
 from ilcrf_pyro.affordances import KAPPA_MIN, LOG_KAPPA_O, AffordanceParams, AffordancePrior
 from ilcrf_pyro.humans import HumanCandidates, human_candidates
 from ilcrf_pyro.inference.gibbs import PHASES, GibbsProblem, init_state, sweep
-from ilcrf_pyro.learning import LearnedAffordances
+from ilcrf_pyro.learning import LearnedAffordances, fit_affordances
 from ilcrf_pyro.scene import Scene
 
 #: The updates of a test sweep (Table 1): z, h and omega; Theta stays fixed.
@@ -154,18 +154,47 @@ def omega_histogram(positions: np.ndarray, yaws: np.ndarray, candidates: HumanCa
 
 def dataset_affordance_features(rooms: Sequence[SceneSegments],
                                 affordances: LearnedAffordances, *, seed: int = 0,
+                                seeds: Sequence[int] | None = None,
+                                classes: Sequence[str] | None = None,
                                 progress: bool | None = None, **kwargs) -> list[np.ndarray]:
-    """:func:`affordance_features` of every room; room k's chain is seeded ``seed + k``.
+    """:func:`affordance_features` of every room; room k's chain is seeded ``seeds[k]``
+    (default ``seed + k``).
 
-    ``progress``: a tqdm bar (default: with 10 rooms or more); ``kwargs`` go to
-    :func:`affordance_features`.
+    ``classes``: the columns follow this class list instead of ``affordances.classes``
+    (a class with no learned affordance gets a zero column, so that folds which learned
+    different classes give the same columns). ``progress``: a tqdm bar (default: with 10
+    rooms or more); ``kwargs`` go to :func:`affordance_features`.
     """
     rooms = list(rooms)
+    seeds = [seed + k for k in range(len(rooms))] if seeds is None else list(seeds)
+    if len(seeds) != len(rooms):
+        raise ValueError(f"seeds: {len(seeds)} seeds for {len(rooms)} rooms")
     if progress is None:
         progress = len(rooms) >= 10
-    bar = tqdm(rooms, desc="affordance features", disable=not progress)
-    return [affordance_features(room, affordances, seed=seed + k, **kwargs)
-            for k, room in enumerate(bar)]
+    column = {name: m for m, name in enumerate(classes or affordances.classes)}
+    unknown = sorted(set(affordances.classes) - set(column))
+    if unknown:
+        raise ValueError(f"classes: the learned classes {unknown} have no column")
+    learned_columns = [column[name] for name in affordances.classes]
+    bar = tqdm(rooms, desc="affordance features", disable=not progress, leave=False)
+    features = []
+    for room, room_seed in zip(bar, seeds, strict=True):
+        omega = affordance_features(room, affordances, seed=room_seed, **kwargs)
+        full = np.zeros((len(omega), len(column)))
+        full[:, learned_columns] = omega
+        features.append(full)
+    return features
+
+
+def fit_room_affordances(train: Sequence, classes: Sequence[str],
+                         **settings) -> LearnedAffordances:
+    """:func:`~ilcrf_pyro.learning.fit_affordances` on the training rooms' segments
+    (``RoomSegments.training_scene``), for the ``classes`` (label indices of the rooms'
+    graphs) that have a labeled segment there; ``settings`` go to ``fit_affordances``."""
+    labels = np.concatenate([room.graph.labels for room in train])
+    present = [classes[c] for c in np.unique(labels[labels >= 0])]
+    return fit_affordances([room.training_scene() for room in train], classes=present,
+                           **settings)
 
 
 def _positions(value, where: str) -> np.ndarray:
@@ -186,6 +215,7 @@ __all__ = [
     "affordance_feature_names",
     "affordance_features",
     "dataset_affordance_features",
+    "fit_room_affordances",
     "flat_orientation",
     "omega_histogram",
 ]

@@ -58,13 +58,20 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from ilcrf_pyro.arrangement.evaluation import folds as room_folds
-from ilcrf_pyro.labeling.affordance_features import affordance_features
+from ilcrf_pyro.labeling.affordance_features import (
+    dataset_affordance_features,
+    fit_room_affordances,
+)
 from ilcrf_pyro.labeling.binning import QuantileStumps
 from ilcrf_pyro.labeling.crf import CRFLabeler
 from ilcrf_pyro.labeling.graphs import UNLABELED, SegmentGraph
-from ilcrf_pyro.labeling.metrics import PAPER_TABLE2, labeling_metrics, most_confused
+from ilcrf_pyro.labeling.metrics import (
+    PAPER_TABLE2,
+    labeling_metrics,
+    most_confused,
+    summary,
+)
 from ilcrf_pyro.labeling.segments import RoomSegments, thor_label_classes, thor_label_dataset
-from ilcrf_pyro.learning import fit_affordances
 from ilcrf_pyro.scene import Scene
 
 #: Table 2's rows, in the order they are printed.
@@ -79,7 +86,6 @@ CRF_ROWS = {
     "ilcrf": ("both", "full"),
 }
 #: The room types of the "main" THOR rooms (30 each), as in the arrangement experiment.
-THOR_MAIN = ("living_room", "bedroom", "kitchen")
 
 #: Full settings. ``num_rooms`` None = every given room; an integer = a balanced subset
 #: (round-robin over room types, in the given order).
@@ -135,6 +141,7 @@ ROW_TITLES = {
 def main_thor_rooms() -> list[Scene]:
     """The 90 "main" THOR rooms: 30 living rooms, 30 bedrooms, 30 kitchens."""
     from ilcrf_pyro.data import load_thor
+    from ilcrf_pyro.data.thor import THOR_MAIN
 
     return list(load_thor(THOR_MAIN))
 
@@ -262,29 +269,20 @@ def _run_fold(train: list[RoomSegments], test: list[RoomSegments], classes: tupl
 
     # affordances learned on the training rooms, for the classes present there
     tick = time.perf_counter()
-    present = [classes[c] for c in np.flatnonzero(counts)]
-    learned = fit_affordances([r.training_scene() for r in train],
-                              num_iterations=knobs["num_iterations"],
-                              sweeps_per_iteration=knobs["sweeps_per_iteration"],
-                              grid_step=knobs["learn_grid_step"], num_yaws=knobs["num_yaws"],
-                              seed=fold_seed % (2 ** 31), classes=present, progress=progress)
+    learned = fit_room_affordances(train, classes, num_iterations=knobs["num_iterations"],
+                                   sweeps_per_iteration=knobs["sweeps_per_iteration"],
+                                   grid_step=knobs["learn_grid_step"],
+                                   num_yaws=knobs["num_yaws"], seed=fold_seed % (2 ** 31),
+                                   progress=progress)
     _add(timings, "learning_s", tick)
 
     # Algorithm 1 on training and test rooms alike, label-free
     tick = time.perf_counter()
-    column = {name: m for m, name in enumerate(classes)}
-    learned_columns = [column[name] for name in learned.classes]
-    bar = tqdm(train + test, desc="affordance features", disable=not progress, leave=False)
-    features = []
-    for j, room in enumerate(bar):
-        omega = affordance_features(room, learned, num_sweeps=knobs["num_sweeps"],
-                                    burn_in=knobs["burn_in"],
-                                    seed=_derived_seed(fold_seed, j) % (2 ** 31),
-                                    grid_step=knobs["feature_grid_step"],
-                                    num_yaws=knobs["num_yaws"])
-        full = np.zeros((room.num_segments, k))
-        full[:, learned_columns] = omega
-        features.append(full)
+    features = dataset_affordance_features(
+        train + test, learned, classes=classes, progress=progress,
+        seeds=[_derived_seed(fold_seed, j) % (2 ** 31) for j in range(len(train + test))],
+        num_sweeps=knobs["num_sweeps"], burn_in=knobs["burn_in"],
+        grid_step=knobs["feature_grid_step"], num_yaws=knobs["num_yaws"])
     afford_train, afford_test = features[:len(train)], features[len(train):]
     _add(timings, "affordance_features_s", tick)
 
@@ -322,8 +320,7 @@ def _add(timings: dict, key: str, tick: float) -> None:
 
 
 def _summary(metrics: dict) -> dict:
-    return {"micro": metrics["micro"], "macro_precision": metrics["macro_precision"],
-            "macro_recall": metrics["macro_recall"], "num_segments": metrics["num_segments"]}
+    return {**summary(metrics), "num_segments": metrics["num_segments"]}
 
 
 def _per_class(pooled: dict, classes: tuple[str, ...]) -> dict:
@@ -388,5 +385,5 @@ def format_thor_table(result: dict) -> str:
 
 
 __all__ = ["CRF_ROWS", "DEFAULTS", "QUICK", "QUICK_FOLDS", "ROWS",
-           "THOR_MAIN", "balanced_subset", "format_thor_table", "main_thor_rooms",
+           "balanced_subset", "format_thor_table", "main_thor_rooms",
            "thor_labeling_cv"]
