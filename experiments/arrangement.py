@@ -41,6 +41,7 @@ import numpy as np
 from ilcrf_pyro.arrangement.evaluation import SCENARIOS, cross_validate
 from ilcrf_pyro.data import load_thor, make_synthetic
 from ilcrf_pyro.data.synthetic import OBJECT_CATEGORIES
+from ilcrf_pyro.data.thor import THOR_MAIN
 from ilcrf_pyro.io import atomic_write_text
 from ilcrf_pyro.plots import save_figure
 from ilcrf_pyro.variants import PAPER_VARIANTS, load_model
@@ -53,7 +54,6 @@ PAPER_TABLE3 = {
     "ilcrf_nsh": ((1.64, 0.15), (1.77, 0.16)), "flcrf": ((1.55, 0.12), (1.63, 0.14)),
     "ilcrf": ((1.33, 0.09), (1.52, 0.10)),
 }
-THOR_MAIN = ("living_room", "bedroom", "kitchen")
 MIN_INSTANCES = 20
 #: Settings of the full and the quick runs (chains, grids).
 #: An empty-room chain costs N^2 P per sweep (psi_oo between all N objects, P candidates

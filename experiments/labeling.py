@@ -40,9 +40,9 @@ import torch
 from ilcrf_pyro.data.cornell import ROOMS, load_cornell
 from ilcrf_pyro.io import atomic_write_text
 from ilcrf_pyro.labeling import cornell_evaluation, thor_evaluation
+from ilcrf_pyro.labeling.metrics import MEASURES
 from ilcrf_pyro.plots import save_confusion
 
-MEASURES = ("micro", "macro_precision", "macro_recall")
 QUICK_CORNELL_FOLDS = (0, 1)
 
 

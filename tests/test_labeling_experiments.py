@@ -12,9 +12,9 @@ import pytest
 
 from ilcrf_pyro.data.cornell import load_cornell
 from ilcrf_pyro.labeling.cornell_evaluation import cornell_cv, scene_graph
+from ilcrf_pyro.labeling.metrics import MEASURES
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
-MEASURES = ("micro", "macro_precision", "macro_recall")
 
 
 @pytest.mark.parametrize("room, expected", [("home", (29.38, 29.38, 5.88)),

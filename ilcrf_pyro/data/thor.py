@@ -113,6 +113,9 @@ ENV_VAR = "ILCRF_THOR_METADATA"
 
 #: Room type (singular, as in ``Scene.room_type``) -> its key in the JSON file, in the
 #: order the scenes are returned.
+#: The "main" rooms of the experiments: living rooms, bedrooms and kitchens (not the
+#: bathrooms, nor the RoboTHOR apartments).
+THOR_MAIN = ("living_room", "bedroom", "kitchen")
 ROOM_TYPES: dict[str, str] = {
     "kitchen": "kitchens",
     "living_room": "living_rooms",

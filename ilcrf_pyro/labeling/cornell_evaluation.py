@@ -37,7 +37,7 @@ from ilcrf_pyro.data.cornell import NUM_CLASSES, NUM_FOLDS, CornellDataset, Corn
 from ilcrf_pyro.labeling.binning import QuantileStumps
 from ilcrf_pyro.labeling.crf import CRFLabeler
 from ilcrf_pyro.labeling.graphs import SegmentGraph
-from ilcrf_pyro.labeling.metrics import PAPER_TABLE2, labeling_metrics
+from ilcrf_pyro.labeling.metrics import PAPER_TABLE2, labeling_metrics, summary
 
 ROWS = ("majority", "node_only", "node_only_raw", "context")
 DEFAULT_C = 10.0
@@ -115,18 +115,14 @@ def cornell_cv(dataset: CornellDataset, *, rows: Sequence[str] = ROWS, C: float 
                                              seed)
             truth.append(fold_truth)
             predicted.append(fold_pred)
-            per_fold.append(_summary(labeling_metrics(fold_truth, fold_pred, NUM_CLASSES)))
+            per_fold.append(summary(labeling_metrics(fold_truth, fold_pred, NUM_CLASSES)))
         metrics = labeling_metrics(np.concatenate(truth), np.concatenate(predicted),
                                    NUM_CLASSES)
-        result["rows"][row] = {**_summary(metrics), "confusion": metrics["confusion"],
+        result["rows"][row] = {**summary(metrics), "confusion": metrics["confusion"],
                                "precision": metrics["precision"], "recall": metrics["recall"],
                                "support": metrics["support"], "per_fold": per_fold,
                                "seconds": time.perf_counter() - start}
     return result
-
-
-def _summary(metrics: dict) -> dict:
-    return {key: metrics[key] for key in ("micro", "macro_precision", "macro_recall")}
 
 
 def _run_row(row: str, dataset: CornellDataset, train: list[CornellScene],

@@ -16,6 +16,9 @@ from sklearn.metrics import confusion_matrix
 
 from ilcrf_pyro.labeling.graphs import UNLABELED
 
+#: Table 2's three measures, the keys of :func:`labeling_metrics` every table reports.
+MEASURES = ("micro", "macro_precision", "macro_recall")
+
 #: The paper's Table 2 (object labeling on Cornell RGB-D), percent: row -> (office micro,
 #: macro P, macro R, home micro, macro P, macro R). ``appearance_context`` is the
 #: "Koppula et al." row (parsimonious object-object context). The paper prints 26.33 for
@@ -66,6 +69,11 @@ def labeling_metrics(truth, predicted, num_classes: int) -> dict:
         "support": true_count.tolist(),
         "num_segments": len(truth),
     }
+
+
+def summary(metrics: dict) -> dict:
+    """The :data:`MEASURES` of a :func:`labeling_metrics` result."""
+    return {key: metrics[key] for key in MEASURES}
 
 
 def most_confused(confusion, class_names, top: int = 5) -> list[dict]:
