@@ -4,7 +4,7 @@ A variant file names settings of the one ILCRF (no model code lives in it)::
 
     name = "flcrf"                  # defaults to the file name
     description = "FLCRF: a fixed number K of humans per scene"
-    engine = "gibbs"                # gibbs | chance | obj | mix
+    engine = "gibbs"                # gibbs | chance | obj | mix | svi | nuts
     humans = "fixed"                # dp | fixed | per_object | none
     num_humans = 3                  # K, for humans = "fixed"
     object_context = true           # psi_oo edges (E_Y)
@@ -17,8 +17,9 @@ A variant file names settings of the one ILCRF (no model code lives in it)::
     num_iterations = 10
 
     [arrangement]                   # keyword arguments of arrange
-    num_sweeps = 40
-    burn_in = 10
+    num_sweeps = 40                 # Gibbs sweeps, SVI steps or NUTS iterations
+    burn_in = 10                    # discarded sweeps; NUTS warm-up
+    truncation = 10                 # svi, nuts: human slots of the truncated DP
 
 :func:`load_model` reads a file by path or by name (looked up in ``$ILCRF_MODELS_DIR``,
 then in the repository's ``models/``), with keyword overrides (``num_humans=7``), and
@@ -61,13 +62,16 @@ MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 #: The nine variants of the paper's Table 3, in its row order.
 PAPER_VARIANTS = ("chance", "obj", "crf", "ilcrf_h", "human_obj", "ilcrf_aff", "ilcrf_nsh",
                   "flcrf", "ilcrf")
+#: ILCRF under Pyro's stock engines (:mod:`ilcrf_pyro.inference.stock`).
+ENGINE_VARIANTS = ("ilcrf_svi", "ilcrf_nuts")
 #: Defaults of the two tables.
 LEARNING_DEFAULTS = {"num_iterations": 10}
 ARRANGEMENT_DEFAULTS = {"num_sweeps": 40, "burn_in": 10}
 _LEARNING_KEYS = frozenset({"num_iterations", "sweeps_per_iteration", "grid_step", "num_yaws",
                             "num_aux", "seed", "min_count"})
 _ARRANGEMENT_KEYS = frozenset({"num_sweeps", "burn_in", "grid_step", "num_yaws",
-                               "human_grid_step", "mode_radius", "num_crfs"})
+                               "human_grid_step", "mode_radius", "num_crfs", "truncation",
+                               "learning_rate"})
 
 
 @dataclass(frozen=True)
@@ -294,4 +298,5 @@ def _search_path(directory: str | os.PathLike | None) -> list[Path]:
     return [*folders, MODELS_DIR]
 
 
-__all__ = ["PAPER_VARIANTS", "FittedVariant", "ModelVariant", "available_models", "load_model"]
+__all__ = ["ENGINE_VARIANTS", "PAPER_VARIANTS", "FittedVariant", "ModelVariant",
+           "available_models", "load_model"]

@@ -15,6 +15,7 @@ from ilcrf_pyro.arrangement.context import ObjectContext
 from ilcrf_pyro.arrangement.placements import SupportModel, placement_candidates
 from ilcrf_pyro.data import make_synthetic
 from ilcrf_pyro.variants import (
+    ENGINE_VARIANTS,
     ENV_VAR,
     MODELS_DIR,
     PAPER_VARIANTS,
@@ -52,11 +53,13 @@ def _write(folder: Path, name: str, text: str) -> Path:
 
 
 # ------------------------------------------------------------------------ 1. loading
-def test_available_models_are_the_nine_paper_variants():
+def test_available_models_are_the_nine_paper_variants_and_the_stock_engines():
     assert len(PAPER_VARIANTS) == 9 == len(set(PAPER_VARIANTS))
-    assert available_models() == sorted(PAPER_VARIANTS)
-    assert sorted(p.stem for p in MODELS_DIR.glob("*.toml")) == sorted(PAPER_VARIANTS)
-    assert available_models(MODELS_DIR) == sorted(PAPER_VARIANTS)
+    shipped = sorted([*PAPER_VARIANTS, *ENGINE_VARIANTS])
+    assert available_models() == shipped
+    assert sorted(p.stem for p in MODELS_DIR.glob("*.toml")) == shipped
+    assert available_models(MODELS_DIR) == shipped
+    assert [load_model(name).engine for name in ENGINE_VARIANTS] == ["svi", "nuts"]
 
 
 @pytest.mark.parametrize("name", PAPER_VARIANTS)
@@ -188,7 +191,7 @@ def test_env_folder_adds_a_variant(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="unknown model"):
         load_model("my_flcrf")
     monkeypatch.setenv(ENV_VAR, str(tmp_path))
-    assert available_models() == sorted([*PAPER_VARIANTS, "my_flcrf"])
+    assert available_models() == sorted([*PAPER_VARIANTS, *ENGINE_VARIANTS, "my_flcrf"])
     variant = load_model("my_flcrf")
     assert (variant.name, variant.humans, variant.num_humans) == ("my_flcrf", "fixed", 5)
     assert variant.engine == "gibbs"  # the default
@@ -200,7 +203,7 @@ def test_env_folder_adds_a_variant(tmp_path, monkeypatch):
 def test_env_folder_comes_first(tmp_path, monkeypatch):
     _write(tmp_path, "ilcrf", 'humans = "per_object"\n')
     monkeypatch.setenv(ENV_VAR, str(tmp_path))
-    assert available_models() == sorted(PAPER_VARIANTS)  # no duplicate names
+    assert available_models() == sorted([*PAPER_VARIANTS, *ENGINE_VARIANTS])  # no duplicates
     assert load_model("ilcrf").humans == "per_object"
 
 

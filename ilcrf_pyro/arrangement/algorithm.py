@@ -35,6 +35,13 @@ psi_oo on or off, and three engines besides the chain: ``"chance"`` (a uniform r
 candidate), ``"obj"`` (:func:`~ilcrf_pyro.arrangement.baselines.obj_densities`) and
 ``"mix"`` (Human+obj: ``mix_weight`` times the Obj density plus the rest times the
 chain's, without psi_oo in the chain).
+
+Stock Pyro inference on the same nodes, candidates and learned Theta:
+``"svi"`` (``TraceEnum_ELBO``) and ``"nuts"`` (:mod:`ilcrf_pyro.inference.stock`, which
+says what they cannot express and what is done instead). ``num_sweeps`` is then the
+number of SVI steps, or of NUTS iterations of which ``burn_in`` are warm-up; the answer
+is the neighbourhood mode of the density of their posterior draws snapped to the
+candidates.
 """
 
 from __future__ import annotations
@@ -43,12 +50,13 @@ import dataclasses
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from ilcrf_pyro.affordances import AffordancePrior
+from ilcrf_pyro.affordances import AffordanceParams, AffordancePrior
 from ilcrf_pyro.arrangement.baselines import obj_densities, uniform_density
 from ilcrf_pyro.arrangement.context import ObjectContext
 from ilcrf_pyro.arrangement.placements import (
@@ -59,12 +67,15 @@ from ilcrf_pyro.arrangement.placements import (
 )
 from ilcrf_pyro.humans import human_candidates
 from ilcrf_pyro.inference.gibbs import HUMAN_PRIORS, PHASES, GibbsProblem, init_state, sweep
+from ilcrf_pyro.inference.stock import STOCK_ENGINES, StockProblem, run_nuts, run_svi
 from ilcrf_pyro.learning import LearnedAffordances, fit_affordances, object_tensors
 from ilcrf_pyro.scene import Scene, SceneObject
 
 UPDATES = PHASES[("arrangement", "testing")]
 #: How a model turns a room into placement densities (module docstring).
-ENGINES = ("gibbs", "chance", "obj", "mix")
+ENGINES = ("gibbs", "chance", "obj", "mix", *STOCK_ENGINES)
+#: The engines whose model has humans (and so learned affordances).
+_HUMAN_ENGINES = ("gibbs", "mix", *STOCK_ENGINES)
 #: The one class name of a shared affordance (ILCRF-Aff).
 SHARED_CLASS = "object"
 
@@ -111,14 +122,15 @@ class ArrangementModel:
                              "learned affordances")
         if self.engine in ("obj", "mix") and self.context is None:
             raise ValueError(f"engine={self.engine!r} needs an ObjectContext")
-        if self.engine == "gibbs" and self.humans == "none" and self.context is None:
+        if self.engine in ("gibbs", *STOCK_ENGINES) and self.humans == "none" \
+                and self.context is None:
             raise ValueError("a chain with no humans and no object context scores nothing")
         if not 0.0 <= self.mix_weight <= 1.0:
             raise ValueError(f"mix_weight must lie in [0, 1], got {self.mix_weight!r}")
 
     @property
     def uses_humans(self) -> bool:
-        return self.engine in ("gibbs", "mix") and self.humans != "none"
+        return self.engine in _HUMAN_ENGINES and self.humans != "none"
 
     @classmethod
     def fit(cls, train_scenes: Sequence[Scene], *, engine: str = "gibbs", humans: str = "dp",
@@ -137,7 +149,7 @@ class ArrangementModel:
         learning_kwargs.setdefault("progress", False)
         uses_context = object_context or engine in ("obj", "mix")
         affordances = None
-        if engine in ("gibbs", "mix") and humans != "none":
+        if engine in _HUMAN_ENGINES and humans != "none":
             scenes = [_shared(scene) for scene in train_scenes] if shared_affordance \
                 else train_scenes
             affordances = fit_affordances(scenes, human_prior=humans, num_humans=num_humans,
@@ -203,7 +215,7 @@ class ArrangementResult:
             many sweeps each was occupied.
         log_joint_trace: (chain engines) per sweep, burn-in included, the chain's log
             joint (without the psi_oo factors, see
-            :func:`~ilcrf_pyro.inference.gibbs.log_joint`).
+            :func:`~ilcrf_pyro.inference.gibbs.log_joint`); (svi) the ELBO of each step.
     """
 
     placements: list[ArrangedObject]
@@ -240,7 +252,8 @@ def neighbourhood_mode(points: np.ndarray, radius: float,
 def arrange(scene: Scene, categories: Sequence[str], model: ArrangementModel, *,
             num_sweeps: int = 60, burn_in: int = 20, seed: int = 0, grid_step: float = 0.1,
             num_yaws: int = 8, human_grid_step: float = 0.25, mode_radius: float = 0.25,
-            num_crfs: int | None = None) -> ArrangementResult:
+            num_crfs: int | None = None, truncation: int = 10,
+            learning_rate: float = 0.02) -> ArrangementResult:
     """Place objects of ``categories`` in ``scene`` (Algorithm 2, module docstring).
 
     Args:
@@ -254,6 +267,8 @@ def arrange(scene: Scene, categories: Sequence[str], model: ArrangementModel, *,
         mode_radius: neighbourhood radius of the answer's mode, metres.
         num_crfs: average the densities of this many kept sweeps (sampled CRFs), evenly
             spaced; default all of them.
+        truncation: (svi, nuts) K, the human slots of the truncated stick breaking.
+        learning_rate: (svi) Adam's step size.
 
     Raises:
         ValueError: an unknown category (listing the known ones), a scene with no
@@ -261,6 +276,10 @@ def arrange(scene: Scene, categories: Sequence[str], model: ArrangementModel, *,
     """
     categories = list(categories)
     _check_settings(categories, model, num_sweeps, burn_in, num_crfs)
+    if isinstance(truncation, bool) or not isinstance(truncation, int) or truncation < 1:
+        raise ValueError(f"truncation must be an integer >= 1, got {truncation!r}")
+    if not (isinstance(learning_rate, (int, float)) and 0 < learning_rate < float("inf")):
+        raise ValueError(f"learning_rate must be a number > 0, got {learning_rate!r}")
     if not categories:
         return ArrangementResult([])
     candidates = [placement_candidates(scene, cat, model.support, grid_step=grid_step,
@@ -278,6 +297,11 @@ def arrange(scene: Scene, categories: Sequence[str], model: ArrangementModel, *,
     elif model.engine == "obj":
         result.density, chosen = obj_densities(scene, categories, candidates, model.context,
                                                mode)
+    elif model.engine in STOCK_ENGINES:
+        _run_stock(result, scene, categories, model, seed, num_sweeps, burn_in,
+                   human_grid_step, num_yaws, grid_step, truncation, learning_rate)
+        chosen = [mode(cands, density) for cands, density in zip(candidates, result.density,
+                                                                 strict=True)]
     else:
         chain_model = model if model.engine == "gibbs" else dataclasses.replace(
             model, engine="gibbs", context=None)
@@ -302,8 +326,8 @@ def _run_chain(result: ArrangementResult, scene: Scene, categories: list[str],
                num_crfs: int | None) -> None:
     """Run the Gibbs chain; fill the densities, sample counts, humans and trace."""
     candidates = result.candidates
-    problem, position, yaw, omega, theta = _problem(scene, categories, candidates, model,
-                                                    human_grid_step, num_yaws)
+    problem, position, yaw, omega, theta, _ = _problem(scene, categories, candidates, model,
+                                                       human_grid_step, num_yaws)
     state = init_state(problem, position, yaw, theta, omega, generator)
     movable = torch.nonzero(problem.placements.movable).squeeze(1)
     kept = _kept_sweeps(num_sweeps, burn_in, num_crfs)
@@ -324,6 +348,38 @@ def _run_chain(result: ArrangementResult, scene: Scene, categories: list[str],
                                                                        strict=True)]
     result.sampled_humans = (_counts(torch.cat(humans).numpy(), "candidate")
                              if model.humans != "none" else {})
+
+
+def _run_stock(result: ArrangementResult, scene: Scene, categories: list[str],
+               model: ArrangementModel, seed: int, num_sweeps: int, burn_in: int,
+               human_grid_step: float, num_yaws: int, grid_step: float, truncation: int,
+               learning_rate: float) -> None:
+    """Run SVI or NUTS (:mod:`ilcrf_pyro.inference.stock`); fill the densities."""
+    nodes = _problem(scene, categories, result.candidates, model, human_grid_step, num_yaws)
+    problem, placements = nodes.problem, nodes.problem.placements
+    log_prior = (torch.zeros_like(placements.yaw) if placements.log_prior is None
+                 else placements.log_prior).masked_fill(~placements.valid, -torch.inf)
+    log_prior = torch.where(placements.movable[:, None], log_prior.log_softmax(-1), log_prior)
+    num_nodes = len(nodes.categories)
+    slots = {"dp": max(2, min(truncation, num_nodes)), "fixed": model.num_humans,
+             "per_object": num_nodes, "none": 0}[model.humans]
+    stock = StockProblem(
+        torch.cat([problem.reference, problem.human_yaw[:, None]], 1), nodes.position,
+        nodes.yaw, nodes.omega, nodes.theta,
+        torch.cat([placements.position, placements.yaw[..., None]], -1), log_prior,
+        placements.movable, model.humans, slots, model.alpha_h,
+        None if model.context is None else model.context.object_potentials_fn(
+            nodes.categories), (0.5 * human_grid_step, 0.5 * grid_step))
+    if model.engine == "svi":
+        run = run_svi(stock, num_steps=num_sweeps, seed=seed, learning_rate=learning_rate)
+        result.log_joint_trace = [-loss for loss in run["loss"]]
+    else:
+        run = run_nuts(stock, num_samples=num_sweeps - burn_in, warmup_steps=burn_in, seed=seed)
+    draws = run["candidates"].T.numpy()  # (N_new, S)
+    result.density = [np.bincount(row, minlength=len(cands)) / len(row)
+                      for row, cands in zip(draws, result.candidates, strict=True)]
+    result.sample_density = [_density(cands, row) for cands, row in zip(
+        result.candidates, draws, strict=True)]
 
 
 def _kept_sweeps(num_sweeps: int, burn_in: int, num_crfs: int | None) -> set[int]:
@@ -369,10 +425,7 @@ def _shared(scene: Scene) -> Scene:
 
 def _problem(scene: Scene, categories: list[str], candidates: list[PlacementCandidates],
              model: ArrangementModel, human_grid_step: float, num_yaws: int):
-    """The chain's problem and its nodes: fixed objects first, then the movable.
-
-    Returns ``(GibbsProblem, position (N, 3), yaw (N,), omega (N,), theta)``.
-    """
+    """The chain's problem and its nodes: fixed objects first, then the movable."""
     if model.humans == "none":  # no psi_ho: one placeholder type, every object a node
         prior = AffordancePrior()
         theta, classes = prior.mode(), [SHARED_CLASS]
@@ -407,7 +460,18 @@ def _problem(scene: Scene, categories: list[str], candidates: list[PlacementCand
                            alpha_h=model.alpha_h, alpha_psi=1.0, prior=prior,
                            omega_mode="fixed", placements=placements, human_prior=model.humans,
                            num_humans=model.num_humans)
-    return problem, position, yaw, omega, theta
+    return _Nodes(problem, position, yaw, omega, theta, node_categories)
+
+
+class _Nodes(NamedTuple):
+    """A room's chain problem and its N nodes (fixed objects first, then the movable)."""
+
+    problem: GibbsProblem
+    position: torch.Tensor  # (N, 3); movable rows are set by init_state
+    yaw: torch.Tensor  # (N,)
+    omega: torch.Tensor  # (N,) long, the learned type of each node
+    theta: AffordanceParams
+    categories: list[str]  # (N,)
 
 
 def _answer(category: str, candidates: PlacementCandidates, chosen: int,
