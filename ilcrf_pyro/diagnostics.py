@@ -335,11 +335,10 @@ class ArrangementChains:
         candidates = [placement_candidates(self.scene, cat, model.support,
                                            grid_step=self.grid_step, num_yaws=self.num_yaws)
                       for cat in categories]
-        problem, position, yaw, omega, theta = _problem(self.scene, categories, candidates,
-                                                        model, self.human_grid_step,
-                                                        self.num_yaws)
+        nodes = _problem(self.scene, categories, candidates, model, self.human_grid_step,
+                         self.num_yaws)
         names = [f"{cat}_{k}" for k, cat in enumerate(categories)]
-        return ChainSetup(problem, position, yaw, theta, omega,
+        return ChainSetup(nodes.problem, nodes.position, nodes.yaw, nodes.theta, nodes.omega,
                           PHASES[("arrangement", "testing")], object_names=names)
 
 

@@ -326,9 +326,9 @@ def _run_chain(result: ArrangementResult, scene: Scene, categories: list[str],
                num_crfs: int | None) -> None:
     """Run the Gibbs chain; fill the densities, sample counts, humans and trace."""
     candidates = result.candidates
-    problem, position, yaw, omega, theta, _ = _problem(scene, categories, candidates, model,
-                                                       human_grid_step, num_yaws)
-    state = init_state(problem, position, yaw, theta, omega, generator)
+    nodes = _problem(scene, categories, candidates, model, human_grid_step, num_yaws)
+    problem = nodes.problem
+    state = init_state(problem, nodes.position, nodes.yaw, nodes.theta, nodes.omega, generator)
     movable = torch.nonzero(problem.placements.movable).squeeze(1)
     kept = _kept_sweeps(num_sweeps, burn_in, num_crfs)
     density = torch.zeros(len(categories), problem.placements.valid.shape[1],

@@ -1,4 +1,5 @@
-"""Inference engines over the one ILCRF model: the custom Gibbs kernels and their Pyro adapter."""
+"""Inference engines over the one ILCRF model: the custom Gibbs kernels, their Pyro adapter, and
+stock Pyro SVI / NUTS on the arrangement phase (:mod:`ilcrf_pyro.inference.stock`)."""
 
 from ilcrf_pyro.inference.gibbs import (
     HUMAN_PRIORS,
