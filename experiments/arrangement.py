@@ -2,11 +2,19 @@
 
     python experiments/arrangement.py --dataset thor|synthetic --out DIR
         [--models chance,obj,...] [--folds 5] [--rooms main|apartments] [--types paper|all]
-        [--workers 2] [--seed S] [--quick]
+        [--workers N | --serial | --scheduler tcp://HOST:PORT] [--resume] [--seed S] [--quick]
 
 Cross-validates every variant of ``models/`` (default: the paper's nine) by room
 (:func:`ilcrf_pyro.arrangement.evaluation.cross_validate`) in the two scenarios,
-partially filled and empty, and writes, atomically:
+partially filled and empty. The (fold, model, seed) tasks run on ``dask.distributed``:
+a ``LocalCluster`` of ``--workers`` processes (default: one per core), the existing
+cluster of ``--scheduler`` (default: ``$DASK_SCHEDULER_ADDRESS``), or in this process
+with ``--serial`` (= ``--workers 1``); the same seed gives the same numbers on each.
+Every finished task is written to ``DIR/tasks/`` at once; ``--resume`` reruns only the
+tasks not there (without it the folder is cleared). A task that raises is printed (one
+line: fold, model, seed, error) and listed under ``"failures"``; the others go on, the
+table is written without its rows and the script exits with status 1. It writes,
+atomically:
 
 * ``DIR/table3.json``: ``{"partially_filled": {name: {"location_m", "location_std",
   "height_m", "height_std", "per_fold"}}, "empty": {...}, "settings": {...},
@@ -15,7 +23,8 @@ partially filled and empty, and writes, atomically:
   paper's (their synthetic rooms) in a second block;
 * ``DIR/table3.png``: location and height errors per variant and scenario;
 * ``DIR/predictions.json``: per variant, every task's room, fold, categories,
-  predicted and true positions and errors.
+  predicted and true positions and errors;
+* ``DIR/tasks/<fold, model, seed>.json``: each task's result (for ``--resume``).
 
 THOR rooms: ``main`` = the living rooms, bedrooms and kitchens; ``apartments`` = the
 RoboTHOR apartments. ``--types paper`` arranges the paper's 19 categories;
@@ -27,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections import Counter
@@ -42,6 +52,7 @@ from ilcrf_pyro.arrangement.evaluation import SCENARIOS, cross_validate
 from ilcrf_pyro.data import load_thor, make_synthetic
 from ilcrf_pyro.data.synthetic import OBJECT_CATEGORIES
 from ilcrf_pyro.data.thor import THOR_MAIN
+from ilcrf_pyro.distributed import SCHEDULER_ENV, results_folder
 from ilcrf_pyro.io import atomic_write_text
 from ilcrf_pyro.plots import save_figure
 from ilcrf_pyro.variants import PAPER_VARIANTS, load_model
@@ -100,16 +111,22 @@ def run(args: argparse.Namespace) -> dict:
     rooms = load_rooms(args.dataset, args.rooms, args.quick, args.seed)
     types = evaluated_types(rooms, args.types)
     folds = 2 if args.quick else args.folds
+    experiment = {"dataset": args.dataset, "rooms": args.rooms, "types": args.types,
+                  "num_rooms": len(rooms), "folds": folds, "seed": args.seed,
+                  "quick": args.quick, **settings}
+    tasks = results_folder(args.out / "tasks", {**experiment, "models": names},
+                           resume=args.resume)
     start = time.perf_counter()
     result = cross_validate(variants, rooms, num_folds=folds, types=types, seed=args.seed,
-                            workers=args.workers, progress=not args.quick)
+                            workers=args.workers, scheduler=args.scheduler,
+                            results_dir=tasks, resume=args.resume, progress=not args.quick)
     seconds = time.perf_counter() - start
     table = result["table"]
     summary = {**table, "ratios": ratios(table), "seconds": round(seconds, 1),
-               "settings": {"dataset": args.dataset, "rooms": args.rooms, "types": args.types,
-                            "num_rooms": len(rooms), "folds": folds, "seed": args.seed,
-                            "quick": args.quick, "workers": args.workers, **settings},
-               "folds": result["folds"], "categories": result["categories"]}
+               "settings": {**experiment, "workers": args.workers,
+                            "scheduler": args.scheduler or os.environ.get(SCHEDULER_ENV)},
+               "folds": result["folds"], "categories": result["categories"],
+               "failures": result["failures"]}
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "table3.json", json.dumps(summary, indent=2) + "\n")
@@ -187,6 +204,37 @@ def figure(table: dict):
     return fig
 
 
+def add_task_options(parser: argparse.ArgumentParser) -> None:
+    """``--workers`` / ``--serial`` / ``--scheduler`` (one of them) and ``--resume``."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--workers", type=_positive_int, default=None,
+                       help="processes of a local Dask cluster (default: one per core; "
+                            "1: in this process)")
+    group.add_argument("--serial", dest="workers", action="store_const", const=1,
+                       help="run every task in this process (= --workers 1)")
+    group.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help=f"an existing Dask scheduler, tcp://HOST:PORT (default: "
+                            f"${SCHEDULER_ENV} if set)")
+    parser.add_argument("--resume", action="store_true",
+                        help="keep the task results already in OUT/tasks/, run the rest")
+
+
+def report_failures(failures: list[dict]) -> int:
+    """Print one line per failed task (stderr); the exit status: 1 if any failed, else 0."""
+    for failure in failures:
+        error = " ".join(failure["error"].split())
+        print(f"task failed: fold={failure['fold']} model={failure['model']} "
+              f"seed={failure['seed']}: {error}", file=sys.stderr)
+    return 1 if failures else 0
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--dataset", choices=("thor", "synthetic"), required=True)
@@ -195,9 +243,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--folds", type=int, default=5)
     parser.add_argument("--rooms", choices=("main", "apartments"), default="main")
     parser.add_argument("--types", choices=("paper", "all"), default="paper")
-    parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="few rooms, short chains")
+    add_task_options(parser)
     return parser
 
 
@@ -209,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     print(markdown(summary))
-    return 0
+    return report_failures(summary["failures"])
 
 
 if __name__ == "__main__":

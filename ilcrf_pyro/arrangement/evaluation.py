@@ -15,22 +15,23 @@
   (a known support type and, for human variants, a learned Theta), restricted to
   ``types`` (e.g. the paper's 19 categories).
 
-Work is split into (fold, variant) tasks, each a fit on the fold's training rooms
-and the arrangements of its test rooms; ``workers`` > 1 runs them in processes.
+Work is split into (fold, variant, seed) tasks, each a fit on the fold's training rooms
+and the arrangements of its test rooms with chains seeded by the seed; they run through
+:func:`ilcrf_pyro.distributed.run_tasks` (in-process, a Dask ``LocalCluster`` or an
+existing scheduler), optionally written to and resumed from a results folder.
 """
 
 from __future__ import annotations
 
 import math
-import multiprocessing
+import os
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from ilcrf_pyro.arrangement.placements import SupportModel, placement_candidates
+from ilcrf_pyro.distributed import Task, run_tasks
 from ilcrf_pyro.scene import Scene
 from ilcrf_pyro.variants import ARRANGEMENT_DEFAULTS, ModelVariant
 
@@ -158,24 +159,34 @@ def fold_means(rows: list[dict], scenario: str) -> tuple[float, float]:
 
 def cross_validate(variants: Sequence[ModelVariant], rooms: Sequence[Scene], *,
                    num_folds: int = 5, scenarios: Sequence[str] = SCENARIOS,
-                   types: Iterable[str] | None = None, seed: int = 0, workers: int = 1,
+                   types: Iterable[str] | None = None, seed: int = 0,
+                   seeds: Sequence[int] | None = None, workers: int | None = 1,
+                   scheduler: str | None = None,
+                   results_dir: str | os.PathLike | None = None, resume: bool = False,
                    progress: bool = True,
                    common: Callable[[int], Sequence[str]] | None = None) -> dict:
     """Cross-validate every variant (module docstring).
 
     Args:
         variants: the variants to compare (distinct names).
-        rooms: all rooms; folds are cut from them.
+        rooms: all rooms; folds are cut from them with ``seed``.
         types: the types that may be evaluated (default: any placeable).
+        seeds: the arrangement chains' seeds, one task per seed (default: ``[seed]``); a
+            fold's errors are averaged over them.
         common: ``fold -> types`` to evaluate in that fold (default: the types that a
             support model fitted on the fold's training rooms knows, within ``types``);
             the same set for every variant, so that their numbers are comparable.
-        workers: processes for the (fold, variant) tasks.
+        workers, scheduler, results_dir, resume, progress: where and how the (fold,
+            variant, seed) tasks run (:func:`~ilcrf_pyro.distributed.run_tasks`; 1 worker:
+            in this process).
 
     Returns ``{"table": {scenario: {name: {"location_m", "location_std", "height_m",
     "height_std", "per_fold": [[loc, height], ...]}}}, "folds": [[room ids]],
-    "categories": {fold: [...]}, "predictions": {name: [rows with "fold"]}}``; a
-    statistic is None (JSON null) where no fold had a task of its scenario.
+    "categories": {fold: [...]}, "predictions": {name: [rows with "fold", "seed"]},
+    "seeds": [...], "failures": [{"fold", "model", "seed", "error"}, ...]}``; with more
+    than one seed a row also has ``"per_seed"`` (``[loc, height]`` per seed, means over
+    folds). A failed task's rows are missing; a statistic is None (JSON null) where no
+    fold had a task of its scenario.
     """
     names = [v.name for v in variants]
     if len(set(names)) != len(names):
@@ -183,34 +194,60 @@ def cross_validate(variants: Sequence[ModelVariant], rooms: Sequence[Scene], *,
     for scenario in scenarios:
         if scenario not in SCENARIOS:
             raise ValueError(f"unknown scenario {scenario!r}; use one of {SCENARIOS}")
+    seeds = [seed] if seeds is None else [int(s) for s in seeds]
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds must be distinct and at least one, got {seeds}")
+    types = None if types is None else sorted(set(types))
     parts = folds(rooms, num_folds, seed)
     jobs = []
     for f, test_index in enumerate(parts):
         test = [rooms[i] for i in test_index]
         train = [room for i, room in enumerate(rooms) if i not in set(test_index)]
         known = _common_types(train, types) if common is None else list(common(f))
-        jobs += [(f, v, train, test, known) for v in variants]
-    outputs = _run(jobs, list(scenarios), types, seed, workers, progress)
-    table: dict = {s: {} for s in scenarios}
+        jobs += [Task({"fold": f, "model": v.name, "seed": s},
+                      (v, train, test, list(scenarios), types), {"known": known, "seed": s})
+                 for v in variants for s in seeds]
+    report = run_tasks(jobs, evaluate_fold, scheduler=scheduler, workers=workers,
+                       results_dir=results_dir, resume=resume, progress=progress,
+                       description="folds x models x seeds")
     predictions: dict = {name: [] for name in names}
     categories: dict = {}
-    for (f, variant, *_), output in zip(jobs, outputs, strict=True):
-        categories[f] = output["categories"]
-        predictions[variant.name] += [{**row, "fold": f} for row in output["rows"]]
+    for job, output in zip(jobs, report.results, strict=True):
+        if output is not None:
+            f, name, s = job.key["fold"], job.key["model"], job.key["seed"]
+            categories[f] = output["categories"]
+            predictions[name] += [{**row, "fold": f, "seed": s} for row in output["rows"]]
+    table: dict = {scenario: {} for scenario in scenarios}
     for scenario in scenarios:
         for name in names:
-            per_fold = [fold_means([r for r in predictions[name] if r["fold"] == f], scenario)
-                        for f in range(num_folds)]
-            values = np.array(per_fold, dtype=float)
+            means = np.array([[fold_means([r for r in predictions[name]
+                                           if r["fold"] == f and r["seed"] == s], scenario)
+                               for s in seeds] for f in range(num_folds)], dtype=float)
+            values = _nanmean(means, axis=1)  # (folds, 2): over seeds
             table[scenario][name] = {
                 "location_m": _stat(values[:, 0], np.mean),
                 "location_std": _stat(values[:, 0], np.std),
                 "height_m": _stat(values[:, 1], np.mean),
                 "height_std": _stat(values[:, 1], np.std),
-                "per_fold": [[None if math.isnan(v) else round(float(v), 5) for v in row]
-                             for row in values]}
+                "per_fold": _rounded(values)}
+            if len(seeds) > 1:
+                table[scenario][name]["per_seed"] = _rounded(_nanmean(means, axis=0))
+    failures = [{**failure.key, "error": failure.error} for failure in report.failures]
     return {"table": table, "folds": [[rooms[i].id for i in part] for part in parts],
-            "categories": categories, "predictions": predictions}
+            "categories": categories, "predictions": predictions, "seeds": seeds,
+            "failures": failures}
+
+
+def _nanmean(values: np.ndarray, axis: int) -> np.ndarray:
+    """Mean over ``axis`` of the finite entries (NaN where there are none)."""
+    finite = np.isfinite(values)
+    count = finite.sum(axis)
+    total = np.where(finite, values, 0.0).sum(axis)
+    return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+
+
+def _rounded(values: np.ndarray) -> list[list[float | None]]:
+    return [[None if math.isnan(v) else round(float(v), 5) for v in row] for row in values]
 
 
 def _stat(column: np.ndarray, statistic) -> float | None:
@@ -223,28 +260,6 @@ def _common_types(train: Sequence[Scene], types: Iterable[str] | None) -> list[s
     """Types with a support known from ``train`` and at least one training instance."""
     known = set(SupportModel().fit(train).categories_)
     return sorted(known if types is None else known & set(types))
-
-
-def _run(jobs: list, scenarios: list[str], types, seed: int, workers: int, progress: bool):
-    bar = tqdm(total=len(jobs), desc="folds x variants", disable=not progress)
-    if workers <= 1:
-        outputs = []
-        for _fold, variant, train, test, known in jobs:
-            outputs.append(evaluate_fold(variant, train, test, scenarios, types, known=known,
-                                         seed=seed))
-            bar.update()
-        bar.close()
-        return outputs
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=context) as pool:
-        futures = [pool.submit(evaluate_fold, variant, train, test, scenarios, types,
-                               known=known, seed=seed)
-                   for _fold, variant, train, test, known in jobs]
-        for future in futures:
-            future.add_done_callback(lambda _: bar.update())
-        outputs = [future.result() for future in futures]
-    bar.close()
-    return outputs
 
 
 __all__ = ["SCENARIOS", "cross_validate", "evaluate_fold", "folds", "placement_errors",
