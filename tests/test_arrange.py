@@ -92,6 +92,17 @@ def test_neighbourhood_mode_by_hand():
     assert best == 1
 
 
+def test_neighbourhood_mode_ties_go_to_the_weight_itself():
+    # All the mass on point 2; points 0 and 1 lie within the radius (another shelf at the
+    # same spot), so all three neighbourhoods hold it: the answer is point 2 itself.
+    points = np.array([[0.0, 0.0], [0.1, 0.0], [0.05, 0.05], [3.0, 3.0]])
+    best, score = neighbourhood_mode(points, 0.25, np.array([0.0, 0.0, 1.0, 0.0]))
+    np.testing.assert_array_equal(score, [1.0, 1.0, 1.0, 0.0])
+    assert best == 2
+    best, _ = neighbourhood_mode(points, 0.25, np.array([0.0, 0.5, 0.5, 0.0]))
+    assert best == 1  # equal own weights: the lowest index
+
+
 def test_placements_to_scene(model, living_room):
     result = arrange(living_room, ["tv", "laptop", "laptop"], model, **SETTINGS)
     scene = placements_to_scene(living_room, result)

@@ -236,9 +236,12 @@ def neighbourhood_mode(points: np.ndarray, radius: float,
         weights: ``(K,)`` weights (default 1 each: a sample count).
 
     Returns:
-        the index whose ``radius`` neighbourhood holds the most weight (ties: the lowest
-        index) and those neighbourhood weights ``(K,)``. A KD-tree finds the pairs, so
-        memory grows with the pairs within ``radius``, not with K^2.
+        the index whose ``radius`` neighbourhood holds the most weight and those
+        neighbourhood weights ``(K,)``. Ties go to the point with the most weight of its
+        own, then to the lowest index: when all the weight sits on one point (a few
+        sampled draws), every point near it ties, and the answer is that point, not a
+        neighbour on another shelf. A KD-tree finds the pairs, so memory grows with the
+        pairs within ``radius``, not with K^2.
     """
     points = np.asarray(points, dtype=float)
     weights = np.ones(len(points)) if weights is None else np.asarray(weights, dtype=float)
@@ -246,7 +249,8 @@ def neighbourhood_mode(points: np.ndarray, radius: float,
     score = weights.copy()
     np.add.at(score, pairs[:, 0], weights[pairs[:, 1]])
     np.add.at(score, pairs[:, 1], weights[pairs[:, 0]])
-    return int(np.argmax(score)), score
+    best = np.flatnonzero(score == score.max())
+    return int(best[np.argmax(weights[best])]), score
 
 
 def arrange(scene: Scene, categories: Sequence[str], model: ArrangementModel, *,
