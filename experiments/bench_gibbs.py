@@ -131,6 +131,14 @@ def _sync(device: str) -> None:
 def timed(fn, device: str, *, budget_s: float, min_repeats: int = 5,
           max_repeats: int = 500) -> float:
     """Median seconds of ``fn()`` over repeats (at least ``min_repeats``, about ``budget_s``)."""
+    return statistics.median(repeat_times(fn, device, budget_s=budget_s,
+                                          min_repeats=min_repeats, max_repeats=max_repeats))
+
+
+def repeat_times(fn, device: str, *, budget_s: float, min_repeats: int = 5,
+                 max_repeats: int = 500) -> list[float]:
+    """Seconds of each call of ``fn()``: at least ``min_repeats`` calls, more while the
+    total stays under about ``budget_s`` (at most ``max_repeats``)."""
     times: list[float] = []
     start = time.perf_counter()
     while len(times) < max_repeats and (len(times) < min_repeats
@@ -140,7 +148,7 @@ def timed(fn, device: str, *, budget_s: float, min_repeats: int = 5,
         fn()
         _sync(device)
         times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return times
 
 
 # ------------------------------------------------------------------------------ Pyro check
@@ -231,15 +239,13 @@ def compare_conditionals(state, generator) -> tuple[float, float]:
 
 
 # ------------------------------------------------------------------------------ one config
-def measure(num_objects: int, num_candidates: int, *, device: str = "cpu", seed: int = 0,
-            budget_s: float = 1.0) -> dict:
-    """All numbers of one configuration (module docstring), in this process."""
+def time_sweeps(state, generator: torch.Generator, device: str, *, budget_s: float,
+                min_repeats: int = 5):
+    """``(state, sweep_times, no_diag_times)``: seconds of each repeat
+    (:func:`repeat_times`) of one :func:`~gibbs.sweep` (z + h + omega and the log-joint
+    diagnostic, as users call it) and of the three updates alone; ``state`` is the
+    chain's last state."""
     from ilcrf_pyro.inference import gibbs
-
-    baseline_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    if device.startswith("cuda"):
-        torch.cuda.reset_peak_memory_stats()
-    state, generator = make_state(num_objects, num_candidates, seed, device)
 
     def run_sweep():
         nonlocal state
@@ -250,11 +256,34 @@ def measure(num_objects: int, num_candidates: int, *, device: str = "cpu", seed:
         for name in ("z", "h", "omega"):
             state, _ = gibbs.UPDATES[name](state, generator)
 
+    sweep_times = repeat_times(run_sweep, device, budget_s=budget_s, min_repeats=min_repeats)
+    no_diag_times = repeat_times(run_updates, device, budget_s=budget_s,
+                                 min_repeats=min_repeats)
+    return state, sweep_times, no_diag_times
+
+
+def peak_memory(device: str) -> dict:
+    """``{"peak_mem_mb": peak RSS of this process}`` (MiB, ``ru_maxrss``), with CUDA also
+    ``"peak_gpu_mem_mb"`` (``torch.cuda.max_memory_allocated``)."""
+    out = {"peak_mem_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    if device.startswith("cuda"):
+        out["peak_gpu_mem_mb"] = torch.cuda.max_memory_allocated() / 2**20
+    return out
+
+
+def measure(num_objects: int, num_candidates: int, *, device: str = "cpu", seed: int = 0,
+            budget_s: float = 1.0) -> dict:
+    """All numbers of one configuration (module docstring), in this process."""
+    from ilcrf_pyro.inference import gibbs
+
+    baseline_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    if device.startswith("cuda"):
+        torch.cuda.reset_peak_memory_stats()
+    state, generator = make_state(num_objects, num_candidates, seed, device)
     result = {"N": num_objects, "C": num_candidates}
-    sweep_s = timed(run_sweep, device, budget_s=budget_s)
-    no_diag_s = timed(run_updates, device, budget_s=budget_s)
-    peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    fixed = state
+    fixed, sweep_times, no_diag_times = time_sweeps(state, generator, device,
+                                                    budget_s=budget_s)
+    peak = peak_memory(device)
     result["z_update_s"] = timed(lambda: gibbs.update_z(fixed, generator), device,
                                  budget_s=budget_s / 2)
     result["h_update_s"] = timed(lambda: gibbs.update_h(fixed, generator), device,
@@ -267,8 +296,8 @@ def measure(num_objects: int, num_candidates: int, *, device: str = "cpu", seed:
     result["floor_s"] = timed(lambda: torch.sum(same_bytes), device, budget_s=budget_s / 4,
                               min_repeats=20)
     result["floor_ratio"] = result["h_update_s"] / result["floor_s"]
-    result["sweeps_per_s"] = 1.0 / sweep_s
-    result["sweeps_per_s_no_diag"] = 1.0 / no_diag_s
+    result["sweeps_per_s"] = 1.0 / statistics.median(sweep_times)
+    result["sweeps_per_s_no_diag"] = 1.0 / statistics.median(no_diag_times)
     differences, pyro_times = [], []
     for _ in range(3):
         difference, seconds = compare_conditionals(fixed, generator)
@@ -282,16 +311,28 @@ def measure(num_objects: int, num_candidates: int, *, device: str = "cpu", seed:
     result["torch_threads"] = torch.get_num_threads()
     result["table_mb"] = table.numel() * table.element_size() / 2**20
     result["baseline_mem_mb"] = baseline_kb / 1024
-    result["peak_mem_mb"] = peak_kb / 1024
-    if device.startswith("cuda"):
-        result["peak_gpu_mem_mb"] = torch.cuda.max_memory_allocated() / 2**20
+    result.update(peak)
     return result
 
 
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), else :func:`platform.processor`."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as lines:
+            for line in lines:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def machine_info(device: str) -> dict:
+    """The machine, the libraries and the settings a benchmark ran with (JSON values)."""
     import pyro
 
-    info = {"cpu_count": os.cpu_count(), "cpu_affinity": len(os.sched_getaffinity(0)),
+    info = {"cpu_model": cpu_model(), "cpu_count": os.cpu_count(),
+            "cpu_affinity": len(os.sched_getaffinity(0)),
             "torch_threads": torch.get_num_threads(),
             "torch_interop_threads": torch.get_num_interop_threads(),
             "torch": torch.__version__, "pyro": pyro.__version__, "numpy": np.__version__,
@@ -304,7 +345,8 @@ def machine_info(device: str) -> dict:
 
 
 # ------------------------------------------------------------------------------ slopes
-def _fit(x: list[float], y: list[float]) -> float:
+def log_log_slope(x: list[float], y: list[float]) -> float:
+    """Least-squares slope of log y against log x (points ``(n,)`` each, n >= 2)."""
     return float(np.polyfit(np.log(x), np.log(y), 1)[0])
 
 
@@ -316,11 +358,11 @@ def fitted_slopes(results: list[dict]) -> dict:
     for c in cs:
         points = [(n, cost[n, c]) for n in ns if (n, c) in cost]
         if len(points) > 1:
-            slopes["vs_N_at_C"][str(c)] = _fit(*zip(*points, strict=True))
+            slopes["vs_N_at_C"][str(c)] = log_log_slope(*zip(*points, strict=True))
     for n in ns:
         points = [(c, cost[n, c]) for c in cs if (n, c) in cost]
         if len(points) > 1:
-            slopes["vs_C_at_N"][str(n)] = _fit(*zip(*points, strict=True))
+            slopes["vs_C_at_N"][str(n)] = log_log_slope(*zip(*points, strict=True))
     if len(ns) > 1 and len(cs) > 1:
         keys = sorted(cost)
         design = np.column_stack([np.ones(len(keys)), np.log([k[0] for k in keys]),
@@ -344,10 +386,12 @@ def format_table(results: list[dict]) -> str:
 
 
 # ------------------------------------------------------------------------------ main
-def _run_worker(num_objects: int, num_candidates: int, device: str, budget_s: float,
-                threads: int | None) -> dict:
-    command = [sys.executable, os.path.abspath(__file__), "--worker", str(num_objects),
-               str(num_candidates), "--device", device, "--budget", str(budget_s)]
+def run_worker(script: str, num_objects: int, num_candidates: int, device: str,
+               budget_s: float, threads: int | None, extra: tuple[str, ...] = ()) -> dict:
+    """The JSON line that ``script --worker N C [extra...]`` prints, run in a fresh
+    subprocess (so that its peak memory is the configuration's own)."""
+    command = [sys.executable, os.path.abspath(script), "--worker", str(num_objects),
+               str(num_candidates), "--device", device, "--budget", str(budget_s), *extra]
     if threads is not None:
         command += ["--threads", str(threads)]
     done = subprocess.run(command, capture_output=True, text=True, check=False)
@@ -384,8 +428,8 @@ def main(argv: list[str] | None = None) -> int:
 
     results = []
     for num_objects, num_candidates in (QUICK_GRID if args.quick else FULL_GRID):
-        results.append(_run_worker(num_objects, num_candidates, args.device, budget,
-                                   args.threads))
+        results.append(run_worker(__file__, num_objects, num_candidates, args.device, budget,
+                                  args.threads))
         print(f"  done N={num_objects} C={num_candidates}", flush=True)
     report = {"machine": machine_info(args.device), "results": results,
               "slopes": fitted_slopes(results)}

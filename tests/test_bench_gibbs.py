@@ -129,3 +129,68 @@ def test_sample_rows_degenerate_rows_take_the_last_column():
     logits = torch.full((3, 70_000), -math.inf)
     logits[1, 123] = 0.0
     assert gibbs.sample_rows(logits, generator).tolist() == [69_999, 123, 69_999]
+
+
+@pytest.mark.parametrize("storage", ["table", "type_tables", "none"])
+def test_sample_summed_rows_draws_softmax_of_the_sums(bench, monkeypatch, storage):
+    """The chunked h-update sampler (no (K, C) sums in memory) draws each row from
+    softmax(_human_row_sums), with every table storage; chunks of 128 columns and a
+    ragged last block (C = 1000)."""
+    if storage == "table":
+        monkeypatch.setattr(gibbs, "TABLE_BUDGET_BYTES", 150_000)  # (N, C), not (S, N, C)
+    elif storage == "none":
+        monkeypatch.setattr(gibbs, "TABLE_BUDGET_BYTES", 0)
+    state, generator = bench.make_state(12, 1000, seed=3, warmup_sweeps=2)
+    expected_storage = {"table": (True, False), "type_tables": (False, True),
+                        "none": (False, False)}[storage]
+    assert (state.log_psi is not None, state.type_tables is not None) == expected_storage
+    occupied = torch.nonzero(state.human_counts > 0).squeeze(1)
+    compact = torch.full_like(state.human_counts, -1)
+    compact[occupied] = torch.arange(occupied.shape[0])
+    human, k = compact[state.z], occupied.shape[0]
+    summed = gibbs._human_row_sums(state, human, k)
+    np.testing.assert_allclose(gibbs._human_sums_at(state, human, torch.arange(1000).expand(
+        k, 1000)).numpy(), summed.numpy(), rtol=1e-5, atol=1e-4)
+    draws = torch.stack([gibbs.sample_summed_rows(state, human, k, generator, chunk=128)
+                         for _ in range(2000 if storage != "none" else 1000)])  # (D, K)
+    probability = torch.softmax(summed.double(), 1).numpy()
+    for row in range(k):
+        p = probability[row]
+        order = np.argsort(p)
+        bins = np.zeros(p.shape[0], dtype=np.int64)
+        bins[order] = np.minimum((np.cumsum(p[order]) * 10).astype(np.int64), 9)
+        observed = np.bincount(bins[draws[:, row].numpy()], minlength=10)
+        expected = np.bincount(bins, weights=p, minlength=10) * draws.shape[0]
+        keep = expected > 5
+        assert stats.chisquare(observed[keep], expected[keep] * observed[keep].sum()
+                               / expected[keep].sum()).pvalue > 1e-4, row
+
+
+@pytest.mark.parametrize("omega_mode", ["types", "fixed"])
+def test_chain_without_tables_equals_the_chain_with_them(bench, monkeypatch, omega_mode):
+    """Beyond TABLE_BUDGET_BYTES the state keeps no table and recomputes rows: same seed,
+    same chain (z, h, omega, log joint) as with the stored tables."""
+    from dataclasses import replace
+
+    def chain():
+        problem, position, yaw, theta, omega = bench.make_problem(20, 5000, seed=1)
+        problem = replace(problem, omega_mode=omega_mode)
+        generator = torch.Generator().manual_seed(1)
+        state = gibbs.init_state(problem, position, yaw, theta, omega, generator)
+        out = []
+        for _ in range(4):
+            state, info = gibbs.sweep(state, generator)
+            out.append((state.z, state.h, state.omega, info["log_joint"]))
+        return state, out
+
+    stored, expected = chain()
+    monkeypatch.setattr(gibbs, "TABLE_BUDGET_BYTES", 0)
+    tableless, got = chain()
+    assert stored.log_psi is not None or stored.type_tables is not None
+    assert tableless.log_psi is None and tableless.type_tables is None
+    for (z, h, omega, log_joint), (z2, h2, omega2, log_joint2) in zip(expected, got,
+                                                                      strict=True):
+        assert torch.equal(z, z2) and torch.equal(h, h2) and torch.equal(omega, omega2)
+        assert log_joint == pytest.approx(log_joint2, rel=1e-6)
+    np.testing.assert_allclose(gibbs.object_table(tableless).numpy(),
+                               gibbs.object_table(stored).numpy(), rtol=1e-5, atol=1e-5)

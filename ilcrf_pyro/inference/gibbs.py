@@ -53,6 +53,18 @@ The updates
   movable object drawn together; the arrangement testing phase uses it in place of
   a y-update because it mixes (its docstring says why).
 
+Memory
+------
+The tables are caches, bounded by :data:`TABLE_BUDGET_BYTES`: the type tables
+``(S, N, C)`` when they fit, else the table ``(N, C)`` when twice its size fits, else
+none (``log_psi`` and ``type_tables`` both None): the h-update then recomputes the rows
+chunk by chunk over C, the z-update only the few columns it reads, so memory stays
+O(budget) at any N and C (N = 500, C = 1e6: the table alone is 2 GB in float32) at the
+cost of N C density evaluations per h-update. The h-update's per-human sums ``(K, C)``
+are bounded by :data:`SUMS_BUDGET_BYTES` the same way. Below the budgets the updates
+are the unchunked code; above them they draw from the same conditionals (exact up to
+float rounding) with their own use of the generator.
+
 Human priors (``human_prior``, the arrangement baselines of Section 6.2): ``"dp"``
 (the ILCRF; the state has N human slots), ``"fixed"`` (FLCRF: K = ``num_humans``
 slots, z from a symmetric Dirichlet(alpha_h / K)-categorical, every slot's human
@@ -87,6 +99,15 @@ from ilcrf_pyro.humans import HumanCandidates
 from ilcrf_pyro.model import ILCRFState, log_dirichlet_categorical, log_eppf
 
 OMEGA_MODES = ("fixed", "types", "dp")
+#: Bytes the cached log-psi tables of a state may take (module docstring, "Memory"): the type
+#: tables (S, N, C) when they fit, else the one table (N, C) when it fits twice (an update
+#: writes a patched copy), else no table (rows are recomputed from the geometry when needed).
+TABLE_BUDGET_BYTES = 1 << 30
+#: Bytes of the (K, C) per-human row sums that the h-update may materialise at once; above
+#: it, :func:`update_h` works in chunks of candidates (:func:`sample_summed_rows`).
+SUMS_BUDGET_BYTES = 1 << 28
+#: Columns per block of the samplers' envelopes and block masses (:func:`sample_rows`).
+SAMPLE_BLOCK = 64
 #: The human prior of the arrangement baselines (Section 6.2): the DP (ILCRF), a fixed number
 #: K of humans per scene (FLCRF), one human per object (ILCRF-NSH), or no humans (CRF).
 HUMAN_PRIORS = ("dp", "fixed", "per_object", "none")
@@ -312,23 +333,52 @@ def _log_prior(problem: GibbsProblem, theta: AffordanceParams) -> Tensor:
 
 
 def _tables(problem: GibbsProblem, obj_position: Tensor, obj_yaw: Tensor,
-            theta: AffordanceParams, omega: Tensor) -> tuple[Tensor, Tensor | None]:
-    """The table ``(N, C)`` of each object under its type, and, with fixed learned types
-    (``omega_mode="types"``, Theta constant), the tables under every type ``(S, N, C)``,
-    so that a change of omega_i is a row copy, not a row of density evaluations. The
-    cache costs S times the table's memory (S = 17, N = 30, C = 1e5: 204 MB in float32)."""
-    if problem.omega_mode != "types":
+            theta: AffordanceParams, omega: Tensor) -> tuple[Tensor | None, Tensor | None]:
+    """``(log_psi, type_tables)``: the cached tables of a state, within :data:`TABLE_BUDGET_BYTES`.
+
+    With fixed learned types (``omega_mode="types"``, Theta constant) the tables under
+    every type ``(S, N, C)`` when they fit, so that a change of omega_i is a row copy, not
+    a row of density evaluations (S = 17, N = 30, C = 1e5: 204 MB in float32); else the
+    table ``(N, C)`` of each object under its type when twice its size fits (an update
+    writes a patched copy); else ``(None, None)``: no table (module docstring, "Memory").
+    """
+    entry = torch.finfo(torch.promote_types(obj_position.dtype, theta.dtype)).bits // 8
+    table_bytes = obj_position.shape[0] * problem.num_candidates * entry
+    if problem.omega_mode == "types" and table_bytes * theta.num_types <= TABLE_BUDGET_BYTES:
+        type_tables = log_psi_table(obj_position, obj_yaw, problem.reference,
+                                    problem.human_yaw, theta).permute(2, 0, 1).contiguous()
+        return None, type_tables
+    if 2 * table_bytes <= TABLE_BUDGET_BYTES:
         return log_psi_table(obj_position, obj_yaw, problem.reference, problem.human_yaw,
                              theta, types=omega), None
-    type_tables = log_psi_table(obj_position, obj_yaw, problem.reference, problem.human_yaw,
-                                theta).permute(2, 0, 1).contiguous()
-    return None, type_tables
+    return None, None
+
+
+def _tableless(state: GibbsState) -> bool:
+    """Whether the state keeps no table (beyond :data:`TABLE_BUDGET_BYTES`)."""
+    return state.log_psi is None and state.type_tables is None
+
+
+def _recomputed_rows(state: GibbsState, objects: Tensor, candidates: Tensor) -> Tensor:
+    """``(n, Q)``: log psi of ``objects`` ``(n,)`` under their types at ``candidates`` ``(Q,)``,
+    from the geometry (:func:`~ilcrf_pyro.affordances.log_psi_table`)."""
+    problem = state.problem
+    return log_psi_table(state.obj_position[objects], state.obj_yaw[objects],
+                         problem.reference[candidates], problem.human_yaw[candidates],
+                         state.theta, types=state.omega[objects])
 
 
 def object_table(state: GibbsState) -> Tensor:
-    """log psi_{omega_i}(x_i, c) of every object under its own type, ``(N, C)``."""
+    """log psi_{omega_i}(x_i, c) of every object under its own type, ``(N, C)``.
+
+    A view of the stored table, or (type tables, no table) a new ``(N, C)`` tensor.
+    """
     if state.log_psi is not None:
         return state.log_psi
+    if _tableless(state):
+        problem = state.problem
+        return log_psi_table(state.obj_position, state.obj_yaw, problem.reference,
+                             problem.human_yaw, state.theta, types=state.omega)
     return _flat_type_tables(state).index_select(0, _type_rows(state))
 
 
@@ -347,20 +397,34 @@ def _table_columns(state: GibbsState, candidates: Tensor) -> Tensor:
     """``(N, Q)``: every object's log psi at the given candidate indices ``(Q,)``."""
     if state.log_psi is not None:
         return state.log_psi.index_select(1, candidates)
+    if _tableless(state):
+        return _recomputed_rows(state, torch.arange(state.num_objects,
+                                                    device=candidates.device), candidates)
     return _flat_type_tables(state).index_select(1, candidates)[_type_rows(state)]
 
 
-def _human_row_sums(state: GibbsState, human: Tensor, num_humans: int) -> Tensor:
-    """``(K, C)``: sum of the table rows of each human's objects (``human`` ``(N,)`` in [0, K)).
+def _human_row_sums(state: GibbsState, human: Tensor, num_humans: int, start: int = 0,
+                    stop: int | None = None) -> Tensor:
+    """``(K, W)``: sum of the table rows of each human's objects (``human`` ``(N,)`` in
+    [0, K)) over the candidates ``start:stop`` (default all, W = C - start).
 
     One pass over the rows: ``index_add_`` over the table, or, from the type tables, a
     sparse (K, S N) selection matrix times the flattened tables, which reads only the N
-    rows in use and allocates no (N, C) table.
+    rows in use and allocates no (N, C) table; without a table, the ``(N, W)`` rows are
+    recomputed first.
     """
-    if state.log_psi is not None:
-        return torch.zeros(num_humans, state.log_psi.shape[1], dtype=state.log_psi.dtype,
-                           device=state.log_psi.device).index_add_(0, human, state.log_psi)
+    stop = state.problem.num_candidates if stop is None else stop
+    table = state.log_psi
+    if _tableless(state):
+        table = _recomputed_rows(state, torch.arange(state.num_objects, device=human.device),
+                                 torch.arange(start, stop, device=human.device))
+        start, stop = 0, stop - start
+    if table is not None:
+        return torch.zeros(num_humans, stop - start, dtype=table.dtype,
+                           device=table.device).index_add_(0, human, table[:, start:stop])
     flat, rows = _flat_type_tables(state), _type_rows(state)
+    if (start, stop) != (0, flat.shape[1]):
+        flat = flat[:, start:stop].contiguous()
     order = torch.argsort(human * flat.shape[0] + rows)  # CSR: by row, columns ascending
     crow = torch.zeros(num_humans + 1, dtype=torch.long, device=human.device)
     crow[1:] = torch.cumsum(torch.bincount(human, minlength=num_humans), 0)
@@ -372,11 +436,31 @@ def _human_row_sums(state: GibbsState, human: Tensor, num_humans: int) -> Tensor
         return selection @ flat
 
 
+def _human_sums_at(state: GibbsState, human: Tensor, columns: Tensor) -> Tensor:
+    """``(K, T)``: the sums of :func:`_human_row_sums` at a few entries only, row k at the
+    candidates ``columns[k]`` (``columns`` ``(K, T)``; ``human`` ``(N,)`` in [0, K))."""
+    values = _object_entries(state, columns[human])
+    return torch.zeros(columns.shape, dtype=values.dtype,
+                       device=values.device).index_add_(0, human, values)
+
+
+def _object_entries(state: GibbsState, candidates: Tensor) -> Tensor:
+    """``(N, T)``: log psi of object i under its type at ``candidates[i]`` (``(N, T)``)."""
+    if state.log_psi is not None:
+        return state.log_psi.gather(1, candidates)
+    if not _tableless(state):
+        return _flat_type_tables(state)[_type_rows(state)[:, None], candidates]
+    return torch.cat([_recomputed_rows(state, candidates.new_tensor([i]), candidates[i])
+                      for i in range(candidates.shape[0])])
+
+
 def _psi_at_humans(state: GibbsState) -> Tensor:
     """``(N,)``: log psi of each object at its own human h_{z_i}."""
     candidate = state.h[state.z]
     if state.log_psi is not None:
         return state.log_psi.gather(1, candidate[:, None]).squeeze(1)
+    if _tableless(state):
+        return affordance_log_density(human_features(state), state.theta, types=state.omega)
     return _flat_type_tables(state)[_type_rows(state), candidate]
 
 
@@ -393,35 +477,48 @@ def update_z(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState,
         return state, {"num_humans": state.num_humans}
     if problem.human_prior == "fixed":
         k = problem.num_humans
-        uniforms = torch.rand(n, generator=generator, dtype=torch.float64)
+        uniforms = torch.rand(n, generator=generator, device=problem.device,
+                              dtype=torch.float64)
         z, counts = _dirichlet_pass(
             state.z.cpu().numpy(), state.human_counts.cpu().numpy(),
             _table_columns(state, state.h).cpu().numpy().astype(np.float64),
-            np.full(k, problem.alpha_h / k), uniforms.numpy())
+            np.full(k, problem.alpha_h / k), uniforms.cpu().numpy())
         new = state.replace(z=_long(z, problem), human_counts=_long(counts, problem))
         return new, {"num_humans": new.num_humans}
     aux = torch.randint(problem.num_candidates, (n, m), generator=generator,
                         device=problem.device)
     uniforms = torch.rand(n, generator=generator, device=problem.device, dtype=torch.float64)
-    # columns of the table that the pass can touch: the current humans, then the auxiliaries,
-    # gathered by one index_select of the (N, C) table ((N, N + N m) values; much faster
-    # than advanced indexing ``table[:, values]`` on the CPU)
+    # The pass reads columns of the table: the current humans (0..N-1), then the auxiliaries
+    # (N + i m + j). Only the entries it can read are gathered, O(N (K + m)), not the whole
+    # (N, N + N m) block: the occupied humans' columns (one index_select, much faster than
+    # advanced indexing ``table[:, values]`` on the CPU), each object's own auxiliaries, and
+    # an auxiliary's column for every object when an object takes it as a new human.
     values = torch.cat([state.h, aux.reshape(-1)])
-    columns = _table_columns(state, values)
-    values = values.cpu().numpy()
+    occupied = torch.nonzero(state.human_counts > 0).squeeze(1)
+    columns = np.full((n, n + n * m), np.nan)
+    columns[:, occupied.cpu().numpy()] = _table_columns(
+        state, state.h[occupied]).cpu().numpy().astype(np.float64)
+    columns[np.arange(n)[:, None], n + np.arange(n * m).reshape(n, m)] = _object_entries(
+        state, aux).cpu().numpy().astype(np.float64)
+
+    def column(q: int) -> np.ndarray:
+        return _table_columns(state, values[q:q + 1])[:, 0].cpu().numpy().astype(np.float64)
+
     z, column_of_slot, counts = _crp_pass(
         labels=state.z.cpu().numpy(), counts=state.human_counts.cpu().numpy(),
-        columns=columns.cpu().numpy().astype(np.float64),
-        column_of_slot=np.arange(n), aux_columns=n + np.arange(n * m).reshape(n, m),
-        log_aux_weight=math.log(problem.alpha_h / m), uniforms=uniforms.cpu().numpy())
-    h = torch.as_tensor(values[column_of_slot], device=problem.device)
+        columns=columns, column_of_slot=np.arange(n),
+        aux_columns=n + np.arange(n * m).reshape(n, m),
+        log_aux_weight=math.log(problem.alpha_h / m), uniforms=uniforms.cpu().numpy(),
+        fetch=column)
+    h = values[torch.as_tensor(column_of_slot, device=problem.device)]
     new = state.replace(z=_long(z, problem), h=h, human_counts=_long(counts, problem))
     return new, {"num_humans": new.num_humans}
 
 
 def _crp_pass(labels: np.ndarray, counts: np.ndarray, columns: np.ndarray,
               column_of_slot: np.ndarray, aux_columns: np.ndarray, log_aux_weight: float,
-              uniforms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              uniforms: np.ndarray, fetch: Callable[[int], np.ndarray] | None = None
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One Algorithm 8 pass over items (objects) for a CRP over slots.
 
     Args:
@@ -432,6 +529,10 @@ def _crp_pass(labels: np.ndarray, counts: np.ndarray, columns: np.ndarray,
         aux_columns: ``(N, m)`` the columns of item i's fresh auxiliary values.
         log_aux_weight: ``log(alpha / m)``.
         uniforms: ``(N,)`` one uniform per item for its categorical draw.
+        fetch: optional ``q -> (N,)`` column q of ``columns``: then ``columns`` need only
+            hold the columns of the occupied slots and each item's own auxiliaries, and
+            an auxiliary's column is fetched (written into ``columns``) when an item takes
+            it as a new slot's value.
 
     Returns:
         ``(labels, column_of_slot, counts)`` after the pass.
@@ -445,6 +546,7 @@ def _crp_pass(labels: np.ndarray, counts: np.ndarray, columns: np.ndarray,
     column_of_slot, aux_columns = column_of_slot.tolist(), aux_columns.tolist()
     uniforms = uniforms.tolist()
     occupied = [slot for slot, count in enumerate(counts) if count]
+    fetched = {column_of_slot[slot] for slot in occupied}
     for i, row in enumerate(columns):
         old = labels[i]
         counts[old] -= 1
@@ -460,6 +562,9 @@ def _crp_pass(labels: np.ndarray, counts: np.ndarray, columns: np.ndarray,
         else:
             new = old if counts[old] == 0 else counts.index(0)
             column_of_slot[new] = aux[choice - k]
+            if fetch is not None and aux[choice - k] not in fetched:
+                fetched.add(aux[choice - k])
+                columns[:, aux[choice - k]] = fetch(aux[choice - k])
             position = 0  # the new slot is unoccupied: insert it in order
             while position < k and occupied[position] < new:
                 position += 1
@@ -525,12 +630,83 @@ def update_h(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState,
     occupied = torch.nonzero(state.human_counts > 0).squeeze(1)  # (K,)
     compact = torch.full_like(state.human_counts, -1)
     compact[occupied] = torch.arange(occupied.shape[0], device=problem.device)
-    # one pass over the table: (K, C) sums of the rows of each occupied human
-    summed = _human_row_sums(state, compact[state.z], occupied.shape[0])
+    human, num_humans = compact[state.z], occupied.shape[0]
+    entry = torch.finfo(state.theta.dtype).bits // 8
+    chunk = _sums_chunk(max(num_humans, state.num_objects), problem.num_candidates, entry)
+    if chunk is None:  # one pass over the table: (K, C) sums of the rows of each human
+        summed = _human_row_sums(state, human, num_humans)
     h = torch.randint(problem.num_candidates, state.h.shape, generator=generator,
                       device=problem.device)
-    h[occupied] = sample_rows(summed, generator)
-    return state.replace(h=h), {"num_humans": occupied.shape[0]}
+    if chunk is None:
+        h[occupied] = sample_rows(summed, generator)
+    else:
+        h[occupied] = sample_summed_rows(state, human, num_humans, generator, chunk)
+    return state.replace(h=h), {"num_humans": num_humans}
+
+
+def _sums_chunk(rows: int, width: int, entry: int) -> int | None:
+    """Candidates per chunk of the h-update's sums, ``rows`` per chunk column (a multiple
+    of :data:`SAMPLE_BLOCK`), or None when all ``(rows, width)`` fit
+    :data:`SUMS_BUDGET_BYTES`. A chunk's temporaries (the recomputed rows, the sums and
+    their float64 copy) are budgeted at eight ``(rows, chunk)`` entries."""
+    if rows * width * entry <= SUMS_BUDGET_BYTES:
+        return None
+    columns = SUMS_BUDGET_BYTES // (8 * rows * entry)
+    return max(SAMPLE_BLOCK, columns // SAMPLE_BLOCK * SAMPLE_BLOCK)
+
+
+def sample_summed_rows(state: GibbsState, human: Tensor, num_humans: int,
+                       generator: torch.Generator, chunk: int | None = None) -> Tensor:
+    """One draw per row of the per-human sums ``(K, C)`` of :func:`_human_row_sums`, exact,
+    without materialising them: ``(K,)`` candidate indices.
+
+    Two passes. The first walks the candidates in chunks of ``chunk`` columns (default
+    :func:`_sums_chunk`'s, or all C), sums the rows of each chunk per human and keeps
+    the log mass of every block of :data:`SAMPLE_BLOCK` columns, ``(K, C / block)``
+    (float64; 62.5 MB at K = 500, C = 1e6). A block is drawn per row by inverse CDF
+    over the block masses, then a column in it from the row's ``block`` sums recomputed
+    at those entries (:func:`_human_sums_at`); P(block) P(column | block) is the softmax
+    of the row. Rows without a finite entry get the last column, as :func:`sample_rows`.
+    Memory: O(K chunk + K C / block); cost: one pass over the rows plus ``K block``
+    entries.
+
+    Args:
+        human: ``(N,)`` the row in [0, K) of each object; num_humans: K.
+    """
+    width = state.problem.num_candidates
+    device = human.device
+    if chunk is None:
+        entry = torch.finfo(state.theta.dtype).bits // 8
+        chunk = _sums_chunk(max(num_humans, state.num_objects), width, entry) or width
+    block = SAMPLE_BLOCK
+    chunk = max(block, chunk // block * block)
+    masses = []
+    for start in range(0, width, chunk):
+        part = _human_row_sums(state, human, num_humans, start, min(start + chunk, width))
+        full = part.shape[1] // block * block
+        pieces = [part[:, :full].reshape(num_humans, -1, block)]
+        if full < part.shape[1]:
+            pieces.append(part[:, None, full:])
+        for piece in pieces:
+            masses.append(torch.logsumexp(piece.to(torch.float64), -1))
+    log_mass = torch.cat(masses, 1)  # (K, blocks)
+    top = log_mass.amax(1, keepdim=True)
+    usable = torch.isfinite(top).squeeze(1)
+    cdf = torch.cumsum(torch.exp(log_mass - torch.where(torch.isfinite(top), top, 0.0)), 1)
+    uniforms = torch.rand(2, num_humans, 1, generator=generator, device=device,
+                          dtype=torch.float64)
+    chosen = torch.searchsorted(cdf, uniforms[0] * cdf[:, -1:], right=True).clamp_(
+        max=cdf.shape[1] - 1)  # (K, 1)
+    columns = chosen * block + torch.arange(block, device=device)  # (K, block)
+    inside = columns < width
+    values = _human_sums_at(state, human, columns.clamp(max=width - 1)).to(torch.float64)
+    values = values.masked_fill(~inside, -math.inf)
+    weights = torch.exp(values - values.amax(1, keepdim=True))
+    within = torch.cumsum(weights, 1)
+    pick = torch.searchsorted(within, uniforms[1] * within[:, -1:], right=True).clamp_(
+        max=block - 1)
+    result = columns.gather(1, pick).squeeze(1)
+    return torch.where(usable, result, torch.full_like(result, width - 1))
 
 
 def sample_rows(logits: Tensor, generator: torch.Generator) -> Tensor:
@@ -560,7 +736,7 @@ def sample_rows(logits: Tensor, generator: torch.Generator) -> Tensor:
         target = torch.rand(rows, 1, generator=generator, device=device,
                             dtype=torch.float64) * cdf[:, -1:]
         return torch.searchsorted(cdf, target, right=True).squeeze(1).clamp_(max=width - 1)
-    block = min(64, width)
+    block = min(SAMPLE_BLOCK, width)
     full, tail = divmod(width, block)
     maxima = logits[:, :full * block].reshape(rows, full, block).amax(-1)
     if tail:
@@ -649,13 +825,16 @@ def _dirichlet_pass(labels: np.ndarray, counts: np.ndarray, log_psi: np.ndarray,
 
 
 def _type_concentration(state: GibbsState) -> Tensor:
+    """``(S,)`` float64 Dirichlet weights a_m of ``omega_mode="types"``, on the problem's
+    device."""
     given = state.problem.type_concentration
-    slots = state.theta.num_types
+    slots, device = state.theta.num_types, state.problem.device
     if given is None:
-        return torch.full((slots,), state.problem.alpha_psi / slots, dtype=torch.float64)
+        return torch.full((slots,), state.problem.alpha_psi / slots, dtype=torch.float64,
+                          device=device)
     if given.shape != (slots,) or not bool((given > 0).all()):
         raise ValueError(f"type_concentration must be ({slots},) positive weights")
-    return given.to(torch.float64)
+    return given.to(device=device, dtype=torch.float64)
 
 
 # -------------------------------------------------------------------------- theta (Eq. 16)
@@ -842,6 +1021,8 @@ def _moved_rows(state: GibbsState, movable: Tensor, position: Tensor, yaw: Tenso
     """The tables with the rows of ``movable`` recomputed at their new placements."""
     problem = state.problem
     table, type_tables = state.log_psi, state.type_tables
+    if _tableless(state):
+        return None, None
     if type_tables is None:
         return table.index_copy(0, movable, log_psi_table(
             position[movable], yaw[movable], problem.reference, problem.human_yaw,
