@@ -52,7 +52,12 @@ from ilcrf_pyro.arrangement.evaluation import SCENARIOS, cross_validate
 from ilcrf_pyro.data import load_thor, make_synthetic
 from ilcrf_pyro.data.synthetic import OBJECT_CATEGORIES
 from ilcrf_pyro.data.thor import THOR_MAIN
-from ilcrf_pyro.distributed import SCHEDULER_ENV, results_folder
+from ilcrf_pyro.distributed import (
+    SCHEDULER_ENV,
+    add_task_options,
+    report_failures,
+    results_folder,
+)
 from ilcrf_pyro.io import atomic_write_text
 from ilcrf_pyro.plots import save_figure
 from ilcrf_pyro.variants import PAPER_VARIANTS, load_model
@@ -202,37 +207,6 @@ def figure(table: dict):
     axes[0].legend()
     fig.suptitle("Arrangement errors per variant (mean and std over folds)")
     return fig
-
-
-def add_task_options(parser: argparse.ArgumentParser) -> None:
-    """``--workers`` / ``--serial`` / ``--scheduler`` (one of them) and ``--resume``."""
-    group = parser.add_mutually_exclusive_group()
-    group.add_argument("--workers", type=_positive_int, default=None,
-                       help="processes of a local Dask cluster (default: one per core; "
-                            "1: in this process)")
-    group.add_argument("--serial", dest="workers", action="store_const", const=1,
-                       help="run every task in this process (= --workers 1)")
-    group.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                       help=f"an existing Dask scheduler, tcp://HOST:PORT (default: "
-                            f"${SCHEDULER_ENV} if set)")
-    parser.add_argument("--resume", action="store_true",
-                        help="keep the task results already in OUT/tasks/, run the rest")
-
-
-def report_failures(failures: list[dict]) -> int:
-    """Print one line per failed task (stderr); the exit status: 1 if any failed, else 0."""
-    for failure in failures:
-        error = " ".join(failure["error"].split())
-        print(f"task failed: fold={failure['fold']} model={failure['model']} "
-              f"seed={failure['seed']}: {error}", file=sys.stderr)
-    return 1 if failures else 0
-
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
 
 
 def build_parser() -> argparse.ArgumentParser:

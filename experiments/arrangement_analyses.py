@@ -37,10 +37,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from arrangement import FULL, QUICK, add_task_options, evaluated_types, load_rooms, report_failures
+from arrangement import FULL, QUICK, evaluated_types, load_rooms
 
 from ilcrf_pyro.arrangement.evaluation import SCENARIOS, cross_validate
-from ilcrf_pyro.distributed import results_folder
+from ilcrf_pyro.distributed import add_task_options, report_failures, results_folder
 from ilcrf_pyro.io import atomic_write_text
 from ilcrf_pyro.plots import save_figure
 from ilcrf_pyro.variants import load_model

@@ -1,7 +1,9 @@
 """Table 2: scene labeling with and without context (Section 6.1, Algorithm 1).
 
-    python experiments/labeling.py --dataset cornell --room home|office|both --out DIR [--quick]
-    python experiments/labeling.py --dataset thor --out DIR [--quick] [--seed S]
+    python experiments/labeling.py --dataset cornell --room home|office|both --out DIR
+        [--workers N | --serial | --scheduler tcp://HOST:PORT] [--resume] [--quick]
+    python experiments/labeling.py --dataset thor --out DIR
+        [--workers N | --serial | --scheduler tcp://HOST:PORT] [--resume] [--quick] [--seed S]
 
 ``cornell``: the real Cornell RGB-D segment features, 4-fold cross-validation by scene
 (the original folds for home), 17 classes
@@ -22,9 +24,21 @@
 ``DIR/table2_thor.md``, ``DIR/confusion_thor_ilcrf.png`` and
 ``DIR/confusion_thor_appearance_context.png``.
 
+Tasks, as in ``experiments/arrangement.py``: Cornell's (room, fold, row) and THOR's folds
+(each computing all rows of its fold, which share its affordances and Algorithm 1
+features) run on a Dask ``LocalCluster`` of ``--workers`` processes (default: one per
+core), the existing cluster of ``--scheduler`` (default: ``$DASK_SCHEDULER_ADDRESS``), or
+in this process with ``--serial`` (= ``--workers 1``); the same seed gives the same
+numbers on each. Every finished task is written to ``DIR/tasks/cornell_<room>/`` or
+``DIR/tasks/thor/`` at once; ``--resume`` reruns only the tasks not there (without it
+the folder is cleared). A task that raises is printed (one line: its key and error) and
+listed under ``"failures"`` (per room in ``table2.json``); the others go on, its fold is
+left out of the pooled measures and the script exits with status 1.
+
 ``--quick``: Cornell: two folds, few labeler passes; THOR: 12 rooms, 2 folds, short
-chains (each well under a minute). ``--threads`` sets torch's intra-op threads (default
-1: the labeler's tensors are small, and extra threads only contend with each other).
+chains (each well under a minute). ``--threads`` sets torch's intra-op threads of each
+task (default 1: the labeler's tensors are small, and extra threads only contend with
+each other).
 """
 
 from __future__ import annotations
@@ -38,6 +52,7 @@ from pathlib import Path
 import torch
 
 from ilcrf_pyro.data.cornell import ROOMS, load_cornell
+from ilcrf_pyro.distributed import add_task_options, report_failures, results_folder
 from ilcrf_pyro.io import atomic_write_text
 from ilcrf_pyro.labeling import cornell_evaluation, thor_evaluation
 from ilcrf_pyro.labeling.metrics import MEASURES
@@ -46,17 +61,22 @@ from ilcrf_pyro.plots import save_confusion
 QUICK_CORNELL_FOLDS = (0, 1)
 
 
-def run_cornell(rooms: list[str], out: Path, quick: bool, seed: int, root: Path | None) -> dict:
+def run_cornell(rooms: list[str], args: argparse.Namespace) -> dict:
     """Cross-validate each room, write the files, return the merged ``table2.json`` dict."""
+    out = args.out
     table_path = out / "table2.json"
     table = json.loads(table_path.read_text()) if table_path.is_file() else {}
     for room in rooms:
-        dataset = load_cornell(room, root)
+        dataset = load_cornell(room, args.cornell_root)
+        epochs = cornell_evaluation.QUICK_EPOCHS if args.quick else None
+        folds = QUICK_CORNELL_FOLDS if args.quick else None
+        tasks = results_folder(out / "tasks" / f"cornell_{room}",
+                               {"room": room, "quick": args.quick, "seed": args.seed,
+                                "epochs": epochs, "folds": folds}, resume=args.resume)
         result = cornell_evaluation.cornell_cv(
-            dataset, seed=seed, progress=not quick,
-            epochs=cornell_evaluation.QUICK_EPOCHS if quick else None,
-            folds=QUICK_CORNELL_FOLDS if quick else None)
-        result["quick"] = quick
+            dataset, seed=args.seed, progress=not args.quick, epochs=epochs, folds=folds,
+            threads=args.threads, **_task_options(args, tasks))
+        result["quick"] = args.quick
         atomic_write_text(out / f"cornell_{room}.json", json.dumps(result, indent=1) + "\n")
         entry = {}
         for row, values in result["rows"].items():
@@ -64,15 +84,24 @@ def run_cornell(rooms: list[str], out: Path, quick: bool, seed: int, root: Path 
         for row, reason in result.get("rows_reason", {}).items():
             entry[f"{row}_reason"] = reason
         entry["seconds"] = round(sum(v["seconds"] for v in result["rows"].values() if v), 1)
+        if result["failures"]:
+            entry["failures"] = result["failures"]
         table[room] = entry
-        best = "context" if result["rows"].get("context") else "node_only"
-        save_confusion(result["rows"][best]["confusion"], result["class_names"],
-                       out / f"confusion_{room}.png",
-                       title=f"Cornell {room}: {best.replace('_', ' ')} "
-                             f"({result['rows'][best]['micro']:.1f}% micro)")
+        best = next((row for row in ("context", "node_only") if result["rows"].get(row)), None)
+        if best is not None:
+            save_confusion(result["rows"][best]["confusion"], result["class_names"],
+                           out / f"confusion_{room}.png",
+                           title=f"Cornell {room}: {best.replace('_', ' ')} "
+                                 f"({result['rows'][best]['micro']:.1f}% micro)")
     atomic_write_text(table_path, json.dumps(table, indent=2) + "\n")
     atomic_write_text(out / "table2.md", cornell_markdown(table))
     return table
+
+
+def _task_options(args: argparse.Namespace, results_dir: Path) -> dict:
+    """Where the tasks run and are written (the ``run_tasks`` arguments of the flags)."""
+    return {"workers": args.workers, "scheduler": args.scheduler, "results_dir": results_dir,
+            "resume": args.resume}
 
 
 def cornell_markdown(table: dict) -> str:
@@ -98,26 +127,36 @@ def cornell_markdown(table: dict) -> str:
         reason = table[room].get("context_reason")
         if reason:
             lines += ["", f"{room} context: n/a, {reason}."]
+        if table[room].get("failures"):
+            lines += ["", f"{room}: incomplete, {len(table[room]['failures'])} task(s) failed "
+                          "and are left out (see \"failures\")."]
     return "\n".join(lines) + "\n"
 
 
-def run_thor(out: Path, quick: bool, seed: int) -> dict:
-    """THOR Table 2 rows (human context), written to ``out``."""
-    settings = thor_evaluation.QUICK if quick else None
-    folds = thor_evaluation.QUICK_FOLDS if quick else 4
+def run_thor(args: argparse.Namespace) -> dict:
+    """THOR Table 2 rows (human context), written to ``args.out``."""
+    settings = thor_evaluation.QUICK if args.quick else None
+    folds = thor_evaluation.QUICK_FOLDS if args.quick else 4
+    tasks = results_folder(args.out / "tasks" / "thor",
+                           {"quick": args.quick, "seed": args.seed, "folds": folds},
+                           resume=args.resume)
     start = time.perf_counter()
     result = thor_evaluation.thor_labeling_cv(thor_evaluation.main_thor_rooms(),
-                                              num_folds=folds, seed=seed, settings=settings,
-                                              progress=not quick)
-    result["quick"] = quick
+                                              num_folds=folds, seed=args.seed,
+                                              settings=settings, threads=args.threads,
+                                              progress=not args.quick,
+                                              **_task_options(args, tasks))
+    result["quick"] = args.quick
     result["seconds"] = round(time.perf_counter() - start, 1)
+    out = args.out
     atomic_write_text(out / "table2_thor.json", json.dumps(result, indent=1) + "\n")
     atomic_write_text(out / "table2_thor.md", thor_evaluation.format_thor_table(result))
     for row in ("ilcrf", "appearance_context"):
-        save_confusion(result["confusion"][row], result["classes"],
-                       out / f"confusion_thor_{row}.png",
-                       title=f"AI2-THOR {row.replace('_', ' + ')} "
-                             f"({result['rows'][row]['micro']:.1f}% micro)")
+        if result["rows"][row] is not None:
+            save_confusion(result["confusion"][row], result["classes"],
+                           out / f"confusion_thor_{row}.png",
+                           title=f"AI2-THOR {row.replace('_', ' + ')} "
+                                 f"({result['rows'][row]['micro']:.1f}% micro)")
     return result
 
 
@@ -130,26 +169,32 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--cornell-root", type=Path, default=None,
                         help="Cornell data folder (default: $ILCRF_CORNELL_ROOT or ../shared)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch intra-op threads of each task")
     parser.add_argument("--quick", action="store_true", help="small settings for tests")
+    add_task_options(parser)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    torch.set_num_threads(max(1, args.threads))
+    args.threads = max(1, args.threads)
+    torch.set_num_threads(args.threads)
     args.out.mkdir(parents=True, exist_ok=True)
     try:
         if args.dataset == "cornell":
             rooms = list(ROOMS) if args.room == "both" else [args.room]
-            print(cornell_markdown(run_cornell(rooms, args.out, args.quick, args.seed,
-                                               args.cornell_root)))
+            table = run_cornell(rooms, args)
+            print(cornell_markdown(table))
+            failures = [f for room in rooms for f in table[room].get("failures", [])]
         else:
-            print(thor_evaluation.format_thor_table(run_thor(args.out, args.quick, args.seed)))
+            result = run_thor(args)
+            print(thor_evaluation.format_thor_table(result))
+            failures = result["failures"]
     except (ValueError, FileNotFoundError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    return 0
+    return report_failures(failures)
 
 
 if __name__ == "__main__":

@@ -19,16 +19,21 @@
 * failures: a task that raises is reported (:class:`TaskFailure`: its key, the
   exception's type, message and traceback) and the others go on; its result is None and
   it writes no file, so a resumed run retries it.
+
+The experiment scripts share their command-line side: :func:`add_task_options` (``--workers``
+/ ``--serial`` / ``--scheduler``, ``--resume``) and :func:`report_failures`.
 """
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import hashlib
 import json
 import os
 import re
 import shutil
+import sys
 import time
 import traceback
 import uuid
@@ -197,6 +202,40 @@ def results_folder(path: str | os.PathLike, settings: dict, *, resume: bool) -> 
     return path
 
 
+def add_task_options(parser: argparse.ArgumentParser) -> None:
+    """Add ``--workers N`` / ``--serial`` / ``--scheduler ADDRESS`` (at most one; they give
+    ``args.workers`` and ``args.scheduler`` for :func:`run_tasks`) and ``--resume``."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--workers", type=_positive_int, default=None,
+                       help="processes of a local Dask cluster (default: one per core; "
+                            "1: in this process)")
+    group.add_argument("--serial", dest="workers", action="store_const", const=1,
+                       help="run every task in this process (= --workers 1)")
+    group.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help=f"an existing Dask scheduler, tcp://HOST:PORT (default: "
+                            f"${SCHEDULER_ENV} if set)")
+    parser.add_argument("--resume", action="store_true",
+                        help="keep the task results already in OUT/tasks/, run the rest")
+
+
+def report_failures(failures: list[dict]) -> int:
+    """Print one line per failed task to stderr, ``task failed: fold=2 model=ilcrf seed=0:
+    Type: message`` (``failures``: the task's key with ``"error"``, as the experiments
+    store them); return the exit status: 1 if any failed, else 0."""
+    for failure in failures:
+        key = " ".join(f"{k}={v}" for k, v in failure.items() if k != "error")
+        error = " ".join(str(failure["error"]).split())
+        print(f"task failed: {key}: {error}", file=sys.stderr)
+    return 1 if failures else 0
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
 def _check(tasks: list[Task], scheduler, workers, results_dir, resume: bool) -> None:
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
@@ -299,5 +338,5 @@ def _store(folder: Path | None, task: Task, result: Any) -> Any:
     return json.loads(text)["result"]
 
 
-__all__ = ["SCHEDULER_ENV", "Task", "TaskFailure", "TaskReport", "results_folder",
-           "run_tasks"]
+__all__ = ["SCHEDULER_ENV", "Task", "TaskFailure", "TaskReport", "add_task_options",
+           "report_failures", "results_folder", "run_tasks"]

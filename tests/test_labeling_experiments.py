@@ -57,11 +57,11 @@ def _run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
 
 
 def test_cornell_quick_run_writes_table2(tmp_path):
-    done = _run("--dataset", "cornell", "--room", "office", "--quick", "--out", str(tmp_path),
-                cwd=tmp_path)
+    done = _run("--dataset", "cornell", "--room", "office", "--quick", "--serial", "--out",
+                str(tmp_path), cwd=tmp_path)
     assert done.returncode == 0, done.stderr
-    done = _run("--dataset", "cornell", "--room", "home", "--quick", "--out", str(tmp_path),
-                cwd=tmp_path)
+    done = _run("--dataset", "cornell", "--room", "home", "--quick", "--serial", "--out",
+                str(tmp_path), cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     table = json.loads((tmp_path / "table2.json").read_text())
     assert set(table) == {"home", "office"}  # the second run kept the first room
@@ -76,10 +76,12 @@ def test_cornell_quick_run_writes_table2(tmp_path):
     markdown = (tmp_path / "table2.md").read_text()
     assert "published: SVM node only" in markdown and "77.97" in markdown
     assert not list(tmp_path.glob(".*"))  # no temp files left behind
+    assert len(list((tmp_path / "tasks" / "cornell_home").glob("room-home_*.json"))) == 8
 
 
 def test_thor_quick_run_writes_its_table(tmp_path):
-    done = _run("--dataset", "thor", "--quick", "--out", str(tmp_path), cwd=tmp_path)
+    done = _run("--dataset", "thor", "--quick", "--serial", "--out", str(tmp_path),
+                cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     result = json.loads((tmp_path / "table2_thor.json").read_text())
     assert {"chance", "appearance", "appearance_context", "ilcrf"} <= set(result["rows"])

@@ -23,17 +23,24 @@ home node-only among C = 1, 10, 30, 100, and for the context row ``edge_C`` =
 :data:`DEFAULT_EDGE_C`, chosen on home context among 0.1, 0.3, 1, 3, 10 (micro 59.3,
 61.6, 63.0, 62.8, 59.3), both looking at these same folds (28 scenes leave no separate
 validation set), so those rows are optimistic by that choice.
+
+Each (fold, row) is an independent task (:func:`evaluate_fold_row`), run in this process,
+on a Dask ``LocalCluster`` or on an existing cluster by
+:func:`~ilcrf_pyro.distributed.run_tasks`, optionally written to and resumed from a
+results folder; the numbers do not depend on where they ran.
 """
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Sequence
 
 import numpy as np
-from tqdm.auto import tqdm
+import torch
 
 from ilcrf_pyro.data.cornell import NUM_CLASSES, NUM_FOLDS, CornellDataset, CornellScene
+from ilcrf_pyro.distributed import Task, run_tasks
 from ilcrf_pyro.labeling.binning import QuantileStumps
 from ilcrf_pyro.labeling.crf import CRFLabeler
 from ilcrf_pyro.labeling.graphs import SegmentGraph
@@ -82,15 +89,28 @@ def scene_graph(scene: CornellScene, room: str, features: str) -> SegmentGraph:
 
 def cornell_cv(dataset: CornellDataset, *, rows: Sequence[str] = ROWS, C: float = DEFAULT_C,
                edge_C: float = DEFAULT_EDGE_C, epochs: dict[str, int] | None = None,
-               seed: int = 0,
-               folds: Sequence[int] | None = None, progress: bool = True) -> dict:
+               seed: int = 0, folds: Sequence[int] | None = None, threads: int = 1,
+               workers: int | None = 1, scheduler: str | None = None,
+               results_dir: str | os.PathLike | None = None, resume: bool = False,
+               progress: bool = True) -> dict:
     """Cross-validate the ``rows`` on one room; returns a JSON-ready dict.
 
+    Every (fold, row) is one task, keyed ``{"room", "fold", "model": row, "seed"}``
+    (:func:`evaluate_fold_row`: the row's features and labeler fitted on the fold's
+    training scenes, its predictions on the test scenes); they run through
+    :func:`~ilcrf_pyro.distributed.run_tasks` with ``workers``, ``scheduler``,
+    ``results_dir``, ``resume`` and ``progress`` (1 worker: in this process), each with
+    ``threads`` torch threads. A task's randomness comes from ``seed`` only, so the dict
+    is the same wherever they ran (``seconds`` aside).
+
     Keys: ``"rows"`` (row -> ``{"micro", "macro_precision", "macro_recall", "confusion",
-    "per_class", "per_fold", "seconds"}``, or ``None`` with ``"reason"`` for context on
-    office), ``"class_names"``, ``"num_scenes"``, ``"num_evaluated"``, ``"settings"``.
-    ``folds`` restricts the run to some of the 4 splits (quick runs); measures then pool
-    those folds' test scenes.
+    "precision", "recall", "support", "per_fold", "seconds"}``, or ``None`` with a
+    ``"rows_reason"`` entry: context on office), ``"class_names"``, ``"num_scenes"``,
+    ``"num_evaluated"``, ``"settings"``, ``"failures"`` (``[{"room", "fold", "model",
+    "seed", "error"}]``). ``folds`` restricts the run to some of the 4 splits (quick
+    runs); measures then pool those folds' test scenes. A failed task's fold is left out
+    of its row (``per_fold`` None there; the row is None if no fold is left);
+    ``seconds`` is the sum of the row's tasks' run times.
     """
     unknown = sorted(set(rows) - set(ROWS))
     if unknown:
@@ -102,31 +122,66 @@ def cornell_cv(dataset: CornellDataset, *, rows: Sequence[str] = ROWS, C: float 
               "settings": {"C": C, "edge_C": edge_C, "epochs": epochs, "seed": seed,
                            "folds": folds},
               "rows": {}}
+    computed = []
     for row in rows:
         if row == "context" and dataset.scenes[0].edges is None:
             result["rows"][row] = None
             result["rows_reason"] = {row: NO_CONTEXT_REASON}
+        else:
+            computed.append(row)
+    jobs = []
+    for fold in folds:
+        train, test = dataset.split(fold)
+        jobs += [Task({"room": dataset.room, "fold": fold, "model": row, "seed": seed},
+                      (row, dataset.room, train, test, dataset.same_object),
+                      {"C": C, "edge_C": edge_C, "epochs": epochs, "seed": seed,
+                       "threads": threads})
+                 for row in computed]
+    report = run_tasks(jobs, evaluate_fold_row, scheduler=scheduler, workers=workers,
+                       results_dir=results_dir, resume=resume, progress=progress,
+                       description=f"{dataset.room} folds x rows")
+    outputs = {(job.key["fold"], job.key["model"]): output
+               for job, output in zip(jobs, report.results, strict=True)}
+    for row in computed:
+        done = [outputs[fold, row] for fold in folds if outputs[fold, row] is not None]
+        if not done:
+            result["rows"][row] = None
             continue
-        start = time.perf_counter()
-        truth, predicted, per_fold = [], [], []
-        for fold in tqdm(folds, desc=f"{dataset.room} {row}", disable=not progress):
-            train, test = dataset.split(fold)
-            fold_truth, fold_pred = _run_row(row, dataset, train, test, C, edge_C, epochs,
-                                             seed)
-            truth.append(fold_truth)
-            predicted.append(fold_pred)
-            per_fold.append(summary(labeling_metrics(fold_truth, fold_pred, NUM_CLASSES)))
-        metrics = labeling_metrics(np.concatenate(truth), np.concatenate(predicted),
+        metrics = labeling_metrics(np.concatenate([o["truth"] for o in done]),
+                                   np.concatenate([o["predicted"] for o in done]),
                                    NUM_CLASSES)
+        per_fold = [None if outputs[fold, row] is None else
+                    summary(labeling_metrics(outputs[fold, row]["truth"],
+                                             outputs[fold, row]["predicted"], NUM_CLASSES))
+                    for fold in folds]
         result["rows"][row] = {**summary(metrics), "confusion": metrics["confusion"],
                                "precision": metrics["precision"], "recall": metrics["recall"],
                                "support": metrics["support"], "per_fold": per_fold,
-                               "seconds": time.perf_counter() - start}
+                               "seconds": sum(o["seconds"] for o in done)}
+    result["failures"] = [{**failure.key, "error": failure.error}
+                          for failure in report.failures]
     return result
 
 
-def _run_row(row: str, dataset: CornellDataset, train: list[CornellScene],
-             test: list[CornellScene], C: float, edge_C: float, epochs: dict[str, int],
+def evaluate_fold_row(row: str, room: str, train: list[CornellScene], test: list[CornellScene],
+                      same_object: np.ndarray, *, C: float, edge_C: float,
+                      epochs: dict[str, int], seed: int, threads: int = 1) -> dict:
+    """One task of :func:`cornell_cv`: ``row`` fitted on ``train``, scored on ``test``,
+    with ``threads`` torch threads (set here; :func:`~ilcrf_pyro.distributed.run_tasks`
+    restores them after an in-process task).
+
+    Returns JSON values: ``{"truth", "predicted"}`` (class indices of the evaluated test
+    segments, scene after scene) and ``"seconds"``.
+    """
+    start = time.perf_counter()
+    torch.set_num_threads(threads)
+    truth, predicted = _run_row(row, room, train, test, same_object, C, edge_C, epochs, seed)
+    return {"truth": truth.tolist(), "predicted": predicted.tolist(),
+            "seconds": time.perf_counter() - start}
+
+
+def _run_row(row: str, room: str, train: list[CornellScene], test: list[CornellScene],
+             same_object: np.ndarray, C: float, edge_C: float, epochs: dict[str, int],
              seed: int) -> tuple[np.ndarray, np.ndarray]:
     """(truth, prediction) over the evaluated test segments of one fold."""
     truth = np.concatenate([s.labels[s.evaluated] for s in test])
@@ -134,11 +189,11 @@ def _run_row(row: str, dataset: CornellDataset, train: list[CornellScene],
         counts = np.bincount(np.concatenate([s.labels[s.evaluated] for s in train]),
                              minlength=NUM_CLASSES)
         return truth, np.full(len(truth), int(np.argmax(counts)))
-    train_graphs, test_graphs = _features(row, dataset.room, train, test)
+    train_graphs, test_graphs = _features(row, room, train, test)
     context = "parsimonious" if row == "context" else "none"
     labeler = CRFLabeler(context, num_classes=NUM_CLASSES, C=C, edge_C=edge_C,
                          max_epochs=epochs[context],
-                         seed=seed, same_object=dataset.same_object,
+                         seed=seed, same_object=same_object,
                          num_assoc=train[0].num_assoc or 0)
     predicted = labeler.fit(train_graphs).predict(test_graphs)
     return truth, np.concatenate([p[s.evaluated] for p, s in zip(predicted, test, strict=True)])

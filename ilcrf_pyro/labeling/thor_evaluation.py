@@ -46,18 +46,27 @@ on THOR; 30 BCFW passes per fit.
 
 Seeds: everything derives from ``seed`` (room clouds, fold split, learning chains,
 Algorithm 1 chains, CRF restarts, chance); the same seed and settings give the same dict
-(``timings`` aside).
+(``timings`` aside), wherever the folds ran.
+
+Tasks: the graphs are built in the calling process; each fold (steps 2-5 and every row's
+labeler) is then one task (:func:`evaluate_fold`, whose rows share the fold's affordance
+learning and Algorithm 1 features), run in this process, on a Dask ``LocalCluster`` or
+an existing cluster by :func:`~ilcrf_pyro.distributed.run_tasks`, optionally written to
+and resumed from a results folder.
 """
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Sequence
 
 import numpy as np
+import torch
 from tqdm.auto import tqdm
 
 from ilcrf_pyro.arrangement.evaluation import folds as room_folds
+from ilcrf_pyro.distributed import Task, run_tasks
 from ilcrf_pyro.labeling.affordance_features import (
     dataset_affordance_features,
     fit_room_affordances,
@@ -166,6 +175,8 @@ def balanced_subset(scenes: Sequence[Scene], num_rooms: int | None) -> list[Scen
 
 def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int = 0,
                      classes: Sequence[str] | None = None, settings: dict | None = None,
+                     threads: int = 1, workers: int | None = 1, scheduler: str | None = None,
+                     results_dir: str | os.PathLike | None = None, resume: bool = False,
                      progress: bool = True) -> dict:
     """Table 2's rows by ``num_folds``-fold cross-validation by room (module docstring).
 
@@ -176,7 +187,14 @@ def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int =
         classes: label vocabulary (default: :func:`thor_label_classes` of the rooms used,
             with ``settings["min_count"]``).
         settings: overrides of :data:`DEFAULTS` (e.g. :data:`QUICK`); unknown keys raise.
-        progress: tqdm bars over folds and rooms.
+        threads: torch threads of each fold's task.
+        workers, scheduler, results_dir, resume: where and how the folds run: each fold
+            (binning, affordance learning, Algorithm 1 and every row's labeler, which
+            share that work) is one task keyed ``{"fold", "seed"}``
+            (:func:`evaluate_fold`), run by :func:`~ilcrf_pyro.distributed.run_tasks`
+            (1 worker: in this process).
+        progress: tqdm bars over the graphs and the folds (in this process also within
+            a fold).
 
     Returns:
         A JSON-ready dict: ``rows`` (row -> micro / macro_precision / macro_recall pooled
@@ -184,7 +202,10 @@ def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int =
         ``num_segments`` (labeled segments scored), ``settings``, ``folds`` (room ids),
         ``confusion`` (for ``appearance_context`` and ``ilcrf``), ``per_class``,
         ``helped_classes`` / ``hurt_classes`` (largest recall changes of ILCRF against
-        appearance + context), ``most_confused`` (ILCRF) and ``timings`` (seconds).
+        appearance + context), ``most_confused`` (ILCRF), ``timings`` (seconds; the
+        folds' summed over them) and ``failures`` (``[{"fold", "seed", "error"}]``). A
+        failed fold is left out of the pooled measures (``per_fold`` None there); if
+        every fold failed, the rows, ``confusion`` and the per-class entries are None.
     """
     unknown = sorted(set(settings or {}) - set(DEFAULTS))
     if unknown:
@@ -205,44 +226,82 @@ def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int =
     timings["graphs_s"] = time.perf_counter() - tick
     parts = room_folds(scenes, num_folds, seed)
 
-    truth_all: dict[str, list[np.ndarray]] = {row: [] for row in ROWS}
-    pred_all: dict[str, list[np.ndarray]] = {row: [] for row in ROWS}
-    per_fold: dict[str, list[dict]] = {row: [] for row in ROWS}
-    fold_bar = tqdm(list(enumerate(parts)), desc="folds", disable=not progress)
-    for f, test_index in fold_bar:
+    jobs = []
+    for f, test_index in enumerate(parts):
         test_set = set(test_index)
         train = [rooms[i] for i in range(len(rooms)) if i not in test_set]
         test = [rooms[i] for i in test_index]
-        fold_seed = _derived_seed(seed, f)
-        predictions = _run_fold(train, test, classes, knobs, fold_seed, progress, timings)
-        truth = np.concatenate([r.graph.labels for r in test])
+        jobs.append(Task({"fold": f, "seed": seed}, (train, test, classes, knobs),
+                         {"fold_seed": _derived_seed(seed, f), "threads": threads,
+                          "progress": progress and workers == 1 and scheduler is None}))
+    report = run_tasks(jobs, evaluate_fold, scheduler=scheduler, workers=workers,
+                       results_dir=results_dir, resume=resume, progress=progress,
+                       description="folds")
+
+    truth_all: dict[str, list[np.ndarray]] = {row: [] for row in ROWS}
+    pred_all: dict[str, list[np.ndarray]] = {row: [] for row in ROWS}
+    per_fold: dict[str, list[dict | None]] = {row: [] for row in ROWS}
+    for job, output in zip(jobs, report.results, strict=True):
+        if output is None:
+            for row in ROWS:
+                per_fold[row].append(None)
+            continue
+        for key, value in output["timings"].items():
+            timings[key] = timings.get(key, 0.0) + value
+        truth = np.concatenate([r.graph.labels for r in job.args[1]])
         keep = truth != UNLABELED
         for row in ROWS:
-            predicted = np.concatenate(predictions[row])
+            predicted = np.concatenate([np.asarray(p, np.int64)
+                                        for p in output["predictions"][row]])
             truth_all[row].append(truth[keep])
             pred_all[row].append(predicted[keep])
             per_fold[row].append(_summary(labeling_metrics(truth[keep], predicted[keep], k)))
 
     pooled = {row: labeling_metrics(np.concatenate(truth_all[row]),
-                                    np.concatenate(pred_all[row]), k) for row in ROWS}
+                                    np.concatenate(pred_all[row]), k)
+              for row in ROWS if truth_all[row]}
     result = {
-        "rows": {row: {**_summary(pooled[row]), "per_fold": per_fold[row]} for row in ROWS},
+        "rows": {row: {**_summary(pooled[row]), "per_fold": per_fold[row]} if pooled
+                 else None for row in ROWS},
         "classes": list(classes),
         "num_rooms": len(scenes),
         "num_folds": num_folds,
         "seed": seed,
-        "num_segments": pooled["ilcrf"]["num_segments"],
+        "num_segments": pooled["ilcrf"]["num_segments"] if pooled else 0,
         "settings": knobs,
         "folds": [[scenes[i].id for i in part] for part in parts],
-        "confusion": {row: pooled[row]["confusion"] for row in ("appearance_context", "ilcrf")},
-        "per_class": _per_class(pooled, classes),
-        "most_confused": most_confused(pooled["ilcrf"]["confusion"], list(classes), top=10),
+        "confusion": {row: pooled[row]["confusion"] if pooled else None
+                      for row in ("appearance_context", "ilcrf")},
+        "per_class": _per_class(pooled, classes) if pooled else None,
+        "most_confused": (most_confused(pooled["ilcrf"]["confusion"], list(classes), top=10)
+                          if pooled else None),
     }
-    helped, hurt = _changes(result["per_class"])
+    helped, hurt = _changes(result["per_class"]) if pooled else (None, None)
     result["helped_classes"], result["hurt_classes"] = helped, hurt
     timings["total_s"] = time.perf_counter() - start
     result["timings"] = {key: round(value, 3) for key, value in timings.items()}
+    result["failures"] = [{**failure.key, "error": failure.error}
+                          for failure in report.failures]
     return result
+
+
+def evaluate_fold(train: list[RoomSegments], test: list[RoomSegments],
+                  classes: tuple[str, ...], knobs: dict, *, fold_seed: int,
+                  threads: int = 1, progress: bool = False) -> dict:
+    """One fold's task of :func:`thor_labeling_cv`: every row fitted on ``train`` and run
+    on ``test`` (steps 2-5 of the module docstring, shared by the rows), with ``threads``
+    torch threads (set here; :func:`~ilcrf_pyro.distributed.run_tasks` restores them
+    after an in-process task).
+
+    Returns JSON values: ``{"predictions": {row: [per test room: class per segment]},
+    "timings": {step: seconds}}``.
+    """
+    torch.set_num_threads(threads)
+    timings: dict = {}
+    predictions = _run_fold(train, test, classes, knobs, fold_seed, progress, timings)
+    return {"predictions": {row: [np.asarray(p).tolist() for p in predictions[row]]
+                            for row in ROWS},
+            "timings": timings}
 
 
 def _run_fold(train: list[RoomSegments], test: list[RoomSegments], classes: tuple[str, ...],
@@ -352,10 +411,10 @@ def _changes(per_class: dict, top: int = 8) -> tuple[list[dict], list[dict]]:
 def format_thor_table(result: dict) -> str:
     """Markdown: the THOR rows beside the paper's Table 2 (Cornell RGB-D, not THOR)."""
     k = len(result["classes"])
+    num_folds = result.get("num_folds") or len(result["rows"]["ilcrf"]["per_fold"])
     lines = [
         f"Object labeling on AI2-THOR point-cloud rooms: {result['num_rooms']} rooms, "
-        f"{result['num_segments']} labeled segments, K = {k} classes, "
-        f"{result.get('num_folds', len(result['rows']['ilcrf']['per_fold']))}-fold "
+        f"{result['num_segments']} labeled segments, K = {k} classes, {num_folds}-fold "
         "cross-validation by room (metrics pooled over all test segments).",
         "",
         "The paper's columns are its Table 2 on the **Cornell RGB-D** office / home scenes "
@@ -369,21 +428,24 @@ def format_thor_table(result: dict) -> str:
     for row in ROWS:
         ours = result["rows"][row]
         paper = PAPER_TABLE2[row]
-        cells = [f"{ours['micro']:.2f}", f"{ours['macro_precision']:.2f}",
-                 f"{ours['macro_recall']:.2f}"] + [f"{v:.2f}" for v in paper]
+        cells = ([f"{ours[m]:.2f}" for m in ("micro", "macro_precision", "macro_recall")]
+                 if ours else ["n/a"] * 3) + [f"{v:.2f}" for v in paper]
         lines.append(f"| {ROW_TITLES[row]} | " + " | ".join(cells) + " |")
     rows = result["rows"]
     ilcrf, context = rows["ilcrf"], rows["appearance_context"]
-    gains = ", ".join(f"{label} {ilcrf[key] - context[key]:+.2f}" for label, key in
-                      (("micro", "micro"), ("macro P", "macro_precision"),
-                       ("macro R", "macro_recall")))
+    gains = "n/a" if not (ilcrf and context) else ", ".join(
+        f"{label} {ilcrf[key] - context[key]:+.2f}" for label, key in
+        (("micro", "micro"), ("macro P", "macro_precision"), ("macro R", "macro_recall")))
     lines += ["", f"Chance level on THOR is 100 / K = {100 / k:.2f}. ILCRF vs appearance + "
               f"context: {gains}."]
+    if result.get("failures"):
+        lines.append(f"Incomplete: {len(result['failures'])} fold(s) failed and are left "
+                     "out (see \"failures\").")
     if result.get("timings", {}).get("total_s") is not None:
         lines.append(f"Run time: {result['timings']['total_s']:.0f} s.")
     return "\n".join(lines)
 
 
 __all__ = ["CRF_ROWS", "DEFAULTS", "QUICK", "QUICK_FOLDS", "ROWS",
-           "balanced_subset", "format_thor_table", "main_thor_rooms",
+           "balanced_subset", "evaluate_fold", "format_thor_table", "main_thor_rooms",
            "thor_labeling_cv"]
