@@ -26,7 +26,10 @@ Three measurements, all in one run, written atomically to one JSON file:
   ``workers=1`` (in this process) and ``workers=2`` (a Dask ``LocalCluster`` started
   and closed by the call, ``cold``), and with a cluster of 2 workers started beforehand
   and its workers' imports of the package done beforehand (``warm``; that time is
-  reported apart, ``cluster_start_s``), against :data:`SPEEDUP_TARGET`. The
+  reported apart, ``cluster_start_s``), against :data:`SPEEDUP_TARGET`. Both sides are
+  timed in steady state: the first pass (in-process, and on the warm cluster) pays each
+  process's one-time costs and is reported apart (``workers_1_first_s``,
+  ``workers_2_first_pass_s``); the second is the one compared. The
   predictions must be equal in the three runs (``same_results``). ``--quick``: one
   variant (obj) on the same rooms, 1 worker and the warm cluster only, a check of the
   plumbing, not of the target.
@@ -173,8 +176,11 @@ def measure_distributed(quick: bool, seed: int = 0) -> dict:
     out = {"variants": names, "num_rooms": len(rooms), "folds": 2, "tasks": 2 * len(names),
            "settings": dict(arrangement.QUICK), "target": SPEEDUP_TARGET,
            "cpu_affinity": len(os.sched_getaffinity(0)), "quick": quick}
+    # steady state on both sides: the first pass pays each process's one-time costs (first
+    # calls of torch ops, caches), so the second one is timed; both are reported
+    out["workers_1_first_s"], first = run(workers=1)
     out["workers_1_s"], one = run(workers=1)
-    same = True
+    same = _same(first, one)
     if not quick:  # the cluster's start and close inside the timed call
         out["workers_2_cold_s"], cold = run(workers=2)
         out["speedup_cold"] = out["workers_1_s"] / out["workers_2_cold_s"]
@@ -186,11 +192,39 @@ def measure_distributed(quick: bool, seed: int = 0) -> dict:
         with Client(cluster) as client:  # the workers import the package before the clock
             client.run(_import_package)
         out["cluster_start_s"] = time.perf_counter() - start
+        out["workers_2_first_pass_s"], warm = run(scheduler=cluster.scheduler_address)
+        same = same and _same(one, warm)
         out["workers_2_warm_s"], warm = run(scheduler=cluster.scheduler_address)
     out["speedup_warm"] = out["workers_1_s"] / out["workers_2_warm_s"]
     out["pass_warm"] = bool(out["speedup_warm"] >= SPEEDUP_TARGET)
     out["same_results"] = same and _same(one, warm)
+    if not quick:
+        out["control"] = parallel_control()
     return out
+
+
+def parallel_control(loops: int = 30_000_000) -> dict:
+    """What 2 processes give on this machine for pure-Python arithmetic (no memory traffic,
+    no Dask): the ceiling against which the arrangement sweep's speed-up is read."""
+    import multiprocessing
+
+    start = time.perf_counter()
+    _burn(loops), _burn(loops)
+    serial = time.perf_counter() - start
+    with multiprocessing.get_context("spawn").Pool(2) as pool:
+        pool.map(_burn, [1, 1])  # the processes' start, outside the clock
+        start = time.perf_counter()
+        pool.map(_burn, [loops, loops])
+        parallel = time.perf_counter() - start
+    return {"loops": loops, "serial_s": serial, "two_processes_s": parallel,
+            "speedup": serial / parallel}
+
+
+def _burn(loops: int) -> int:
+    total = 0
+    for i in range(loops):
+        total += i * i
+    return total
 
 
 def _import_package() -> None:
@@ -270,14 +304,21 @@ def markdown(report: dict) -> str:
         out += ["", f"Distributed `--quick` arrangement sweep ({len(dist['variants'])} variants "
                 f"x {dist['folds']} folds = {dist['tasks']} tasks, {dist['num_rooms']} rooms):",
                 "", "| run | wall s | speed-up | target | pass |", "|---|---:|---:|---|---|",
+                f"| 1 worker (in process), first pass | {dist['workers_1_first_s']:.1f} | | | |",
                 f"| 1 worker (in process) | {dist['workers_1_s']:.1f} | 1.00 | | |"]
         if "workers_2_cold_s" in dist:
             out.append(f"| 2 workers, cluster started by the call | "
                        f"{dist['workers_2_cold_s']:.1f} | {dist['speedup_cold']:.2f} | "
                        f">= {dist['target']} | {'yes' if dist['pass_cold'] else 'no'} |")
+        out.append(f"| 2 workers, warm cluster, first pass | {dist['workers_2_first_pass_s']:.1f} "
+                   "| | | |")
         out.append(f"| 2 workers, warm cluster (start {dist['cluster_start_s']:.1f} s apart) | "
                    f"{dist['workers_2_warm_s']:.1f} | {dist['speedup_warm']:.2f} | "
                    f">= {dist['target']} | {'yes' if dist['pass_warm'] else 'no'} |")
+        if "control" in dist:
+            control = dist["control"]
+            out.append(f"| control: pure-Python arithmetic, 2 processes (no Dask) | "
+                       f"{control['two_processes_s']:.1f} | {control['speedup']:.2f} | | |")
         out.append(f"\nSame predictions in every run: {dist['same_results']}.")
     return "\n".join(out)
 
