@@ -170,7 +170,7 @@ def _humans_and_z(problem: StockProblem, position: Tensor, yaw: Tensor, dtype) -
     slots, num_objects = problem.num_slots, position.shape[0]
     alpha = torch.tensor(problem.alpha_h, dtype=dtype, device=position.device)
     if problem.human_prior == "dp":
-        beta = pyro.sample("beta", dist.Beta(torch.ones((), dtype=dtype), alpha)
+        beta = pyro.sample("beta", dist.Beta(torch.ones_like(alpha), alpha)
                            .expand([slots - 1]).to_event(1))
         weights = stick_breaking(beta)
     elif problem.human_prior == "fixed":
