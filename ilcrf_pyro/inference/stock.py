@@ -125,13 +125,20 @@ def smoothed_log_prior(points: Tensor, centres: Tensor, log_weights: Tensor,
     Returns:
         ``(..., S)``: ``log sum_p w_p N(x; c_p, bandwidth^2 I_3) VonMises(yaw; c_p, kappa)``.
     """
-    delta = points[..., None, :3] - centres[..., :3]
-    log_kernel = (-0.5 * (delta * delta).sum(-1) / bandwidth ** 2
-                  - 3.0 * math.log(bandwidth * math.sqrt(2.0 * math.pi))
-                  + kappa * torch.cos(points[..., None, 3] - centres[..., 3])
-                  - math.log(2.0 * math.pi * float(torch.special.i0(
-                      torch.tensor(kappa, dtype=torch.float64)))))
+    log_normaliser = (3.0 * math.log(bandwidth * math.sqrt(2.0 * math.pi))
+                      + math.log(2.0 * math.pi * float(torch.special.i0(
+                          torch.tensor(kappa, dtype=torch.float64)))))
+    log_kernel = _unnormalised_log_kernel(points, centres, bandwidth, kappa) - log_normaliser
     return torch.logsumexp(log_kernel + log_weights, -1)
+
+
+def _unnormalised_log_kernel(points: Tensor, centres: Tensor, bandwidth: float,
+                             kappa: float) -> Tensor:
+    """``(..., S, P)``: ``-|x - c_p|^2 / (2 bandwidth^2) + kappa cos(yaw - yaw_p)`` of points
+    ``(..., S, 4)`` against centres ``(S, P, 4)`` or ``(P, 4)``."""
+    delta = points[..., None, :3] - centres[..., :3]
+    return (-0.5 * (delta * delta).sum(-1) / bandwidth ** 2
+            + kappa * torch.cos(points[..., None, 3] - centres[..., 3]))
 
 
 def stick_breaking(beta: Tensor) -> Tensor:
@@ -148,9 +155,7 @@ def stock_model(problem: StockProblem) -> None:
     ``movable`` with the factor ``psi_o``; ``z`` ``(N,)`` in plate ``objects``
     (enumerated) with the factor ``psi_ho``; the factor ``psi_oo``.
     """
-    movable = problem.movable
-    dtype = problem.position.dtype
-    index = movable.nonzero().squeeze(1)
+    index = problem.movable.nonzero().squeeze(1)
     with pyro.plate("movable", len(index)):
         place = pyro.sample("y", dist.ImproperUniform(constraints.real_vector, (len(index),),
                                                       (4,)))
@@ -160,15 +165,15 @@ def stock_model(problem: StockProblem) -> None:
     position = problem.position.index_put((index,), place[:, :3])
     yaw = problem.yaw.index_put((index,), place[:, 3])
     if problem.has_humans:
-        _humans_and_z(problem, position, yaw, dtype)
+        _humans_and_z(problem, position, yaw)
     if problem.object_potentials is not None:
         pyro.factor("psi_oo", problem.object_potentials(position, yaw).triu(1).sum())
 
 
-def _humans_and_z(problem: StockProblem, position: Tensor, yaw: Tensor, dtype) -> None:
+def _humans_and_z(problem: StockProblem, position: Tensor, yaw: Tensor) -> None:
     """The human slots, their smoothed B_h, and psi_ho with z enumerated out."""
     slots, num_objects = problem.num_slots, position.shape[0]
-    alpha = torch.tensor(problem.alpha_h, dtype=dtype, device=position.device)
+    alpha = torch.tensor(problem.alpha_h, dtype=position.dtype, device=position.device)
     if problem.human_prior == "dp":
         beta = pyro.sample("beta", dist.Beta(torch.ones_like(alpha), alpha)
                            .expand([slots - 1]).to_event(1))
@@ -226,9 +231,7 @@ def snap(problem: StockProblem, draws: Tensor) -> Tensor:
     """
     index = problem.movable.nonzero().squeeze(1)
     centres, valid = problem.candidates[index], torch.isfinite(problem.log_prior[index])
-    delta = draws[..., None, :3] - centres[..., :3]
-    score = (-0.5 * (delta * delta).sum(-1) / problem.bandwidth[1] ** 2
-             + YAW_KAPPA * torch.cos(draws[..., None, 3] - centres[..., 3]))
+    score = _unnormalised_log_kernel(draws, centres, problem.bandwidth[1], YAW_KAPPA)
     return score.masked_fill(~valid, -math.inf).argmax(-1)
 
 
