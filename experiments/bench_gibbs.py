@@ -401,17 +401,25 @@ def run_worker(script: str, num_objects: int, num_candidates: int, device: str,
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_bench_options(parser: argparse.ArgumentParser, *, quick_help: str,
+                      quick_budget: float) -> None:
+    """The options both benchmarks take: --out, --quick, --device, --budget, --threads and
+    the hidden --worker N C of the per-configuration subprocess."""
     parser.add_argument("--out", help="JSON file to write")
-    parser.add_argument("--quick", action="store_true", help="reduced grid (< 60 s)")
+    parser.add_argument("--quick", action="store_true", help=quick_help)
     parser.add_argument("--device", default="cpu", help="cpu (default) or cuda")
     parser.add_argument("--budget", type=float, default=None,
-                        help="seconds of repeats per timed quantity (default 1.0, quick 0.3)")
+                        help=f"seconds of repeats per timed quantity (default 1.0, quick "
+                             f"{quick_budget})")
     parser.add_argument("--threads", type=int, default=None,
                         help="torch intra-op threads (default: torch's default)")
     parser.add_argument("--worker", nargs=2, type=int, metavar=("N", "C"),
                         help=argparse.SUPPRESS)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_bench_options(parser, quick_help="reduced grid (< 60 s)", quick_budget=0.3)
     args = parser.parse_args(argv)
     budget = args.budget if args.budget is not None else (0.3 if args.quick else 1.0)
     if args.device.startswith("cuda") and not torch.cuda.is_available():

@@ -358,17 +358,10 @@ def run_report(quick: bool, device: str, budget_s: float, threads: int | None,
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", help="JSON file to write")
-    parser.add_argument("--quick", action="store_true", help="small grid (well under a minute)")
-    parser.add_argument("--device", default="cpu", help="cpu (default) or cuda")
-    parser.add_argument("--budget", type=float, default=None,
-                        help="seconds of repeats per timed quantity (default 1.0, quick 0.1)")
-    parser.add_argument("--threads", type=int, default=None,
-                        help="torch intra-op threads (default: torch's default)")
+    bench_gibbs.add_bench_options(parser, quick_help="small grid (well under a minute)",
+                                  quick_budget=0.1)
     parser.add_argument("--no-distributed", action="store_true",
                         help="skip the distributed arrangement measurement")
-    parser.add_argument("--worker", nargs=2, type=int, metavar=("N", "C"),
-                        help=argparse.SUPPRESS)
     parser.add_argument("--memory-point", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--markdown", metavar="JSON",
                         help="print the README tables of an earlier report and exit")
