@@ -98,7 +98,8 @@ import numpy as np
 import torch
 from matplotlib.path import Path as MplPath
 
-from ilcrf_pyro.scene import Scene, SceneObject, polygon_edge_distance
+from ilcrf_pyro.geometry import polygon_edge_distance
+from ilcrf_pyro.scene import Scene, SceneObject
 
 #: Stature H (metres) that all prototype proportions scale.
 STATURE = 1.75

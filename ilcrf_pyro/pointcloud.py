@@ -49,8 +49,9 @@ from matplotlib.colors import hsv_to_rgb, rgb_to_hsv
 from matplotlib.path import Path as MplPath
 from scipy.spatial import QhullError
 
+from ilcrf_pyro.geometry import polygon_area
 from ilcrf_pyro.io import atomic_output, atomic_write_bytes
-from ilcrf_pyro.scene import Scene, polygon_area
+from ilcrf_pyro.scene import Scene
 
 #: Label (category) of the floor segment.
 FLOOR_LABEL = "floor"

@@ -28,9 +28,9 @@ from typing import Any
 
 import numpy as np
 
+from ilcrf_pyro.geometry import Vec2, box_footprint, polygon_area, polygon_distances
 from ilcrf_pyro.io import atomic_write_text
 
-Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
 
 #: How far (metres) an object centre may lie outside the room extent before
@@ -291,46 +291,6 @@ class Scene:
         return self
 
 
-# -- geometry helpers ------------------------------------------------------------------
-def box_footprint(center: tuple[float, float] | np.ndarray, size_xy, yaw: float) -> np.ndarray:
-    """Corners (counter-clockwise) of a yawed rectangle. Shape ``(4, 2)``."""
-    half = 0.5 * np.asarray(size_xy, dtype=float)
-    local = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=float) * half
-    c, s = math.cos(yaw), math.sin(yaw)
-    return local @ np.array([[c, s], [-s, c]]) + np.asarray(center, dtype=float)
-
-
-def polygon_area(polygon: np.ndarray) -> float:
-    """Unsigned area of a simple polygon given as ``(V, 2)`` vertices."""
-    x, y = polygon[:, 0], polygon[:, 1]
-    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
-
-
-def polygon_edge_distance(polygon: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Distance ``(P,)`` from each of ``points`` ``(P, 2)`` to the nearest edge of a
-    ``(V, 2)`` polygon (inside or out)."""
-    a, ab = polygon, np.roll(polygon, -1, axis=0) - polygon  # (V, 2)
-    ap = points[:, None, :] - a  # (P, V, 2)
-    t = np.clip((ap * ab).sum(-1) / np.maximum((ab**2).sum(-1), 1e-12), 0.0, 1.0)
-    return np.linalg.norm(ap - t[..., None] * ab, axis=-1).min(axis=1)
-
-
-def polygon_distances(polygon: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Distance ``(P,)`` (m) from each of ``points`` ``(P, 2)`` to a ``(V, 2)`` polygon;
-    0 inside it."""
-    from matplotlib.path import Path as MplPath
-
-    if len(points) == 0:
-        return np.zeros(0)
-    inside = MplPath(polygon).contains_points(points)
-    return np.where(inside, 0.0, polygon_edge_distance(polygon, points))
-
-
-def polygon_distance(polygon: np.ndarray, point: np.ndarray) -> float:
-    """Distance (m) from one ``point`` (2,) to a ``(V, 2)`` polygon; 0 inside it."""
-    return float(polygon_distances(polygon, np.asarray(point, dtype=float).reshape(1, 2))[0])
-
-
 # -- value checks ----------------------------------------------------------------------
 def _validate_object(obj: SceneObject, where: str) -> None:
     if not obj.id:
@@ -481,10 +441,5 @@ __all__ = [
     "SceneError",
     "SceneObject",
     "Surface",
-    "box_footprint",
-    "polygon_area",
-    "polygon_distance",
-    "polygon_distances",
-    "polygon_edge_distance",
     "wrap_angle",
 ]

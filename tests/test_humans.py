@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from matplotlib.path import Path as MplPath
 
+from ilcrf_pyro.geometry import box_footprint, polygon_distance
 from ilcrf_pyro.humans import (
     BODY_JOINTS,
     BODY_RADIUS,
@@ -28,7 +29,7 @@ from ilcrf_pyro.humans import (
     human_candidates,
     place_skeleton,
 )
-from ilcrf_pyro.scene import Scene, SceneObject, Surface, box_footprint, polygon_distance
+from ilcrf_pyro.scene import Scene, SceneObject, Surface
 
 J = {name: k for k, name in enumerate(JOINT_NAMES)}
 LEFT = [k for k, n in enumerate(JOINT_NAMES) if n.startswith("left_")]

@@ -18,7 +18,8 @@ from ilcrf_pyro.arrangement import (
 )
 from ilcrf_pyro.arrangement.placements import COLLISION_TOLERANCE
 from ilcrf_pyro.data import make_synthetic
-from ilcrf_pyro.scene import Scene, SceneObject, Surface, box_footprint, polygon_distances
+from ilcrf_pyro.geometry import box_footprint, polygon_distances
+from ilcrf_pyro.scene import Scene, SceneObject, Surface
 
 DESK_LIKE = {"desk", "coffee_table", "dining_table", "side_table", "nightstand"}
 

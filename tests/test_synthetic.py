@@ -23,7 +23,8 @@ from ilcrf_pyro.data.synthetic import (
     make_synthetic,
     make_synthetic_rooms,
 )
-from ilcrf_pyro.scene import Scene, polygon_distance, wrap_angle
+from ilcrf_pyro.geometry import polygon_distance
+from ilcrf_pyro.scene import Scene, wrap_angle
 
 SEEDS = (0, 1, 2, 3, 4)
 
@@ -329,4 +330,4 @@ def test_generator_uses_no_model_code():
     imported |= {a.name for node in ast.walk(tree) if isinstance(node, ast.Import)
                  for a in node.names}
     project = {m for m in imported if m and m.startswith("ilcrf_pyro")}
-    assert project == {"ilcrf_pyro.scene"}
+    assert project == {"ilcrf_pyro.scene", "ilcrf_pyro.geometry"}

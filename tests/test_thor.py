@@ -28,7 +28,8 @@ from ilcrf_pyro.data.thor import (
     thor_to_ours,
     thor_yaw,
 )
-from ilcrf_pyro.scene import Scene, polygon_distance
+from ilcrf_pyro.geometry import polygon_distance
+from ilcrf_pyro.scene import Scene
 
 PAPER_CATEGORIES = {"book", "clean_tool", "laptop", "monitor", "keyboard", "mouse", "pen",
                     "decoration", "dishware", "pan", "cushion", "tv", "desk_light",

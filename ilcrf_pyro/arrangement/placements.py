@@ -41,8 +41,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from ilcrf_pyro.geometry import footprints, polygon_distances, rectangles_overlap
 from ilcrf_pyro.inference.gibbs import PairLogPotential, Placements
-from ilcrf_pyro.scene import Scene, SceneObject, box_footprint, polygon_distances, wrap_angle
+from ilcrf_pyro.scene import Scene, SceneObject, wrap_angle
 
 FLOOR = "floor"
 
@@ -290,21 +291,13 @@ def _surface_grid(polygon: np.ndarray, height: float, base_yaw: float, size: np.
     xy = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2)
     yaws = np.array([wrap_angle(base_yaw + 2 * math.pi * k / num_yaws) for k in range(num_yaws)])
     xy, yaw = np.repeat(xy, num_yaws, axis=0), np.tile(yaws, len(xy))
-    corners = _footprints(xy, size[:2], yaw)  # (Q, 4, 2)
+    corners = footprints(xy, size[:2], yaw)  # (Q, 4, 2)
     inside = polygon_distances(polygon, corners.reshape(-1, 2)).reshape(-1, 4) <= 1e-9
     keep = inside.all(1)
     if not keep.any():
         keep = polygon_distances(polygon, xy) <= 1e-9
     z = np.full(int(keep.sum()), height + 0.5 * size[2])
     return np.column_stack([xy[keep], z]), yaw[keep]
-
-
-def _footprints(xy: np.ndarray, size_xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-    """Corners ``(Q, 4, 2)`` of yawed rectangles, as :func:`box_footprint` per row."""
-    local = box_footprint((0.0, 0.0), size_xy, 0.0)  # (4, 2)
-    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    x, y = local[None, :, 0], local[None, :, 1]
-    return np.stack([c * x - s * y, s * x + c * y], -1) + xy[:, None, :]
 
 
 @dataclass(frozen=True)
@@ -335,20 +328,9 @@ class _Boxes:
                 < radius[None] + 0.5 * float(np.hypot(*size[:2])))
         q, m = np.nonzero(vertical & near)
         if len(q):
-            cand = _footprints(position[q, :2], size[:2], yaw[q])
-            hit[q[_rectangles_overlap(cand, self.corners[m])]] = True
+            cand = footprints(position[q, :2], size[:2], yaw[q])
+            hit[q[rectangles_overlap(cand, self.corners[m], COLLISION_TOLERANCE)]] = True
         return hit
-
-
-def _rectangles_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Separating-axis test of rectangle pairs ``(K, 4, 2)``: overlap > tolerance, ``(K,)``."""
-    edges = np.concatenate([a[:, 1:3] - a[:, 0:2], b[:, 1:3] - b[:, 0:2]], axis=1)  # (K, 4, 2)
-    axes = edges / np.linalg.norm(edges, axis=-1, keepdims=True)
-    proj_a = np.einsum("kvd,kad->kav", a, axes)  # (K, 4 axes, 4 vertices)
-    proj_b = np.einsum("kvd,kad->kav", b, axes)
-    overlap = (np.minimum(proj_a.max(-1), proj_b.max(-1))
-               - np.maximum(proj_a.min(-1), proj_b.min(-1)))
-    return (overlap > COLLISION_TOLERANCE).all(-1)
 
 
 __all__ = [

@@ -124,7 +124,17 @@ from typing import Any
 
 import numpy as np
 
-from ilcrf_pyro.scene import Scene, SceneObject, Surface, Vec2, Vec3, wrap_angle
+from ilcrf_pyro.geometry import (
+    Polygon,
+    Vec2,
+    contains,
+    disc,
+    offset,
+    rect,
+    separated,
+    to_local,
+)
+from ilcrf_pyro.scene import Scene, SceneObject, Surface, Vec3, wrap_angle
 
 ROOM_TYPES = ("living_room", "office", "kitchen", "bedroom")
 
@@ -146,85 +156,27 @@ FURNITURE_GAP = 0.05  # minimum distance between footprints of different groups
 OBJECT_GAP = 0.005    # minimum distance between small objects
 TOUCHING = -1e-6      # "separated" tolerance for pieces that touch by construction
 
-Polygon = tuple[Vec2, ...]
 
-
-# -- geometry (pure Python: the polygons are tiny, numpy call overhead dominates) ------------
-def _offset(point: Vec2, yaw: float, forward: float, left: float) -> Vec2:
-    """``point`` moved ``forward`` along ``yaw`` and ``left`` perpendicular to it."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    return (point[0] + c * forward - s * left, point[1] + s * forward + c * left)
-
-
-def _to_local(obj: SceneObject, point: Vec2) -> Vec2:
-    """``point`` in ``obj``'s frame (x = its front, y = its left)."""
-    c, s = math.cos(obj.yaw), math.sin(obj.yaw)
-    dx, dy = point[0] - obj.position[0], point[1] - obj.position[1]
-    return (c * dx + s * dy, -s * dx + c * dy)
-
-
-def _rect(center: Vec2, size_xy: Sequence[float], yaw: float) -> Polygon:
-    """Counter-clockwise corners of a yawed rectangle (the order of ``box_footprint``)."""
-    hx, hy = 0.5 * size_xy[0], 0.5 * size_xy[1]
-    return tuple(_offset(center, yaw, fx * hx, fy * hy)
-                 for fx, fy in ((-1, -1), (1, -1), (1, 1), (-1, 1)))
-
-
+# -- frames and footprints (pure Python: ilcrf_pyro.geometry's scalar forms) ----------------
 def _local_rect(obj: SceneObject, x0: float, x1: float, y0: float, y1: float) -> Polygon:
     """The rectangle [x0, x1] x [y0, y1] of ``obj``'s frame, in world coordinates."""
-    return _rect(_offset(obj.position[:2], obj.yaw, 0.5 * (x0 + x1), 0.5 * (y0 + y1)),
-                 (x1 - x0, y1 - y0), obj.yaw)
-
-
-def _disc(center: Vec2, radius: float, sides: int = 16) -> Polygon:
-    """Regular polygon inscribed in a circle, counter-clockwise."""
-    return tuple((center[0] + radius * math.cos(2 * math.pi * k / sides),
-                  center[1] + radius * math.sin(2 * math.pi * k / sides)) for k in range(sides))
+    return rect(offset(obj.position[:2], obj.yaw, 0.5 * (x0 + x1), 0.5 * (y0 + y1)),
+                (x1 - x0, y1 - y0), obj.yaw)
 
 
 def _footprint(obj: SceneObject) -> Polygon:
-    return _rect(obj.position[:2], obj.size[:2], obj.yaw)
+    return rect(obj.position[:2], obj.size[:2], obj.yaw)
 
 
 def _outline(center: Vec2, size: Sequence[float], yaw: float, shape: str) -> Polygon:
     """A small object's footprint: its rectangle, or an octagon around its cylinder."""
     if shape == "cylinder":
-        return _disc(center, 0.5 * min(size[0], size[1]) / math.cos(math.pi / 8), sides=8)
-    return _rect(center, size, yaw)
+        return disc(center, 0.5 * min(size[0], size[1]) / math.cos(math.pi / 8), sides=8)
+    return rect(center, size, yaw)
 
 
 def _yaw_towards(source: Vec2, target: Vec2) -> float:
     return wrap_angle(math.atan2(target[1] - source[1], target[0] - source[0]))
-
-
-def _contains(polygon: Polygon, point: Vec2, eps: float = 1e-9) -> bool:
-    """Point in a convex counter-clockwise polygon (boundary included)."""
-    n = len(polygon)
-    for i in range(n):
-        (x0, y0), (x1, y1) = polygon[i], polygon[(i + 1) % n]
-        if (x1 - x0) * (point[1] - y0) - (y1 - y0) * (point[0] - x0) < -eps:
-            return False
-    return True
-
-
-def _separated(a: Polygon, b: Polygon, gap: float) -> bool:
-    """True if convex polygons ``a`` and ``b`` are at least ``gap`` apart on some axis."""
-    if (min(p[0] for p in b) - max(p[0] for p in a) >= gap
-            or min(p[0] for p in a) - max(p[0] for p in b) >= gap
-            or min(p[1] for p in b) - max(p[1] for p in a) >= gap
-            or min(p[1] for p in a) - max(p[1] for p in b) >= gap):
-        return True
-    for poly in (a, b):
-        n = len(poly)
-        for i in range(n):
-            (x0, y0), (x1, y1) = poly[i], poly[(i + 1) % n]
-            length = math.hypot(x1 - x0, y1 - y0)
-            ax, ay = (y1 - y0) / length, (x0 - x1) / length
-            pa = [ax * x + ay * y for x, y in a]
-            pb = [ax * x + ay * y for x, y in b]
-            if min(pb) - max(pa) >= gap or min(pa) - max(pb) >= gap:
-                return True
-    return False
 
 
 @dataclass(frozen=True)
@@ -255,9 +207,9 @@ def _table(category: str, center: Vec2, yaw: float, size: Vec3,
            shape: str = "box") -> SceneObject:
     """A table-like piece whose top face is its one support surface."""
     if shape == "cylinder":
-        top = _disc(center, 0.5 * min(size[0], size[1]))
+        top = disc(center, 0.5 * min(size[0], size[1]))
     else:
-        top = _rect(center, size[:2], yaw)
+        top = rect(center, size[:2], yaw)
     return SceneObject(id=category, category=category, position=(*center, 0.5 * size[2]),
                        yaw=yaw, size=size, shape=shape,
                        support_surfaces=(Surface(size[2], top),))
@@ -402,7 +354,7 @@ class Occupant:
 
     def point(self, forward: float, left: float) -> Vec2:
         """A floor point in the person's frame."""
-        return _offset(self.xy, self.yaw, forward, left)
+        return offset(self.xy, self.yaw, forward, left)
 
 
 @dataclass(frozen=True)
@@ -450,13 +402,13 @@ class _Room:
         if not all(self._inside(b) for b in [*bodies, *free_zones]):
             return False
         for i, body in enumerate(bodies):
-            if not all(_separated(body, other, TOUCHING) for other in bodies[:i]):
+            if not all(separated(body, other, TOUCHING) for other in bodies[:i]):
                 return False
-            if not all(_separated(body, other, FURNITURE_GAP) for other in self._bodies):
+            if not all(separated(body, other, FURNITURE_GAP) for other in self._bodies):
                 return False
-            if not all(_separated(body, zone, 0.0) for zone in self._free_zones):
+            if not all(separated(body, zone, 0.0) for zone in self._free_zones):
                 return False
-        return all(_separated(zone, other, 0.0) for zone in free_zones for other in self._bodies)
+        return all(separated(zone, other, 0.0) for zone in free_zones for other in self._bodies)
 
     def add_group(self, pieces: Sequence[SceneObject],
                   free_zones: Sequence[Polygon] = ()) -> list[SceneObject] | None:
@@ -521,14 +473,15 @@ class _Room:
             surface = seat.seats[0]
             lateral = 0.0
             if seat.category == "sofa":
-                width = max(abs(_to_local(seat, p)[1]) for p in surface.polygon) * 2
+                width = max(abs(to_local(seat.position, seat.yaw, p)[1])
+                            for p in surface.polygon) * 2
                 places = 3 if width > 1.5 else 2
                 if self.layout.get("sofa_place") == "hand_end":
                     k = places - 1 if hand == "left" else 0
                 else:
                     k = int(self.rng.integers(places))
                 lateral = (k + 0.5) / places * width - 0.5 * width
-            xy = _offset(surface.centroid, seat.yaw, 0.0, lateral)
+            xy = offset(surface.centroid, seat.yaw, 0.0, lateral)
             return Occupant((*xy, surface.height), seat.yaw, "sitting", seat.id, hand)
         return self._occupant((seat.id, "sitting"), make)
 
@@ -536,15 +489,15 @@ class _Room:
         """The person sitting up against the pillows (one side of a double bed)."""
         def make(hand: str) -> Occupant:
             lateral = 0.0 if bed.size[1] < 1.2 else float(self.rng.choice((-0.25, 0.25)))
-            xy = _offset(bed.position[:2], bed.yaw, -0.5 * bed.size[0] + 0.55,
-                         lateral * bed.size[1])
+            xy = offset(bed.position[:2], bed.yaw, -0.5 * bed.size[0] + 0.55,
+                        lateral * bed.size[1])
             return Occupant((*xy, bed.size[2]), bed.yaw, "sitting", bed.id, hand)
         return self._occupant((bed.id, "head"), make)
 
     def stander(self, piece: SceneObject) -> Occupant:
         """The person standing 0.35 m in front of the middle of ``piece``, facing it."""
         def make(hand: str) -> Occupant:
-            xy = _offset(piece.position[:2], piece.yaw, 0.5 * piece.size[0] + 0.35, 0.0)
+            xy = offset(piece.position[:2], piece.yaw, 0.5 * piece.size[0] + 0.35, 0.0)
             return Occupant((*xy, 0.0), wrap_angle(piece.yaw + math.pi), "standing",
                             piece.id, hand)
         return self._occupant((piece.id, "standing"), make)
@@ -579,7 +532,7 @@ class _Room:
                         xy[1] + pull * (middle[1] - xy[1]) + _uniform(self.rng, -jitter, jitter))
             angle = _yaw_towards(spot, face) if face is not None else float(yaw or 0.0)
             footprint = _outline(spot, size[:2], angle, kind.shape)
-            if not all(_contains(surface.polygon, corner) for corner in footprint):
+            if not all(contains(surface.polygon, corner) for corner in footprint):
                 continue
             if self._claim((support.id, index), footprint):
                 return self._add_object(kind, item, spot, surface.height, angle, size,
@@ -600,7 +553,7 @@ class _Room:
             angle = _yaw_towards(spot, face)
             footprint = _outline(spot, size[:2], angle, kind.shape)
             if (self._inside(footprint, WALL_GAP)
-                    and all(_separated(footprint, b, 0.02) for b in self._bodies)
+                    and all(separated(footprint, b, 0.02) for b in self._bodies)
                     and self._claim((None, 0), footprint)):
                 return self._add_object(kind, item, spot, 0.0, angle, size, None)
         return None
@@ -608,7 +561,7 @@ class _Room:
     @staticmethod
     def _surface_at(support: SceneObject, xy: Vec2) -> int:
         for k, surface in enumerate(support.support_surfaces):
-            if _contains(surface.polygon, xy):
+            if contains(surface.polygon, xy):
                 return k
         return 0
 
@@ -618,12 +571,12 @@ class _Room:
         height = support.support_surfaces[index].height
         polygon = support.support_surfaces[index].polygon
         above = [s.height - height for s in support.support_surfaces
-                 if s.height > height and not _separated(s.polygon, polygon, TOUCHING)]
+                 if s.height > height and not separated(s.polygon, polygon, TOUCHING)]
         return min(above, default=math.inf) - 0.02
 
     def _claim(self, key: tuple[str | None, int], footprint: Polygon) -> bool:
         taken = self._spots.setdefault(key, [])
-        if all(_separated(footprint, other, OBJECT_GAP) for other in taken):
+        if all(separated(footprint, other, OBJECT_GAP) for other in taken):
             taken.append(footprint)
             return True
         return False
@@ -652,15 +605,15 @@ def _near_edge(piece: SceneObject, toward: Vec2, inset: float) -> Vec2:
     if piece.shape == "cylinder":
         radius = 0.5 * min(piece.size[0], piece.size[1]) - inset
         angle = _yaw_towards(piece.position[:2], toward)
-        return _offset(piece.position[:2], angle, radius, 0.0)
-    lx, ly = _to_local(piece, toward)
+        return offset(piece.position[:2], angle, radius, 0.0)
+    lx, ly = to_local(piece.position, piece.yaw, toward)
     hx, hy = 0.5 * piece.size[0] - inset, 0.5 * piece.size[1] - inset
-    return _offset(piece.position[:2], piece.yaw, min(max(lx, -hx), hx), min(max(ly, -hy), hy))
+    return offset(piece.position[:2], piece.yaw, min(max(lx, -hx), hx), min(max(ly, -hy), hy))
 
 
 def _toward(source: Vec2, target: Vec2, distance: float) -> Vec2:
     """``source`` moved ``distance`` toward ``target``."""
-    return _offset(source, _yaw_towards(source, target), distance, 0.0)
+    return offset(source, _yaw_towards(source, target), distance, 0.0)
 
 
 def _nearest(pieces: Sequence[SceneObject], xy: Vec2) -> SceneObject | None:
@@ -705,8 +658,8 @@ def _place_desk_station(room: _Room) -> None:
         size = (_uniform(rng, 0.6, 0.8), _uniform(rng, 1.1, 1.6), _uniform(rng, 0.72, 0.76))
         center, yaw = room.against_wall(room.random_wall(), size)
         desk = _table("desk", center, yaw, size)
-        chair_xy = _offset(center, yaw, 0.5 * size[0] + _uniform(rng, 0.34, 0.45),
-                           _uniform(rng, -0.15, 0.15))
+        chair_xy = offset(center, yaw, 0.5 * size[0] + _uniform(rng, 0.34, 0.45),
+                          _uniform(rng, -0.15, 0.15))
         chair = _chair(chair_xy, wrap_angle(yaw + math.pi + _uniform(rng, -0.25, 0.25)), rng)
         zone = _local_rect(desk, 0.5 * size[0], 0.5 * size[0] + 1.1, -0.5 * size[1],
                            0.5 * size[1])
@@ -727,7 +680,7 @@ def _place_armchair_corner(room: _Room) -> None:
                             arm=0.15, arm_height=_uniform(rng, 0.58, 0.65))
         side = float(rng.choice((-1.0, 1.0)))
         table_size = (0.5, 0.5, _uniform(rng, 0.5, 0.6))
-        table = _table("side_table", _offset(center, yaw, -0.1, side * (0.5 * size[1] + 0.32)),
+        table = _table("side_table", offset(center, yaw, -0.1, side * (0.5 * size[1] + 0.32)),
                        yaw, table_size)
         zone = _local_rect(armchair, 0.5 * size[0], 0.5 * size[0] + 0.5, -0.5 * size[1],
                            0.5 * size[1])
@@ -755,11 +708,11 @@ def _furnish_living_room(room: _Room, layout: dict[str, Any]) -> None:
         slack = 0.5 * tv_wall.length - 0.5 * sofa_size[1] - 0.6
         along = 0.5 * tv_wall.length + _uniform(rng, -1.0, 1.0) * max(0.0, min(0.4, slack))
         stand_xy, yaw = room.against_wall(tv_wall, stand_size, along)
-        sofa_xy = _offset(stand_xy, yaw, distance, 0.0)
+        sofa_xy = offset(stand_xy, yaw, distance, 0.0)
         sofa_yaw = wrap_angle(yaw + math.pi)
         sofa = _seating("sofa", sofa_xy, sofa_yaw, sofa_size, _uniform(rng, 0.42, 0.48),
                         back=0.22, arm=0.18, arm_height=_uniform(rng, 0.58, 0.66))
-        table_xy = _offset(sofa_xy, sofa_yaw, 0.5 * sofa_size[0] + gap + 0.5 * table_size[0], 0)
+        table_xy = offset(sofa_xy, sofa_yaw, 0.5 * sofa_size[0] + gap + 0.5 * table_size[0], 0)
         return [_table("tv_stand", stand_xy, yaw, stand_size), sofa,
                 _table("coffee_table", table_xy, yaw, table_size)], []
 
@@ -769,8 +722,8 @@ def _furnish_living_room(room: _Room, layout: dict[str, Any]) -> None:
     sofa = placed[1]
     for side in rng.permutation([-1.0, 1.0])[:_count(rng, layout["side_tables"])]:
         size = (_uniform(rng, 0.4, 0.5), _uniform(rng, 0.4, 0.5), _uniform(rng, 0.5, 0.6))
-        xy = _offset(sofa.position[:2], sofa.yaw, -0.5 * sofa.size[0] + 0.5 * size[0] + 0.05,
-                     side * (0.5 * sofa.size[1] + 0.06 + 0.5 * size[1]))
+        xy = offset(sofa.position[:2], sofa.yaw, -0.5 * sofa.size[0] + 0.5 * size[0] + 0.05,
+                    side * (0.5 * sofa.size[1] + 0.06 + 0.5 * size[1]))
         shape = "cylinder" if rng.random() < 0.5 else "box"
         room.add_group([_table("side_table", xy, sofa.yaw, size, shape)])
     if rng.random() < layout["armchair"]:
@@ -785,8 +738,8 @@ def _place_living_armchair(room: _Room, coffee_table: SceneObject) -> None:
     rng = room.rng
     size = (_uniform(rng, 0.8, 0.9), _uniform(rng, 0.8, 0.95), _uniform(rng, 0.85, 0.95))
     for side in rng.permutation([-1.0, 1.0]):
-        xy = _offset(coffee_table.position[:2], coffee_table.yaw, 0.0,
-                     side * (0.5 * coffee_table.size[1] + 0.45 + 0.5 * size[0]))
+        xy = offset(coffee_table.position[:2], coffee_table.yaw, 0.0,
+                    side * (0.5 * coffee_table.size[1] + 0.45 + 0.5 * size[0]))
         yaw = wrap_angle(_yaw_towards(xy, coffee_table.position[:2])
                          - side * _uniform(rng, 0.0, 0.5))
         armchair = _seating("armchair", xy, yaw, size, _uniform(rng, 0.42, 0.48), back=0.2,
@@ -844,7 +797,7 @@ def _counter_run(room: _Room, wall: _Wall) -> tuple[list[SceneObject], list[Poly
             pieces.append(_table(kind, center, yaw, size))
         along += module_width
     zone_center, yaw = wall.pose(WALL_GAP + 0.5 * (along - WALL_GAP), 0.7 + WALL_GAP + 0.45)
-    return pieces, [_rect(zone_center, (0.9, along - WALL_GAP), yaw)]
+    return pieces, [rect(zone_center, (0.9, along - WALL_GAP), yaw)]
 
 
 def _place_dining_table(room: _Room, chairs: int) -> None:
@@ -876,15 +829,15 @@ def _dining_slots(table: SceneObject, rng: np.random.Generator) -> list[Vec2]:
     if table.shape == "cylinder":
         radius = 0.5 * table.size[0] + 0.32
         start = _uniform(rng, 0.0, 2 * math.pi)
-        slots = [_offset(table.position[:2], start + k * math.pi / 2, radius, 0.0)
+        slots = [offset(table.position[:2], start + k * math.pi / 2, radius, 0.0)
                  for k in range(4)]
     else:
         hx, hy = 0.5 * table.size[0], 0.5 * table.size[1]
         per_side = 2 if table.size[1] >= 1.3 else 1
         lateral = [0.0] if per_side == 1 else [-0.5 * hy, 0.5 * hy]
-        slots = [_offset(table.position[:2], table.yaw, s * (hx + 0.32), y)
+        slots = [offset(table.position[:2], table.yaw, s * (hx + 0.32), y)
                  for s in (-1, 1) for y in lateral]
-        slots += [_offset(table.position[:2], table.yaw, 0.0, s * (hy + 0.32)) for s in (-1, 1)]
+        slots += [offset(table.position[:2], table.yaw, 0.0, s * (hy + 0.32)) for s in (-1, 1)]
     return [slots[k] for k in rng.permutation(len(slots))]
 
 
@@ -914,7 +867,7 @@ def _place_bed(room: _Room) -> SceneObject | None:
         head_size = (0.06, width + 0.04, _uniform(rng, 0.9, 1.1))
         head_xy, yaw = room.against_wall(wall, head_size)
         size = (_uniform(rng, 1.95, 2.1), width, _uniform(rng, 0.45, 0.5))
-        bed = _bed(_offset(head_xy, yaw, 0.03 + 0.5 * size[0], 0.0), yaw, size)
+        bed = _bed(offset(head_xy, yaw, 0.03 + 0.5 * size[0], 0.0), yaw, size)
         foot = _local_rect(bed, 0.5 * size[0], 0.5 * size[0] + 0.6, -0.5 * width, 0.5 * width)
         return [_plain("headboard", head_xy, yaw, head_size), bed], [foot]
     placed = room.place_group(propose)
@@ -927,8 +880,8 @@ def _place_nightstands(room: _Room, bed: SceneObject, count: int) -> None:
     placed = 0
     for side in rng.permutation([-1.0, 1.0]):
         size = (_uniform(rng, 0.38, 0.45), _uniform(rng, 0.4, 0.5), _uniform(rng, 0.5, 0.6))
-        xy = _offset(bed.position[:2], bed.yaw, -0.5 * bed.size[0] - 0.03 + 0.5 * size[0],
-                     side * (0.5 * bed.size[1] + 0.08 + 0.5 * size[1]))
+        xy = offset(bed.position[:2], bed.yaw, -0.5 * bed.size[0] - 0.03 + 0.5 * size[0],
+                    side * (0.5 * bed.size[1] + 0.08 + 0.5 * size[1]))
         if placed < count and room.add_group([_table("nightstand", xy, bed.yaw, size)]):
             placed += 1
 
@@ -939,7 +892,7 @@ def _place_tv_facing_bed(room: _Room, bed: SceneObject) -> None:
                 if w.inward[0] * math.cos(bed.yaw) + w.inward[1] * math.sin(bed.yaw) < -0.9)
     rng = room.rng
     size = (_uniform(rng, 0.4, 0.5), _uniform(rng, 1.0, 1.5), _uniform(rng, 0.5, 0.7))
-    foot = _offset(bed.position[:2], bed.yaw, 0.5 * bed.size[0], 0.0)
+    foot = offset(bed.position[:2], bed.yaw, 0.5 * bed.size[0], 0.0)
     along = ((foot[0] - wall.start[0]) * wall.direction[0]
              + (foot[1] - wall.start[1]) * wall.direction[1])
     center, yaw = room.against_wall(wall, size, along)
@@ -956,7 +909,7 @@ def _tv_for_viewers(room: _Room) -> None:
     viewer = sofa.seats[0].centroid if sofa is not None else room.bed_sitter(bed).xy
     width = min(_uniform(room.rng, 0.8, 1.4), stand.size[1] - 0.25)
     size = (0.22, width, 0.58 * width)
-    spot = _offset(stand.position[:2], stand.yaw, 0.5 * size[0] - 0.5 * stand.size[0] + 0.04, 0)
+    spot = offset(stand.position[:2], stand.yaw, 0.5 * size[0] - 0.5 * stand.size[0] + 0.04, 0)
     room.put("tv", stand, spot, face=viewer, size=size, jitter=0.02)
 
 
@@ -968,15 +921,15 @@ def _remote(room: _Room, spot: str) -> None:
     sitter = room.sitter(sofa)
     if spot == "arm":  # lying along the arm, its front toward the sitter's side
         level = 1 if sitter.hand_side > 0 else 2
-        xy = _offset(sofa.support_surfaces[level].centroid, sofa.yaw, 0.15, 0.0)
-        toward = _offset(sofa.position[:2], sofa.yaw, _to_local(sofa, xy)[0],
-                         _to_local(sofa, sitter.xy)[1])
+        xy = offset(sofa.support_surfaces[level].centroid, sofa.yaw, 0.15, 0.0)
+        toward = offset(sofa.position[:2], sofa.yaw, to_local(sofa.position, sofa.yaw, xy)[0],
+                        to_local(sofa.position, sofa.yaw, sitter.xy)[1])
         room.put("remote", sofa, xy, face=toward, level=level, jitter=0.02)
     elif spot == "coffee_table" and (table := room.first("coffee_table")) is not None:
-        xy = _offset(_near_edge(table, sitter.xy, 0.12), sitter.yaw, 0.0, 0.25 * sitter.hand_side)
+        xy = offset(_near_edge(table, sitter.xy, 0.12), sitter.yaw, 0.0, 0.25 * sitter.hand_side)
         room.put("remote", table, xy, face=sitter.xy)
     elif spot == "tv_stand" and (stand := room.first("tv_stand")) is not None:
-        xy = _offset(stand.position[:2], stand.yaw, 0.05, 0.5 * stand.size[1] - 0.15)
+        xy = offset(stand.position[:2], stand.yaw, 0.05, 0.5 * stand.size[1] - 0.15)
         room.put("remote", stand, xy, face=sitter.xy)
 
 
@@ -987,14 +940,14 @@ def _sofa_cushions(room: _Room, count: tuple[int, int], spread: bool) -> None:
         return
     n = _count(room.rng, count)
     seat = sofa.seats[0]
-    half = max(abs(_to_local(sofa, p)[1]) for p in seat.polygon) - 0.24
+    half = max(abs(to_local(sofa.position, sofa.yaw, p)[1]) for p in seat.polygon) - 0.24
     back = -0.5 * sofa.size[0] + 0.22 + 0.09
     if spread:
         laterals = [(k + 0.5) / n * 2 * half - half for k in range(n)]
     else:
         laterals = [half, -half, 0.45 * half, -0.45 * half][:n]
     for lateral in laterals:
-        xy = _offset(sofa.position[:2], sofa.yaw, back, lateral)
+        xy = offset(sofa.position[:2], sofa.yaw, back, lateral)
         room.put("cushion", sofa, xy, yaw=sofa.yaw, level=0, jitter=0.02)
 
 
@@ -1002,7 +955,7 @@ def _seat_cushion(room: _Room, seat_category: str) -> None:
     """One cushion against the backrest of an armchair."""
     chair = room.first(seat_category)
     if chair is not None:
-        xy = _offset(chair.position[:2], chair.yaw, -0.5 * chair.size[0] + 0.29, 0.0)
+        xy = offset(chair.position[:2], chair.yaw, -0.5 * chair.size[0] + 0.29, 0.0)
         room.put("cushion", chair, xy, yaw=chair.yaw, level=0, jitter=0.02)
 
 
@@ -1026,8 +979,8 @@ def _floor_lamp_beside(room: _Room, seat_category: str) -> None:
     sides = (-1.0, 1.0) if room.rng.random() < 0.5 else (1.0, -1.0)
     for forward, beyond in ((-0.25, 0.25), (0.1, 0.25), (-0.25, 0.8)):
         for side in sides:
-            xy = _offset(seat.position[:2], seat.yaw, forward * seat.size[0],
-                         side * (0.5 * seat.size[1] + beyond))
+            xy = offset(seat.position[:2], seat.yaw, forward * seat.size[0],
+                        side * (0.5 * seat.size[1] + beyond))
             if room.put_on_floor("floor_lamp", xy, face=sitter.xy, tries=3):
                 return
 
@@ -1041,7 +994,7 @@ def _reading_corner(room: _Room, books: tuple[int, int]) -> None:
     sitter = room.sitter(seat)
     table = _nearest(tables, seat.position[:2])
     edge = _near_edge(table, sitter.xy, 0.08)
-    room.put("mug", table, _offset(edge, sitter.yaw, 0.0, 0.0), face=sitter.xy)
+    room.put("mug", table, offset(edge, sitter.yaw, 0.0, 0.0), face=sitter.xy)
     for k in range(_count(room.rng, books)):
         spot = _toward(table.position[:2], sitter.xy, 0.05 - 0.12 * k)
         room.put("book", table, spot, face=sitter.xy, tries=8, jitter=0.03)
@@ -1056,13 +1009,13 @@ def _shelf_display(room: _Room, books: tuple[int, int], decorations: tuple[int, 
         row_board = boards[int(rng.integers(len(boards)))]
         start = -0.5 * shelf.size[1] + 0.06 + _uniform(rng, 0.0, 0.1)
         for k in range(_count(rng, books)):
-            xy = _offset(shelf.position[:2], shelf.yaw, 0.0, start + 0.045 * k)
+            xy = offset(shelf.position[:2], shelf.yaw, 0.0, start + 0.045 * k)
             room.put("book_upright", shelf, xy, yaw=shelf.yaw, level=row_board, tries=1)
         extras = [*stored, *rng.choice(_DECORATIONS, _count(rng, decorations))]
         for item in extras:
             level = boards[int(rng.integers(len(boards)))]
-            xy = _offset(shelf.position[:2], shelf.yaw, 0.0,
-                         _uniform(rng, -0.35, 0.35) * shelf.size[1])
+            xy = offset(shelf.position[:2], shelf.yaw, 0.0,
+                        _uniform(rng, -0.35, 0.35) * shelf.size[1])
             room.put(str(item), shelf, xy, yaw=shelf.yaw, level=level, tries=8, jitter=0.15)
 
 
@@ -1079,15 +1032,15 @@ def _decorate(room: _Room, categories: Sequence[str], count: tuple[int, int]) ->
 def _put_somewhere(room: _Room, item: str, piece: SceneObject, level: int) -> None:
     """On a random free spot of the surface, facing the way the furniture faces."""
     surface = piece.support_surfaces[level]
-    local = [_to_local(piece, p) for p in surface.polygon]
+    local = [to_local(piece.position, piece.yaw, p) for p in surface.polygon]
     margin = 0.5 * max(_ITEMS[item].size[:2])
     x0, x1 = min(p[0] for p in local) + margin, max(p[0] for p in local) - margin
     y0, y1 = min(p[1] for p in local) + margin, max(p[1] for p in local) - margin
     if x0 > x1 or y0 > y1:
         return
     for _ in range(10):
-        xy = _offset(piece.position[:2], piece.yaw, _uniform(room.rng, x0, x1),
-                     _uniform(room.rng, y0, y1))
+        xy = offset(piece.position[:2], piece.yaw, _uniform(room.rng, x0, x1),
+                    _uniform(room.rng, y0, y1))
         if room.put(item, piece, xy, yaw=piece.yaw, level=level, tries=1):
             return
 
@@ -1097,14 +1050,14 @@ def _coffee_table_party(room: _Room) -> None:
     sofa, table = room.first("sofa"), room.first("coffee_table")
     if sofa is None or table is None:
         return
-    guests = [_offset(sofa.seats[0].centroid, sofa.yaw, 0.0, s * 0.3 * sofa.size[1])
+    guests = [offset(sofa.seats[0].centroid, sofa.yaw, 0.0, s * 0.3 * sofa.size[1])
               for s in (-1, 0, 1)]
     guests += [a.seats[0].centroid for a in room.pieces("armchair")]
     for guest in guests:
         item = "plate" if room.rng.random() < 0.5 else "bowl"
         room.put(item, table, _near_edge(table, guest, 0.15), face=guest)
     for item, lateral in (("snack", -0.12), ("vase", 0.18)):
-        xy = _offset(table.position[:2], table.yaw, 0.0, lateral)
+        xy = offset(table.position[:2], table.yaw, 0.0, lateral)
         room.put(item, table, xy, yaw=table.yaw, tries=6, jitter=0.04)
 
 
@@ -1116,9 +1069,9 @@ def _laptop_on_coffee_table(room: _Room) -> None:
     sitter = room.sitter(sofa)
     spot = _near_edge(table, sitter.xy, 0.16)
     room.put("laptop", table, spot, face=sitter.xy)
-    room.put("mug", table, _offset(spot, sitter.yaw, 0.0, sitter.hand_side * 0.3),
+    room.put("mug", table, offset(spot, sitter.yaw, 0.0, sitter.hand_side * 0.3),
              face=sitter.xy)
-    room.put("phone", table, _offset(spot, sitter.yaw, 0.0, -sitter.hand_side * 0.3),
+    room.put("phone", table, offset(spot, sitter.yaw, 0.0, -sitter.hand_side * 0.3),
              face=sitter.xy)
 
 
@@ -1146,26 +1099,26 @@ def _workstations(room: _Room, kit: str, mug: str | None, lamp: float, phone: bo
         hand = user.hand_side
         edge = _near_edge(desk, user.xy, 0.1)
         if kit == "monitors":
-            back = _near_edge(desk, _offset(edge, user.yaw, 1.0, 0.0), 0.18)
+            back = _near_edge(desk, offset(edge, user.yaw, 1.0, 0.0), 0.18)
             laterals = [0.0] if rng.random() < 0.6 else [-0.32, 0.32]
             for lateral in laterals:
-                room.put("monitor", desk, _offset(back, user.yaw, 0.0, lateral), face=user.xy)
+                room.put("monitor", desk, offset(back, user.yaw, 0.0, lateral), face=user.xy)
             room.put("keyboard", desk, edge, face=user.xy, jitter=0.02)
-            room.put("mouse", desk, _offset(edge, user.yaw, 0.0, hand * 0.32), face=user.xy)
+            room.put("mouse", desk, offset(edge, user.yaw, 0.0, hand * 0.32), face=user.xy)
         elif kit == "laptop":
-            room.put("laptop", desk, _offset(edge, user.yaw, 0.06, 0.0), face=user.xy)
+            room.put("laptop", desk, offset(edge, user.yaw, 0.06, 0.0), face=user.xy)
             if rng.random() < 0.5:
-                room.put("mouse", desk, _offset(edge, user.yaw, 0.0, hand * 0.3), face=user.xy)
+                room.put("mouse", desk, offset(edge, user.yaw, 0.0, hand * 0.3), face=user.xy)
         else:
             for k in range(_count(rng, (1, 3))):
-                xy = _offset(edge, user.yaw, 0.1 + 0.04 * k, -hand * (0.2 + 0.19 * k))
+                xy = offset(edge, user.yaw, 0.1 + 0.04 * k, -hand * (0.2 + 0.19 * k))
                 room.put("book", desk, xy, face=user.xy)
-            room.put("pen", desk, _offset(edge, user.yaw, 0.02, hand * 0.38), face=user.xy)
+            room.put("pen", desk, offset(edge, user.yaw, 0.02, hand * 0.38), face=user.xy)
             if rng.random() < 0.5:
-                room.put("laptop", desk, _offset(edge, user.yaw, 0.1, hand * 0.15),
+                room.put("laptop", desk, offset(edge, user.yaw, 0.1, hand * 0.15),
                          face=user.xy)
         if mug == "hand":
-            room.put("mug", desk, _offset(edge, user.yaw, 0.08, hand * 0.5), face=user.xy)
+            room.put("mug", desk, offset(edge, user.yaw, 0.08, hand * 0.5), face=user.xy)
         elif mug == "far":
             room.put("mug", desk, _near_edge(desk, user.point(1.0, -hand * 1.0), 0.1),
                      face=user.xy)
@@ -1173,7 +1126,7 @@ def _workstations(room: _Room, kit: str, mug: str | None, lamp: float, phone: bo
             room.put("desk_lamp", desk, _near_edge(desk, user.point(1.0, -hand * 1.0), 0.12),
                      face=user.xy, jitter=0.06)
         if phone:
-            room.put("phone", desk, _offset(edge, user.yaw, 0.05, -hand * 0.42), face=user.xy)
+            room.put("phone", desk, offset(edge, user.yaw, 0.05, -hand * 0.42), face=user.xy)
 
 
 def _cabinet_top(room: _Room, items: Sequence[str]) -> None:
@@ -1186,9 +1139,9 @@ def _end_spot(counter: SceneObject, neighbour: SceneObject, forward: float,
               from_end: float) -> Vec2:
     """A spot on ``counter`` at ``forward`` (its frame), ``from_end`` m from the end that
     faces ``neighbour``."""
-    side = 1.0 if _to_local(counter, neighbour.position[:2])[1] >= 0 else -1.0
-    return _offset(counter.position[:2], counter.yaw, forward,
-                   side * (0.5 * counter.size[1] - from_end))
+    side = 1.0 if to_local(counter.position, counter.yaw, neighbour.position[:2])[1] >= 0 else -1.0
+    return offset(counter.position[:2], counter.yaw, forward,
+                  side * (0.5 * counter.size[1] - from_end))
 
 
 def _cooking(room: _Room) -> None:
@@ -1198,7 +1151,7 @@ def _cooking(room: _Room) -> None:
         return
     cook = room.stander(stove)
     for lateral in room.rng.permutation([-0.14, 0.14])[:_count(room.rng, (1, 2))]:
-        xy = _offset(stove.position[:2], stove.yaw, 0.0, float(lateral))
+        xy = offset(stove.position[:2], stove.yaw, 0.0, float(lateral))
         item = "frying_pan" if room.rng.random() < 0.6 else "pot"
         room.put(item, stove, xy, face=cook.xy, jitter=0.02)
     counter = _nearest(room.pieces("counter"), stove.position[:2])
@@ -1227,8 +1180,8 @@ def _by_the_sink(room: _Room, dishes: tuple[int, int], tools: Sequence[str]) -> 
         room.put(item, sink, sink.support_surfaces[level].centroid, face=washer.xy,
                  level=level, jitter=0.05)
     for k, item in enumerate(tools):
-        xy = _offset(sink.position[:2], sink.yaw, -0.5 * sink.size[0] + 0.09,
-                     0.5 * sink.size[1] - 0.07 - 0.11 * k)
+        xy = offset(sink.position[:2], sink.yaw, -0.5 * sink.size[0] + 0.09,
+                    0.5 * sink.size[1] - 0.07 - 0.11 * k)
         room.put(item, sink, xy, face=washer.xy, level=0, jitter=0.02)
 
 
@@ -1243,9 +1196,9 @@ def _table_settings(room: _Room, share: float) -> None:
         diner = room.sitter(chair)
         plate = _near_edge(table, diner.xy, 0.17)
         room.put("plate", table, plate, face=diner.xy, jitter=0.02)
-        room.put("fork", table, _offset(plate, diner.yaw, 0.0, 0.19), face=diner.xy)
-        room.put("knife", table, _offset(plate, diner.yaw, 0.0, -0.19), face=diner.xy)
-        room.put("glass", table, _offset(plate, diner.yaw, 0.2, -0.2), face=diner.xy)
+        room.put("fork", table, offset(plate, diner.yaw, 0.0, 0.19), face=diner.xy)
+        room.put("knife", table, offset(plate, diner.yaw, 0.0, -0.19), face=diner.xy)
+        room.put("glass", table, offset(plate, diner.yaw, 0.2, -0.2), face=diner.xy)
 
 
 def _table_centre(room: _Room, items: Sequence[str]) -> None:
@@ -1254,7 +1207,7 @@ def _table_centre(room: _Room, items: Sequence[str]) -> None:
     if table is None:
         return
     for item, lateral in zip(items, (0.0, 0.3, -0.3), strict=False):
-        xy = _offset(table.position[:2], table.yaw, 0.0, lateral)
+        xy = offset(table.position[:2], table.yaw, 0.0, lateral)
         room.put(item, table, xy, yaw=table.yaw, tries=6, jitter=0.05)
 
 
@@ -1265,8 +1218,8 @@ def _mug_at_one_chair(room: _Room) -> None:
         return
     diner = room.sitter(chairs[int(room.rng.integers(len(chairs)))])
     spot = _near_edge(table, diner.xy, 0.12)
-    room.put("mug", table, _offset(spot, diner.yaw, 0.0, diner.hand_side * 0.12), face=diner.xy)
-    room.put("phone", table, _offset(spot, diner.yaw, 0.0, -diner.hand_side * 0.15),
+    room.put("mug", table, offset(spot, diner.yaw, 0.0, diner.hand_side * 0.12), face=diner.xy)
+    room.put("phone", table, offset(spot, diner.yaw, 0.0, -diner.hand_side * 0.15),
              face=diner.xy)
 
 
@@ -1277,7 +1230,7 @@ def _pillows(room: _Room) -> None:
         return
     places = [0.0] if bed.size[1] < 1.2 else [-0.25 * bed.size[1], 0.25 * bed.size[1]]
     for lateral in places:
-        xy = _offset(bed.position[:2], bed.yaw, -0.5 * bed.size[0] + 0.25, lateral)
+        xy = offset(bed.position[:2], bed.yaw, -0.5 * bed.size[0] + 0.25, lateral)
         room.put("pillow", bed, xy, yaw=bed.yaw, jitter=0.02)
 
 
@@ -1288,8 +1241,8 @@ def _nightstand_kit(room: _Room, items: Sequence[str]) -> None:
         return
     sleeper = room.bed_sitter(bed)
     stand = _nearest(stands, sleeper.xy)
-    quarters = sorted((_offset(stand.position[:2], stand.yaw, fx * 0.25 * stand.size[0],
-                               fy * 0.25 * stand.size[1]) for fx in (-1, 1) for fy in (-1, 1)),
+    quarters = sorted((offset(stand.position[:2], stand.yaw, fx * 0.25 * stand.size[0],
+                              fy * 0.25 * stand.size[1]) for fx in (-1, 1) for fy in (-1, 1)),
                       key=lambda q: math.dist(q, sleeper.xy))
     for item in items:  # a lamp takes the far quarter, the rest the nearest free ones
         order = quarters[::-1] if item == "desk_lamp" else quarters
@@ -1305,11 +1258,11 @@ def _shoes_by_bed(room: _Room) -> None:
     if bed is None:
         return
     sleeper = room.bed_sitter(bed)
-    near_side = 1.0 if _to_local(bed, sleeper.xy)[1] >= 0 else -1.0
+    near_side = 1.0 if to_local(bed.position, bed.yaw, sleeper.xy)[1] >= 0 else -1.0
     for side in (near_side, -near_side):  # the other side if a wall or furniture is there
-        edge = _offset(bed.position[:2], bed.yaw, 0.1, side * (0.5 * bed.size[1] + 0.25))
-        pair = [room.put_on_floor("shoe", _offset(edge, bed.yaw, shift, 0.0),
-                                  face=_offset(edge, bed.yaw, 0.0, -side), tries=3)
+        edge = offset(bed.position[:2], bed.yaw, 0.1, side * (0.5 * bed.size[1] + 0.25))
+        pair = [room.put_on_floor("shoe", offset(edge, bed.yaw, shift, 0.0),
+                                  face=offset(edge, bed.yaw, 0.0, -side), tries=3)
                 for shift in (-0.07, 0.07)]
         if any(pair):
             return

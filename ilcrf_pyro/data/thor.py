@@ -99,14 +99,8 @@ from typing import Any
 
 import numpy as np
 
-from ilcrf_pyro.scene import (
-    EXTENT_TOLERANCE,
-    Scene,
-    SceneObject,
-    Surface,
-    box_footprint,
-    wrap_angle,
-)
+from ilcrf_pyro.geometry import box_footprint
+from ilcrf_pyro.scene import EXTENT_TOLERANCE, Scene, SceneObject, Surface, wrap_angle
 
 #: Environment variable naming a metadata file to read instead of procthor's.
 ENV_VAR = "ILCRF_THOR_METADATA"

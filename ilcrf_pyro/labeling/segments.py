@@ -53,6 +53,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from tqdm.auto import tqdm
 
+from ilcrf_pyro.geometry import box_footprint
 from ilcrf_pyro.labeling.graphs import UNLABELED, SegmentGraph
 from ilcrf_pyro.pointcloud import (
     FLOOR_LABEL,
@@ -60,7 +61,7 @@ from ilcrf_pyro.pointcloud import (
     scene_to_pointcloud,
     segment_features,
 )
-from ilcrf_pyro.scene import Scene, SceneObject, Surface, box_footprint
+from ilcrf_pyro.scene import Scene, SceneObject, Surface
 
 #: Default of :func:`thor_label_classes`: a class needs this many segments over the rooms.
 DEFAULT_MIN_COUNT = 20
