@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from matplotlib.path import Path as MplPath
 
+from ilcrf_pyro import geometry
 from ilcrf_pyro.data import synthetic
 from ilcrf_pyro.data.synthetic import (
     MAX_FURNITURE,
@@ -324,10 +325,25 @@ def test_one_hundred_scenes_are_fast():
     assert time.perf_counter() - start < 2.0
 
 
+def _project_imports(path: Path) -> set[str]:
+    """The ``ilcrf_pyro`` modules a file imports (a relative import counts as its package)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    imported = {a.name for node in ast.walk(tree) if isinstance(node, ast.Import)
+                for a in node.names}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            imported.add(synthetic.__name__ if node.level else node.module)
+    return {m for m in imported if m.split(".")[0] == "ilcrf_pyro"}
+
+
 def test_generator_uses_no_model_code():
-    tree = ast.parse(Path(synthetic.__file__).read_text(encoding="utf-8"))
-    imported = {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
-    imported |= {a.name for node in ast.walk(tree) if isinstance(node, ast.Import)
-                 for a in node.names}
-    project = {m for m in imported if m and m.startswith("ilcrf_pyro")}
-    assert project == {"ilcrf_pyro.scene", "ilcrf_pyro.geometry"}
+    """No ILCRF potential, affordance or learned quantity shapes the rooms: every module of
+    the generator imports only the scene types, the plane geometry and its own modules,
+    and the geometry imports nothing of the project."""
+    modules = sorted(Path(synthetic.__file__).parent.rglob("*.py"))
+    assert {m.stem for m in modules} >= {"__init__", "furniture", "layouts", "personas", "rules"}
+    for path in modules:
+        outside = {m for m in _project_imports(path)
+                   if m != synthetic.__name__ and not m.startswith(synthetic.__name__ + ".")}
+        assert outside <= {"ilcrf_pyro.scene", "ilcrf_pyro.geometry"}, (path.name, outside)
+    assert _project_imports(Path(geometry.__file__)) == set()
