@@ -1,4 +1,4 @@
-"""Benchmark of the Gibbs kernels (:mod:`ilcrf_pyro.inference.gibbs`) on synthetic scenes.
+"""Benchmark of the Gibbs kernels (:mod:`ilcrf_pyro.inference`) on synthetic scenes.
 
 Usage::
 
@@ -9,9 +9,9 @@ N in {10, 30, 100} x C in {1e3, 1e4, 1e5}; ``--quick``: N in {10, 30} x C in
 {1e3, 1e4}, well under a minute) a *fresh subprocess* builds a random problem and
 measures, all in the same run:
 
-* ``sweeps_per_s``: z + h + omega sweeps per second, :func:`~gibbs.sweep` exactly as
-  users call it (it includes the log-joint diagnostic); median over repeats after
-  warm-up sweeps. ``sweeps_per_s_no_diag`` is the same three updates without the
+* ``sweeps_per_s``: z + h + omega sweeps per second, :func:`~ilcrf_pyro.inference.sweep`
+  exactly as users call it (it includes the log-joint diagnostic); median over repeats
+  after warm-up sweeps. ``sweeps_per_s_no_diag`` is the same three updates without the
   diagnostic, ``log_joint_s`` the diagnostic alone; ``z_update_s``, ``h_update_s``,
   ``omega_update_s`` the single updates (medians).
 * ``floor_s``: the time to read the log-psi table's bytes once (``torch.sum`` over a
@@ -20,11 +20,11 @@ measures, all in the same run:
   weights over the existing humans and the m auxiliary new ones) computed as a user
   of stock Pyro would, one ``poutine.trace(poutine.condition(ilcrf_model, ...))``
   log joint per option (:func:`ilcrf_pyro.model.log_joint`), divided by the kernel's
-  cost of the same conditional, one ``_crp_pass`` step: ``z_update_s / N``. Both are
+  cost of the same conditional, one Algorithm 8 step: ``z_update_s / N``. Both are
   computed on the same state and with the same auxiliary humans, and
   ``pyro_kernel_max_abs_diff`` is the largest difference of the two normalised
-  probability vectors (the kernel's weights are captured from its own
-  ``_categorical`` call).
+  probability vectors (the kernel's weights:
+  :func:`~ilcrf_pyro.inference.z_log_weights`, the function its pass calls).
 * ``peak_mem_mb``: the peak resident set size of the subprocess up to the end of the
   sweep timings (``resource.getrusage(RUSAGE_SELF).ru_maxrss``; the process holds
   nothing else, so this measures what the sweeps need plus the interpreter with
@@ -86,8 +86,9 @@ def make_problem(num_objects: int, num_candidates: int, seed: int = 0, device: s
                  dtype: torch.dtype = torch.float32):
     """A random scene: ``(problem, obj_position, obj_yaw, theta, omega)`` (module docstring)."""
     from ilcrf_pyro.affordances import AffordancePrior
+    from ilcrf_pyro.human_priors import DirichletProcess
     from ilcrf_pyro.humans import SITTING, HumanCandidates
-    from ilcrf_pyro.inference.gibbs import GibbsProblem
+    from ilcrf_pyro.inference import GibbsProblem
 
     rng = np.random.default_rng(seed)
     room = np.array(ROOM)
@@ -101,9 +102,9 @@ def make_problem(num_objects: int, num_candidates: int, seed: int = 0, device: s
         rng.uniform(0.0, 1.0, (num_candidates, 2)) * room,
         np.where(np.isin(pose, SITTING), SEAT_HEIGHT, 0.0),
         rng.uniform(-math.pi, math.pi, num_candidates), pose, device=device, dtype=dtype)
-    problem = GibbsProblem(candidates, alpha_h=ALPHA_H, alpha_psi=ALPHA_PSI,
-                           prior=AffordancePrior(dtype=dtype, device=device), num_aux=NUM_AUX,
-                           omega_mode="types")
+    problem = GibbsProblem(candidates, prior=AffordancePrior(dtype=dtype, device=device),
+                           humans=DirichletProcess(ALPHA_H), alpha_psi=ALPHA_PSI,
+                           num_aux=NUM_AUX, omega_mode="types")
     omega = torch.as_tensor(rng.integers(0, NUM_TYPES, num_objects), device=device)
     return problem, obj_position, obj_yaw, plausible_theta(dtype, device), omega
 
@@ -111,7 +112,7 @@ def make_problem(num_objects: int, num_candidates: int, seed: int = 0, device: s
 def make_state(num_objects: int, num_candidates: int, seed: int = 0, device: str = "cpu",
                warmup_sweeps: int = 3):
     """``(state, generator)``: :func:`make_problem`'s scene after a few warm-up sweeps."""
-    from ilcrf_pyro.inference.gibbs import init_state, sweep
+    from ilcrf_pyro.inference import init_state, sweep
 
     problem, position, yaw, theta, omega = make_problem(num_objects, num_candidates, seed,
                                                         device)
@@ -162,7 +163,7 @@ def pyro_z_conditional(state, i: int, aux: torch.Tensor) -> np.ndarray:
     an auxiliary (the model holds one auxiliary per empty slot; module docs of
     :mod:`ilcrf_pyro.model`).
     """
-    from ilcrf_pyro.inference.gibbs import _type_concentration
+    from ilcrf_pyro.inference.updates import type_concentration
     from ilcrf_pyro.model import ILCRFState, log_joint
 
     problem = state.problem
@@ -176,7 +177,7 @@ def pyro_z_conditional(state, i: int, aux: torch.Tensor) -> np.ndarray:
         aux[0] = state.h[old]
     new_slot = old if alone else int(torch.nonzero(counts == 0)[0])
     dtype = state.theta.dtype
-    concentration = _type_concentration(state).to(state.obj_position.device, dtype)
+    concentration = type_concentration(state).to(state.obj_position.device, dtype)
     log_m = math.log(problem.num_aux)
 
     def option(slot: int, candidate: int | None) -> float:
@@ -186,7 +187,7 @@ def pyro_z_conditional(state, i: int, aux: torch.Tensor) -> np.ndarray:
             h[slot] = candidate
         model_state = ILCRFState(z, h, state.omega, state.theta).canonical(omega_fixed=True)
         return float(log_joint(model_state, state.obj_position, state.obj_yaw,
-                               problem.candidates, alpha_h=problem.alpha_h,
+                               problem.candidates, alpha_h=problem.humans.alpha,
                                alpha_psi=problem.alpha_psi, prior=problem.prior,
                                type_concentration=concentration))
 
@@ -197,33 +198,20 @@ def pyro_z_conditional(state, i: int, aux: torch.Tensor) -> np.ndarray:
 
 
 def kernel_z_conditional(state, generator: torch.Generator):
-    """``(normalised log weights of object 0, aux (m,))`` from the kernel's own first step.
+    """``(normalised log weights of object 0, aux (m,))`` of the kernel's first step.
 
-    Runs :func:`~gibbs.update_z` with ``gibbs._categorical`` wrapped to capture the
-    weights of its first call (object 0); the auxiliary humans are re-drawn from a
-    copy of the generator (update_z draws them first, ``randint(C, (N, m))``).
+    The auxiliary humans are those :func:`~ilcrf_pyro.inference.update_z` would draw first
+    (``randint(C, (N, m))``, re-drawn from a copy of the generator); the weights are the
+    kernel's own, :func:`~ilcrf_pyro.inference.z_log_weights`.
     """
-    from ilcrf_pyro.inference import gibbs
+    from ilcrf_pyro.inference import z_log_weights
 
     problem = state.problem
     copy = torch.Generator(device=problem.device)
     copy.set_state(generator.get_state())
     aux = torch.randint(problem.num_candidates, (state.num_objects, problem.num_aux),
                         generator=copy, device=problem.device)[0]
-    captured: list[np.ndarray] = []
-    original = gibbs._categorical
-
-    def capture(log_w, uniform):
-        if not captured:
-            captured.append(np.array(log_w, dtype=np.float64))
-        return original(log_w, uniform)
-
-    gibbs._categorical = capture
-    try:
-        gibbs.update_z(state, generator)
-    finally:
-        gibbs._categorical = original
-    log_w = captured[0]
+    log_w = z_log_weights(state, 0, aux).numpy()
     return log_w - np.logaddexp.reduce(log_w), aux.cpu()
 
 
@@ -242,19 +230,19 @@ def compare_conditionals(state, generator) -> tuple[float, float]:
 def time_sweeps(state, generator: torch.Generator, device: str, *, budget_s: float,
                 min_repeats: int = 5):
     """``(state, sweep_times, no_diag_times)``: seconds of each repeat
-    (:func:`repeat_times`) of one :func:`~gibbs.sweep` (z + h + omega and the log-joint
-    diagnostic, as users call it) and of the three updates alone; ``state`` is the
+    (:func:`repeat_times`) of one :func:`~ilcrf_pyro.inference.sweep` (z + h + omega and
+    the log-joint diagnostic, as users call it) and of the three updates alone; ``state`` is the
     chain's last state."""
-    from ilcrf_pyro.inference import gibbs
+    from ilcrf_pyro import inference
 
     def run_sweep():
         nonlocal state
-        state, _ = gibbs.sweep(state, generator)
+        state, _ = inference.sweep(state, generator)
 
     def run_updates():
         nonlocal state
         for name in ("z", "h", "omega"):
-            state, _ = gibbs.UPDATES[name](state, generator)
+            state, _ = inference.UPDATES[name](state, generator)
 
     sweep_times = repeat_times(run_sweep, device, budget_s=budget_s, min_repeats=min_repeats)
     no_diag_times = repeat_times(run_updates, device, budget_s=budget_s,
@@ -274,7 +262,8 @@ def peak_memory(device: str) -> dict:
 def measure(num_objects: int, num_candidates: int, *, device: str = "cpu", seed: int = 0,
             budget_s: float = 1.0) -> dict:
     """All numbers of one configuration (module docstring), in this process."""
-    from ilcrf_pyro.inference import gibbs
+    from ilcrf_pyro import inference
+    from ilcrf_pyro.inference.tables import object_table
 
     baseline_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     if device.startswith("cuda"):
@@ -284,14 +273,14 @@ def measure(num_objects: int, num_candidates: int, *, device: str = "cpu", seed:
     fixed, sweep_times, no_diag_times = time_sweeps(state, generator, device,
                                                     budget_s=budget_s)
     peak = peak_memory(device)
-    result["z_update_s"] = timed(lambda: gibbs.update_z(fixed, generator), device,
+    result["z_update_s"] = timed(lambda: inference.update_z(fixed, generator), device,
                                  budget_s=budget_s / 2)
-    result["h_update_s"] = timed(lambda: gibbs.update_h(fixed, generator), device,
+    result["h_update_s"] = timed(lambda: inference.update_h(fixed, generator), device,
                                  budget_s=budget_s / 2)
-    result["omega_update_s"] = timed(lambda: gibbs.update_omega(fixed, generator), device,
+    result["omega_update_s"] = timed(lambda: inference.update_omega(fixed, generator), device,
                                      budget_s=budget_s / 4)
-    result["log_joint_s"] = timed(lambda: gibbs.log_joint(fixed), device, budget_s=budget_s / 4)
-    table = gibbs.object_table(fixed)  # the (N, C) rows the h-update reads
+    result["log_joint_s"] = timed(lambda: inference.log_joint(fixed), device, budget_s=budget_s / 4)
+    table = object_table(fixed)  # the (N, C) rows the h-update reads
     same_bytes = torch.rand(table.shape, dtype=table.dtype, device=device)
     result["floor_s"] = timed(lambda: torch.sum(same_bytes), device, budget_s=budget_s / 4,
                               min_repeats=20)

@@ -9,12 +9,13 @@ Usage::
 Three measurements, all in one run, written atomically to one JSON file:
 
 * **cost per sweep** against N objects at a fixed C (:data:`FULL_N_AXIS`) and against
-  C candidates at a fixed N (:data:`FULL_C_AXIS`): one :func:`~gibbs.sweep` (z + h +
-  omega and the log-joint diagnostic, the ``sweep`` users call) on
+  C candidates at a fixed N (:data:`FULL_C_AXIS`): one :func:`~ilcrf_pyro.inference.sweep`
+  (z + h + omega and the log-joint diagnostic, the ``sweep`` users call) on
   :func:`bench_gibbs.make_problem`'s random scenes, median seconds
   (:func:`bench_gibbs.time_sweeps`), each configuration in a fresh subprocess; with
   the single updates' medians (``z_update_s``, ``h_update_s``, ``omega_update_s``) and
-  the table storage the state chose (:data:`~gibbs.TABLE_BUDGET_BYTES`). The
+  the table storage the state chose
+  (:data:`~ilcrf_pyro.inference.tables.TABLE_BUDGET_BYTES`). The
   least-squares log-log slope of the sweep time against N and against C, each with its
   target band :data:`SLOPE_TARGET` and a pass flag.
 * **peak memory** of the (N = 500, C = 1e6) subprocess (``--quick``: its largest point),
@@ -78,7 +79,7 @@ def measure_sweep(num_objects: int, num_candidates: int, *, device: str = "cpu",
     and the single updates' medians. ``updates=False`` (the memory point, whose sweeps
     take seconds): one warm-up sweep, at least three timed ones, no single updates.
     """
-    from ilcrf_pyro.inference import gibbs
+    from ilcrf_pyro import inference
 
     baseline = bench_gibbs.peak_memory(device)["peak_mem_mb"]
     if device.startswith("cuda"):
@@ -100,14 +101,14 @@ def measure_sweep(num_objects: int, num_candidates: int, *, device: str = "cpu",
     if updates:
         for name in ("z", "h", "omega"):
             result[f"{name}_update_s"] = bench_gibbs.timed(
-                lambda name=name: gibbs.UPDATES[name](state, generator), device,
+                lambda name=name: inference.UPDATES[name](state, generator), device,
                 budget_s=budget_s / 3)
     result["torch_threads"] = torch.get_num_threads()
     return result
 
 
 def _storage(state) -> str:
-    """Which table the state keeps (:func:`ilcrf_pyro.inference.gibbs._tables`)."""
+    """Which table the state keeps (:func:`ilcrf_pyro.inference.tables.build_tables`)."""
     if state.type_tables is not None:
         return "type_tables (S, N, C)"
     return "table (N, C)" if state.log_psi is not None else "none (rows recomputed)"
@@ -160,7 +161,7 @@ def measure_distributed(quick: bool, seed: int = 0) -> dict:
     from distributed import Client, LocalCluster
 
     from ilcrf_pyro.arrangement.evaluation import cross_validate
-    from ilcrf_pyro.variants import PAPER_VARIANTS, load_model
+    from ilcrf_pyro.spec import PAPER_VARIANTS, load_model
 
     names = list(QUICK_VARIANTS if quick else PAPER_VARIANTS)
     variants = [load_model(name, **arrangement.QUICK) for name in names]
@@ -230,7 +231,7 @@ def _burn(loops: int) -> int:
 def _import_package() -> None:
     """Run on each worker of the warm cluster: the imports a task would pay first."""
     import ilcrf_pyro.arrangement.evaluation
-    import ilcrf_pyro.variants  # noqa: F401
+    import ilcrf_pyro.spec  # noqa: F401
 
 
 def _same(a: dict, b: dict) -> bool:

@@ -8,18 +8,22 @@ human configurations h (Eq. 14, exact draws over the scene's candidate set C of 
 :func:`~ilcrf_pyro.humans.human_candidates`). One *iteration* of
 :func:`fit_affordances` is
 
-1. ``sweeps_per_iteration`` Gibbs sweeps over z and h in every scene
-   (:func:`~ilcrf_pyro.inference.gibbs.sweep` with the training phase's updates minus
+1. ``sweeps_per_iteration`` Gibbs sweeps over z and h in every scene (each scene's
+   :class:`~ilcrf_pyro.inference.chain.Chain` with the training phase's updates minus
    the per-scene Theta step), Theta held fixed;
 2. ONE pooled MAP update of Theta (Eq. 16, Section 4.4) over the objects of all scenes,
    each relative to its currently sampled human
-   (:func:`~ilcrf_pyro.inference.gibbs.map_theta`): affordances are shared by all
+   (:func:`~ilcrf_pyro.inference.updates.map_theta`): affordances are shared by all
    scenes, so the MAP pools their sufficient statistics;
 3. every scene's log-psi table is rebuilt for the new Theta
-   (:func:`~ilcrf_pyro.inference.gibbs.with_theta`).
+   (:func:`~ilcrf_pyro.inference.updates.with_theta`).
+
+The settings of a run are a :class:`LearningSettings` (the ``[learning]`` table of a
+``models/`` file) plus the human prior (:mod:`ilcrf_pyro.human_priors`), B_psi, the
+classes and the dtype.
 
 The traces record, after each iteration, the Pyro model's log joint
-(:func:`~ilcrf_pyro.inference.gibbs.log_joint`) summed over scenes, the total
+(:func:`~ilcrf_pyro.inference.chain.log_joint`) summed over scenes, the total
 number of occupied humans, Theta (after the iteration's MAP update) and, per scene,
 the candidate indices of its occupied humans (for figures of the learning progress,
 the paper's Fig. 7).
@@ -29,7 +33,7 @@ Choices
 * Start: Theta starts at :func:`initial_theta`, the prior mode of B_psi with a flat
   orientation term (objects about 1 m from the torso, in front of it, at its height, in
   any orientation), and each object starts with its own human at a uniform random
-  candidate (:func:`~ilcrf_pyro.inference.gibbs.init_state`); the first z-draws merge
+  candidate (:func:`~ilcrf_pyro.inference.chain.init_state`); the first z-draws merge
   them. On data with known humans, Theta = the MAP for those random humans, and the
   plain prior mode (whose kappa_o = 1 favours humans facing the way their objects
   face), settled in worse modes more often; starting all objects of a room with one
@@ -51,6 +55,7 @@ Choices
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections import Counter
@@ -69,17 +74,18 @@ from ilcrf_pyro.affordances import (
     AffordanceParams,
     AffordancePrior,
 )
+from ilcrf_pyro.checks import check_int, check_positive
+from ilcrf_pyro.human_priors import HUMAN_PRIORS, DirichletProcess, HumanPrior, human_prior
 from ilcrf_pyro.humans import human_candidates
-from ilcrf_pyro.inference.gibbs import (
-    HUMAN_PRIORS,
+from ilcrf_pyro.inference import (
     PHASES,
+    Chain,
     GibbsProblem,
     GibbsState,
     human_features,
     init_state,
     log_joint,
     map_theta,
-    sweep,
     with_theta,
 )
 from ilcrf_pyro.io import atomic_output
@@ -88,19 +94,40 @@ from ilcrf_pyro.scene import Scene, SceneObject
 #: The per-scene updates of the training phase; Theta is updated once, pooled, per iteration.
 SCENE_UPDATES = tuple(name for name in PHASES[("arrangement", "training")] if name != "theta")
 
-#: Defaults of the settings that a resumed run takes from the saved one.
-DEFAULTS = {
-    "sweeps_per_iteration": 2,
-    "grid_step": 0.25,
-    "num_yaws": 8,
-    "alpha_h": 1.0,
-    "num_aux": 3,
-    "seed": 0,
-    "min_count": 1,
-    "dtype": "float32",
-    "human_prior": "dp",
-    "num_humans": None,
-}
+
+@dataclass(frozen=True)
+class LearningSettings:
+    """The settings of the training phase, validated (a ``models/`` file's ``[learning]``).
+
+    Attributes:
+        num_iterations: iterations to run (each: sweeps, then one pooled MAP); >= 0.
+        sweeps_per_iteration: z/h sweeps per scene between MAP updates.
+        grid_step, num_yaws: the candidate set C of each scene (metres, yaws per place).
+        num_aux: m, auxiliary humans per Algorithm 8 step.
+        seed: seed of the one generator that drives all chains.
+        min_count: classes with fewer training objects are skipped.
+    """
+
+    num_iterations: int = 10
+    sweeps_per_iteration: int = 2
+    grid_step: float = 0.25
+    num_yaws: int = 8
+    num_aux: int = 3
+    seed: int = 0
+    min_count: int = 1
+
+    def __post_init__(self) -> None:
+        check_int("num_iterations", self.num_iterations, 0)
+        for key in ("sweeps_per_iteration", "num_yaws", "num_aux", "min_count"):
+            check_int(key, getattr(self, key), 1)
+        check_positive("grid_step", self.grid_step)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
+            raise ValueError(f"seed must be an integer, got {self.seed!r}")
+
+
+#: The settings of :class:`LearningSettings` that fix a run (a resumed run keeps them).
+RUN_SETTINGS = tuple(f.name for f in dataclasses.fields(LearningSettings)
+                     if f.name != "num_iterations")
 
 _FORMAT = "ilcrf_pyro.LearnedAffordances"
 _VERSION = 1
@@ -114,7 +141,8 @@ class LearnedAffordances:
         classes: the M learned class names; row m of ``theta`` is ``classes[m]``.
         theta: :class:`~ilcrf_pyro.affordances.AffordanceParams` ``(M, 8)``.
         counts: training objects per class, ``(M,)`` ints.
-        settings: every argument that fixes the run (``DEFAULTS`` keys, ``classes``,
+        settings: every argument that fixes the run (:data:`RUN_SETTINGS`, ``dtype``,
+            the human prior as ``human_prior``, ``num_humans``, ``alpha_h``, ``classes``,
             ``prior`` as ``{"loc", "scale"}`` lists); plain Python values.
         log_joint_trace: per iteration, the log joint summed over scenes.
         num_humans_trace: per iteration, the occupied humans summed over scenes.
@@ -127,7 +155,7 @@ class LearnedAffordances:
             the iteration. Empty for files saved before it was recorded.
         chains: per trained scene, ``{"scene_id", "object_ids", "z" (N,), "h" (N,),
             "sitting" (N,) bool}``: the final chain state (z, h as in
-            :class:`~ilcrf_pyro.inference.gibbs.GibbsState`) and whether each object's
+            :class:`~ilcrf_pyro.inference.problem.GibbsState`) and whether each object's
             human is a sitting configuration.
         generator_state: the ``torch.Generator`` state after the last iteration.
     """
@@ -235,36 +263,32 @@ class _Chain:
     state: GibbsState
 
 
-def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int = 20,
+def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = None,
                     sweeps_per_iteration: int | None = None, grid_step: float | None = None,
-                    num_yaws: int | None = None, alpha_h: float | None = None,
-                    num_aux: int | None = None, prior: AffordancePrior | None = None,
-                    seed: int | None = None, classes: Sequence[str] | None = None,
-                    min_count: int | None = None, progress: bool = True,
+                    num_yaws: int | None = None, num_aux: int | None = None,
+                    seed: int | None = None, min_count: int | None = None,
+                    humans: HumanPrior | None = None, prior: AffordancePrior | None = None,
+                    classes: Sequence[str] | None = None, progress: bool = True,
                     device: torch.device | str | None = None,
                     dtype: torch.dtype | None = None,
-                    human_prior: str | None = None, num_humans: int | None = None,
                     resume: LearnedAffordances | None = None) -> LearnedAffordances:
     """Learn Theta per class from training scenes (module docstring for the algorithm).
 
     Args:
         scenes: the training scenes; only their furniture (for C) and small objects
             (``category``, ``position``, ``yaw``) are read.
-        num_iterations: iterations to run now (each: sweeps, one pooled MAP).
-        sweeps_per_iteration: z/h sweeps per scene between MAP updates (default 2).
-        grid_step, num_yaws: the candidate set C of each scene (defaults 0.25 m, 8).
-        alpha_h: DP concentration of the humans (default 1).
-        num_aux: m, auxiliary humans per Algorithm 8 step (default 3).
+        num_iterations, sweeps_per_iteration, grid_step, num_yaws, num_aux, seed,
+            min_count: the :class:`LearningSettings` (None: its default, or with
+            ``resume`` the saved run's); ``num_iterations`` are the iterations to run now.
+        humans: the human prior of each scene (:mod:`ilcrf_pyro.human_priors`; default
+            the DP with alpha_h = 1; :class:`~ilcrf_pyro.human_priors.FixedHumans` is the
+            FLCRF, :class:`~ilcrf_pyro.human_priors.PerObjectHumans` the ILCRF-NSH; a
+            prior without humans learns nothing and is refused).
         prior: B_psi (default ``AffordancePrior()``).
-        seed: seed of the one generator that drives all chains (default 0).
         classes: class names to learn (default: every category with >= ``min_count``
             objects).
-        min_count: classes with fewer training objects are skipped (default 1).
         progress: show a tqdm bar over iterations with the summed log joint.
         device: where the chains run (default CPU); dtype: float dtype (default float32).
-        human_prior, num_humans: the humans of each scene (default ``"dp"``; ``"fixed"``
-            with K = ``num_humans`` is the FLCRF, ``"per_object"`` the ILCRF-NSH; see
-            :data:`~ilcrf_pyro.inference.gibbs.HUMAN_PRIORS`, ``"none"`` learns nothing).
         resume: a previous result for the same scenes: its chains, Theta, generator state
             and settings continue; the settings arguments must then be left None or equal
             to the saved ones.
@@ -277,13 +301,13 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int = 20,
             that no scene has (named), a bad argument, or a ``resume`` that does not
             match the scenes or the settings.
     """
-    if isinstance(num_iterations, bool) or not isinstance(num_iterations, int) \
-            or num_iterations < 0:
-        raise ValueError(f"num_iterations must be an integer >= 0, got {num_iterations!r}")
+    if num_iterations is None:
+        num_iterations = LearningSettings.num_iterations
+    check_int("num_iterations", num_iterations, 0)
     given = {"sweeps_per_iteration": sweeps_per_iteration, "grid_step": grid_step,
-             "num_yaws": num_yaws, "alpha_h": alpha_h, "num_aux": num_aux, "seed": seed,
-             "min_count": min_count, "dtype": None if dtype is None else _dtype_name(dtype),
-             "human_prior": human_prior, "num_humans": num_humans,
+             "num_yaws": num_yaws, "num_aux": num_aux, "seed": seed, "min_count": min_count,
+             "dtype": None if dtype is None else _dtype_name(dtype),
+             **({} if humans is None else _humans_settings(humans)),
              "classes": None if classes is None else list(classes),
              "prior": None if prior is None else _prior_settings(prior)}
     scenes = list(scenes)
@@ -315,12 +339,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int = 20,
 
 def _iterate(chains: list[_Chain], sweeps: int, generator: torch.Generator) -> list[_Chain]:
     """One iteration: ``sweeps`` z/h sweeps per scene, then one pooled MAP Theta for all."""
-    swept = []
-    for chain in chains:
-        state = chain.state
-        for _ in range(sweeps):
-            state, _info = sweep(state, generator, SCENE_UPDATES)
-        swept.append(state)
+    swept = [Chain(chain.state, generator, SCENE_UPDATES).advance(sweeps) for chain in chains]
     theta = _pooled_map(swept)
     return [_Chain(chain.scene_id, chain.object_ids, with_theta(state, theta))
             for chain, state in zip(chains, swept, strict=True)]
@@ -339,6 +358,7 @@ def _start(scenes: list[Scene], settings: dict, device: torch.device,
     learned, counts = _select_classes(scenes, settings["classes"], settings["min_count"])
     dtype = getattr(torch, settings["dtype"])
     prior = _prior_from_settings(settings, dtype)
+    humans = settings_humans(settings)
     index = {name: m for m, name in enumerate(learned)}
     if resume is None:
         generator.manual_seed(settings["seed"])
@@ -357,9 +377,8 @@ def _start(scenes: list[Scene], settings: dict, device: torch.device,
         problem = GibbsProblem(
             human_candidates(scene, settings["grid_step"], settings["num_yaws"], device=device,
                              dtype=dtype),
-            alpha_h=settings["alpha_h"], alpha_psi=1.0, prior=prior,
-            num_aux=settings["num_aux"], omega_mode="fixed",
-            human_prior=settings["human_prior"], num_humans=settings["num_humans"])
+            prior=prior, humans=humans, alpha_psi=1.0, num_aux=settings["num_aux"],
+            omega_mode="fixed")
         position, yaw, omega = object_tensors(objects, learned, dtype=dtype, device=device)
         ids = [obj.id for obj in objects]
         if resume is None:
@@ -445,31 +464,46 @@ def _select_classes(scenes: list[Scene], classes: list[str] | None,
 def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
     """Fill defaults (fresh run) or the saved settings (resume); check the values."""
     if resume is None:
-        settings = {**DEFAULTS, "classes": None, "prior": _prior_settings(AffordancePrior())}
+        defaults = {**dataclasses.asdict(LearningSettings()), "dtype": "float32",
+                    **_humans_settings(DirichletProcess())}
+        settings = {key: defaults[key] for key in _SETTINGS_ORDER}
+        settings |= {"classes": None, "prior": _prior_settings(AffordancePrior())}
         settings.update({key: value for key, value in given.items() if value is not None})
     else:
         # runs saved before the human prior was a setting had the DP
-        settings = {"human_prior": DEFAULTS["human_prior"],
-                    "num_humans": DEFAULTS["num_humans"], **resume.settings}
+        settings = {**_humans_settings(DirichletProcess()), **resume.settings}
         for key, value in given.items():
             if value is not None and value != settings.get(key):
                 raise ValueError(f"resume: {key}={value!r} differs from the saved run's "
                                  f"{settings.get(key)!r}; leave it unset to continue")
-    for key in ("sweeps_per_iteration", "num_yaws", "num_aux", "min_count"):
-        value = settings[key]
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"{key} must be an integer >= 1, got {value!r}")
-    for key in ("grid_step", "alpha_h"):
-        value = settings[key]
-        if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                or not math.isfinite(value) or value <= 0:
-            raise ValueError(f"{key} must be a finite number > 0, got {value!r}")
-    if settings["human_prior"] not in HUMAN_PRIORS or settings["human_prior"] == "none":
-        raise ValueError(f"human_prior must be one of {HUMAN_PRIORS[:-1]} to learn affordances, "
-                         f"got {settings['human_prior']!r}")
-    if isinstance(settings["seed"], bool) or not isinstance(settings["seed"], int):
-        raise ValueError(f"seed must be an integer, got {settings['seed']!r}")
+    LearningSettings(**{key: settings[key] for key in RUN_SETTINGS})
+    humans = settings_humans(settings)
+    if not humans.has_humans:
+        raise ValueError(f"humans={humans.name!r} has no humans to learn affordances from")
     return settings
+
+
+#: The order of the keys of :attr:`LearnedAffordances.settings` (then classes, prior).
+_SETTINGS_ORDER = ("sweeps_per_iteration", "grid_step", "num_yaws", "alpha_h", "num_aux", "seed",
+                   "min_count", "dtype", "human_prior", "num_humans")
+
+
+def _humans_settings(humans: HumanPrior) -> dict:
+    """The human prior as :attr:`LearnedAffordances.settings` keys (None: not a setting of
+    this prior)."""
+    kept = humans.settings()
+    return {"alpha_h": kept.get("alpha_h"), "human_prior": humans.name,
+            "num_humans": kept.get("num_humans")}
+
+
+def settings_humans(settings: dict) -> HumanPrior:
+    """The human prior of a run's :attr:`LearnedAffordances.settings` (files written before
+    a prior could lack ``alpha_h`` stored it for every prior: it is ignored there)."""
+    name = settings["human_prior"]
+    if name not in HUMAN_PRIORS:
+        raise ValueError(f"human_prior must be one of {tuple(HUMAN_PRIORS)}, got {name!r}")
+    alpha = settings["alpha_h"] if HUMAN_PRIORS[name].has_concentration else None
+    return human_prior(name, num_humans=settings["num_humans"], alpha_h=alpha)
 
 
 def _check_resume(resume: LearnedAffordances, learned: list[str]) -> None:

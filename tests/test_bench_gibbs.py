@@ -19,7 +19,7 @@ import pytest
 import torch
 from scipy import stats
 
-from ilcrf_pyro.inference import gibbs
+from ilcrf_pyro.inference import chain, sampling, tables
 
 SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "bench_gibbs.py"
 
@@ -88,7 +88,7 @@ def test_pyro_trace_conditional_with_shared_humans(bench):
     """All objects at one human: the options are that human and the m auxiliaries."""
     problem, position, yaw, theta, omega = bench.make_problem(6, 30, seed=5)
     generator = torch.Generator().manual_seed(5)
-    state = gibbs.init_state(problem, position, yaw, theta, omega, generator,
+    state = chain.init_state(problem, position, yaw, theta, omega, generator,
                              z=torch.zeros(6, dtype=torch.long))
     kernel, aux = bench.kernel_z_conditional(state, generator)
     assert kernel.shape == (1 + problem.num_aux,)
@@ -109,7 +109,7 @@ def test_sample_rows_draws_softmax(rows, width):
     base[:7] = -math.inf
     logits = base.to(torch.float32).expand(rows, width).contiguous()
     probability = torch.softmax(logits[0].double(), 0).numpy()
-    draws = torch.cat([gibbs.sample_rows(logits, generator)
+    draws = torch.cat([sampling.sample_rows(logits, generator)
                        for _ in range(max(1, 20_000 // rows))]).numpy()
     assert draws.min() >= 7 and draws.max() < width
     order = np.argsort(probability)
@@ -128,7 +128,7 @@ def test_sample_rows_degenerate_rows_take_the_last_column():
     generator = torch.Generator().manual_seed(1)
     logits = torch.full((3, 70_000), -math.inf)
     logits[1, 123] = 0.0
-    assert gibbs.sample_rows(logits, generator).tolist() == [69_999, 123, 69_999]
+    assert sampling.sample_rows(logits, generator).tolist() == [69_999, 123, 69_999]
 
 
 @pytest.mark.parametrize("storage", ["table", "type_tables", "none"])
@@ -137,9 +137,9 @@ def test_sample_summed_rows_draws_softmax_of_the_sums(bench, monkeypatch, storag
     softmax(_human_row_sums), with every table storage; chunks of 128 columns and a
     ragged last block (C = 1000)."""
     if storage == "table":
-        monkeypatch.setattr(gibbs, "TABLE_BUDGET_BYTES", 150_000)  # (N, C), not (S, N, C)
+        monkeypatch.setattr(tables, "TABLE_BUDGET_BYTES", 150_000)  # (N, C), not (S, N, C)
     elif storage == "none":
-        monkeypatch.setattr(gibbs, "TABLE_BUDGET_BYTES", 0)
+        monkeypatch.setattr(tables, "TABLE_BUDGET_BYTES", 0)
     state, generator = bench.make_state(12, 1000, seed=3, warmup_sweeps=2)
     expected_storage = {"table": (True, False), "type_tables": (False, True),
                         "none": (False, False)}[storage]
@@ -148,10 +148,10 @@ def test_sample_summed_rows_draws_softmax_of_the_sums(bench, monkeypatch, storag
     compact = torch.full_like(state.human_counts, -1)
     compact[occupied] = torch.arange(occupied.shape[0])
     human, k = compact[state.z], occupied.shape[0]
-    summed = gibbs._human_row_sums(state, human, k)
-    np.testing.assert_allclose(gibbs._human_sums_at(state, human, torch.arange(1000).expand(
+    summed = tables.human_row_sums(state, human, k)
+    np.testing.assert_allclose(tables.human_sums_at(state, human, torch.arange(1000).expand(
         k, 1000)).numpy(), summed.numpy(), rtol=1e-5, atol=1e-4)
-    draws = torch.stack([gibbs.sample_summed_rows(state, human, k, generator, chunk=128)
+    draws = torch.stack([tables.sample_summed_rows(state, human, k, generator, chunk=128)
                          for _ in range(2000 if storage != "none" else 1000)])  # (D, K)
     probability = torch.softmax(summed.double(), 1).numpy()
     for row in range(k):
@@ -172,25 +172,25 @@ def test_chain_without_tables_equals_the_chain_with_them(bench, monkeypatch, ome
     same chain (z, h, omega, log joint) as with the stored tables."""
     from dataclasses import replace
 
-    def chain():
+    def run():
         problem, position, yaw, theta, omega = bench.make_problem(20, 5000, seed=1)
         problem = replace(problem, omega_mode=omega_mode)
         generator = torch.Generator().manual_seed(1)
-        state = gibbs.init_state(problem, position, yaw, theta, omega, generator)
+        state = chain.init_state(problem, position, yaw, theta, omega, generator)
         out = []
         for _ in range(4):
-            state, info = gibbs.sweep(state, generator)
-            out.append((state.z, state.h, state.omega, info["log_joint"]))
+            state, info = chain.sweep(state, generator)
+            out.append((state.z, state.h, state.omega, info.log_joint))
         return state, out
 
-    stored, expected = chain()
-    monkeypatch.setattr(gibbs, "TABLE_BUDGET_BYTES", 0)
-    tableless, got = chain()
+    stored, expected = run()
+    monkeypatch.setattr(tables, "TABLE_BUDGET_BYTES", 0)
+    tableless, got = run()
     assert stored.log_psi is not None or stored.type_tables is not None
     assert tableless.log_psi is None and tableless.type_tables is None
     for (z, h, omega, log_joint), (z2, h2, omega2, log_joint2) in zip(expected, got,
                                                                       strict=True):
         assert torch.equal(z, z2) and torch.equal(h, h2) and torch.equal(omega, omega2)
         assert log_joint == pytest.approx(log_joint2, rel=1e-6)
-    np.testing.assert_allclose(gibbs.object_table(tableless).numpy(),
-                               gibbs.object_table(stored).numpy(), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(tables.object_table(tableless).numpy(),
+                               tables.object_table(stored).numpy(), rtol=1e-5, atol=1e-5)

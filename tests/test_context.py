@@ -13,9 +13,10 @@ from ilcrf_pyro.affordances import AffordanceParams, AffordancePrior
 from ilcrf_pyro.arrangement import ObjectContext, SupportModel, placement_candidates, to_placements
 from ilcrf_pyro.arrangement.context import relative_pose
 from ilcrf_pyro.data import make_synthetic
+from ilcrf_pyro.human_priors import DirichletProcess
 from ilcrf_pyro.humans import HumanCandidates
-from ilcrf_pyro.inference import gibbs
-from ilcrf_pyro.inference.gibbs import GibbsProblem, init_state
+from ilcrf_pyro.inference import GibbsProblem, init_state, update_y
+from ilcrf_pyro.inference.updates import placement_log_weights
 from ilcrf_pyro.model import ILCRFState, log_joint
 from ilcrf_pyro.scene import Scene, SceneObject
 
@@ -124,15 +125,16 @@ def test_update_y_weights_equal_model_log_joint_differences(context, train_scene
         mu_d=torch.linspace(-0.2, 0.6, len(kinds)), sigma_d=0.4, mu_r=0.3, kappa_r=1.5,
         mu_o=-1.0, kappa_o=0.8, mu_v=0.0, sigma_v=0.6, dtype=DT)
     rng = np.random.default_rng(0)
-    humans = HumanCandidates.from_tensors(rng.uniform(0, 4, (9, 2)), np.zeros(9),
-                                          rng.uniform(-3, 3, 9), rng.integers(0, 3, 9), dtype=DT)
+    candidates = HumanCandidates.from_tensors(rng.uniform(0, 4, (9, 2)), np.zeros(9),
+                                              rng.uniform(-3, 3, 9), rng.integers(0, 3, 9),
+                                              dtype=DT)
     movable = torch.zeros(n, dtype=torch.bool)
     movable[i] = True
     closure = context.pair_log_potential_fn(categories)
     placements = to_placements([cands if k == i else None for k in range(n)], movable,
                                pair_log_potential=closure)
     prior = AffordancePrior(dtype=DT)
-    problem = GibbsProblem(humans, alpha_h=0.8, alpha_psi=1.0, prior=prior,
+    problem = GibbsProblem(candidates, prior=prior, humans=DirichletProcess(0.8),
                            placements=placements)
     position = torch.tensor([o.position for o in objects], dtype=DT)
     yaw = torch.tensor([o.yaw for o in objects], dtype=DT)
@@ -140,7 +142,7 @@ def test_update_y_weights_equal_model_log_joint_differences(context, train_scene
     state = init_state(problem, position, yaw, theta, omega, generator,
                        y=torch.zeros(n, dtype=torch.long))
     num = min(len(cands), 25)
-    weights = (gibbs._placement_log_weights(state, torch.tensor([i]))[0, :num]
+    weights = (placement_log_weights(state, torch.tensor([i]))[0, :num]
                + closure(i, placements.position[i, :num], placements.yaw[i, :num],
                          state.obj_position, state.obj_yaw))
     hook = context.object_potentials_fn(categories)
@@ -149,13 +151,13 @@ def test_update_y_weights_equal_model_log_joint_differences(context, train_scene
     for k in range(num):
         moved_position, moved_yaw = state.obj_position.clone(), state.obj_yaw.clone()
         moved_position[i], moved_yaw[i] = placements.position[i, k], placements.yaw[i, k]
-        joint.append(log_joint(model_state, moved_position, moved_yaw, humans, alpha_h=0.8,
-                               alpha_psi=1.0, prior=prior, omega_fixed=True,
+        joint.append(log_joint(model_state, moved_position, moved_yaw, candidates,
+                               alpha_h=0.8, alpha_psi=1.0, prior=prior, omega_fixed=True,
                                object_potentials=hook))
     joint = torch.stack(joint)
     assert float(weights.std()) > 0.1  # the comparison is not vacuous
     torch.testing.assert_close(weights - weights[0], joint - joint[0], rtol=0, atol=1e-8)
-    moved, _ = gibbs.update_y(state, generator)  # the closure runs inside the kernel
+    moved, _ = update_y(state, generator)  # the closure runs inside the kernel
     assert bool(placements.valid[i, moved.y[i]])
     torch.testing.assert_close(moved.obj_position[i], placements.position[i, moved.y[i]])
     assert torch.equal(moved.obj_position[~movable], state.obj_position[~movable])

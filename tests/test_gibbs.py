@@ -19,18 +19,21 @@ import pytest
 import torch
 from pyro.infer import MCMC
 
+from ilcrf_pyro import inference
 from ilcrf_pyro.affordances import (
     AffordanceParams,
     AffordancePrior,
     affordance_log_density,
     log_psi_table,
 )
+from ilcrf_pyro.human_priors import DirichletProcess
 from ilcrf_pyro.humans import HumanCandidates
-from ilcrf_pyro.inference import gibbs
-from ilcrf_pyro.inference.gibbs import (
+from ilcrf_pyro.inference import (
     GibbsProblem,
     Placements,
+    human_features,
     init_state,
+    resolve_updates,
     sweep,
     update_h,
     update_omega,
@@ -39,6 +42,9 @@ from ilcrf_pyro.inference.gibbs import (
     update_z,
 )
 from ilcrf_pyro.inference.mcmc import ILCRFGibbs
+from ilcrf_pyro.inference.sampling import alg8_log_weights
+from ilcrf_pyro.inference.tables import object_table
+from ilcrf_pyro.inference.updates import type_concentration
 from ilcrf_pyro.model import (
     ILCRFState,
     canonicalize,
@@ -73,7 +79,7 @@ def sharp_theta(num_types: int) -> AffordanceParams:
 
 
 def model_kwargs(problem: GibbsProblem, omega_mode: str, num_types: int) -> dict:
-    kwargs = dict(alpha_h=problem.alpha_h, alpha_psi=problem.alpha_psi, prior=PRIOR)
+    kwargs = dict(alpha_h=problem.humans.alpha, alpha_psi=problem.alpha_psi, prior=PRIOR)
     if omega_mode == "fixed":
         kwargs["omega_fixed"] = True
     if omega_mode == "types":
@@ -98,8 +104,8 @@ def random_state(seed: int, omega_mode: str, num_objects: int = 5, num_candidate
     omega = torch.randint(num_types, (num_objects,), generator=generator)
     if omega_mode == "dp":
         omega = canonicalize(omega)[0]
-    problem = GibbsProblem(candidates, alpha_h=0.8, alpha_psi=1.3, prior=PRIOR, num_aux=1,
-                           omega_mode=omega_mode)
+    problem = GibbsProblem(candidates, prior=PRIOR, humans=DirichletProcess(0.8), alpha_psi=1.3,
+                           num_aux=1, omega_mode=omega_mode)
     state = init_state(problem, position, yaw, theta, omega, generator)
     updates = ("z", "h") + (("omega",) if omega_mode != "fixed" else ())
     for _ in range(sweeps):
@@ -115,7 +121,7 @@ def test_kernel_log_joint_equals_pyro_trace(omega_mode, seed):
     model_state = ILCRFState(state.z, state.h, state.omega, state.theta)
     expected = trace_log_joint(model_state, state.obj_position, state.obj_yaw, state.problem,
                                omega_mode)
-    assert float(gibbs.log_joint(state)) == pytest.approx(expected, abs=1e-8)
+    assert float(inference.log_joint(state)) == pytest.approx(expected, abs=1e-8)
 
 
 def _moved(state, i: int, slot: int, h_value: int | None = None) -> ILCRFState:
@@ -143,9 +149,9 @@ def test_z_conditional_is_the_log_joint_difference(omega_mode, seed):
         aux_column = free if counts[old] == 0 else n  # a singleton's own human is the auxiliary
         columns = np.concatenate([table[:, state.h.numpy()], table[:, [aux_value]]], 1)
         slots = np.flatnonzero(counts)
-        log_w = np.array(gibbs.alg8_log_weights(slots.tolist(), counts.tolist(), columns[i],
+        log_w = np.array(alg8_log_weights(slots.tolist(), counts.tolist(), columns[i],
                                                 list(range(n)), [aux_column],
-                                                math.log(problem.alpha_h)))
+                                                math.log(problem.humans.alpha)))
         new_h = int(state.h[free]) if counts[old] == 0 else aux_value
         targets = [_moved(state, i, int(k)) for k in slots] + [_moved(state, i, free, new_h)]
         joint = np.array([trace_log_joint(t, state.obj_position, state.obj_yaw, problem,
@@ -174,9 +180,9 @@ def test_h_conditional_is_the_log_joint_difference(seed):
 def test_omega_conditional_with_fixed_types_is_the_log_joint_difference(seed):
     """Eq. 15 over learned types: log(n_{-i,m} + a_m) + log psi_m, against the trace."""
     state, _ = random_state(seed, "types")
-    features = gibbs.human_features(state)
+    features = human_features(state)
     slot_log_psi = affordance_log_density(features, state.theta).numpy()
-    concentration = gibbs._type_concentration(state).numpy()
+    concentration = type_concentration(state).numpy()
     for i in range(state.num_objects):
         counts = state.type_counts.numpy().copy()
         counts[int(state.omega[i])] -= 1
@@ -198,7 +204,7 @@ def test_omega_dp_conditional_is_the_log_joint_difference(seed):
     auxiliary's own log B_psi cancels against the fresh draw's, as in Algorithm 8)."""
     state, generator = random_state(seed, "dp")
     problem, n = state.problem, state.num_objects
-    features = gibbs.human_features(state)
+    features = human_features(state)
     aux = PRIOR.sample(1, generator)
     columns = torch.cat([affordance_log_density(features, state.theta),
                          affordance_log_density(features, aux)], 1).numpy()
@@ -210,7 +216,7 @@ def test_omega_dp_conditional_is_the_log_joint_difference(seed):
         free = old if counts[old] == 0 else int(np.flatnonzero(counts == 0)[0])
         aux_column = free if counts[old] == 0 else slots
         occupied = np.flatnonzero(counts)
-        log_w = np.array(gibbs.alg8_log_weights(occupied.tolist(), counts.tolist(), columns[i],
+        log_w = np.array(alg8_log_weights(occupied.tolist(), counts.tolist(), columns[i],
                                                 list(range(slots)), [aux_column],
                                                 math.log(problem.alpha_psi)))
         targets = []
@@ -242,7 +248,7 @@ def test_theta_map_is_a_stationary_point_of_the_log_joint():
                       **model_kwargs(state.problem, "fixed", 3))
     (grad,) = torch.autograd.grad(total, values)
     assert float(grad[occupied].abs().max()) < 1e-5
-    assert float(gibbs.log_joint(state)) == pytest.approx(total.item(), abs=1e-8)
+    assert float(inference.log_joint(state)) == pytest.approx(total.item(), abs=1e-8)
 
 
 def test_y_conditional_with_object_potentials_matches_the_model():
@@ -265,8 +271,8 @@ def test_y_conditional_with_object_potentials_matches_the_model():
     movable = torch.tensor([False, True, False])
     placements = Placements(places.expand(n, p, 3).clone(), place_yaw.expand(n, p).clone(),
                             torch.ones(n, p, dtype=torch.bool), movable, pair_log_potential)
-    problem = GibbsProblem(problem.candidates, alpha_h=problem.alpha_h, alpha_psi=1.0,
-                           prior=PRIOR, placements=placements)
+    problem = GibbsProblem(problem.candidates, prior=PRIOR, humans=problem.humans,
+                           placements=placements)
     state = init_state(problem, state.obj_position, state.obj_yaw, state.theta, state.omega,
                        generator, z=state.z, y=torch.zeros(n, dtype=torch.long))
     joint = []
@@ -337,10 +343,10 @@ def test_z_and_h_chain_matches_exact_enumeration(num_aux):
     candidates = make_candidates(c, seed=7)
     position, yaw = make_objects(n, seed=7)
     theta, omega = sharp_theta(2), torch.tensor([0, 1, 0])
-    problem = GibbsProblem(candidates, alpha_h=1.2, alpha_psi=1.0, prior=PRIOR, num_aux=num_aux)
+    problem = GibbsProblem(candidates, prior=PRIOR, humans=DirichletProcess(1.2), num_aux=num_aux)
     generator = torch.Generator().manual_seed(11)
     state = init_state(problem, position, yaw, theta, omega, generator)
-    exact = exact_z_h_posterior(state.log_psi.numpy(), problem.alpha_h)
+    exact = exact_z_h_posterior(state.log_psi.numpy(), problem.humans.alpha)
     samples = []
     for step in range(24_000):
         state, _ = update_z(state, generator)
@@ -362,12 +368,11 @@ def test_omega_chain_with_fixed_types_matches_exact_enumeration():
     candidates = make_candidates(c, seed=3)
     position, yaw = make_objects(n, seed=3)
     theta = sharp_theta(m)
-    problem = GibbsProblem(candidates, alpha_h=1.0, alpha_psi=1.5, prior=PRIOR,
-                           omega_mode="types")
+    problem = GibbsProblem(candidates, prior=PRIOR, alpha_psi=1.5, omega_mode="types")
     generator = torch.Generator().manual_seed(5)
     state = init_state(problem, position, yaw, theta, torch.zeros(n, dtype=torch.long),
                        generator, z=torch.tensor([0, 0, 1, 2]))
-    features = gibbs.human_features(state)
+    features = human_features(state)
     slot_log_psi = affordance_log_density(features, theta).numpy()
     concentration = torch.full((m,), problem.alpha_psi / m, dtype=DT)
     exact, log_p = [], []
@@ -384,7 +389,7 @@ def test_omega_chain_with_fixed_types_matches_exact_enumeration():
         samples.append(tuple(state.omega.tolist()))
     assert total_variation(exact, samples) < 0.03  # 81 label vectors
     # omega is what changed: the table rows follow it
-    np.testing.assert_allclose(gibbs.object_table(state).numpy(), log_psi_table(
+    np.testing.assert_allclose(object_table(state).numpy(), log_psi_table(
         state.obj_position, state.obj_yaw, problem.reference, problem.human_yaw, theta,
         types=state.omega).numpy())
 
@@ -418,8 +423,7 @@ def test_geweke_forward_and_successive_conditional_agree():
     theta, omega = sharp_theta(1), torch.zeros(n, dtype=torch.long)
     placements = Placements(places.expand(n, p, 3).clone(), place_yaw.expand(n, p).clone(),
                             torch.ones(n, p, dtype=torch.bool), torch.ones(n, dtype=torch.bool))
-    problem = GibbsProblem(candidates, alpha_h=1.0, alpha_psi=1.0, prior=PRIOR, num_aux=2,
-                           placements=placements)
+    problem = GibbsProblem(candidates, prior=PRIOR, num_aux=2, placements=placements)
     place_log_psi = log_psi_table(places, place_yaw, problem.reference, problem.human_yaw,
                                   theta, types=torch.zeros(p, dtype=torch.long))  # (P, C)
     log_z = torch.logsumexp(place_log_psi, 0)  # (C,)
@@ -433,7 +437,7 @@ def test_geweke_forward_and_successive_conditional_agree():
     place_psi = np.exp(place_log_psi.numpy() - log_z.numpy())  # (P, C), columns sum to 1
     forward = []
     for _ in range(8000):
-        labels = crp_labels(n, problem.alpha_h, rng)
+        labels = crp_labels(n, problem.humans.alpha, rng)
         humans = rng.integers(c, size=n)[labels]
         y = np.array([rng.choice(p, p=place_psi[:, human]) for human in humans])
         forward.append(statistics(labels, humans, y))
@@ -496,12 +500,16 @@ def test_bad_input_gives_clear_errors():
     candidates = make_candidates(4, seed=0)
     generator = torch.Generator().manual_seed(0)
     with pytest.raises(ValueError, match="alpha_h"):
-        GibbsProblem(candidates, alpha_h=0.0, alpha_psi=1.0, prior=PRIOR)
+        GibbsProblem(candidates, prior=PRIOR, humans=DirichletProcess(0.0))
+    with pytest.raises(ValueError, match="alpha_psi"):
+        GibbsProblem(candidates, prior=PRIOR, alpha_psi=float("inf"))
+    with pytest.raises(ValueError, match="humans must be a HumanPrior"):
+        GibbsProblem(candidates, prior=PRIOR, humans="dp")
     with pytest.raises(ValueError, match="omega_mode"):
-        GibbsProblem(candidates, alpha_h=1.0, alpha_psi=1.0, prior=PRIOR, omega_mode="free")
+        GibbsProblem(candidates, prior=PRIOR, omega_mode="free")
     with pytest.raises(ValueError, match="num_aux"):
-        GibbsProblem(candidates, alpha_h=1.0, alpha_psi=1.0, prior=PRIOR, num_aux=0)
-    problem = GibbsProblem(candidates, alpha_h=1.0, alpha_psi=1.0, prior=PRIOR)
+        GibbsProblem(candidates, prior=PRIOR, num_aux=0)
+    problem = GibbsProblem(candidates, prior=PRIOR)
     empty = torch.zeros(0, 3, dtype=DT)
     with pytest.raises(ValueError, match="no objects"):
         init_state(problem, empty, torch.zeros(0, dtype=DT), sharp_theta(1),
@@ -523,4 +531,4 @@ def test_bad_input_gives_clear_errors():
     with pytest.raises(ValueError, match="unknown phase"):
         sweep(init_state(problem, *make_objects(2, 0), sharp_theta(1),
                          torch.zeros(2, dtype=torch.long), generator), generator,
-              gibbs.resolve_updates(("labeling", "guessing")))
+              resolve_updates(("labeling", "guessing")))

@@ -1,9 +1,10 @@
-"""The baselines' human priors and the blocked (z, y) update, against exact enumeration.
+"""The human priors and the blocked (z, y) update, against exact enumeration.
 
 The Pyro model is written with the DP human prior (the ILCRF); the FLCRF, ILCRF-NSH and
 CRF priors of Section 6.2 are checked here against their posteriors enumerated by brute
 force on tiny scenes: the kernel's log joint, and the chain's frequencies (total
-variation < 0.03).
+variation < 0.03). The prior types' own numbers (log priors, slots, settings) are checked
+against their formulas written out.
 """
 
 from __future__ import annotations
@@ -26,17 +27,25 @@ from test_gibbs import (
 )
 
 from ilcrf_pyro.affordances import log_psi_table
-from ilcrf_pyro.inference import gibbs
-from ilcrf_pyro.inference.gibbs import (
+from ilcrf_pyro.human_priors import (
+    HUMAN_PRIORS,
+    DirichletProcess,
+    FixedHumans,
+    NoHumans,
+    PerObjectHumans,
+    human_prior,
+)
+from ilcrf_pyro.inference import (
     GibbsProblem,
     Placements,
     init_state,
+    log_joint,
     sweep,
     update_h,
     update_z,
     update_zy,
 )
-from ilcrf_pyro.model import canonicalize, log_dirichlet_categorical
+from ilcrf_pyro.model import canonicalize, log_dirichlet_categorical, log_eppf
 
 N, C, P = 3, 3, 4  # objects (the last one movable), human candidates, placements
 
@@ -47,7 +56,7 @@ def pair_log_potential(i, positions, yaws, obj_position, obj_yaw):
     return (-0.5 * ((gap - 0.8) / 0.4) ** 2).sum(1)
 
 
-def tiny(human_prior: str, num_humans: int | None = None, context: bool = True, num_aux=2):
+def tiny(name: str, num_humans: int | None = None, context: bool = True, num_aux=2):
     candidates = make_candidates(C, seed=3)
     position, yaw = make_objects(N, seed=3)
     places, place_yaw = make_objects(P, seed=4)
@@ -59,9 +68,10 @@ def tiny(human_prior: str, num_humans: int | None = None, context: bool = True, 
     placements = Placements(places.expand(N, P, 3).clone(), place_yaw.expand(N, P).clone(),
                             valid, movable, pair_log_potential if context else None,
                             log_prior)
-    problem = GibbsProblem(candidates, alpha_h=1.3, alpha_psi=1.0, prior=PRIOR, num_aux=num_aux,
-                           placements=placements, human_prior=human_prior,
-                           num_humans=num_humans)
+    alpha = 1.3 if HUMAN_PRIORS[name].has_concentration else None
+    problem = GibbsProblem(candidates, prior=PRIOR,
+                           humans=human_prior(name, num_humans=num_humans, alpha_h=alpha),
+                           num_aux=num_aux, placements=placements)
     return problem, position, yaw, sharp_theta(2), torch.tensor([0, 1, 0])
 
 
@@ -85,15 +95,16 @@ def tables_by_placement(problem, position, yaw, theta, omega):
 
 def exact_joint(problem, position, yaw, theta, omega) -> dict:
     """p(state key, y) by enumeration; the key depends on the human prior."""
-    joint, alpha = {}, problem.alpha_h
+    joint, name = {}, problem.humans.name
+    alpha = problem.humans.alpha if problem.humans.has_concentration else None
     for y, (table, pair) in tables_by_placement(problem, position, yaw, theta, omega).items():
-        if problem.human_prior == "dp":
+        if name == "dp":
             part = exact_z_h_posterior(table, alpha)  # normalised per y: undo with its mass
             mass = _dp_mass(table, alpha)
             for key, p in part.items():
                 joint[(key, y)] = p * mass * math.exp(pair)
-        elif problem.human_prior == "fixed":
-            k = problem.num_humans
+        elif name == "fixed":
+            k = problem.humans.num_humans
             for z in itertools.product(range(k), repeat=N):
                 counts = torch.bincount(torch.tensor(z), minlength=k)
                 prior = float(log_dirichlet_categorical(counts, torch.full((k,), alpha / k,
@@ -101,7 +112,7 @@ def exact_joint(problem, position, yaw, theta, omega) -> dict:
                 for h in itertools.product(range(C), repeat=k):
                     log_p = prior - k * math.log(C) + sum(table[i, h[z[i]]] for i in range(N))
                     joint[((z, h), y)] = math.exp(log_p + pair)
-        elif problem.human_prior == "per_object":
+        elif name == "per_object":
             for h in itertools.product(range(C), repeat=N):
                 log_p = -N * math.log(C) + sum(table[i, h[i]] for i in range(N))
                 joint[(h, y)] = math.exp(log_p + pair)
@@ -115,7 +126,6 @@ def _dp_mass(table: np.ndarray, alpha: float) -> float:
     """sum over (partition, humans) of EPPF C^-K prod psi (the normaliser per y)."""
     from test_gibbs import set_partitions
 
-    from ilcrf_pyro.model import log_eppf
     total = 0.0
     for labels in set_partitions(N):
         k = max(labels) + 1
@@ -127,7 +137,7 @@ def _dp_mass(table: np.ndarray, alpha: float) -> float:
 
 
 def state_key(state) -> tuple:
-    prior = state.problem.human_prior
+    prior = state.problem.humans.name
     if prior == "dp":
         labels, order = canonicalize(state.z)
         k = int(labels.max()) + 1
@@ -143,49 +153,49 @@ CASES = [("dp", None, 1), ("dp", None, 3), ("fixed", 2, 2), ("per_object", None,
          ("none", None, 2)]
 
 
-@pytest.mark.parametrize(("human_prior", "num_humans", "num_aux"), CASES)
-def test_arrangement_chain_matches_exact_enumeration(human_prior, num_humans, num_aux):
+@pytest.mark.parametrize(("name", "num_humans", "num_aux"), CASES)
+def test_arrangement_chain_matches_exact_enumeration(name, num_humans, num_aux):
     """z, h and the blocked (z, y) update leave the exact posterior invariant (and the
     Rao-Blackwellised placement density averages to its y marginal)."""
-    problem, position, yaw, theta, omega = tiny(human_prior, num_humans, num_aux=num_aux)
+    problem, position, yaw, theta, omega = tiny(name, num_humans, num_aux=num_aux)
     exact = exact_joint(problem, position, yaw, theta, omega)
     generator = torch.Generator().manual_seed(5)
     state = init_state(problem, position, yaw, theta, omega, generator)
     samples, density = [], torch.zeros(P, dtype=DT)
-    steps = 4000 if human_prior == "none" else 12_000
+    steps = 4000 if name == "none" else 12_000
     for step in range(steps):
         state, _ = update_z(state, generator)
         state, _ = update_h(state, generator)
         state, info = update_zy(state, generator)
         if step >= 300:
             samples.append(state_key(state))
-            density += info["placement_density"][0]
+            density += info.placement_density[0]
     y_exact = marginal(exact, lambda key: key[1])
     assert total_variation(y_exact, [key[1] for key in samples]) < 0.03
-    if human_prior != "none":
+    if name != "none":
         assert total_variation(exact, samples) < 0.06  # up to 216 states: a looser bound
     density = (density / density.sum()).tolist()
     assert density[1] == 0.0
     assert 0.5 * sum(abs(density[y] - y_exact.get(y, 0.0)) for y in range(P)) < 0.02
 
 
-@pytest.mark.parametrize(("human_prior", "num_humans"), [("fixed", 2), ("per_object", None)])
-def test_kernel_log_joint_equals_enumerated_terms(human_prior, num_humans):
-    problem, position, yaw, theta, omega = tiny(human_prior, num_humans, context=False)
+@pytest.mark.parametrize(("name", "num_humans"), [("fixed", 2), ("per_object", None)])
+def test_kernel_log_joint_equals_enumerated_terms(name, num_humans):
+    problem, position, yaw, theta, omega = tiny(name, num_humans, context=False)
     generator = torch.Generator().manual_seed(2)
     state = init_state(problem, position, yaw, theta, omega, generator)
     for _ in range(3):
         state, _ = sweep(state, generator, ("z", "h", "zy"))
     table = state.log_psi.numpy()
     psi = sum(table[i, int(state.h[state.z[i]])] for i in range(N))
-    if human_prior == "fixed":
+    if name == "fixed":
         counts = torch.bincount(state.z, minlength=2)
         expected = float(log_dirichlet_categorical(counts, torch.full((2,), 1.3 / 2, dtype=DT))) \
             - 2 * math.log(C)
     else:
         expected = -N * math.log(C)
     expected += psi + float(state.theta_log_prior)
-    assert float(gibbs.log_joint(state)) == pytest.approx(expected, abs=1e-9)
+    assert float(log_joint(state)) == pytest.approx(expected, abs=1e-9)
 
 
 def test_fixed_humans_keep_k_slots_and_per_object_keeps_z():
@@ -219,13 +229,21 @@ def test_update_zy_is_pure_and_deterministic():
 
 
 def test_bad_human_prior_settings_are_named():
-    candidates = make_candidates(C, seed=3)
-    with pytest.raises(ValueError, match="human_prior must be one of"):
-        GibbsProblem(candidates, alpha_h=1.0, alpha_psi=1.0, prior=PRIOR, human_prior="many")
-    with pytest.raises(ValueError, match="needs num_humans"):
-        GibbsProblem(candidates, alpha_h=1.0, alpha_psi=1.0, prior=PRIOR, human_prior="fixed")
-    with pytest.raises(ValueError, match="num_humans is only for"):
-        GibbsProblem(candidates, alpha_h=1.0, alpha_psi=1.0, prior=PRIOR, num_humans=3)
+    with pytest.raises(ValueError, match="humans must be one of"):
+        human_prior("many")
+    with pytest.raises(ValueError, match="num_humans is required with humans = 'fixed'"):
+        human_prior("fixed")
+    with pytest.raises(ValueError, match="num_humans is required with humans = 'fixed' and only"):
+        human_prior("dp", num_humans=3)
+    with pytest.raises(ValueError, match="num_humans must be an integer >= 1, got 0"):
+        human_prior("fixed", num_humans=0)
+    with pytest.raises(ValueError, match="alpha_h is a setting of humans = 'dp' or 'fixed'"):
+        human_prior("per_object", alpha_h=2.0)
+    for bad in (0.0, -1.0, float("nan"), float("inf"), True, "1"):
+        with pytest.raises(ValueError, match="alpha_h must be a finite number > 0"):
+            DirichletProcess(bad)
+    with pytest.raises(ValueError, match="humans must be a HumanPrior"):
+        GibbsProblem(make_candidates(C, seed=3), prior=PRIOR, humans="fixed")
     problem, position, yaw, theta, omega = tiny("per_object")
     with pytest.raises(ValueError, match="per_object"):
         init_state(problem, position, yaw, theta, omega, torch.Generator(),
@@ -234,3 +252,58 @@ def test_bad_human_prior_settings_are_named():
     state = init_state(problem, position, yaw, theta, omega, torch.Generator())
     with pytest.raises(ValueError, match="DP human prior only"):
         state.to_model_state()
+
+
+# -- the prior types' own numbers ---------------------------------------------------------
+PRIORS = [DirichletProcess(0.7), FixedHumans(3, alpha=2.5), PerObjectHumans(), NoHumans()]
+
+
+@pytest.mark.parametrize("prior", PRIORS, ids=lambda p: p.name)
+def test_log_prior_is_the_formula_written_out(prior):
+    """log p(z) + sum_k log B_h(h_k), B_h uniform over C candidates, for every prior."""
+    num_objects, num_candidates = 5, 17
+    z = torch.tensor([0, 2, 0, 1, 2]) if prior.resamples_assignments else torch.arange(5)
+    counts = torch.bincount(z, minlength=prior.num_slots(num_objects))
+    value = float(prior.log_prior(counts, num_objects, num_candidates, DT))
+    log_b = -math.log(num_candidates)
+    if isinstance(prior, DirichletProcess):  # K = 3 tables of sizes 2, 1, 2
+        expected = (3 * math.log(0.7) + math.lgamma(0.7) - math.lgamma(5.7)
+                    + math.lgamma(2) + math.lgamma(1) + math.lgamma(2) + 5 * log_b)
+        assert value == pytest.approx(float(log_eppf(counts, torch.tensor(0.7, dtype=DT)))
+                                      + 5 * log_b, abs=1e-12)
+    elif isinstance(prior, FixedHumans):  # Dirichlet(a, a, a), a = 2.5 / 3, counts 2, 1, 2
+        a = 2.5 / 3
+        expected = (math.lgamma(2.5) - math.lgamma(2.5 + 5)
+                    + sum(math.lgamma(n + a) - math.lgamma(a) for n in (2, 1, 2)) + 3 * log_b)
+    elif isinstance(prior, PerObjectHumans):
+        expected = 5 * log_b
+    else:
+        expected = 0.0
+    assert value == pytest.approx(expected, abs=1e-10)
+
+
+def test_slots_starts_and_settings():
+    generator = torch.Generator().manual_seed(0)
+    device = torch.device("cpu")
+    dp, fixed, per_object, _ = PRIORS
+    assert [p.num_slots(6) for p in PRIORS] == [6, 3, 6, 6]
+    assert [p.truncated_slots(6, 10) for p in PRIORS] == [6, 3, 6, 0]
+    assert [dp.truncated_slots(n, 4) for n in (1, 3, 9)] == [2, 3, 4]
+    assert dp.initial_assignment(4, generator, device).tolist() == [0, 1, 2, 3]
+    state = generator.get_state()
+    z = fixed.initial_assignment(50, generator, device)
+    assert not torch.equal(state, generator.get_state())  # it draws
+    assert set(z.tolist()) == {0, 1, 2}
+    with pytest.raises(ValueError, match=r"z must lie in \[0, 3\)"):
+        fixed.check_assignment(torch.tensor([0, 3]), 2)
+    assert dp.new_slot_log_weight(3) == pytest.approx(math.log(0.7 / 3))
+    assert fixed.slot_concentration == pytest.approx(2.5 / 3)
+    assert (dp.opens_slots, fixed.opens_slots) == (True, False)
+    assert [p.resamples_assignments for p in PRIORS] == [True, True, False, False]
+    assert [p.has_humans for p in PRIORS] == [True, True, True, False]
+    for prior in PRIORS:
+        settings = prior.settings()
+        assert human_prior(**settings) == prior
+        assert HUMAN_PRIORS[settings["humans"]] is type(prior)
+    assert fixed.settings() == {"humans": "fixed", "num_humans": 3, "alpha_h": 2.5}
+    assert per_object.settings() == {"humans": "per_object"}

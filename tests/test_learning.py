@@ -10,6 +10,7 @@ import torch
 
 from ilcrf_pyro.affordances import FIELDS
 from ilcrf_pyro.data import make_synthetic
+from ilcrf_pyro.human_priors import DirichletProcess
 from ilcrf_pyro.humans import human_candidates
 from ilcrf_pyro.learning import AffordanceLearner, LearnedAffordances, fit_affordances
 from ilcrf_pyro.scene import Scene, SceneObject
@@ -64,7 +65,7 @@ def known_human_scenes(num_scenes: int = 30, per_class: int = 5, seed: int = 0) 
 @pytest.fixture(scope="module")
 def recovered() -> LearnedAffordances:
     return fit_affordances(known_human_scenes(), num_iterations=12, grid_step=GRID,
-                           alpha_h=0.1, progress=False)
+                           humans=DirichletProcess(0.1), progress=False)
 
 
 def recovery_errors(learned: LearnedAffordances) -> dict[str, dict[str, float]]:

@@ -44,7 +44,7 @@ import torch
 from torch import Tensor
 from torch.distributions import MultivariateNormal
 
-from ilcrf_pyro.inference.gibbs import PairLogPotential
+from ilcrf_pyro.inference.problem import PairLogPotential
 from ilcrf_pyro.model import ObjectPotentials
 from ilcrf_pyro.scene import Scene
 

@@ -42,7 +42,7 @@ import numpy as np
 import torch
 
 from ilcrf_pyro.geometry import footprints, polygon_distances, rectangles_overlap
-from ilcrf_pyro.inference.gibbs import PairLogPotential, Placements
+from ilcrf_pyro.inference.problem import PairLogPotential, Placements
 from ilcrf_pyro.scene import Scene, SceneObject, wrap_angle
 
 FLOOR = "floor"
@@ -233,7 +233,7 @@ def to_placements(candidate_lists: Sequence[PlacementCandidates | None], movable
                   pair_log_potential: PairLogPotential | None = None,
                   log_priors: Sequence[np.ndarray | None] | None = None,
                   dtype: torch.dtype = torch.float64) -> Placements:
-    """Pad per-object candidate sets into :class:`~ilcrf_pyro.inference.gibbs.Placements`.
+    """Pad per-object candidate sets into :class:`~ilcrf_pyro.inference.problem.Placements`.
 
     Args:
         candidate_lists: length N, the candidates of each object (None: none, fixed).

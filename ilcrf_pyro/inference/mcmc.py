@@ -3,7 +3,8 @@
 ``MCMC(ILCRFGibbs(problem, ...), num_samples=..., warmup_steps=...).run()`` runs
 sweeps with Pyro's own progress bar (the postfix shows the number of humans, of
 types and the log joint) and collects every sample in ``mcmc.get_samples()``.
-The kernel is a thin adapter: all the work is :func:`~ilcrf_pyro.inference.gibbs.sweep`.
+The kernel is a thin adapter over the library's chain driver,
+:class:`~ilcrf_pyro.inference.chain.Chain`: each ``sample`` is one sweep.
 
 Shapes are fixed (capacity = number of objects N), as ``MCMC`` needs:
 ``z``, ``h``, ``omega`` ``(N,)``, ``theta`` ``(S, 8)`` unconstrained, and the
@@ -22,18 +23,19 @@ import torch
 from pyro.infer.mcmc.mcmc_kernel import MCMCKernel
 
 from ilcrf_pyro.affordances import AffordanceParams
-from ilcrf_pyro.inference.gibbs import GibbsProblem, GibbsState, init_state, resolve_updates, sweep
+from ilcrf_pyro.inference.chain import Chain, ChainSetup, resolve_updates
+from ilcrf_pyro.inference.problem import GibbsProblem, GibbsState, SweepInfo
 
 
 class ILCRFGibbs(MCMCKernel):
     """Pyro MCMC kernel whose step is one Gibbs sweep of the ILCRF.
 
     Args:
-        problem: the scene's :class:`~ilcrf_pyro.inference.gibbs.GibbsProblem`.
+        problem: the scene's :class:`~ilcrf_pyro.inference.problem.GibbsProblem`.
         obj_position: ``(N, 3)``; obj_yaw: ``(N,)``: the objects.
         theta: ``(S, 8)`` Theta of the type slots (learned or initial).
         omega: ``(N,)`` initial (or fixed) type slots.
-        updates: a phase key of :data:`~ilcrf_pyro.inference.gibbs.PHASES` such as
+        updates: a phase key of :data:`~ilcrf_pyro.inference.chain.PHASES` such as
             ``("labeling", "testing")`` or update names, default ``("z", "h", "omega")``.
         seed: seed of the kernel's ``torch.Generator`` (same seed, same chain).
         state: a :class:`GibbsState` to start from instead of a fresh one.
@@ -49,20 +51,27 @@ class ILCRFGibbs(MCMCKernel):
         self.seed = seed
         self._inputs = (obj_position, obj_yaw, theta, omega)
         self._start = state
-        self.state: GibbsState | None = None
-        self.info: dict = {}
-        self.trace: list[dict] = []
-        self.generator: torch.Generator | None = None
+        self.chain: Chain | None = None
+        self.info: SweepInfo | None = None
+        self.trace: list[SweepInfo] = []
+
+    @property
+    def state(self) -> GibbsState | None:
+        """The chain's current state (None before :meth:`setup`)."""
+        return None if self.chain is None else self.chain.state
 
     def setup(self, warmup_steps, *args, **kwargs) -> None:
         """Seed the generator and build the starting state (called by ``MCMC.run``)."""
-        self.generator = torch.Generator(device=self.problem.device).manual_seed(self.seed)
-        self.state = self._start or init_state(self.problem, *self._inputs, self.generator)
-        self.info, self.trace = {}, []
+        if self._start is None:
+            self.chain = ChainSetup(self.problem, *self._inputs, self.updates).start(self.seed)
+        else:
+            generator = torch.Generator(device=self.problem.device).manual_seed(self.seed)
+            self.chain = Chain(self._start, generator, self.updates)
+        self.info, self.trace = None, []
 
     @property
     def initial_params(self) -> dict[str, torch.Tensor]:
-        if self.state is None:
+        if self.chain is None:
             self.setup(0)
         return self._params(self.state, self.info)
 
@@ -73,27 +82,27 @@ class ILCRFGibbs(MCMCKernel):
     def sample(self, params: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """One sweep from the kernel's current state (``params`` is its own last output)."""
         del params
-        self.state, self.info = sweep(self.state, self.generator, self.updates)
+        self.info = self.chain.step()
         self.trace.append(self.info)
         return self._params(self.state, self.info)
 
     def logging(self) -> OrderedDict:
         """The progress bar's postfix: humans, types and log joint of the last sweep."""
-        if not self.info:
+        if self.info is None:
             return OrderedDict()
-        return OrderedDict([("humans", self.info["num_humans"]),
-                            ("types", self.info["num_types"]),
-                            ("log joint", f"{self.info['log_joint']:.1f}")])
+        return OrderedDict([("humans", self.info.num_humans),
+                            ("types", self.info.num_types),
+                            ("log joint", f"{self.info.log_joint:.1f}")])
 
     def diagnostics(self) -> dict:
         """Per-sweep traces of the number of humans, of types and the log joint."""
-        return {name: [step[name] for step in self.trace]
+        return {name: [getattr(step, name) for step in self.trace]
                 for name in ("num_humans", "num_types", "log_joint")}
 
     @staticmethod
-    def _params(state: GibbsState, info: dict) -> dict[str, torch.Tensor]:
+    def _params(state: GibbsState, info: SweepInfo | None) -> dict[str, torch.Tensor]:
         device = state.z.device
-        log_joint = info.get("log_joint", float("nan"))
+        log_joint = float("nan") if info is None else info.log_joint
         return {
             "z": state.z, "h": state.h, "omega": state.omega,
             "theta": state.theta.unconstrained,

@@ -13,9 +13,9 @@ What the stock engines can and cannot express
   built-in enumeration), exactly, in parallel over the objects' plate.
 * **The DP** becomes truncated stick breaking with ``truncation`` = K slots:
   ``beta_k ~ Beta(1, alpha_h)``, ``pi_k = beta_k prod_{j<k} (1 - beta_j)``, the last
-  stick taking the rest. ``humans = "fixed"`` is ``pi ~ Dirichlet(alpha_h / K)`` over
-  its K slots, ``"per_object"`` gives every object its own human (no z), ``"none"``
-  has no humans.
+  stick taking the rest (:meth:`~ilcrf_pyro.human_priors.HumanPrior.truncated_slots`).
+  FLCRF's fixed K slots are ``pi ~ Dirichlet(alpha_h / K)``, one human per object
+  (ILCRF-NSH) has no z, and without humans there is neither.
 * **h and y cannot be expressed as in the model.** Each is an index into a finite
   candidate set (C human configurations, P_i placements), but enumerating them is
   exponential: the objects sharing a human couple the K indices h (C^K joint states),
@@ -56,6 +56,7 @@ from pyro.ops.indexing import Vindex
 from torch import Tensor
 
 from ilcrf_pyro.affordances import AffordanceParams, affordance_log_density, relative_features
+from ilcrf_pyro.human_priors import HumanPrior
 from ilcrf_pyro.model import ObjectPotentials
 
 #: The stock engines.
@@ -80,9 +81,9 @@ class StockProblem:
         candidates: ``(N, P, 4)`` candidate placements (box centre and yaw), padded.
         log_prior: ``(N, P)`` psi_o of each candidate, ``-inf`` where not valid.
         movable: ``(N,)`` bool, the objects to place.
-        human_prior: ``"dp"``, ``"fixed"``, ``"per_object"`` or ``"none"``.
-        num_slots: K, the human slots (truncation or fixed K; N for per-object).
-        alpha_h: concentration of the humans' prior.
+        humans: the human prior (:mod:`ilcrf_pyro.human_priors`).
+        num_slots: K, the human slots (:meth:`~ilcrf_pyro.human_priors.HumanPrior.
+            truncated_slots`: the truncation, FLCRF's K, N for one human per object).
         object_potentials: psi_oo over the nodes, ``(N, 3), (N,) -> (N, N)`` (strict
             upper triangle used), or None.
         bandwidth: ``(human, placement)`` kernel standard deviations, metres.
@@ -96,20 +97,19 @@ class StockProblem:
     candidates: Tensor
     log_prior: Tensor
     movable: Tensor
-    human_prior: str
+    humans: HumanPrior
     num_slots: int
-    alpha_h: float
     object_potentials: ObjectPotentials | None
     bandwidth: tuple[float, float]
 
     @property
     def has_humans(self) -> bool:
-        return self.human_prior != "none"
+        return self.humans.has_humans
 
     @property
     def enumerates_z(self) -> bool:
         """The model has the site z (to enumerate): humans shared by objects."""
-        return self.human_prior in ("dp", "fixed")
+        return self.humans.resamples_assignments
 
 
 def smoothed_log_prior(points: Tensor, centres: Tensor, log_weights: Tensor,
@@ -172,14 +172,15 @@ def stock_model(problem: StockProblem) -> None:
 
 def _humans_and_z(problem: StockProblem, position: Tensor, yaw: Tensor) -> None:
     """The human slots, their smoothed B_h, and psi_ho with z enumerated out."""
-    slots, num_objects = problem.num_slots, position.shape[0]
-    alpha = torch.tensor(problem.alpha_h, dtype=position.dtype, device=position.device)
-    if problem.human_prior == "dp":
-        beta = pyro.sample("beta", dist.Beta(torch.ones_like(alpha), alpha)
-                           .expand([slots - 1]).to_event(1))
-        weights = stick_breaking(beta)
-    elif problem.human_prior == "fixed":
-        weights = pyro.sample("pi", dist.Dirichlet(alpha.expand(slots) / slots))
+    slots, num_objects, humans = problem.num_slots, position.shape[0], problem.humans
+    if humans.resamples_assignments:
+        alpha = torch.tensor(humans.alpha, dtype=position.dtype, device=position.device)
+        if humans.opens_slots:  # the DP, truncated
+            beta = pyro.sample("beta", dist.Beta(torch.ones_like(alpha), alpha)
+                               .expand([slots - 1]).to_event(1))
+            weights = stick_breaking(beta)
+        else:
+            weights = pyro.sample("pi", dist.Dirichlet(alpha.expand(slots) / slots))
     with pyro.plate("humans", slots):
         human = pyro.sample("human", dist.ImproperUniform(constraints.real_vector, (slots,),
                                                           (4,)))
@@ -192,7 +193,7 @@ def _humans_and_z(problem: StockProblem, position: Tensor, yaw: Tensor) -> None:
     table = affordance_log_density(features, problem.theta, types=problem.omega[:, None])
     objects = torch.arange(num_objects, device=position.device)
     with pyro.plate("objects", num_objects):
-        if problem.human_prior == "per_object":
+        if not humans.resamples_assignments:
             pyro.factor("psi_ho", table[objects, objects])
             return
         z = pyro.sample("z", dist.Categorical(weights), infer={"enumerate": "parallel"})
@@ -216,9 +217,9 @@ def initial_values(problem: StockProblem, generator: torch.Generator) -> dict[st
                                generator=generator).to(device)
         values["human"] = problem.human_points[humans]
         slots = problem.num_slots
-        if problem.human_prior == "dp":  # equal weights: beta_k = 1 / (K - k)
+        if problem.humans.opens_slots:  # equal weights: beta_k = 1 / (K - k)
             values["beta"] = 1.0 / torch.arange(slots, 1, -1, dtype=dtype, device=device)
-        elif problem.human_prior == "fixed":
+        elif problem.humans.resamples_assignments:
             values["pi"] = torch.full((slots,), 1.0 / slots, dtype=dtype, device=device)
     return values
 

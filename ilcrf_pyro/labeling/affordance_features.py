@@ -2,7 +2,7 @@
 
 With the learned Theta fixed (one affordance type per class), Gibbs sampling draws the
 humans z, h and the affordance types omega of the segments (Table 1, labeling /
-testing: :data:`~ilcrf_pyro.inference.gibbs.PHASES` ``("labeling", "testing")``); the
+testing: :data:`~ilcrf_pyro.inference.chain.PHASES` ``("labeling", "testing")``); the
 histogram of each segment's omega over the sweeps kept after burn-in is its extra node
 feature for the labeler.
 
@@ -10,7 +10,8 @@ Choices (where the paper is silent):
 
 * Step 1: h is drawn from B_h (``init_state``), z_i uniform in 1..N (the paper's "random
   integers between 1 and N"), omega_i a uniform random type (with fixed learned types
-  "the same as z_i" would index no type).
+  "the same as z_i" would index no type): :func:`labeling_setup`'s chain, which
+  :class:`~ilcrf_pyro.diagnostics.LabelingChains` runs too.
 * omega (Eq. 15) over the M fixed learned types has the Dirichlet-categorical weights
   (n_{-i,m} + a_m) psi_m with a_m = ``type_concentration`` (default 1 each: a uniform
   prior on the room's type proportions). The CRP's alpha_psi ~ 1 would say that a room
@@ -37,13 +38,18 @@ import torch
 from tqdm.auto import tqdm
 
 from ilcrf_pyro.affordances import KAPPA_MIN, LOG_KAPPA_O, AffordanceParams, AffordancePrior
+from ilcrf_pyro.human_priors import DirichletProcess
 from ilcrf_pyro.humans import HumanCandidates, human_candidates
-from ilcrf_pyro.inference.gibbs import PHASES, GibbsProblem, init_state, sweep
+from ilcrf_pyro.inference import PHASES, ChainSetup, GibbsProblem
 from ilcrf_pyro.learning import LearnedAffordances, fit_affordances
 from ilcrf_pyro.scene import Scene
 
 #: The updates of a test sweep (Table 1): z, h and omega; Theta stays fixed.
 TEST_UPDATES = PHASES[("labeling", "testing")]
+#: The chain's default settings (written once; :class:`~ilcrf_pyro.diagnostics.
+#: LabelingChains` takes the same): human candidates on a 0.3 m grid with 8 yaws, the
+#: humans' DP concentration alpha_h, m auxiliary humans, a_m of every type.
+GRID_STEP, NUM_YAWS, ALPHA_H, NUM_AUX, TYPE_CONCENTRATION = 0.3, 8, 1.0, 3, 1.0
 
 
 class SceneSegments(Protocol):
@@ -69,9 +75,10 @@ def flat_orientation(theta: AffordanceParams) -> AffordanceParams:
 
 def affordance_features(scene_segments: SceneSegments, affordances: LearnedAffordances, *,
                         num_sweeps: int = 30, burn_in: int = 10, seed: int = 0,
-                        grid_step: float = 0.3, num_yaws: int = 8, alpha_h: float = 1.0,
-                        num_aux: int = 3, use_orientation: bool = False,
-                        type_concentration: float = 1.0) -> np.ndarray:
+                        grid_step: float = GRID_STEP, num_yaws: int = NUM_YAWS,
+                        alpha_h: float = ALPHA_H, num_aux: int = NUM_AUX,
+                        use_orientation: bool = False,
+                        type_concentration: float = TYPE_CONCENTRATION) -> np.ndarray:
     """Each segment's histogram of sampled affordance types, ``(S, M)`` float64.
 
     Args:
@@ -110,8 +117,9 @@ def affordance_features(scene_segments: SceneSegments, affordances: LearnedAffor
 
 def omega_histogram(positions: np.ndarray, yaws: np.ndarray, candidates: HumanCandidates,
                     theta: AffordanceParams, prior: AffordancePrior, *, num_sweeps: int = 30,
-                    burn_in: int = 10, seed: int = 0, alpha_h: float = 1.0, num_aux: int = 3,
-                    type_concentration: float = 1.0) -> np.ndarray:
+                    burn_in: int = 10, seed: int = 0, alpha_h: float = ALPHA_H,
+                    num_aux: int = NUM_AUX,
+                    type_concentration: float = TYPE_CONCENTRATION) -> np.ndarray:
     """Algorithm 1 on given candidates: ``(S, M)`` fractions of the kept omega samples.
 
     Args:
@@ -129,27 +137,39 @@ def omega_histogram(positions: np.ndarray, yaws: np.ndarray, candidates: HumanCa
     if burn_in >= num_sweeps:
         raise ValueError(f"burn_in ({burn_in}) must be below num_sweeps ({num_sweeps}): no "
                          "sweep would be counted")
+    num_types, n = theta.num_types, len(positions)
+    chain = labeling_setup(torch.as_tensor(positions, dtype=theta.dtype),
+                           torch.as_tensor(yaws, dtype=theta.dtype), candidates, theta, prior,
+                           alpha_h=alpha_h, num_aux=num_aux,
+                           type_concentration=type_concentration).start(seed)
+    counts = torch.zeros(n, num_types, dtype=torch.float64)
+    rows = torch.arange(n)
+    for s, _info in enumerate(chain.run(num_sweeps)):
+        if s >= burn_in:
+            counts[rows, chain.state.omega] += 1.0
+    return (counts / (num_sweeps - burn_in)).numpy()
+
+
+def labeling_setup(positions: torch.Tensor, yaws: torch.Tensor, candidates: HumanCandidates,
+                   theta: AffordanceParams, prior: AffordancePrior, *,
+                   alpha_h: float = ALPHA_H, num_aux: int = NUM_AUX,
+                   type_concentration: float = TYPE_CONCENTRATION) -> ChainSetup:
+    """The labeling testing chain (Table 1: z, h, omega over the M learned types, Theta
+    fixed) of ``positions`` ``(S, 3)`` / ``yaws`` ``(S,)``, started at random
+    (module docstring, step 1); arguments as in :func:`omega_histogram`."""
     if not (isinstance(type_concentration, (int, float)) and type_concentration > 0
             and math.isfinite(type_concentration)):
         raise ValueError(f"type_concentration must be a finite number > 0, got "
                          f"{type_concentration!r}")
-    num_types, n = theta.num_types, len(positions)
-    problem = GibbsProblem(candidates, alpha_h=alpha_h, alpha_psi=type_concentration * num_types,
-                           prior=prior, num_aux=num_aux, omega_mode="types",
+    num_types = theta.num_types
+    problem = GibbsProblem(candidates, prior=prior, humans=DirichletProcess(alpha_h),
+                           alpha_psi=type_concentration * num_types, num_aux=num_aux,
+                           omega_mode="types",
                            type_concentration=torch.full((num_types,), float(type_concentration),
                                                          dtype=torch.float64))
-    generator = torch.Generator().manual_seed(seed)
-    z = torch.randint(n, (n,), generator=generator)
-    omega = torch.randint(num_types, (n,), generator=generator)
-    state = init_state(problem, torch.as_tensor(positions, dtype=theta.dtype),
-                       torch.as_tensor(yaws, dtype=theta.dtype), theta, omega, generator, z=z)
-    counts = torch.zeros(n, num_types, dtype=torch.float64)
-    rows = torch.arange(n)
-    for s in range(num_sweeps):
-        state, _ = sweep(state, generator, TEST_UPDATES)
-        if s >= burn_in:
-            counts[rows, state.omega] += 1.0
-    return (counts / (num_sweeps - burn_in)).numpy()
+    return ChainSetup(problem, positions, yaws, theta,
+                      torch.zeros(len(positions), dtype=torch.long), TEST_UPDATES,
+                      random_start=True)
 
 
 def dataset_affordance_features(rooms: Sequence[SceneSegments],
@@ -217,5 +237,6 @@ __all__ = [
     "dataset_affordance_features",
     "fit_room_affordances",
     "flat_orientation",
+    "labeling_setup",
     "omega_histogram",
 ]
