@@ -60,7 +60,7 @@ from ilcrf_pyro.distributed import (
 )
 from ilcrf_pyro.io import atomic_write_text
 from ilcrf_pyro.plots import save_figure
-from ilcrf_pyro.variants import PAPER_VARIANTS, load_model
+from ilcrf_pyro.spec import PAPER_VARIANTS, load_model
 
 #: Table 3 of the paper (their synthetic rooms): (location m, height m) per scenario.
 PAPER_TABLE3 = {

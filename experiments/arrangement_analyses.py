@@ -43,7 +43,7 @@ from ilcrf_pyro.arrangement.evaluation import SCENARIOS, cross_validate
 from ilcrf_pyro.distributed import add_task_options, report_failures, results_folder
 from ilcrf_pyro.io import atomic_write_text
 from ilcrf_pyro.plots import save_figure
-from ilcrf_pyro.variants import load_model
+from ilcrf_pyro.spec import load_model
 
 #: command -> (full values, quick values, x-axis label, log x axis).
 SWEEPS = {

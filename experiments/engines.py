@@ -35,7 +35,6 @@ against seconds (log scale). ``--quick`` runs two tasks at tiny budgets (the tes
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import time
@@ -52,9 +51,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from arrangement import FULL, QUICK, evaluated_types, load_rooms
 
 from ilcrf_pyro.arrangement.evaluation import folds, score, tasks
+from ilcrf_pyro.arrangement.fitted import FittedModel
 from ilcrf_pyro.io import atomic_write_text
 from ilcrf_pyro.plots import save_figure
-from ilcrf_pyro.variants import FittedVariant, load_model
+from ilcrf_pyro.spec import load_model
 
 #: engine -> its model file.
 ENGINE_MODELS = {"gibbs": "ilcrf", "svi": "ilcrf_svi", "nuts": "ilcrf_nuts"}
@@ -73,23 +73,22 @@ def budget_settings(engine: str, budget: int) -> dict:
     return {"num_sweeps": budget, "burn_in": min(budget - 1, int(BURN_IN[engine] * budget))}
 
 
-def fold_tasks(rooms: list, test_index: list[int], fitted: FittedVariant, types: list[str],
+def fold_tasks(rooms: list, test_index: list[int], fitted: FittedModel, types: list[str],
                grid: dict, limit: int) -> list[tuple]:
     """The first ``limit`` partially-filled tasks ``(room id, scene, categories, truth)``."""
     out = []
     evaluated = set(fitted.categories) & set(types)
     for i in test_index:
         for scene, categories, truth in tasks(rooms[i], "partially_filled", evaluated,
-                                              fitted.model.support, **grid):
+                                              fitted.support, **grid):
             out.append((rooms[i].id, scene, categories, truth))
     return out[:limit]
 
 
-def run_engine(engine: str, fitted: FittedVariant, settings: dict, work: list[tuple],
+def run_engine(engine: str, fitted: FittedModel, settings: dict, work: list[tuple],
                budgets: list[int], seed: int) -> list[dict]:
     """Per budget: summed seconds and mean errors of ``engine`` over the tasks ``work``."""
-    variant = load_model(ENGINE_MODELS[engine], **settings)
-    swapped = FittedVariant(variant, dataclasses.replace(fitted.model, engine=variant.engine))
+    swapped = fitted.with_spec(load_model(ENGINE_MODELS[engine], **settings))
     points = []
     for budget in budgets:
         seconds, errors = 0.0, []

@@ -3,19 +3,23 @@
 One chain of the testing phase cannot tell whether it has mixed; several independent
 chains from random starts can. This module runs them and hands their traces to ArviZ.
 
-* A *chain setup* (:class:`ChainSetup`) is what one chain needs: the
-  :class:`~ilcrf_pyro.inference.gibbs.GibbsProblem`, the objects, Theta, omega and the
-  updates of a sweep. A *factory* is a picklable callable returning one (it is called
+* A *chain setup* (:class:`~ilcrf_pyro.inference.chain.ChainSetup`) is what one chain
+  needs but its seed: the :class:`~ilcrf_pyro.inference.problem.GibbsProblem`, the
+  objects, Theta, omega and the updates of a sweep. A *factory* is a picklable callable
+  returning a :class:`Chains` (a setup and the names of its placed objects); it is called
   once in every worker process, so the problem, e.g. the human candidate set, is built
-  there and never pickled). Two factories are provided:
+  there and never pickled. Two factories are provided:
 
   - :class:`ArrangementChains` (the main entry point, :func:`arrangement_diagnostics`):
-    the chain of :func:`~ilcrf_pyro.arrangement.algorithm.arrange` (arrangement testing:
-    z, h and the blocked (z, y) update, Theta learned and fixed), built by the same
-    code. Its traces carry every placed object's candidate index and position.
+    the chain of :func:`~ilcrf_pyro.arrangement.algorithm.arrange` under the fitted
+    model's engine and settings (arrangement testing: z, h and the blocked (z, y)
+    update, Theta learned and fixed), built by the same code
+    (:meth:`~ilcrf_pyro.arrangement.engines.Gibbs.chain_nodes`). Its traces carry every
+    placed object's candidate index and position.
   - :class:`LabelingChains` (:func:`labeling_diagnostics`): labeling testing (z, h and
     omega over the learned types, ``omega_mode="types"``, Theta fixed), the chain of
-    :func:`~ilcrf_pyro.labeling.affordance_features.omega_histogram`, on a scene's
+    :func:`~ilcrf_pyro.labeling.affordance_features.omega_histogram`
+    (:func:`~ilcrf_pyro.labeling.affordance_features.labeling_setup`), on a scene's
     small objects, started as it is (z and omega uniform random).
 
 * :func:`run_chains` runs ``num_chains`` chains, chain ``c`` seeded with
@@ -41,7 +45,6 @@ is what the diagnostic is for.
 from __future__ import annotations
 
 import concurrent.futures
-import math
 import multiprocessing
 import warnings
 from collections.abc import Callable, Sequence
@@ -49,12 +52,22 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-from torch import Tensor
 
-from ilcrf_pyro.affordances import AffordanceParams
-from ilcrf_pyro.inference.gibbs import PHASES, GibbsProblem, init_state, resolve_updates, sweep
+from ilcrf_pyro.checks import check_int, check_positive
+from ilcrf_pyro.inference import PHASES, ChainSetup
+from ilcrf_pyro.labeling.affordance_features import (
+    ALPHA_H,
+    GRID_STEP,
+    NUM_AUX,
+    NUM_YAWS,
+    TYPE_CONCENTRATION,
+    flat_orientation,
+    labeling_setup,
+)
 from ilcrf_pyro.scene import Scene
 
+#: The updates of the arrangement testing chains (the notes' Table 1).
+PHASES_ARRANGEMENT = PHASES[("arrangement", "testing")]
 #: The per-sweep scalars every trace holds.
 SCALARS = ("num_humans", "num_types", "log_joint")
 #: The per-object variables of chains with placements.
@@ -63,28 +76,12 @@ AXES = ("x", "y", "z")
 
 
 @dataclass(frozen=True, eq=False)
-class ChainSetup:
-    """Everything one chain needs but its seed.
+class Chains:
+    """What a factory returns: the chains' :class:`~ilcrf_pyro.inference.chain.ChainSetup`
+    and the names of the movable objects (the ``object`` coordinate), default
+    ``object_<k>``."""
 
-    Attributes:
-        problem: the scene's :class:`GibbsProblem`.
-        obj_position: ``(N, 3)``; obj_yaw: ``(N,)``; theta: ``(S, 8)``; omega: ``(N,)``:
-            the arguments of :func:`~ilcrf_pyro.inference.gibbs.init_state`.
-        updates: the sweep's update names (or a phase key of ``PHASES``).
-        random_start: draw z uniform in 0..N-1 and omega uniform over the S types before
-            ``init_state`` (labeling testing, Algorithm 1 step 1); else ``init_state``'s
-            start (each object its own human; placements uniform).
-        object_names: names of the movable objects (the ``object`` coordinate), default
-            ``object_<k>``.
-    """
-
-    problem: GibbsProblem
-    obj_position: Tensor
-    obj_yaw: Tensor
-    theta: AffordanceParams
-    omega: Tensor
-    updates: Sequence[str] | tuple[str, str] = ("z", "h", "omega")
-    random_start: bool = False
+    setup: ChainSetup
     object_names: Sequence[str] | None = None
 
 
@@ -94,35 +91,27 @@ def chain_seeds(seed: int, num_chains: int) -> list[int]:
     return [int(child.generate_state(1, dtype=np.uint64)[0]) for child in children]
 
 
-def run_chain(setup: ChainSetup, seed: int, num_sweeps: int) -> dict[str, np.ndarray]:
+def run_chain(chains: Chains, seed: int, num_sweeps: int) -> dict[str, np.ndarray]:
     """One chain of ``num_sweeps`` sweeps from a fresh start seeded with ``seed``.
 
     Returns ``{"num_humans": (D,) int64, "num_types": (D,) int64, "log_joint": (D,)
     float64}`` plus, with placements, ``"placement": (D, M) int64``, ``"position":
     (D, M, 3) float64`` of the M movable objects, and ``"object_names"`` (M names).
     """
-    _check_int("num_sweeps", num_sweeps, 1)
-    updates = resolve_updates(setup.updates)
-    generator = torch.Generator(device=setup.problem.device).manual_seed(seed)
-    n = setup.obj_position.shape[0]
-    omega, z = setup.omega, None
-    if setup.random_start:
-        z = torch.randint(n, (n,), generator=generator, device=setup.problem.device)
-        omega = torch.randint(setup.theta.num_types, (n,), generator=generator,
-                              device=setup.problem.device)
-    state = init_state(setup.problem, setup.obj_position, setup.obj_yaw, setup.theta, omega,
-                       generator, z=z)
+    check_int("num_sweeps", num_sweeps, 1)
+    setup = chains.setup
+    chain = setup.start(seed)
     placements = setup.problem.placements
     movable = (torch.nonzero(placements.movable).squeeze(1) if placements is not None
                else None)
     trace: dict[str, list] = {name: [] for name in SCALARS}
     if movable is not None:
         trace |= {"placement": [], "position": []}
-    for _ in range(num_sweeps):
-        state, info = sweep(state, generator, updates)
+    for info in chain.run(num_sweeps):
         for name in SCALARS:
-            trace[name].append(info[name])
+            trace[name].append(getattr(info, name))
         if movable is not None:
+            state = chain.state
             trace["placement"].append(state.y[movable].cpu().numpy())
             trace["position"].append(state.obj_position[movable].double().cpu().numpy())
     out = {"num_humans": np.asarray(trace["num_humans"], dtype=np.int64),
@@ -132,7 +121,7 @@ def run_chain(setup: ChainSetup, seed: int, num_sweeps: int) -> dict[str, np.nda
         m = len(movable)
         out["placement"] = np.asarray(trace["placement"], dtype=np.int64).reshape(-1, m)
         out["position"] = np.asarray(trace["position"], dtype=np.float64).reshape(-1, m, 3)
-        names = (list(setup.object_names) if setup.object_names is not None
+        names = (list(chains.object_names) if chains.object_names is not None
                  else [f"object_{k}" for k in range(m)])
         if len(names) != m:
             raise ValueError(f"object_names: {len(names)} names for {m} movable objects")
@@ -140,24 +129,24 @@ def run_chain(setup: ChainSetup, seed: int, num_sweeps: int) -> dict[str, np.nda
     return out
 
 
-def _run_group(factory: Callable[[], ChainSetup], seeds: Sequence[int],
+def _run_group(factory: Callable[[], Chains], seeds: Sequence[int],
                num_sweeps: int) -> list[dict[str, np.ndarray]]:
     """Build the setup once and run the chains of ``seeds`` (one worker's share)."""
     torch.set_num_threads(1)
-    setup = factory()
-    if not isinstance(setup, ChainSetup):
-        raise TypeError(f"the chain factory must return a ChainSetup, got "
-                        f"{type(setup).__name__}")
-    return [run_chain(setup, s, num_sweeps) for s in seeds]
+    chains = factory()
+    if not isinstance(chains, Chains):
+        raise TypeError(f"the chain factory must return a Chains, got "
+                        f"{type(chains).__name__}")
+    return [run_chain(chains, s, num_sweeps) for s in seeds]
 
 
-def run_chains(factory: Callable[[], ChainSetup], *, num_chains: int = 4,
+def run_chains(factory: Callable[[], Chains], *, num_chains: int = 4,
                num_sweeps: int = 50, seed: int = 0,
                workers: int = 2) -> list[dict[str, np.ndarray]]:
     """``num_chains`` independent chains of ``num_sweeps`` sweeps (module docstring).
 
     Args:
-        factory: picklable zero-argument callable returning a :class:`ChainSetup`
+        factory: picklable zero-argument callable returning a :class:`Chains`
             (:class:`ArrangementChains`, :class:`LabelingChains` or your own module-level
             function / ``functools.partial``), called once per worker.
         num_chains: >= 1; num_sweeps: >= 1 (every sweep is recorded; burn-in is dropped
@@ -169,11 +158,11 @@ def run_chains(factory: Callable[[], ChainSetup], *, num_chains: int = 4,
     Returns:
         one trace dict per chain, in chain order (:func:`run_chain`).
     """
-    _check_int("num_chains", num_chains, 1)
-    _check_int("num_sweeps", num_sweeps, 1)
-    _check_int("workers", workers, 1)
+    check_int("num_chains", num_chains, 1)
+    check_int("num_sweeps", num_sweeps, 1)
+    check_int("workers", workers, 1)
     if not callable(factory):
-        raise TypeError(f"factory must be a callable returning a ChainSetup, got "
+        raise TypeError(f"factory must be a callable returning a Chains, got "
                         f"{type(factory).__name__}")
     seeds = chain_seeds(seed, num_chains)
     workers = min(workers, num_chains)
@@ -225,7 +214,7 @@ def to_inference_data(traces: Sequence[dict[str, np.ndarray]], *, burn_in: int =
     if len(lengths) != 1:
         raise ValueError(f"to_inference_data: chains have different lengths {sorted(lengths)}")
     length = lengths.pop()
-    _check_int("burn_in", burn_in, 0)
+    check_int("burn_in", burn_in, 0)
     if burn_in >= length:
         raise ValueError(f"burn_in ({burn_in}) must be below the chain length ({length})")
     names = [name for name in (*SCALARS, *PLACEMENT_VARIABLES) if name in keys]
@@ -299,55 +288,55 @@ def _draws(post) -> int:
 @dataclass(frozen=True, eq=False)
 class ArrangementChains:
     """Factory of the arrangement testing chain of
-    :func:`~ilcrf_pyro.arrangement.algorithm.arrange` (same problem, same updates).
+    :func:`~ilcrf_pyro.arrangement.algorithm.arrange` with ``model`` (a
+    :class:`~ilcrf_pyro.arrangement.fitted.FittedModel`): its engine's chain
+    (:meth:`~ilcrf_pyro.arrangement.engines.Gibbs.chain_nodes`), its candidate settings.
 
-    ``model`` must use the Gibbs engine (``"gibbs"`` or ``"mix"``, whose chain runs
-    without psi_oo, as in :func:`arrange`). Settings as in :func:`arrange`.
+    Raises ``ValueError`` for a model whose engine runs no Gibbs chain, no categories or
+    a category the model cannot place.
     """
 
     scene: Scene
     categories: Sequence[str]
-    model: object  # ArrangementModel (imported lazily: arrangement imports heavy modules)
-    grid_step: float = 0.1
-    num_yaws: int = 8
-    human_grid_step: float = 0.25
+    model: object  # FittedModel (imported lazily: arrangement imports heavy modules)
 
     def __post_init__(self) -> None:
-        from ilcrf_pyro.arrangement.algorithm import _check_settings
-
         object.__setattr__(self, "categories", tuple(self.categories))
         if not self.categories:
             raise ValueError("ArrangementChains: no categories to place")
-        if self.model.engine not in ("gibbs", "mix"):
-            raise ValueError(f"ArrangementChains: engine={self.model.engine!r} runs no "
-                             "chain; use 'gibbs' or 'mix'")
-        _check_settings(list(self.categories), self.model, 2, 0, None)
+        engine = self.model.spec.engine
+        if not hasattr(engine, "chain_nodes"):
+            raise ValueError(f"ArrangementChains: engine={engine.name!r} runs no Gibbs chain; "
+                             "use 'gibbs' or 'mix'")
+        unknown = sorted(set(self.categories) - set(self.model.categories))
+        if unknown:
+            raise ValueError(f"unknown object categories {unknown}; the model can place "
+                             f"{self.model.categories}")
 
-    def __call__(self) -> ChainSetup:
-        import dataclasses
-
-        from ilcrf_pyro.arrangement.algorithm import _problem
+    def __call__(self) -> Chains:
+        from ilcrf_pyro.arrangement.algorithm import ArrangementTask
         from ilcrf_pyro.arrangement.placements import placement_candidates
 
-        model = self.model if self.model.engine == "gibbs" else dataclasses.replace(
-            self.model, engine="gibbs", context=None)
+        model, settings = self.model, self.model.spec.arrangement
         categories = list(self.categories)
         candidates = [placement_candidates(self.scene, cat, model.support,
-                                           grid_step=self.grid_step, num_yaws=self.num_yaws)
+                                           grid_step=settings.grid_step,
+                                           num_yaws=settings.num_yaws)
                       for cat in categories]
-        nodes = _problem(self.scene, categories, candidates, model, self.human_grid_step,
-                         self.num_yaws)
+        task = ArrangementTask(self.scene, categories, candidates, model)
+        nodes = model.spec.engine.chain_nodes(task)
         names = [f"{cat}_{k}" for k, cat in enumerate(categories)]
-        return ChainSetup(nodes.problem, nodes.position, nodes.yaw, nodes.theta, nodes.omega,
-                          PHASES[("arrangement", "testing")], object_names=names)
+        return Chains(ChainSetup(nodes.problem, nodes.position, nodes.yaw, nodes.theta,
+                                 nodes.omega, PHASES_ARRANGEMENT), names)
 
 
 @dataclass(frozen=True, eq=False)
 class LabelingChains:
     """Factory of the labeling testing chain (z, h, omega; learned Theta fixed) on the
     small objects of ``scene``, as :func:`~ilcrf_pyro.labeling.affordance_features.
-    omega_histogram` runs it on segments (random z and omega start, Dirichlet weights
-    ``type_concentration`` over the learned types).
+    omega_histogram` runs it on segments
+    (:func:`~ilcrf_pyro.labeling.affordance_features.labeling_setup`: random z and omega
+    start, Dirichlet weights ``type_concentration`` over the learned types).
 
     ``affordances`` is a :class:`~ilcrf_pyro.learning.LearnedAffordances`; the objects'
     positions (and, with ``use_orientation``, yaws) are scored; the human candidates are
@@ -356,43 +345,34 @@ class LabelingChains:
 
     scene: Scene
     affordances: object  # LearnedAffordances
-    grid_step: float = 0.3
-    num_yaws: int = 8
-    alpha_h: float = 1.0
-    num_aux: int = 3
-    type_concentration: float = 1.0
+    grid_step: float = GRID_STEP
+    num_yaws: int = NUM_YAWS
+    alpha_h: float = ALPHA_H
+    num_aux: int = NUM_AUX
+    type_concentration: float = TYPE_CONCENTRATION
     use_orientation: bool = False
     objects: Sequence[str] | None = field(default=None)
 
     def __post_init__(self) -> None:
         if not self.scene.objects:
             raise ValueError(f"LabelingChains: scene {self.scene.id!r} has no small objects")
-        if not (isinstance(self.type_concentration, (int, float))
-                and math.isfinite(self.type_concentration) and self.type_concentration > 0):
-            raise ValueError(f"type_concentration must be a finite number > 0, got "
-                             f"{self.type_concentration!r}")
+        check_positive("type_concentration", self.type_concentration)
 
-    def __call__(self) -> ChainSetup:
+    def __call__(self) -> Chains:
         from ilcrf_pyro.humans import human_candidates
-        from ilcrf_pyro.labeling.affordance_features import flat_orientation
 
         objs = (list(self.scene.objects) if self.objects is None
                 else [self.scene.get(i) for i in self.objects])
         theta = (self.affordances.theta if self.use_orientation
                  else flat_orientation(self.affordances.theta))
-        num_types = theta.num_types
-        problem = GibbsProblem(
-            human_candidates(self.scene, self.grid_step, self.num_yaws, dtype=theta.dtype),
-            alpha_h=self.alpha_h, alpha_psi=self.type_concentration * num_types,
-            prior=self.affordances.prior, num_aux=self.num_aux, omega_mode="types",
-            type_concentration=torch.full((num_types,), float(self.type_concentration),
-                                          dtype=torch.float64))
         position = torch.tensor([o.position for o in objs], dtype=theta.dtype)
         yaw = (torch.tensor([o.yaw for o in objs], dtype=theta.dtype) if self.use_orientation
                else torch.zeros(len(objs), dtype=theta.dtype))
-        return ChainSetup(problem, position, yaw, theta,
-                          torch.zeros(len(objs), dtype=torch.long),
-                          PHASES[("labeling", "testing")], random_start=True)
+        return Chains(labeling_setup(
+            position, yaw, human_candidates(self.scene, self.grid_step, self.num_yaws,
+                                            dtype=theta.dtype),
+            theta, self.affordances.prior, alpha_h=self.alpha_h, num_aux=self.num_aux,
+            type_concentration=self.type_concentration))
 
 
 @dataclass(eq=False)
@@ -406,13 +386,13 @@ class ChainDiagnostics:
     seconds: float = 0.0
 
 
-def chain_diagnostics(factory: Callable[[], ChainSetup], *, num_chains: int = 4,
+def chain_diagnostics(factory: Callable[[], Chains], *, num_chains: int = 4,
                       num_sweeps: int = 60, burn_in: int = 20, seed: int = 0,
                       workers: int = 2) -> ChainDiagnostics:
     """:func:`run_chains`, :func:`to_inference_data` (dropping ``burn_in``), :func:`summary`."""
     import time
 
-    _check_int("burn_in", burn_in, 0)
+    check_int("burn_in", burn_in, 0)
     if burn_in >= num_sweeps:
         raise ValueError(f"burn_in ({burn_in}) must be below num_sweeps ({num_sweeps})")
     start = time.perf_counter()
@@ -425,14 +405,14 @@ def chain_diagnostics(factory: Callable[[], ChainSetup], *, num_chains: int = 4,
 
 def arrangement_diagnostics(scene: Scene, categories: Sequence[str], model, *,
                             num_chains: int = 4, num_sweeps: int = 60, burn_in: int = 20,
-                            seed: int = 0, workers: int = 2, grid_step: float = 0.1,
-                            num_yaws: int = 8,
-                            human_grid_step: float = 0.25) -> ChainDiagnostics:
+                            seed: int = 0, workers: int = 2, **overrides) -> ChainDiagnostics:
     """Several chains of :func:`~ilcrf_pyro.arrangement.algorithm.arrange`'s sampler for
-    placing ``categories`` in ``scene`` with ``model``: mixing of the humans, the log
-    joint and every placed object's position (module docstring)."""
-    return chain_diagnostics(ArrangementChains(scene, categories, model, grid_step, num_yaws,
-                                               human_grid_step),
+    placing ``categories`` in ``scene`` with ``model`` (a fitted model, its candidate
+    settings changed by ``overrides``, as :func:`arrange` takes them): mixing of the
+    humans, the log joint and every placed object's position (module docstring)."""
+    if overrides:
+        model = model.with_settings(**overrides)
+    return chain_diagnostics(ArrangementChains(scene, categories, model),
                              num_chains=num_chains, num_sweeps=num_sweeps, burn_in=burn_in,
                              seed=seed, workers=workers)
 
@@ -447,15 +427,10 @@ def labeling_diagnostics(scene: Scene, affordances, *, num_chains: int = 4,
                              seed=seed, workers=workers)
 
 
-def _check_int(name: str, value, low: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-
-
 __all__ = [
     "ArrangementChains",
     "ChainDiagnostics",
-    "ChainSetup",
+    "Chains",
     "LabelingChains",
     "arrangement_diagnostics",
     "chain_diagnostics",

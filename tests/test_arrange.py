@@ -6,21 +6,25 @@ import numpy as np
 import pytest
 
 from ilcrf_pyro.arrangement.algorithm import (
-    ArrangementModel,
     arrange,
     neighbourhood_mode,
     placements_to_scene,
 )
+from ilcrf_pyro.arrangement.fitted import FittedModel
 from ilcrf_pyro.arrangement.placements import placement_candidates
 from ilcrf_pyro.data import make_synthetic
+from ilcrf_pyro.humans import human_candidates
+from ilcrf_pyro.learning import LearningSettings
 from ilcrf_pyro.scene import Scene
+from ilcrf_pyro.spec import ModelSpec
 
 SETTINGS = {"num_sweeps": 30, "burn_in": 10}
 
 
 @pytest.fixture(scope="module")
-def model() -> ArrangementModel:
-    return ArrangementModel.fit(make_synthetic(20, seed=0), num_iterations=5, grid_step=0.3)
+def model() -> FittedModel:
+    spec = ModelSpec("ilcrf", learning=LearningSettings(num_iterations=5, grid_step=0.3))
+    return spec.fit(make_synthetic(20, seed=0))
 
 
 @pytest.fixture(scope="module")
@@ -47,6 +51,7 @@ def test_result_complete_and_on_support(model, living_room):
     assert [int(d["count"].sum()) for d in result.sample_density] == [kept] * 3
     assert result.sample_density[0]["position"].shape[1] == 3
     assert result.sampled_humans["count"].sum() >= kept
+    assert int(result.sampled_humans["candidate"].max()) < len(result.human_candidates)
     assert len(result.log_joint_trace) == SETTINGS["num_sweeps"]
     assert np.isfinite(result.log_joint_trace).all()
 
@@ -61,9 +66,21 @@ def test_deterministic_for_a_seed(model, living_room):
 
 
 def test_without_context(model, living_room):
-    plain = ArrangementModel(model.support, model.affordances, None)
+    plain = model.with_spec(model.spec.with_settings(object_context=False))
+    assert plain.context is None and plain.affordances is model.affordances
     result = arrange(living_room, ["laptop", "laptop"], plain, **SETTINGS)
     assert len(result.placements) == 2
+
+
+def test_the_result_names_the_human_candidates_it_indexes(model, living_room):
+    """The sampled humans index the candidate set of the model's own settings, which the
+    result carries (a GLB / PNG of them needs no settings of its own)."""
+    coarse = model.with_settings(human_grid_step=0.6, num_yaws=4)
+    result = arrange(living_room, ["laptop"], coarse, num_sweeps=6, burn_in=2)
+    expected = human_candidates(living_room, 0.6, 4)
+    assert len(result.human_candidates) == len(expected) < len(
+        arrange(living_room, ["laptop"], model, num_sweeps=6, burn_in=2).human_candidates)
+    assert int(result.sampled_humans["candidate"].max()) < len(expected)
 
 
 def test_errors(model, living_room):
@@ -74,6 +91,13 @@ def test_errors(model, living_room):
         arrange(bare, ["tv"], model)
     with pytest.raises(ValueError, match="burn_in"):
         arrange(living_room, ["tv"], model, num_sweeps=5, burn_in=5)
+    with pytest.raises(ValueError, match="unknown setting 'sweeps'"):
+        arrange(living_room, ["tv"], model, sweeps=5)
+    with pytest.raises(ValueError, match=r"\['seed'\] cannot change once the model is fitted"):
+        model.with_settings(seed=1)
+    with pytest.raises(ValueError, match="truncation is an option of engine svi / nuts, not of "
+                                         "engine 'gibbs'"):
+        arrange(living_room, ["tv"], model, truncation=4)
 
 
 def test_empty_categories(model, living_room):
@@ -110,32 +134,3 @@ def test_placements_to_scene(model, living_room):
     assert [o.id for o in added] == ["arranged_tv_0", "arranged_laptop_0", "arranged_laptop_1"]
     assert added[0].support == result.placements[0].support
     np.testing.assert_allclose(added[1].position, result.placements[1].position)
-
-
-def _location_error(scene: Scene, category: str, positions: np.ndarray) -> np.ndarray:
-    """``(P,)`` horizontal distance of each of ``positions`` ``(P, 3)`` to the nearest
-    ground-truth ``category`` instance of ``scene``."""
-    truth = np.array([o.position[:2] for o in scene.objects if o.category == category])
-    return np.linalg.norm(positions[:, None, :2] - truth[None], axis=-1).min(1)
-
-
-def test_location_error_against_chance(model):
-    """Measured, not asserted: mean location error of tv / laptop against Chance.
-
-    Chance's error is its expectation: the mean over all candidate placements.
-    """
-    errors: dict[str, list[float]] = {"ilcrf": [], "chance": []}
-    for full in make_synthetic(10, seed=50):
-        for category in ("tv", "laptop"):
-            if category not in full.categories:
-                continue
-            scene = full.without_objects({category})
-            result = arrange(scene, [category], model, **SETTINGS)
-            errors["ilcrf"].append(float(_location_error(
-                full, category, result.placements[0].position[None])[0]))
-            cands = placement_candidates(scene, category, model.support)
-            errors["chance"].append(float(_location_error(full, category,
-                                                          cands.position).mean()))
-    print(f"\nlocation error over {len(errors['ilcrf'])} (room, category) cases: "
-          f"ILCRF {np.mean(errors['ilcrf']):.2f} m, Chance {np.mean(errors['chance']):.2f} m")
-    assert len(errors["ilcrf"]) >= 3

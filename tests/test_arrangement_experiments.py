@@ -26,7 +26,7 @@ from ilcrf_pyro.arrangement.evaluation import (
     tasks,
 )
 from ilcrf_pyro.data import make_synthetic
-from ilcrf_pyro.variants import PAPER_VARIANTS, load_model
+from ilcrf_pyro.spec import PAPER_VARIANTS, load_model
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
 METRICS = ("location_m", "location_std", "height_m", "height_std")

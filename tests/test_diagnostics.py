@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ilcrf_pyro.arrangement.algorithm import ArrangementModel
+from ilcrf_pyro.arrangement.fitted import FittedModel
 from ilcrf_pyro.data import make_synthetic
 from ilcrf_pyro.diagnostics import (
     ArrangementChains,
@@ -17,13 +17,16 @@ from ilcrf_pyro.diagnostics import (
     summary,
     to_inference_data,
 )
+from ilcrf_pyro.humans import human_candidates
+from ilcrf_pyro.spec import load_model
 
 CHAIN = {"grid_step": 0.3, "human_grid_step": 0.4, "num_yaws": 4}
 
 
 @pytest.fixture(scope="module")
-def model() -> ArrangementModel:
-    return ArrangementModel.fit(make_synthetic(6, seed=0), num_iterations=2, grid_step=0.3)
+def model() -> FittedModel:
+    return load_model("ilcrf", learning={"num_iterations": 2, "grid_step": 0.3},
+                      arrangement=CHAIN).fit(make_synthetic(6, seed=0))
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +36,7 @@ def room():
 
 @pytest.fixture(scope="module")
 def factory(model, room) -> ArrangementChains:
-    return ArrangementChains(room, ["tv", "laptop"], model, **CHAIN)
+    return ArrangementChains(room, ["tv", "laptop"], model)
 
 
 def _toy(num_chains=4, draws=400, shift=0.0, seed=0):
@@ -118,7 +121,7 @@ def test_identical_and_separated_chains():
 
 def test_arrangement_diagnostics_entry_point(model, room):
     result = arrangement_diagnostics(room, ["laptop"], model, num_chains=2, num_sweeps=6,
-                                     burn_in=1, workers=1, **CHAIN)
+                                     burn_in=1, workers=1)
     assert result.idata.posterior["position"].shape == (2, 5, 1, 3)
     assert result.burn_in == 1 and result.seconds > 0
     assert "position[laptop_0,x]" in result.summary
@@ -133,7 +136,7 @@ def test_errors(factory, model, room):
         run_chains(factory, num_sweeps=0)
     with pytest.raises(TypeError, match="callable"):
         run_chains("not a factory")
-    with pytest.raises(TypeError, match="ChainSetup"):
+    with pytest.raises(TypeError, match="must return a Chains"):
         run_chains(dict, workers=1)
     with pytest.raises(ValueError, match="no traces"):
         to_inference_data([])
@@ -151,3 +154,17 @@ def test_errors(factory, model, room):
         ArrangementChains(room, [], model)
     with pytest.raises(ValueError, match="burn_in"):
         arrangement_diagnostics(room, ["laptop"], model, num_sweeps=5, burn_in=5)
+    with pytest.raises(ValueError, match="engine='obj' runs no Gibbs chain"):
+        ArrangementChains(room, ["laptop"], load_model("obj").fit(make_synthetic(4, seed=0)))
+
+
+def test_chains_read_the_model_settings(model, room):
+    """The diagnostics' chain is the one arrange runs: the model's candidate settings, and
+    overrides go through the model as arrange takes them."""
+    setup = ArrangementChains(room, ["laptop"], model)().setup
+    assert setup.problem.num_candidates == len(human_candidates(room, 0.4, 4))
+    coarse = arrangement_diagnostics(room, ["laptop"], model, num_chains=1, num_sweeps=3,
+                                     burn_in=1, workers=1, human_grid_step=0.8)
+    assert coarse.traces[0]["log_joint"].shape == (3,)
+    with pytest.raises(ValueError, match="unknown setting 'grid'"):
+        arrangement_diagnostics(room, ["laptop"], model, grid=0.2)

@@ -198,7 +198,7 @@ def test_table3_script_reports_failures_and_resumes(table3, tmp_path, monkeypatc
 
 def test_cross_validate_runs_seeds_as_tasks():
     from ilcrf_pyro.data import make_synthetic
-    from ilcrf_pyro.variants import load_model
+    from ilcrf_pyro.spec import load_model
 
     rooms = make_synthetic(4, seed=0)
     chance = load_model("chance")

@@ -8,7 +8,6 @@ and candidates; the engines are checked end to end through ``arrange`` and the
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import subprocess
@@ -26,6 +25,7 @@ from ilcrf_pyro.affordances import AffordanceParams, affordance_log_density, rel
 from ilcrf_pyro.arrangement.algorithm import arrange
 from ilcrf_pyro.arrangement.evaluation import tasks
 from ilcrf_pyro.data import make_synthetic
+from ilcrf_pyro.human_priors import HumanPrior, NoHumans, human_prior
 from ilcrf_pyro.inference.stock import (
     YAW_KAPPA,
     StockProblem,
@@ -37,7 +37,7 @@ from ilcrf_pyro.inference.stock import (
     stick_breaking,
     stock_model,
 )
-from ilcrf_pyro.variants import FittedVariant, load_model
+from ilcrf_pyro.spec import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
 GRID = {"grid_step": 0.3, "num_yaws": 4, "human_grid_step": 0.5}
@@ -51,7 +51,13 @@ def _theta() -> AffordanceParams:
         sigma_v=[0.3, 0.4], dtype=DTYPE)
 
 
-def _problem(human_prior: str, *, context: bool = True, slots: int = 3) -> StockProblem:
+def _humans(name: str) -> HumanPrior:
+    """The prior ``name`` with alpha_h = 1.5 (FLCRF: K = 3)."""
+    return human_prior(name, num_humans=3 if name == "fixed" else None,
+                       alpha_h=1.5 if name in ("dp", "fixed") else None)
+
+
+def _problem(name: str, *, context: bool = True, slots: int = 3) -> StockProblem:
     """3 nodes (2 fixed, 1 movable with 3 candidates), 5 human candidates."""
     gen = torch.Generator().manual_seed(4)
     humans = torch.cat([torch.rand(5, 2, generator=gen, dtype=DTYPE) * 3,
@@ -71,8 +77,8 @@ def _problem(human_prior: str, *, context: bool = True, slots: int = 3) -> Stock
         humans, torch.tensor([[0.5, 0.5, 0.75], [2.5, 2.0, 0.9], [0.0, 0.0, 0.0]],
                              dtype=DTYPE),
         torch.tensor([0.3, -1.0, 0.0], dtype=DTYPE), torch.tensor([0, 1, 0]), _theta(),
-        candidates, log_prior, torch.tensor([False, False, True]), human_prior,
-        3 if human_prior == "per_object" else slots, 1.5, potentials, (0.25, 0.15))
+        candidates, log_prior, torch.tensor([False, False, True]), _humans(name),
+        3 if name == "per_object" else slots, potentials, (0.25, 0.15))
 
 
 def _kernel_mixture(point: torch.Tensor, centres: torch.Tensor, weights: torch.Tensor,
@@ -96,22 +102,23 @@ def _log_joint_by_hand(problem: StockProblem, values: dict) -> torch.Tensor:
                                     problem.log_prior[2, :3].exp(), problem.bandwidth[1])
     position, yaw = problem.position.clone(), problem.yaw.clone()
     position[2], yaw[2] = place[:3], place[3]
-    if problem.human_prior != "none":
+    name = problem.humans.name
+    if name != "none":
         humans = values["human"]
         count = len(problem.human_points)
         for human in humans:
             total = total + _kernel_mixture(human, problem.human_points,
                                             torch.full((count,), 1.0 / count, dtype=DTYPE),
                                             problem.bandwidth[0])
-        if problem.human_prior == "dp":
+        if name == "dp":
             beta = values["beta"]
-            total = total + Beta(1.0, problem.alpha_h).log_prob(beta).sum()
+            total = total + Beta(1.0, problem.humans.alpha).log_prob(beta).sum()
             weights, rest = [], 1.0
             for b in [*beta, torch.tensor(1.0, dtype=DTYPE)]:
                 weights.append(b * rest)
                 rest = rest * (1 - b)
-        elif problem.human_prior == "fixed":
-            total = total + Dirichlet(torch.full((problem.num_slots,), problem.alpha_h
+        elif name == "fixed":
+            total = total + Dirichlet(torch.full((problem.num_slots,), problem.humans.alpha
                                                  / problem.num_slots, dtype=DTYPE)
                                       ).log_prob(values["pi"])
             weights = list(values["pi"])
@@ -120,7 +127,7 @@ def _log_joint_by_hand(problem: StockProblem, values: dict) -> torch.Tensor:
                 features = relative_features(position[i], yaw[i], humans[k, :3], humans[k, 3])
                 return affordance_log_density(features, problem.theta,
                                               types=problem.omega[i])
-            if problem.human_prior == "per_object":
+            if name == "per_object":
                 total = total + log_psi(i)
             else:
                 total = total + torch.logsumexp(torch.stack(
@@ -178,7 +185,7 @@ def test_snap_picks_the_nearest_valid_candidate():
 def fitted():
     rooms = make_synthetic(6, seed=0)
     model = load_model("ilcrf", num_iterations=2, **GRID).fit(rooms[1:])
-    task = tasks(rooms[0], "partially_filled", model.categories, model.model.support,
+    task = tasks(rooms[0], "partially_filled", model.categories, model.support,
                  grid_step=GRID["grid_step"], num_yaws=GRID["num_yaws"])[0]
     return model, task
 
@@ -187,8 +194,8 @@ def fitted():
                                               ("ilcrf_nuts", {"num_sweeps": 6, "burn_in": 3})])
 def test_stock_engines_arrange_valid_placements_deterministically(fitted, name, budget):
     model, (scene, categories, _truth) = fitted
-    variant = load_model(name, **GRID)
-    swapped = FittedVariant(variant, dataclasses.replace(model.model, engine=variant.engine))
+    swapped = model.with_spec(load_model(name, num_iterations=2, **GRID))
+    assert swapped.affordances is model.affordances
     first = swapped.arrange(scene, categories, seed=3, **budget)
     again = swapped.arrange(scene, categories, seed=3, **budget)
     for placed, cands, density, repeat in zip(first.placements, first.candidates,
@@ -196,7 +203,7 @@ def test_stock_engines_arrange_valid_placements_deterministically(fitted, name, 
         assert np.isclose(density.sum(), 1.0) and density.shape == (len(cands),)
         assert np.abs(cands.position - placed.position).sum(1).min() < 1e-12  # a candidate
         np.testing.assert_array_equal(placed.position, repeat.position)
-    if variant.engine == "svi":
+    if swapped.spec.engine.name == "svi":
         assert len(first.log_joint_trace) == budget["num_sweeps"]
         assert all(math.isfinite(v) for v in first.log_joint_trace)
 
@@ -204,7 +211,7 @@ def test_stock_engines_arrange_valid_placements_deterministically(fitted, name, 
 def test_stock_engine_settings_are_checked():
     with pytest.raises(ValueError, match="engine must be one of"):
         load_model("ilcrf", engine="hmc")
-    assert load_model("ilcrf_svi", truncation=4).arrangement["truncation"] == 4
+    assert load_model("ilcrf_svi", truncation=4).engine.truncation == 4
 
 
 def test_engines_script_quick(tmp_path):
@@ -239,8 +246,7 @@ def _gaussian_problem() -> tuple[StockProblem, torch.Tensor, torch.Tensor]:
     problem = StockProblem(
         torch.zeros(1, 4, dtype=DTYPE), torch.zeros(2, 3, dtype=DTYPE),
         torch.zeros(2, dtype=DTYPE), torch.zeros(2, dtype=torch.long), _theta(), candidates,
-        log_prior, torch.tensor([False, True]), "none", 0, 1.0, potentials,
-        (0.5, bandwidth))
+        log_prior, torch.tensor([False, True]), NoHumans(), 0, potentials, (0.5, bandwidth))
     precision = torch.tensor([1 / bandwidth ** 2 + 2 * a] * 2 + [1 / bandwidth ** 2],
                              dtype=DTYPE)
     mean = candidates[1, 0, :3] / bandwidth ** 2 / precision
@@ -263,6 +269,6 @@ def test_nuts_and_svi_recover_an_exact_gaussian_posterior():
                                                 ("learning_rate", -0.1)])
 def test_bad_stock_settings_name_the_setting(fitted, setting, value):
     model, (scene, categories, _truth) = fitted
-    svi = dataclasses.replace(model.model, engine="svi")
+    svi = model.with_spec(load_model("ilcrf_svi", num_iterations=2, **GRID))
     with pytest.raises(ValueError, match=setting):
         arrange(scene, categories, svi, num_sweeps=2, burn_in=0, **GRID, **{setting: value})

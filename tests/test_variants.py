@@ -1,210 +1,32 @@
-"""The declarative model variants (``models/*.toml``): loading, overrides, errors, the
-search path, fit + arrange for all nine paper variants, and the Obj baseline."""
+"""The nine paper variants fitted and arranged (each a ``models/`` file under one engine),
+the Obj baseline against its definition, and model files that arrange exactly as the
+fitted model did (loading and validating the files themselves: ``test_spec.py``)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
+from ilcrf_pyro.arrangement.algorithm import ArrangementSettings
 from ilcrf_pyro.arrangement.baselines import obj_densities, uniform_density
 from ilcrf_pyro.arrangement.context import ObjectContext
+from ilcrf_pyro.arrangement.engines import SVI, Gibbs
+from ilcrf_pyro.arrangement.fitted import FittedModel
 from ilcrf_pyro.arrangement.placements import SupportModel, placement_candidates
 from ilcrf_pyro.data import make_synthetic
-from ilcrf_pyro.variants import (
-    ENGINE_VARIANTS,
-    ENV_VAR,
-    MODELS_DIR,
-    PAPER_VARIANTS,
-    FittedVariant,
-    ModelVariant,
-    available_models,
-    load_model,
-)
+from ilcrf_pyro.human_priors import FixedHumans, PerObjectHumans
+from ilcrf_pyro.spec import PAPER_VARIANTS, load_model
 
 #: Small settings, so that all nine variants fit and arrange in seconds.
 SMALL = {"num_iterations": 2, "num_sweeps": 6, "burn_in": 2, "grid_step": 0.2,
          "human_grid_step": 0.5}
 KEPT = SMALL["num_sweeps"] - SMALL["burn_in"]
 
-#: What each variant file says (the settings that tell the variants apart).
-EXPECTED = {
-    "chance": {"engine": "chance", "humans": "none", "object_context": False},
-    "obj": {"engine": "obj", "humans": "none", "object_context": True},
-    "crf": {"engine": "gibbs", "humans": "none", "object_context": True},
-    "ilcrf_h": {"engine": "gibbs", "humans": "dp", "object_context": False},
-    "human_obj": {"engine": "mix", "humans": "dp", "object_context": True, "mix_weight": 0.5},
-    "ilcrf_aff": {"engine": "gibbs", "humans": "dp", "object_context": True,
-                  "shared_affordance": True},
-    "ilcrf_nsh": {"engine": "gibbs", "humans": "per_object", "object_context": True},
-    "flcrf": {"engine": "gibbs", "humans": "fixed", "num_humans": 3, "object_context": True},
-    "ilcrf": {"engine": "gibbs", "humans": "dp", "object_context": True},
-}
 CHAIN_ENGINES = ("gibbs", "mix")
-
-
-def _write(folder: Path, name: str, text: str) -> Path:
-    path = folder / f"{name}.toml"
-    path.write_text(text)
-    return path
-
-
-# ------------------------------------------------------------------------ 1. loading
-def test_available_models_are_the_nine_paper_variants_and_the_stock_engines():
-    assert len(PAPER_VARIANTS) == 9 == len(set(PAPER_VARIANTS))
-    shipped = sorted([*PAPER_VARIANTS, *ENGINE_VARIANTS])
-    assert available_models() == shipped
-    assert sorted(p.stem for p in MODELS_DIR.glob("*.toml")) == shipped
-    assert available_models(MODELS_DIR) == shipped
-    assert [load_model(name).engine for name in ENGINE_VARIANTS] == ["svi", "nuts"]
-
-
-@pytest.mark.parametrize("name", PAPER_VARIANTS)
-def test_each_variant_loads_with_its_file_settings(name):
-    variant = load_model(name)
-    assert isinstance(variant, ModelVariant)
-    assert variant.name == name
-    assert Path(variant.source) == MODELS_DIR / f"{name}.toml"
-    assert variant.description
-    expected = {"shared_affordance": False, "num_humans": None, **EXPECTED[name]}
-    for key, value in expected.items():
-        assert getattr(variant, key) == value, (name, key)
-    # no variant file sets the tables: the defaults apply
-    assert variant.learning == {} and variant.arrangement == {}
-    # by path gives the same settings
-    assert load_model(MODELS_DIR / f"{name}.toml") == variant
-    assert load_model(str(MODELS_DIR / f"{name}.toml")) == variant
-
-
-def test_variants_differ_from_the_full_model_in_the_documented_way():
-    full = load_model("ilcrf")
-    assert load_model("flcrf").humans == "fixed" and load_model("flcrf").num_humans == 3
-    assert load_model("ilcrf_nsh").humans == "per_object"
-    crf = load_model("crf")
-    assert crf.humans == "none" and crf.object_context is True
-    assert load_model("ilcrf_h").object_context is False
-    assert load_model("ilcrf_aff").shared_affordance is True
-    assert load_model("human_obj").engine == "mix"
-    assert load_model("obj").engine == "obj"
-    assert load_model("chance").engine == "chance"
-    assert (full.engine, full.humans, full.object_context, full.shared_affordance) == (
-        "gibbs", "dp", True, False)
-
-
-# ---------------------------------------------------------------------- 2. overrides
-def test_flat_overrides_land_in_the_right_places():
-    variant = load_model("flcrf", num_humans=7, num_iterations=3, num_sweeps=5)
-    assert variant.num_humans == 7
-    assert variant.learning == {"num_iterations": 3}
-    assert variant.arrangement == {"num_sweeps": 5}
-    # keys of both tables go to arrangement
-    both = load_model("ilcrf", grid_step=0.3, seed=4, burn_in=1)
-    assert both.arrangement == {"grid_step": 0.3, "burn_in": 1}
-    assert both.learning == {"seed": 4}
-    # the file itself is not changed by overrides
-    assert load_model("flcrf").num_humans == 3
-    assert load_model("flcrf").learning == {} and load_model("flcrf").arrangement == {}
-
-
-def test_table_overrides_merge():
-    variant = load_model("ilcrf", learning={"num_iterations": 2})
-    assert variant.learning == {"num_iterations": 2}
-    assert variant.arrangement == {}
-    merged = variant.with_settings(learning={"min_count": 1}, arrangement={"burn_in": 3},
-                                   num_sweeps=9, alpha_h=2.5)
-    assert merged.learning == {"num_iterations": 2, "min_count": 1}
-    assert merged.arrangement == {"burn_in": 3, "num_sweeps": 9}
-    assert merged.alpha_h == 2.5
-    assert variant.learning == {"num_iterations": 2}  # the original is untouched
-
-
-def test_unknown_override_is_named():
-    with pytest.raises(ValueError, match="bogus_setting"):
-        load_model("ilcrf", bogus_setting=1)
-    with pytest.raises(ValueError, match="nope"):
-        load_model("ilcrf", learning={"nope": 1})
-    with pytest.raises(ValueError, match="nope"):
-        load_model("ilcrf", arrangement={"nope": 1})
-
-
-def test_overrides_are_validated():
-    with pytest.raises(ValueError, match="engine"):
-        load_model("ilcrf", engine="magic")
-    with pytest.raises(ValueError, match="num_humans"):
-        load_model("flcrf", num_humans=0)
-    with pytest.raises(ValueError, match="num_humans"):
-        load_model("ilcrf", humans="fixed")  # no K given
-    assert load_model("ilcrf", humans="fixed", num_humans=2).num_humans == 2
-
-
-def test_mix_weight_above_one_is_rejected_at_load(tmp_path):
-    path = _write(tmp_path, "mixy", 'engine = "mix"\nmix_weight = 1.5\n')
-    with pytest.raises(ValueError, match=r"mixy\.toml.*mix_weight must be a number in \[0, 1\]"):
-        load_model(path)
-    with pytest.raises(ValueError, match="learning must be a dict"):
-        load_model("ilcrf", learning=5)
-
-
-# ------------------------------------------------------------------------- 3. errors
-def test_unknown_name_lists_the_known_ones():
-    with pytest.raises(ValueError, match="unknown model 'unicorn'") as info:
-        load_model("unicorn")
-    for name in PAPER_VARIANTS:
-        assert repr(name) in str(info.value)
-    assert ENV_VAR in str(info.value)
-
-
-def test_missing_path_is_an_error(tmp_path):
-    with pytest.raises(ValueError, match="does not exist"):
-        load_model(tmp_path / "absent.toml")
-
-
-@pytest.mark.parametrize(("text", "key"), [
-    ('engine = "gibbs"\ncolour = "red"\n', "colour"),
-    ('engine = "warp_drive"\n', "warp_drive"),
-    ('humans = "fixed"\n', "num_humans"),
-    ('humans = "fixed"\nnum_humans = 0\n', "num_humans"),
-    ('humans = "martians"\n', "martians"),
-    ('object_context = "yes"\n', "object_context"),
-    ('alpha_h = 0\n', "alpha_h"),
-    ('engine = "gibbs\nhumans = "dp"\n', "cannot read"),
-    ('[learning]\nnum_iteratons = 3\n', "num_iteratons"),
-    ('[arrangement]\nnum_sweep = 3\n', "num_sweep"),
-    ('learning = 3\n', "learning"),
-])
-def test_bad_file_names_path_and_key(tmp_path, text, key):
-    path = _write(tmp_path, "broken", text)
-    with pytest.raises(ValueError) as info:
-        load_model(path)
-    message = str(info.value)
-    assert str(path) in message
-    assert key in message
-
-
-def test_env_folder_adds_a_variant(tmp_path, monkeypatch):
-    _write(tmp_path, "my_flcrf", 'description = "mine"\nhumans = "fixed"\nnum_humans = 5\n'
-           '[arrangement]\nnum_sweeps = 12\n')
-    assert "my_flcrf" not in available_models()
-    with pytest.raises(ValueError, match="unknown model"):
-        load_model("my_flcrf")
-    monkeypatch.setenv(ENV_VAR, str(tmp_path))
-    assert available_models() == sorted([*PAPER_VARIANTS, *ENGINE_VARIANTS, "my_flcrf"])
-    variant = load_model("my_flcrf")
-    assert (variant.name, variant.humans, variant.num_humans) == ("my_flcrf", "fixed", 5)
-    assert variant.engine == "gibbs"  # the default
-    assert variant.arrangement == {"num_sweeps": 12}
-    assert Path(variant.source) == tmp_path / "my_flcrf.toml"
-    assert load_model("ilcrf").source == str(MODELS_DIR / "ilcrf.toml")  # still found
-
-
-def test_env_folder_comes_first(tmp_path, monkeypatch):
-    _write(tmp_path, "ilcrf", 'humans = "per_object"\n')
-    monkeypatch.setenv(ENV_VAR, str(tmp_path))
-    assert available_models() == sorted([*PAPER_VARIANTS, *ENGINE_VARIANTS])  # no duplicates
-    assert load_model("ilcrf").humans == "per_object"
 
 
 # ---------------------------------------------------------------- 4. fit and arrange
@@ -215,7 +37,7 @@ def rooms():
 
 
 @pytest.fixture(scope="module")
-def fitted(rooms) -> dict[str, FittedVariant]:
+def fitted(rooms) -> dict[str, FittedModel]:
     train, _ = rooms
     return {name: load_model(name, **SMALL).fit(train) for name in PAPER_VARIANTS}
 
@@ -230,20 +52,22 @@ def task(rooms, fitted):
     return full.without_objects(set(categories)), categories
 
 
-def test_fitted_variants_keep_their_settings(fitted):
+def test_fitted_variants_hold_their_spec_and_the_parts_it_needs(fitted):
     for name, fit in fitted.items():
         assert fit.name == name
-        model = fit.model
-        spec = EXPECTED[name]
-        assert model.engine == spec["engine"]
-        assert model.humans == spec["humans"]
-        assert model.num_humans == spec.get("num_humans")
-        assert model.shared_affordance == spec.get("shared_affordance", False)
-        assert (model.affordances is not None) == model.uses_humans, name
+        assert fit.spec == load_model(name, **SMALL)
+        spec = fit.spec
+        assert (fit.affordances is not None) == spec.uses_humans, name
+        # affordances are learned by the spec's learning settings and human prior
+        if spec.uses_humans:
+            assert fit.affordances.num_iterations == SMALL["num_iterations"]
+            assert fit.affordances.settings["human_prior"] == spec.humans.name
         # psi_oo is fitted if the variant uses it, or its engine needs it (obj, mix)
-        needs_context = spec["object_context"] or spec["engine"] in ("obj", "mix")
-        assert (model.context is not None) == needs_context, name
+        needs_context = spec.object_context or spec.engine.name in ("obj", "mix")
+        assert (fit.context is not None) == needs_context, name
         assert fit.categories
+    assert fitted["ilcrf_aff"].affordances.classes == ["object"]
+    assert fitted["flcrf"].affordances.settings["num_humans"] == 3
 
 
 @pytest.mark.parametrize("name", PAPER_VARIANTS)
@@ -263,7 +87,7 @@ def test_arrange_every_variant(name, fitted, task):
         match = (np.abs(cands.position - placed.position).max(1) < 1e-9) & \
             (np.abs(cands.yaw - placed.yaw) < 1e-9)
         assert match.any()
-    engine = fit.variant.engine
+    engine = fit.spec.engine.name
     if engine in CHAIN_ENGINES:
         assert len(result.log_joint_trace) == SMALL["num_sweeps"]
         assert np.isfinite(result.log_joint_trace).all()
@@ -273,13 +97,14 @@ def test_arrange_every_variant(name, fitted, task):
     if engine == "chance":
         for cands, density in zip(result.candidates, result.density, strict=True):
             np.testing.assert_allclose(density, uniform_density(cands))
-    if fit.variant.humans == "none" or engine not in CHAIN_ENGINES:
+    if not fit.spec.humans.has_humans or engine not in CHAIN_ENGINES:
         assert result.sampled_humans == {}
     else:
         counts = result.sampled_humans["count"]
         assert counts.sum() >= KEPT  # at least one occupied human per kept sweep
-        if fit.variant.humans == "fixed":
-            assert counts.sum() <= fit.variant.num_humans * KEPT
+        assert int(result.sampled_humans["candidate"].max()) < len(result.human_candidates)
+        if isinstance(fit.spec.humans, FixedHumans):
+            assert counts.sum() <= fit.spec.humans.num_humans * KEPT
 
 
 def test_crf_has_no_humans_but_a_chain(fitted, task):
@@ -425,11 +250,11 @@ def test_obj_placed_objects_become_references(obj_setup):
 
 
 @pytest.mark.parametrize("name", ["ilcrf", "obj", "chance"])
-def test_saved_fitted_variant_arranges_exactly_as_before(name, fitted, task, tmp_path):
+def test_saved_fitted_model_arranges_exactly_as_before(name, fitted, task, tmp_path):
     scene, categories = task
     path = fitted[name].save(tmp_path / f"{name}.pt", data="synthetic:4")
-    loaded = FittedVariant.load(path)
-    assert loaded.variant == fitted[name].variant
+    loaded = FittedModel.load(path)
+    assert loaded.spec == fitted[name].spec
     before = fitted[name].arrange(scene, categories, seed=3)
     after = loaded.arrange(scene, categories, seed=3)
     for a, b in zip(before.placements, after.placements, strict=True):
@@ -439,10 +264,46 @@ def test_saved_fitted_variant_arranges_exactly_as_before(name, fitted, task, tmp
 
 def test_loading_a_non_model_file_names_it(tmp_path):
     with pytest.raises(FileNotFoundError):
-        FittedVariant.load(tmp_path / "missing.pt")
+        FittedModel.load(tmp_path / "missing.pt")
     (tmp_path / "junk.pt").write_bytes(b"junk")
     with pytest.raises(ValueError, match=r"junk\.pt' is not a readable model file"):
-        FittedVariant.load(tmp_path / "junk.pt")
+        FittedModel.load(tmp_path / "junk.pt")
     torch.save({"format": "something else"}, tmp_path / "other.pt")
     with pytest.raises(ValueError, match="is not an ilcrf model file"):
-        FittedVariant.load(tmp_path / "other.pt")
+        FittedModel.load(tmp_path / "other.pt")
+
+
+def test_model_files_check_their_version_and_read_version_1(fitted, task, tmp_path):
+    """A newer format is a clear error; a version 1 file (engine options under
+    [arrangement], alpha_h and mix_weight for every model) reads into the same
+    specification and arranges as the model did."""
+    path = fitted["ilcrf"].save(tmp_path / "m.pt")
+    record = torch.load(path, weights_only=True)
+    torch.save({**record, "version": 99}, tmp_path / "newer.pt")
+    with pytest.raises(ValueError, match="model file version 99; this ilcrf-pyro reads "
+                                         "versions 1 to 2"):
+        FittedModel.load(tmp_path / "newer.pt")
+    spec = fitted["ilcrf"].spec
+    v1 = {"name": "ilcrf", "description": spec.description, "engine": "gibbs",
+          "humans": "dp", "num_humans": None, "object_context": True,
+          "shared_affordance": False, "alpha_h": 1.0, "mix_weight": 0.5,
+          "support_prior": True, "learning": dataclasses.asdict(spec.learning),
+          "arrangement": {**dataclasses.asdict(spec.arrangement), "truncation": 10},
+          "source": "models/ilcrf.toml"}
+
+    def load_v1(variant: dict) -> FittedModel:
+        torch.save({**record, "version": 1, "variant": variant}, tmp_path / "v1.pt")
+        return FittedModel.load(tmp_path / "v1.pt")
+
+    loaded = load_v1(v1)
+    assert loaded.spec == spec
+    scene, categories = task
+    assert [p.position.tolist() for p in loaded.arrange(scene, categories, seed=2).placements] \
+        == [p.position.tolist() for p in fitted["ilcrf"].arrange(scene, categories,
+                                                                  seed=2).placements]
+    svi = load_v1({**v1, "engine": "svi", "arrangement": {"num_sweeps": 300, "truncation": 7,
+                                                            "learning_rate": 0.05}}).spec
+    assert svi.engine == SVI(truncation=7, learning_rate=0.05)
+    assert svi.arrangement == ArrangementSettings(num_sweeps=300)
+    nsh = load_v1({**v1, "humans": "per_object", "arrangement": {}}).spec
+    assert nsh.humans == PerObjectHumans() and nsh.engine == Gibbs()

@@ -30,10 +30,11 @@ from collections.abc import Callable, Iterable, Sequence
 import numpy as np
 import torch
 
+from ilcrf_pyro.arrangement.algorithm import ArrangementSettings
 from ilcrf_pyro.arrangement.placements import SupportModel, placement_candidates
 from ilcrf_pyro.distributed import Task, run_tasks
 from ilcrf_pyro.scene import Scene
-from ilcrf_pyro.variants import ARRANGEMENT_DEFAULTS, ModelVariant
+from ilcrf_pyro.spec import ModelSpec
 
 SCENARIOS = ("partially_filled", "empty")
 
@@ -59,7 +60,8 @@ def placement_errors(predicted: np.ndarray, truth: np.ndarray) -> tuple[float, f
 
 
 def tasks(room: Scene, scenario: str, types: Iterable[str], support: SupportModel, *,
-          grid_step: float = 0.1, num_yaws: int = 8,
+          grid_step: float = ArrangementSettings.grid_step,
+          num_yaws: int = ArrangementSettings.num_yaws,
           ) -> list[tuple[Scene, list[str], np.ndarray]]:
     """The arrangement tasks of one room: ``(input scene, categories, truth (n, 3))``.
 
@@ -67,8 +69,8 @@ def tasks(room: Scene, scenario: str, types: Iterable[str], support: SupportMode
     ``empty``: one task with every evaluated object (truth: all of them, matched per type
     by :func:`score`). A type is left out of a room when the room has no surface of the
     support types ``support`` learned for it (a book in a room without shelf, desk or
-    table, or none with a free placement at ``grid_step``, ``num_yaws``): no variant
-    could place it.
+    table, or none with a free placement at ``grid_step``, ``num_yaws``, the candidate
+    settings of the models that arrange it): no variant could place it.
     """
     grid = {"grid_step": grid_step, "num_yaws": num_yaws}
     types = set(types)
@@ -109,7 +111,7 @@ def score(categories: list[str], predicted: np.ndarray, truth: np.ndarray,
     return float(np.mean([r[0] for r in rows])), float(np.mean([r[1] for r in rows]))
 
 
-def evaluate_fold(variant: ModelVariant, train: Sequence[Scene], test: Sequence[Scene],
+def evaluate_fold(variant: ModelSpec, train: Sequence[Scene], test: Sequence[Scene],
                   scenarios: Sequence[str], types: Iterable[str] | None, *,
                   known: Sequence[str] | None = None, seed: int = 0) -> dict:
     """Fit ``variant`` on ``train``; arrange every task of ``test``.
@@ -123,8 +125,7 @@ def evaluate_fold(variant: ModelVariant, train: Sequence[Scene], test: Sequence[
     """
     torch.set_num_threads(1)
     fitted = variant.fit(train)
-    settings = {**ARRANGEMENT_DEFAULTS, **variant.arrangement}
-    grid = {key: settings[key] for key in ("grid_step", "num_yaws") if key in settings}
+    grid = {"grid_step": variant.arrangement.grid_step, "num_yaws": variant.arrangement.num_yaws}
     evaluated = set(fitted.categories) if known is None else set(known) & set(
         fitted.categories)
     if types is not None:
@@ -133,7 +134,7 @@ def evaluate_fold(variant: ModelVariant, train: Sequence[Scene], test: Sequence[
     for room_index, room in enumerate(test):
         for scenario in scenarios:
             for task_index, (scene, categories, truth) in enumerate(
-                    tasks(room, scenario, evaluated, fitted.model.support, **grid)):
+                    tasks(room, scenario, evaluated, fitted.support, **grid)):
                 result = fitted.arrange(scene, categories,
                                         seed=seed + 1000 * room_index + task_index)
                 predicted = np.array([p.position for p in result.placements])
@@ -157,7 +158,7 @@ def fold_means(rows: list[dict], scenario: str) -> tuple[float, float]:
     return float(np.mean([r[0] for r in rooms])), float(np.mean([r[1] for r in rooms]))
 
 
-def cross_validate(variants: Sequence[ModelVariant], rooms: Sequence[Scene], *,
+def cross_validate(variants: Sequence[ModelSpec], rooms: Sequence[Scene], *,
                    num_folds: int = 5, scenarios: Sequence[str] = SCENARIOS,
                    types: Iterable[str] | None = None, seed: int = 0,
                    seeds: Sequence[int] | None = None, workers: int | None = 1,

@@ -1,0 +1,215 @@
+"""A fitted model: its specification and what was learned for it, saved and loaded as one file.
+
+:class:`FittedModel` holds the :class:`~ilcrf_pyro.spec.ModelSpec` it was fitted under
+and the parts that specification needs: the support model (always), the psi_oo
+Gaussians (with object context, or for an engine that needs them) and the learned
+affordances (for an engine with humans, when the human prior has humans). Every layer
+reads its settings from ``model.spec``: :func:`~ilcrf_pyro.arrangement.algorithm.arrange`,
+the diagnostics, the command line and the experiments.
+
+Model files (:meth:`FittedModel.save`, ``ilcrf fit``): a ``torch.save`` dict of plain
+tensors, lists and dicts (loadable with ``weights_only=True``): ``format``,
+``version`` (:data:`MODEL_VERSION`), ``data`` (what it was fitted on), ``variant`` (the
+specification, :meth:`ModelSpec.to_dict`), ``support``, ``context``, ``affordances``.
+Version 1 files (engine options under ``[arrangement]``, every prior with an
+``alpha_h``) are read too.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from ilcrf_pyro.arrangement.algorithm import (
+    SHARED_CLASS,
+    ArrangementResult,
+    arrange,
+    shared_scene,
+)
+from ilcrf_pyro.arrangement.context import ObjectContext
+from ilcrf_pyro.arrangement.engines import engine_options
+from ilcrf_pyro.arrangement.placements import SupportModel
+from ilcrf_pyro.human_priors import HUMAN_PRIORS, DirichletProcess
+from ilcrf_pyro.io import atomic_output
+from ilcrf_pyro.learning import LearnedAffordances, fit_affordances
+from ilcrf_pyro.scene import Scene
+from ilcrf_pyro.spec import ModelSpec
+
+#: Format tag and version of a saved :class:`FittedModel`.
+MODEL_FORMAT = "ilcrf_pyro.FittedVariant"
+MODEL_VERSION = 2
+
+
+@dataclass(eq=False)
+class FittedModel:
+    """A model specification and its fitted parts (module docstring).
+
+    Attributes:
+        spec: the :class:`~ilcrf_pyro.spec.ModelSpec`.
+        support: the fitted :class:`SupportModel` (support types and sizes).
+        affordances: the learned Theta per class; None for a model without humans.
+        context: the psi_oo Gaussians, or None where the model has no object context.
+    """
+
+    spec: ModelSpec
+    support: SupportModel
+    affordances: LearnedAffordances | None = None
+    context: ObjectContext | None = None
+
+    def __post_init__(self) -> None:
+        spec = self.spec
+        if spec.uses_humans and self.affordances is None:
+            raise ValueError(f"model {spec.name!r}: engine {spec.engine.name!r} with humans "
+                             f"{spec.humans.name!r} needs learned affordances")
+        if spec.uses_context and self.context is None:
+            raise ValueError(f"model {spec.name!r}: engine {spec.engine.name!r} with "
+                             f"object_context = {spec.object_context} needs an ObjectContext")
+
+    @classmethod
+    def fit(cls, spec: ModelSpec, train_scenes: Sequence[Scene], *,
+            progress: bool = False) -> FittedModel:
+        """Fit the support model, the object context (if used) and the affordances (if the
+        model has humans) on ``train_scenes``."""
+        train_scenes = list(train_scenes)
+        if not train_scenes:
+            raise ValueError(f"model {spec.name!r}: no training scenes")
+        affordances = None
+        if spec.uses_humans:
+            scenes = ([shared_scene(scene) for scene in train_scenes]
+                      if spec.shared_affordance else train_scenes)
+            affordances = fit_affordances(scenes, **dataclasses.asdict(spec.learning),
+                                          humans=spec.humans, progress=progress)
+        return cls(spec, SupportModel().fit(train_scenes), affordances,
+                   ObjectContext().fit(train_scenes) if spec.uses_context else None)
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    def affordance_class(self, category: str) -> str:
+        """The learned class whose Theta scores ``category``."""
+        return SHARED_CLASS if self.spec.shared_affordance else category
+
+    @property
+    def categories(self) -> list[str]:
+        """Sorted categories that can be placed: a known support (and a learned Theta)."""
+        known = set(self.support.categories_)
+        if self.spec.uses_humans and not self.spec.shared_affordance:
+            known &= set(self.affordances.classes)
+        return sorted(known)
+
+    def with_settings(self, **overrides) -> FittedModel:
+        """The same fitted parts under other arrangement settings or engine options
+        (:meth:`ModelSpec.with_arrangement`)."""
+        return dataclasses.replace(self, spec=self.spec.with_arrangement(**overrides))
+
+    def with_spec(self, spec: ModelSpec) -> FittedModel:
+        """The fitted parts under another specification that fitting would have given the
+        same parts (e.g. another engine on the same affordances).
+
+        Raises:
+            ValueError: ``spec`` fits differently (learning settings, human prior,
+                affordance sharing) or needs a part this model lacks.
+        """
+        fitted = ("learning", "humans", "shared_affordance")
+        if self.spec.uses_humans and spec.uses_humans:
+            changed = [key for key in fitted if getattr(spec, key) != getattr(self.spec, key)]
+            if changed:
+                raise ValueError(f"model {spec.name!r} fits {changed} differently from "
+                                 f"{self.spec.name!r}: fit it instead")
+        return FittedModel(spec, self.support, self.affordances if spec.uses_humans else None,
+                           self.context if spec.uses_context else None)
+
+    def arrange(self, scene: Scene, categories: Sequence[str], *, seed: int = 0,
+                **overrides) -> ArrangementResult:
+        """:func:`~ilcrf_pyro.arrangement.algorithm.arrange` with this model."""
+        return arrange(scene, categories, self, seed=seed, **overrides)
+
+    def save(self, path: str | os.PathLike, *, data: str = "") -> Path:
+        """Write the specification and the fitted parts as plain tensors and dicts,
+        atomically; ``data`` records what the model was fitted on."""
+        record = {
+            "format": MODEL_FORMAT, "version": MODEL_VERSION, "data": data,
+            "variant": self.spec.to_dict(),
+            "support": self.support.to_dict(),
+            "context": None if self.context is None else self.context.to_dict(),
+            "affordances": None if self.affordances is None else self.affordances.to_dict(),
+        }
+        with atomic_output(path) as tmp:
+            torch.save(record, tmp)
+        return Path(path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> FittedModel:
+        """Read a file written by :meth:`save` (``ilcrf fit``).
+
+        Raises:
+            FileNotFoundError: no file at ``path``.
+            ValueError: not a model file, a newer format version, or a corrupt file (the
+                message names the path).
+        """
+        record = read_model_record(path)
+        where = repr(str(path))
+        if record.get("format") != MODEL_FORMAT:
+            raise ValueError(f"{where} is not an ilcrf model file (write one with "
+                             "FittedModel.save or 'ilcrf fit')")
+        version = record.get("version")
+        if version not in (1, MODEL_VERSION):
+            raise ValueError(f"{where}: model file version {version!r}; this ilcrf-pyro reads "
+                             f"versions 1 to {MODEL_VERSION}")
+        try:
+            variant = record["variant"] if version == MODEL_VERSION else _from_version_1(
+                record["variant"])
+            spec = ModelSpec.from_dict(variant, source=str(path))
+            affordances = (None if record["affordances"] is None else
+                           LearnedAffordances.from_dict(record["affordances"], where))
+            context = (None if record["context"] is None
+                       else ObjectContext.from_dict(record["context"]))
+            return cls(spec, SupportModel.from_dict(record["support"]), affordances, context)
+        except (KeyError, TypeError, AttributeError) as error:
+            raise ValueError(f"{where}: corrupt model file ({type(error).__name__}: "
+                             f"{error})") from error
+
+
+def _from_version_1(variant: dict) -> dict:
+    """A version 1 ``variant`` dict in the current form: engine options move from
+    ``arrangement`` to the top level (those the engine has; the others were ignored),
+    ``alpha_h`` / ``num_humans`` stay only where the human prior has them."""
+    variant = dict(variant)
+    variant.pop("source", None)
+    arrangement = dict(variant.pop("arrangement", {}))
+    options = engine_options()
+    engine = variant.get("engine", "gibbs")
+    for key in options:
+        value = variant.pop(key) if key in variant else arrangement.pop(key, None)
+        if value is not None and engine in options[key]:
+            variant[key] = value
+    kind = HUMAN_PRIORS.get(variant.get("humans", DirichletProcess.name))
+    if kind is not None and not kind.has_concentration:
+        variant.pop("alpha_h", None)
+    if variant.get("num_humans") is None:
+        variant.pop("num_humans", None)
+    return {**variant, "arrangement": arrangement}
+
+
+def read_model_record(path: str | os.PathLike) -> dict:
+    """The dict that :meth:`FittedModel.save` (or ``LearnedAffordances.save``) wrote."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no such file: {str(path)!r}")
+    try:
+        record = torch.load(path, weights_only=True)
+    except Exception as error:  # torch raises many types for a file that is not its own
+        raise ValueError(f"{str(path)!r} is not a readable model file "
+                         f"({type(error).__name__})") from error
+    if not isinstance(record, dict):
+        raise ValueError(f"{str(path)!r} is not an ilcrf model file")
+    return record
+
+
+__all__ = ["MODEL_FORMAT", "MODEL_VERSION", "FittedModel", "read_model_record"]

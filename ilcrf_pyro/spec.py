@@ -1,0 +1,323 @@
+"""One model specification, from a ``models/`` file to every layer that reads it.
+
+A model variant is a frozen, validated :class:`ModelSpec`: the human prior
+(:mod:`ilcrf_pyro.human_priors`), affordance sharing, object context, the support prior,
+the engine and its options (:mod:`ilcrf_pyro.arrangement.engines`), and the learning
+and arrangement settings (:class:`~ilcrf_pyro.learning.LearningSettings`,
+:class:`~ilcrf_pyro.arrangement.algorithm.ArrangementSettings`). Every default is
+written once, in the type that owns the setting; fitting gives a
+:class:`~ilcrf_pyro.arrangement.fitted.FittedModel` that holds the specification, and
+arrangement, the diagnostics, the command line and the experiments read it from there.
+
+A ``models/`` file names settings of the one ILCRF (no model code lives in it)::
+
+    name = "flcrf"                  # defaults to the file name
+    description = "FLCRF: a fixed number K of humans per scene"
+    humans = "fixed"                # dp | fixed | per_object | none
+    num_humans = 3                  # K, for humans = "fixed"
+    alpha_h = 1.0                   # the humans' concentration (dp, fixed)
+    object_context = true           # psi_oo edges (E_Y)
+    shared_affordance = false       # one affordance for all classes
+    support_prior = true            # psi_o: weigh placements by support-type frequency
+    engine = "gibbs"                # gibbs | mix | svi | nuts | chance | obj
+    num_crfs = 5                    # the engine's options: num_crfs (gibbs, mix),
+                                    # mix_weight (mix), truncation (svi, nuts),
+                                    # learning_rate (svi)
+
+    [learning]                      # LearningSettings: num_iterations, sweeps_per_iteration,
+    num_iterations = 10             # grid_step, num_yaws, num_aux, seed, min_count
+
+    [arrangement]                   # ArrangementSettings: num_sweeps, burn_in, grid_step,
+    num_sweeps = 40                 # num_yaws, human_grid_step, mode_radius
+    burn_in = 10
+
+A key that a file leaves out takes the default of the type that owns it; a key that
+belongs to another prior or another engine (``num_humans`` with ``humans = "dp"``,
+``truncation`` with ``engine = "gibbs"``) is an error, as is an unknown key or a bad
+value: the ``ValueError`` names the file and the key.
+
+:func:`load_model` reads a file by path or by name (looked up in ``$ILCRF_MODELS_DIR``,
+then in the repository's ``models/``), with keyword overrides (``num_humans=7``), and
+returns the :class:`ModelSpec`; ``spec.fit(train_scenes)`` gives the fitted model whose
+``arrange(scene, categories, seed=...)`` is Algorithm 2 under those settings. Adding a
+variant is a new file; a new mechanism is one new engine or human prior.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tomllib
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from ilcrf_pyro.arrangement.algorithm import ArrangementSettings
+from ilcrf_pyro.arrangement.engines import ENGINES, Engine, Gibbs, engine_options
+from ilcrf_pyro.checks import check_bool
+from ilcrf_pyro.human_priors import HUMAN_PRIORS, DirichletProcess, HumanPrior, human_prior
+from ilcrf_pyro.learning import LearningSettings
+from ilcrf_pyro.scene import Scene
+
+if TYPE_CHECKING:
+    from ilcrf_pyro.arrangement.fitted import FittedModel
+
+ENV_VAR = "ILCRF_MODELS_DIR"
+#: The repository's ``models/`` folder (present in a checkout / editable install).
+MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+#: The nine variants of the paper's Table 3, in its row order.
+PAPER_VARIANTS = ("chance", "obj", "crf", "ilcrf_h", "human_obj", "ilcrf_aff", "ilcrf_nsh",
+                  "flcrf", "ilcrf")
+#: ILCRF under Pyro's stock engines (:mod:`ilcrf_pyro.inference.stock`).
+ENGINE_VARIANTS = ("ilcrf_svi", "ilcrf_nuts")
+
+_FLAGS = ("object_context", "shared_affordance", "support_prior")
+_HUMAN_KEYS = ("humans", "num_humans", "alpha_h")
+_TABLES = {"learning": LearningSettings, "arrangement": ArrangementSettings}
+
+
+def _fields(kind) -> list[str]:
+    return [f.name for f in dataclasses.fields(kind)]
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """One model variant's settings, validated (module docstring); build it with
+    :func:`load_model` or :meth:`from_dict`.
+
+    Attributes:
+        name: the variant's name; description: one line about it.
+        humans: the human prior.
+        object_context: psi_oo edges over E_Y in the chain.
+        shared_affordance: one affordance for all classes (ILCRF-Aff).
+        support_prior: the chain weighs placements by psi_o, the learned support-type
+            frequencies; False: uniform.
+        engine: the arrangement engine with its options.
+        learning: the training phase's settings.
+        arrangement: :func:`~ilcrf_pyro.arrangement.algorithm.arrange`'s settings.
+        source: the file it was read from ("" if none); not part of equality.
+    """
+
+    name: str
+    description: str = ""
+    humans: HumanPrior = field(default_factory=DirichletProcess)
+    object_context: bool = True
+    shared_affordance: bool = False
+    support_prior: bool = True
+    engine: Engine = field(default_factory=Gibbs)
+    learning: LearningSettings = field(default_factory=LearningSettings)
+    arrangement: ArrangementSettings = field(default_factory=ArrangementSettings)
+    source: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        where = self.where
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"{where}: name must be a non-empty string, got {self.name!r}")
+        if not isinstance(self.description, str):
+            raise ValueError(f"{where}: description must be a string, got "
+                             f"{self.description!r}")
+        for key, kind in (("humans", HumanPrior), ("engine", Engine),
+                          ("learning", LearningSettings),
+                          ("arrangement", ArrangementSettings)):
+            if not isinstance(getattr(self, key), kind):
+                raise ValueError(f"{where}: {key} must be a {kind.__name__}, got "
+                                 f"{getattr(self, key)!r}")
+        for key in _FLAGS:
+            check_bool(key, getattr(self, key), where)
+        try:
+            self.engine.check(self)
+        except ValueError as error:
+            raise ValueError(f"{where}: {error}") from error
+
+    @property
+    def where(self) -> str:
+        """How error messages name this model: ``model 'flcrf' (models/flcrf.toml)``."""
+        return f"model {self.name!r} ({self.source or 'no file'})"
+
+    @property
+    def uses_humans(self) -> bool:
+        """Fitting learns affordances: the engine uses humans and the prior has some."""
+        return self.engine.uses_humans and self.humans.has_humans
+
+    @property
+    def uses_context(self) -> bool:
+        """Fitting learns psi_oo: object context is on, or the engine needs it."""
+        return self.object_context or self.engine.needs_context
+
+    # ------------------------------------------------------------------ file form
+    def to_dict(self) -> dict:
+        """The specification as a ``models/`` file's keys and tables (plain values;
+        :meth:`from_dict` reads it back)."""
+        options = {key: value for key, value in self.engine.options().items()
+                   if value is not None}
+        return {"name": self.name, "description": self.description, **self.humans.settings(),
+                **{key: getattr(self, key) for key in _FLAGS}, "engine": self.engine.name,
+                **options, "learning": dataclasses.asdict(self.learning),
+                "arrangement": dataclasses.asdict(self.arrangement)}
+
+    @classmethod
+    def from_dict(cls, data: dict, *, source: str = "") -> ModelSpec:
+        """Parse a ``models/`` file's content (module docstring).
+
+        Raises:
+            ValueError: unknown keys, keys of another prior or engine, bad values (the
+                message names ``source`` and the key).
+        """
+        name = data.get("name") if isinstance(data, dict) else None
+        where = f"model {name!r} ({source or 'no file'})"
+        if not isinstance(data, dict):
+            raise ValueError(f"{where}: a model is a table of settings, got {data!r}")
+        options = engine_options()
+        allowed = {"name", "description", *_HUMAN_KEYS, *_FLAGS, "engine", *options, *_TABLES}
+        unknown = sorted(set(data) - allowed)
+        if unknown:
+            raise ValueError(f"{where}: unknown keys {unknown}; allowed: {sorted(allowed)}")
+        tables = {}
+        for table, kind in _TABLES.items():
+            values = data.get(table, {})
+            if not isinstance(values, dict):
+                raise ValueError(f"{where}: [{table}] must be a table, got {values!r}")
+            unknown = sorted(set(values) - set(_fields(kind)))
+            if unknown:
+                raise ValueError(f"{where}: unknown [{table}] keys {unknown}; allowed: "
+                                 f"{_fields(kind)}")
+            tables[table] = values
+        for key in ("humans", "engine"):
+            if key in data and not isinstance(data[key], str):
+                raise ValueError(f"{where}: {key} must be a name, got {data[key]!r}")
+        engine_name = data.get("engine", Gibbs.name)
+        if engine_name not in ENGINES:
+            raise ValueError(f"{where}: engine must be one of {tuple(ENGINES)}, got "
+                             f"{engine_name!r}")
+        given = {key: data[key] for key in options if key in data}
+        for key in given:
+            if engine_name not in options[key]:
+                raise ValueError(f"{where}: {key} is an option of engine "
+                                 f"{' / '.join(options[key])}, not of engine {engine_name!r}")
+        try:
+            return cls(
+                name=name, description=data.get("description", ""),
+                humans=human_prior(data.get("humans", DirichletProcess.name),
+                                   num_humans=data.get("num_humans"),
+                                   alpha_h=data.get("alpha_h")),
+                **{key: data[key] for key in _FLAGS if key in data},
+                engine=ENGINES[engine_name](**given),
+                learning=LearningSettings(**tables["learning"]),
+                arrangement=ArrangementSettings(**tables["arrangement"]), source=source)
+        except ValueError as error:
+            if str(error).startswith(where):
+                raise
+            raise ValueError(f"{where}: {error}") from error
+
+    # ------------------------------------------------------------------ changes
+    def with_settings(self, **overrides) -> ModelSpec:
+        """A copy with settings changed: top-level keys (``humans``, ``engine``, an engine
+        option, ...), ``learning={...}`` / ``arrangement={...}`` merged into the tables, or
+        flat keys of either table (keys that both tables have, such as ``grid_step``, go
+        to ``arrangement``). Switching ``engine`` drops the old engine's options;
+        switching ``humans`` drops ``num_humans`` (and ``alpha_h`` where the new prior has
+        none). The result is validated as a file would be."""
+        data = self.to_dict()
+        for table in _TABLES:
+            extra = overrides.pop(table, {})
+            if not isinstance(extra, dict):
+                raise ValueError(f"{self.where}: {table} must be a dict, got {extra!r}")
+            data[table].update(extra)
+        if overrides.get("engine", self.engine.name) != self.engine.name:
+            for key in self.engine.options():
+                data.pop(key, None)
+        new_humans = overrides.get("humans", self.humans.name)
+        if new_humans != self.humans.name:
+            data.pop("num_humans", None)
+            if new_humans in HUMAN_PRIORS and not HUMAN_PRIORS[new_humans].has_concentration:
+                data.pop("alpha_h", None)
+        top = {"name", "description", *_HUMAN_KEYS, *_FLAGS, "engine", *engine_options()}
+        for key, value in overrides.items():
+            if key in top:
+                data[key] = value
+            elif key in _fields(ArrangementSettings):
+                data["arrangement"][key] = value
+            elif key in _fields(LearningSettings):
+                data["learning"][key] = value
+            else:
+                raise ValueError(f"{self.where}: unknown setting {key!r}")
+        return ModelSpec.from_dict(data, source=self.source)
+
+    def with_arrangement(self, **overrides) -> ModelSpec:
+        """A copy with arrangement settings or engine options changed, the changes a fitted
+        model can take (:meth:`with_settings` for the rest)."""
+        allowed = {*_fields(ArrangementSettings), *engine_options()}
+        known = {"name", "description", *_HUMAN_KEYS, *_FLAGS, "engine",
+                 *_fields(LearningSettings), *_TABLES}
+        unknown = sorted(set(overrides) - allowed - known)
+        if unknown:
+            raise ValueError(f"{self.where}: unknown setting {unknown[0]!r}; a fitted model "
+                             f"takes {sorted(allowed)}")
+        fixed = sorted(set(overrides) - allowed)
+        if fixed:
+            raise ValueError(f"{self.where}: {fixed} cannot change once the model is fitted "
+                             f"(arrangement settings and engine options can: "
+                             f"{sorted(allowed)}); fit the model again")
+        return self.with_settings(arrangement={key: value for key, value in overrides.items()
+                                               if key in _fields(ArrangementSettings)},
+                                  **{key: value for key, value in overrides.items()
+                                     if key not in _fields(ArrangementSettings)})
+
+    def fit(self, train_scenes: Sequence[Scene], *, progress: bool = False) -> FittedModel:
+        """Fit on ``train_scenes``: :meth:`FittedModel.fit
+        <ilcrf_pyro.arrangement.fitted.FittedModel.fit>` (support model, psi_oo and
+        affordances as the model needs)."""
+        from ilcrf_pyro.arrangement.fitted import FittedModel  # it imports this module
+
+        return FittedModel.fit(self, train_scenes, progress=progress)
+
+
+# ------------------------------------------------------------------------------ files
+def available_models(directory: str | os.PathLike | None = None) -> list[str]:
+    """Names of the variant files in ``directory`` (default: the search path)."""
+    names = set()
+    for folder in _search_path(directory):
+        names.update(path.stem for path in folder.glob("*.toml"))
+    return sorted(names)
+
+
+def load_model(name_or_path: str | os.PathLike, **overrides) -> ModelSpec:
+    """Read a variant file (a path, or a name looked up on the search path) with overrides
+    (:meth:`ModelSpec.with_settings`).
+
+    Raises:
+        ValueError: no such file (listing the known names), malformed TOML, unknown keys
+            or bad values (naming the file and the key).
+    """
+    path = _resolve(name_or_path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
+        raise ValueError(f"{str(path)!r}: cannot read model file ({error})") from error
+    spec = ModelSpec.from_dict({"name": path.stem, **data}, source=str(path))
+    return spec.with_settings(**overrides) if overrides else spec
+
+
+def _resolve(name_or_path: str | os.PathLike) -> Path:
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or len(path.parts) > 1:
+        if not path.is_file():
+            raise ValueError(f"model file {str(path)!r} does not exist")
+        return path
+    for folder in _search_path(None):
+        candidate = folder / f"{path.name}.toml"
+        if candidate.is_file():
+            return candidate
+    raise ValueError(f"unknown model {str(name_or_path)!r}; known: {available_models()} (set "
+                     f"{ENV_VAR} to add a folder)")
+
+
+def _search_path(directory: str | os.PathLike | None) -> list[Path]:
+    if directory is not None:
+        return [Path(directory)]
+    folders = [Path(p) for p in os.environ.get(ENV_VAR, "").split(os.pathsep) if p]
+    return [*folders, MODELS_DIR]
+
+
+__all__ = ["ENGINE_VARIANTS", "PAPER_VARIANTS", "ModelSpec", "available_models", "load_model"]
