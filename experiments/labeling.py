@@ -52,6 +52,7 @@ from pathlib import Path
 import torch
 
 from ilcrf_pyro.data.cornell import ROOMS, load_cornell
+from ilcrf_pyro.data.thor import main_thor_rooms
 from ilcrf_pyro.distributed import add_task_options, report_failures, results_folder
 from ilcrf_pyro.io import atomic_write_text
 from ilcrf_pyro.labeling import cornell_evaluation, thor_evaluation
@@ -141,7 +142,7 @@ def run_thor(args: argparse.Namespace) -> dict:
                            {"quick": args.quick, "seed": args.seed, "folds": folds},
                            resume=args.resume)
     start = time.perf_counter()
-    result = thor_evaluation.thor_labeling_cv(thor_evaluation.main_thor_rooms(),
+    result = thor_evaluation.thor_labeling_cv(main_thor_rooms(),
                                               num_folds=folds, seed=args.seed,
                                               settings=settings, threads=args.threads,
                                               progress=not args.quick,

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from ilcrf_pyro.data.cornell import load_cornell
+from ilcrf_pyro.data.thor import main_thor_rooms
 from ilcrf_pyro.labeling import cornell_evaluation, thor_evaluation
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
@@ -91,7 +92,7 @@ def test_home_context_and_thor_folds_give_the_same_numbers_on_a_cluster(cluster,
     assert _without_run_times(remote) == _without_run_times(serial)
     assert serial["rows"]["context"]["micro"] > 0 and serial["failures"] == []
 
-    rooms = thor_evaluation.main_thor_rooms()
+    rooms = main_thor_rooms()
     options = {"num_folds": 2, "settings": TINY_THOR, "progress": False}
     serial = thor_evaluation.thor_labeling_cv(rooms, **options)
     remote = thor_evaluation.thor_labeling_cv(rooms, scheduler=cluster,
@@ -128,12 +129,12 @@ def test_a_failed_cornell_task_is_printed_listed_and_left_out(tmp_path, monkeypa
 
 
 def test_failed_thor_folds_are_left_out_of_the_table(monkeypatch):
-    rooms = thor_evaluation.main_thor_rooms()
+    rooms = main_thor_rooms()
     real = thor_evaluation.evaluate_fold
     failing = {0}
 
     def flaky(train, test, *args, fold_seed, **kwargs):
-        if fold_seed in {thor_evaluation._derived_seed(0, f) for f in failing}:
+        if fold_seed in {thor_evaluation.derived_seed(0, f) for f in failing}:
             raise RuntimeError("fold lost")
         return real(train, test, *args, fold_seed=fold_seed, **kwargs)
 

@@ -5,15 +5,14 @@ import json
 import numpy as np
 import pytest
 
+from ilcrf_pyro.data.thor import balanced_subset, main_thor_rooms
 from ilcrf_pyro.labeling.thor_evaluation import (
     DEFAULTS,
     QUICK,
     QUICK_FOLDS,
     ROW_TITLES,
     ROWS,
-    balanced_subset,
     format_thor_table,
-    main_thor_rooms,
     thor_labeling_cv,
 )
 

@@ -3,13 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
-from collections.abc import Sequence
 from pathlib import Path
-
-from tqdm.auto import tqdm
 
 from ilcrf_pyro.cli.common import (
     UserError,
@@ -18,7 +14,9 @@ from ilcrf_pyro.cli.common import (
     load_scenes,
     read_json,
     read_scene,
+    user_errors,
     write_json,
+    write_text,
 )
 
 
@@ -28,25 +26,25 @@ def run_fit(args: argparse.Namespace) -> int:
     scenes = load_scenes(args.data, rooms=args.rooms, seed=args.seed)
     print(f"fitting {variant.name} on {len(scenes)} rooms ({args.data})", file=sys.stderr)
     start = time.perf_counter()
-    fitted = variant.fit(scenes, progress=not args.quiet)
-    path = fitted.save(args.out, data=args.data)
+    with user_errors():
+        fitted = variant.fit(scenes, progress=not args.quiet)
+        path = fitted.save(args.out, data=args.data)
     print(f"wrote {path} ({variant.name}, {len(fitted.categories)} placeable categories, "
           f"{time.perf_counter() - start:.1f} s)")
     return 0
 
 
 def _variant(name: str, args: argparse.Namespace):
-    from ilcrf_pyro.variants import load_model
+    """The model file ``name`` with the command's learning options."""
+    from ilcrf_pyro.spec import load_model
 
     learning = {"seed": args.seed}
     if getattr(args, "iterations", None):
         learning["num_iterations"] = args.iterations
     if getattr(args, "learn_grid", None):
         learning["grid_step"] = args.learn_grid
-    try:
+    with user_errors():
         return load_model(name, learning=learning)
-    except ValueError as error:
-        raise UserError(str(error)) from error
 
 
 # ------------------------------------------------------------------------------ arrange
@@ -64,21 +62,23 @@ def run_arrange(args: argparse.Namespace) -> int:
                         f"{fitted.categories}")
     settings = _arrange_settings(args)
     start = time.perf_counter()
-    result = fitted.arrange(scene, categories, seed=args.seed, **settings)
+    with user_errors():
+        result = fitted.arrange(scene, categories, seed=args.seed, **settings)
     seconds = time.perf_counter() - start
     payload = {"model": fitted.name, "scene": scene.id, "seed": args.seed,
                "settings": settings, "seconds": round(seconds, 3),
                "placements": placements_json(result)}
     write_json(Path(args.out), payload)
     written = [args.out]
-    if args.glb:
-        written.append(str(export_glb(Path(args.glb), scene, result, settings)))
-    if args.png:
-        written.append(str(arrangement_png(Path(args.png), scene, result, settings,
-                                            f"{fitted.name}: {scene.id}")))
-    if args.scene_out:
-        placements_to_scene(scene, result).save(args.scene_out)
-        written.append(args.scene_out)
+    with user_errors():
+        if args.glb:
+            written.append(str(export_glb(Path(args.glb), scene, result)))
+        if args.png:
+            written.append(str(arrangement_png(Path(args.png), scene, result,
+                                                f"{fitted.name}: {scene.id}")))
+        if args.scene_out:
+            placements_to_scene(scene, result).save(args.scene_out)
+            written.append(args.scene_out)
     for placed in payload["placements"]:
         x, y, z = placed["position"]
         print(f"{placed['category']:>16s} at ({x:6.2f}, {y:6.2f}, {z:5.2f}) on "
@@ -123,96 +123,28 @@ def placements_json(result) -> list[dict]:
     return out
 
 
-def _human_set(scene, settings: dict):
-    from ilcrf_pyro.humans import human_candidates
-
-    return human_candidates(scene, settings.get("human_grid_step", 0.25),
-                            settings.get("num_yaws", 8))
-
-
-def export_glb(path: Path, scene, result, settings: dict) -> Path:
+def export_glb(path: Path, scene, result) -> Path:
+    """The GLB of ``scene`` with the placements and the five most-sampled humans (drawn
+    from the candidate set the result's humans index, ``result.human_candidates``)."""
     from ilcrf_pyro.export import export_scene
 
     humans = None
     if result.sampled_humans:
         order = result.sampled_humans["count"].argsort()[::-1][:5]
-        humans = _human_set(scene, settings).subset(
+        humans = result.human_candidates.subset(
             result.sampled_humans["candidate"][order].copy())
     return export_scene(path, scene, humans=humans, placements=result)
 
 
-def arrangement_png(path: Path, scene, result, settings: dict, title: str) -> Path:
+def arrangement_png(path: Path, scene, result, title: str) -> Path:
+    """The top view of ``scene`` with the placement densities and the sampled humans."""
     from ilcrf_pyro.plots import save_arrangement
 
-    humans = _human_set(scene, settings) if result.sampled_humans else None
+    humans = result.human_candidates if result.sampled_humans else None
     return save_arrangement(scene, result, path, humans=humans, title=title)
 
 
 # ------------------------------------------------------------------------------ label
-def label_room(train_scenes: Sequence, test_scene, *, use_affordances: bool = True,
-               context: str = "none", seed: int = 0, epochs: int = 8,
-               iterations: int = 3, min_count: int = 3, progress: bool = False) -> dict:
-    """Train a :class:`CRFLabeler` on ``train_scenes``' point-cloud segments (binned
-    appearance, plus Algorithm 1's affordance features if ``use_affordances``) and label
-    ``test_scene``'s segments. Returns a JSON-ready dict with per-segment labels, the
-    accuracy on the labeled segments and the confusion matrix."""
-    import numpy as np
-
-    from ilcrf_pyro.labeling import UNLABELED, CRFLabeler, QuantileStumps, labeling_metrics
-    from ilcrf_pyro.labeling.affordance_features import (
-        dataset_affordance_features,
-        fit_room_affordances,
-    )
-    from ilcrf_pyro.labeling.segments import room_segments, thor_label_classes
-
-    timings: dict = {}
-    tick = time.perf_counter()
-    classes = thor_label_classes(list(train_scenes), min_count)
-    rooms = [room_segments(scene, classes, seed=seed + k, points_per_m2=250.0)
-             for k, scene in enumerate(tqdm([*train_scenes, test_scene], desc="segment graphs",
-                                            disable=not progress))]
-    train, test = rooms[:-1], rooms[-1]
-    timings["graphs_s"] = time.perf_counter() - tick
-    tick = time.perf_counter()
-    stumps = QuantileStumps(5, nodes=True, edges=context != "none").fit(
-        [r.graph for r in train])
-    graphs = stumps.transform([r.graph for r in rooms])
-    k = len(classes)
-    if use_affordances:
-        learned = fit_room_affordances(train, classes, num_iterations=iterations,
-                                       sweeps_per_iteration=1, grid_step=0.6, num_yaws=4,
-                                       seed=seed, progress=progress)
-        extra = dataset_affordance_features(rooms, learned, seed=seed, classes=classes,
-                                            progress=progress, num_sweeps=6, burn_in=2,
-                                            grid_step=0.6, num_yaws=4)
-        names = tuple(f"affordance_{name}" for name in classes)
-        graphs = [g.with_node_features(a, names if g.feature_names is not None else None)
-                  for g, a in zip(graphs, extra, strict=True)]
-    timings["features_s"] = time.perf_counter() - tick
-    tick = time.perf_counter()
-    labeler = CRFLabeler(context, num_classes=k, C=10.0, edge_C=1.0, max_epochs=epochs,
-                         seed=seed, progress=False).fit(graphs[:-1])
-    predicted = np.asarray(labeler.predict([graphs[-1]])[0])
-    timings["crf_s"] = time.perf_counter() - tick
-    truth = test.graph.labels
-    metrics = labeling_metrics(truth, predicted, k)
-    names = [o.id for o in test_scene.all_objects] + ["floor"]
-    segments = [{"segment": int(i), "object": names[i] if i < len(names) else str(i),
-                 "predicted": classes[int(p)],
-                 "truth": None if t == UNLABELED else classes[int(t)]}
-                for i, (p, t) in enumerate(zip(predicted, truth, strict=True))]
-    scored = truth != UNLABELED
-    accuracy = float((predicted[scored] == truth[scored]).mean() * 100) if scored.any() \
-        else math.nan
-    return {"scene": test_scene.id, "train_rooms": [s.id for s in train_scenes],
-            "classes": list(classes), "use_affordances": use_affordances, "context": context,
-            "accuracy": accuracy, "micro": metrics["micro"],
-            "macro_precision": metrics["macro_precision"],
-            "macro_recall": metrics["macro_recall"], "num_scored": int(scored.sum()),
-            "confusion": np.asarray(metrics["confusion"]).tolist(), "segments": segments,
-            "timings": {key: round(v, 3) for key, v in timings.items()}}
-
-
 def run_label(args: argparse.Namespace) -> int:
     scenes = load_scenes(args.data, seed=args.seed)
     by_id = {s.id: s for s in scenes}
@@ -223,15 +155,17 @@ def run_label(args: argparse.Namespace) -> int:
     else:
         raise UserError(f"--scene {args.scene!r}: no such scene id in --data {args.data!r} "
                         f"(e.g. {scenes[0].id!r}) and no such JSON file")
-    from ilcrf_pyro.labeling.thor_evaluation import balanced_subset
+    from ilcrf_pyro.data.thor import balanced_subset
+    from ilcrf_pyro.labeling.pipeline import label_room
 
     pool = [s for s in scenes if s.id != test.id]
     if args.train > len(pool):
         raise UserError(f"--train {args.train}: only {len(pool)} other rooms in {args.data!r}")
     train = balanced_subset(pool, args.train)
-    result = label_room(train, test, use_affordances=not args.no_affordances,
-                        context=args.context, seed=args.seed, epochs=args.epochs,
-                        iterations=args.iterations, progress=not args.quiet)
+    with user_errors():
+        result = label_room(train, test, use_affordances=not args.no_affordances,
+                            context=args.context, seed=args.seed, epochs=args.epochs,
+                            iterations=args.iterations, progress=not args.quiet)
     write_json(Path(args.out), result)
     print(f"{test.id}: {result['accuracy']:.1f} % of {result['num_scored']} labeled segments "
           f"correct (trained on {len(train)} rooms); wrote {args.out}")
@@ -239,21 +173,25 @@ def run_label(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------------------ compare
+#: ``compare --quick``: small learning and arrangement settings for every compared model
+#: (a smoke run).
+COMPARE_QUICK_LEARNING = {"num_iterations": 2, "sweeps_per_iteration": 1, "grid_step": 0.5,
+                          "num_yaws": 4}
+COMPARE_QUICK_ARRANGEMENT = {"num_sweeps": 12, "burn_in": 4, "grid_step": 0.2, "num_yaws": 4,
+                             "human_grid_step": 0.5}
+
+
 def run_compare(args: argparse.Namespace) -> int:
     from ilcrf_pyro.arrangement.evaluation import cross_validate
 
-    variants = []
-    for name in args.models:
-        variant = _variant(name, args)
-        learning = {"num_iterations": 2, "sweeps_per_iteration": 1, "grid_step": 0.5,
-                    "num_yaws": 4} if args.quick else {}
-        arrangement = {"num_sweeps": 12, "burn_in": 4, "grid_step": 0.2, "num_yaws": 4,
-                       "human_grid_step": 0.5} if args.quick else {}
-        variants.append(variant.with_settings(learning={**learning, **variant.learning,
-                                                        **({"num_iterations": args.iterations}
-                                                           if args.iterations else {})},
-                                              arrangement={**variant.arrangement,
-                                                           **arrangement}))
+    learning = dict(COMPARE_QUICK_LEARNING) if args.quick else {}
+    if args.iterations:
+        learning["num_iterations"] = args.iterations
+    arrangement = COMPARE_QUICK_ARRANGEMENT if args.quick else {}
+    with user_errors():
+        variants = [_variant(name, args).with_settings(learning=learning,
+                                                       arrangement=arrangement)
+                    for name in args.models]
     rooms = args.rooms or (6 if args.quick else None)
     scenes = load_scenes(args.data, rooms=rooms, seed=args.seed)
     folds = args.folds or (2 if args.quick else 5)
@@ -261,16 +199,15 @@ def run_compare(args: argparse.Namespace) -> int:
         raise UserError(f"{len(scenes)} rooms cannot make {folds} folds")
     scenarios = ("partially_filled",) if args.quick else ("partially_filled", "empty")
     start = time.perf_counter()
-    result = cross_validate(variants, scenes, num_folds=folds, scenarios=scenarios,
-                            seed=args.seed, workers=args.workers, progress=not args.quiet)
+    with user_errors():
+        result = cross_validate(variants, scenes, num_folds=folds, scenarios=scenarios,
+                                seed=args.seed, workers=args.workers, progress=not args.quiet)
     result["seconds"] = round(time.perf_counter() - start, 2)
     result["data"], result["quick"] = args.data, bool(args.quick)
     out = Path(args.out)
     write_json(out / "compare.json", result)
     table = _compare_markdown(result, [v.name for v in variants])
-    from ilcrf_pyro.io import atomic_write_text
-
-    atomic_write_text(out / "compare.md", table)
+    write_text(out / "compare.md", table)
     print(table)
     print(f"wrote {out / 'compare.json'} and {out / 'compare.md'}")
     return 0
@@ -296,9 +233,15 @@ def _pm(mean, std) -> str:
 
 # ------------------------------------------------------------------------------ plot
 def run_plot(args: argparse.Namespace) -> int:
+    with user_errors():
+        path = _plot(args, Path(args.out))
+    print(f"wrote {path}")
+    return 0
+
+
+def _plot(args: argparse.Namespace, out: Path) -> Path:
     from ilcrf_pyro import plots
 
-    out = Path(args.out)
     if args.kind == "analysis":
         path = plots.save_analyses([str(p) for p in args.input], out)
     elif args.kind == "confusion":
@@ -323,8 +266,7 @@ def run_plot(args: argparse.Namespace) -> int:
             path = plots.save_learning_traces(affordances, out)
         else:
             path = plots.save_learning_progress(affordances, classes[0], out)
-    print(f"wrote {path}")
-    return 0
+    return path
 
 
 def _confusion(path: Path) -> tuple[list, list[str]]:

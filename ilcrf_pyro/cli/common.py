@@ -2,15 +2,32 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 #: Plot kinds of ``ilcrf plot``.
 PLOT_KINDS = ("affordances", "relations", "traces", "progress", "analysis", "confusion")
 
-class UserError(ValueError):
-    """An error caused by the command's input (reported as one line, exit status 2)."""
+
+class UserError(Exception):
+    """An error caused by the command's input: the one type ``ilcrf`` reports as one line
+    (exit status 2). Anything else is a bug and shows its traceback."""
+
+
+@contextlib.contextmanager
+def user_errors() -> Iterator[None]:
+    """Report the library's input errors raised inside as :class:`UserError`: a
+    ``ValueError`` (bad values, scenes, model files; the message names what), a missing
+    file, or a file that cannot be read or written."""
+    try:
+        yield
+    except UserError:
+        raise
+    except (ValueError, OSError) as error:
+        raise UserError(str(error) or type(error).__name__) from error
 
 
 # ------------------------------------------------------------------------------ data
@@ -19,11 +36,12 @@ def load_scenes(spec: str, *, rooms: int | None = None, seed: int = 0) -> list:
     subset), ``synthetic`` (``rooms`` procedural rooms, default 24), a folder of scene
     JSON files, or one JSON file holding a scene or a list of scenes."""
     from ilcrf_pyro.data import load_thor, make_synthetic
-    from ilcrf_pyro.labeling.thor_evaluation import balanced_subset
+    from ilcrf_pyro.data.thor import balanced_subset
     from ilcrf_pyro.scene import Scene
 
     if spec == "thor":
-        return balanced_subset(load_thor(), rooms)
+        with user_errors():
+            return balanced_subset(load_thor(), rooms)
     if spec == "synthetic":
         return make_synthetic(rooms or 24, seed=seed)
     path = Path(spec)
@@ -69,31 +87,41 @@ def read_scene(path: Path):
 
 # ------------------------------------------------------------------------------ model files
 def load_fitted(path: str | os.PathLike):
-    """The :class:`~ilcrf_pyro.variants.FittedVariant` in a model file (``ilcrf fit``)."""
-    from ilcrf_pyro.variants import FittedVariant
+    """The :class:`~ilcrf_pyro.arrangement.fitted.FittedModel` in a model file (``ilcrf
+    fit``)."""
+    from ilcrf_pyro.arrangement.fitted import FittedModel
 
-    return FittedVariant.load(path)
+    with user_errors():
+        return FittedModel.load(path)
 
 
 def load_affordances(path: str | os.PathLike):
     """Learned affordances from a model file (``ilcrf fit``) or a
     :meth:`~ilcrf_pyro.learning.LearnedAffordances.save` file."""
+    from ilcrf_pyro.arrangement.fitted import MODEL_FORMAT, read_model_record
     from ilcrf_pyro.learning import LearnedAffordances
-    from ilcrf_pyro.variants import MODEL_FORMAT, read_model_record
 
-    record = read_model_record(path)
-    if record.get("format") == MODEL_FORMAT:
-        if record.get("affordances") is None:
-            raise UserError(f"{str(path)!r}: model {record['variant'].get('name')!r} has no "
-                            "learned affordances (it has no humans)")
-        record = record["affordances"]
-    return LearnedAffordances.from_dict(record, repr(str(path)))
+    with user_errors():
+        record = read_model_record(path)
+        if record.get("format") == MODEL_FORMAT:
+            if record.get("affordances") is None:
+                raise UserError(f"{str(path)!r}: model {record['variant'].get('name')!r} has "
+                                "no learned affordances (it has no humans)")
+            record = record["affordances"]
+        return LearnedAffordances.from_dict(record, repr(str(path)))
 
 
 def write_json(path: Path, payload) -> None:
+    """``payload`` as indented JSON, written atomically."""
+    write_text(path, json.dumps(payload, indent=1, default=_json_default))
+
+
+def write_text(path: Path, text: str) -> None:
+    """``text`` written atomically (a file that cannot be written is a user error)."""
     from ilcrf_pyro.io import atomic_write_text
 
-    atomic_write_text(path, json.dumps(payload, indent=1, default=_json_default))
+    with user_errors():
+        atomic_write_text(path, text)
 
 
 def _json_default(value):

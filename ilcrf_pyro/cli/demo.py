@@ -10,8 +10,8 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from ilcrf_pyro.cli.commands import arrangement_png, export_glb, label_room, placements_json
-from ilcrf_pyro.cli.common import UserError, write_json
+from ilcrf_pyro.cli.commands import arrangement_png, export_glb, placements_json
+from ilcrf_pyro.cli.common import UserError, user_errors, write_json, write_text
 
 #: The demo's small settings (chosen so that the whole demo runs in well under 3 minutes
 #: on two CPU cores).
@@ -24,6 +24,13 @@ DEMO_ARRANGEMENT = {"num_sweeps": 40, "burn_in": 10, "grid_step": 0.1, "num_yaws
 
 # ------------------------------------------------------------------------------ demo
 def run_demo(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    with user_errors():
+        out.mkdir(parents=True, exist_ok=True)
+        return _demo(args, out)
+
+
+def _demo(args: argparse.Namespace, out: Path) -> int:
     import numpy as np
 
     from ilcrf_pyro import plots
@@ -31,12 +38,11 @@ def run_demo(args: argparse.Namespace) -> int:
     from ilcrf_pyro.arrangement.evaluation import score
     from ilcrf_pyro.data import load_thor, make_synthetic
     from ilcrf_pyro.data.summary import category_counts, format_table, summarize_scenes
+    from ilcrf_pyro.data.thor import balanced_subset
     from ilcrf_pyro.diagnostics import arrangement_diagnostics
-    from ilcrf_pyro.io import atomic_write_text
-    from ilcrf_pyro.variants import load_model
+    from ilcrf_pyro.labeling.pipeline import label_room
+    from ilcrf_pyro.spec import load_model
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
     show = not args.quiet
     steps = tqdm(total=8, desc="demo", unit="step", disable=not show)
@@ -64,7 +70,7 @@ def run_demo(args: argparse.Namespace) -> int:
     ilcrf = load_model("ilcrf", learning=learning, arrangement=arrangement).fit(
         train, progress=show)
     baseline = load_model("obj", arrangement=arrangement).fit(train)
-    affordances = ilcrf.model.affordances
+    affordances = ilcrf.affordances
     ilcrf.save(out / "model.pt", data=f"synthetic:{args.synthetic}")
     done("learn", start)
 
@@ -73,7 +79,7 @@ def run_demo(args: argparse.Namespace) -> int:
     present = Counter(o.category for o in held_out.objects if o.category in ilcrf.categories
                       and o.category in baseline.categories)
     chosen = _placeable(held_out, sorted(present, key=lambda c: (-present[c], c)),
-                        ilcrf.model.support, arrangement)[:3]
+                        ilcrf.support, ilcrf.spec.arrangement)[:3]
     if not chosen:
         raise UserError(f"room {held_out.id!r} has no object the models can put back")
     scene = held_out.without_objects(set(chosen))
@@ -90,8 +96,6 @@ def run_demo(args: argparse.Namespace) -> int:
 
     # 3. label a held-out THOR room from a few training rooms
     start = time.perf_counter()
-    from ilcrf_pyro.labeling.thor_evaluation import balanced_subset
-
     labeling_rooms = balanced_subset([s for s in thor if s.room_type in
                                       ("living_room", "bedroom", "kitchen")],
                                      args.label_rooms + 1)
@@ -101,11 +105,10 @@ def run_demo(args: argparse.Namespace) -> int:
 
     # 4. diagnostics: a short multi-chain run of the arrangement sampler
     start = time.perf_counter()
-    diag_settings = {k: arrangement[k] for k in ("grid_step", "num_yaws", "human_grid_step")}
-    diagnostics = arrangement_diagnostics(scene, categories, ilcrf.model, num_chains=3,
+    diagnostics = arrangement_diagnostics(scene, categories, ilcrf, num_chains=3,
                                           num_sweeps=args.diag_sweeps,
                                           burn_in=args.diag_sweeps // 4, seed=args.seed,
-                                          workers=args.workers, **diag_settings)
+                                          workers=args.workers)
     done("diagnostics", start)
 
     # 5. figures and the 3D export
@@ -130,8 +133,7 @@ def run_demo(args: argparse.Namespace) -> int:
         affordances, out / "learning_traces.png"))
     for name, result in results.items():
         figure(f"arrangement_{name}", lambda name=name, result=result: arrangement_png(
-            out / f"arrangement_{name}.png", scene, result, arrangement,
-            f"{name}: {held_out.id}"))
+            out / f"arrangement_{name}.png", scene, result, f"{name}: {held_out.id}"))
     used = sorted({i for row in (labeled["segments"]) for i in
                    ([labeled["classes"].index(row["predicted"])] +
                     ([labeled["classes"].index(row["truth"])] if row["truth"] else []))})
@@ -142,7 +144,7 @@ def run_demo(args: argparse.Namespace) -> int:
     rooms_shown = _one_per_room_type(synthetic) + _one_per_room_type(thor)
     figure("rooms_top", lambda: plots.save_rooms_top(rooms_shown, out / "rooms_top.png", ncols=4))
     figure_bar.close()
-    glb = export_glb(out / "arranged.glb", scene, results["ilcrf"], arrangement)
+    glb = export_glb(out / "arranged.glb", scene, results["ilcrf"])
     placements_to_scene(scene, results["ilcrf"]).save(out / "arranged_scene.json")
     done("figures", start)
 
@@ -176,7 +178,7 @@ def run_demo(args: argparse.Namespace) -> int:
         "rooms_shown": [s.id for s in rooms_shown],
         "timings": timings,
     }
-    atomic_write_text(out / "report.md", _report(summary))
+    write_text(out / "report.md", _report(summary))
     done("report", start)
     steps.close()
     timings["total_s"] = round(sum(v for k, v in timings.items() if k != "total_s"), 3)
@@ -197,16 +199,17 @@ def _demo_room(scenes):
     return max(scenes, key=lambda s: (len(set(o.category for o in s.objects)), -scenes.index(s)))
 
 
-def _placeable(room, categories: list[str], support, settings: dict) -> list[str]:
-    """The ``categories`` with a placement in ``room`` once all of them are taken out."""
+def _placeable(room, categories: list[str], support, settings) -> list[str]:
+    """The ``categories`` with a placement in ``room`` once all of them are taken out (at
+    the candidate ``settings``, an :class:`~ilcrf_pyro.arrangement.ArrangementSettings`)."""
     from ilcrf_pyro.arrangement import placement_candidates
 
     scene = room.without_objects(set(categories))
     keep = []
     for category in categories:
         try:
-            placement_candidates(scene, category, support, grid_step=settings["grid_step"],
-                                 num_yaws=settings["num_yaws"])
+            placement_candidates(scene, category, support, grid_step=settings.grid_step,
+                                 num_yaws=settings.num_yaws)
         except ValueError:
             continue
         keep.append(category)

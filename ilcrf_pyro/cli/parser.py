@@ -7,7 +7,7 @@ import sys
 from collections.abc import Sequence
 
 from ilcrf_pyro.cli.commands import run_arrange, run_compare, run_fit, run_label, run_plot
-from ilcrf_pyro.cli.common import PLOT_KINDS
+from ilcrf_pyro.cli.common import PLOT_KINDS, UserError
 from ilcrf_pyro.cli.demo import run_demo
 
 
@@ -171,7 +171,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
-    except (ValueError, FileNotFoundError, KeyError, OSError) as err:
+    except UserError as err:
         if args.debug:
             raise
         message = str(err).splitlines()[0] if str(err) else type(err).__name__

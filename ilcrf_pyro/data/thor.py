@@ -92,7 +92,7 @@ import math
 import os
 import re
 from collections import Counter
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -647,6 +647,32 @@ def _polygon(points: np.ndarray) -> tuple[tuple[float, float], ...]:
     return tuple((float(x), float(y)) for x, y in points)
 
 
+# ------------------------------------------------------------------------------ subsets
+def main_thor_rooms(path: str | os.PathLike | None = None) -> list[Scene]:
+    """The 90 "main" THOR rooms (:data:`THOR_MAIN`): 30 living rooms, 30 bedrooms, 30
+    kitchens."""
+    return list(load_thor(THOR_MAIN, path))
+
+
+def balanced_subset(scenes: Sequence[Scene], num_rooms: int | None) -> list[Scene]:
+    """``num_rooms`` of ``scenes``, round-robin over room types in the given order; all of
+    them when ``num_rooms`` is None or at least their number. The given order is kept."""
+    scenes = list(scenes)
+    if num_rooms is None or num_rooms >= len(scenes):
+        return scenes
+    by_type: dict[str, list[Scene]] = {}
+    for scene in scenes:
+        by_type.setdefault(scene.room_type, []).append(scene)
+    picked: list[Scene] = []
+    queues = [list(v) for v in by_type.values()]
+    while len(picked) < num_rooms:
+        for queue in queues:
+            if queue and len(picked) < num_rooms:
+                picked.append(queue.pop(0))
+    chosen = {id(s) for s in picked}
+    return [s for s in scenes if id(s) in chosen]
+
+
 __all__ = [
     "AABB_TOLERANCE",
     "ENV_VAR",
@@ -659,12 +685,15 @@ __all__ = [
     "ROOM_TYPES",
     "SEAT_RULES",
     "SUPPORT_FACES",
+    "THOR_MAIN",
     "THOR_TO_CATEGORY",
     "WALL_TYPES",
     "SeatRule",
+    "balanced_subset",
     "category_of",
     "is_furniture",
     "load_thor",
+    "main_thor_rooms",
     "metadata_path",
     "support_heights",
     "thor_summary",

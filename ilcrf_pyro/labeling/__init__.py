@@ -9,6 +9,8 @@
 * :mod:`~ilcrf_pyro.labeling.metrics`: Table 2's measures.
 * :mod:`~ilcrf_pyro.labeling.cornell_evaluation`, :mod:`~ilcrf_pyro.labeling.thor_evaluation`:
   the cross-validated Table 2 rows on each dataset.
+* :mod:`~ilcrf_pyro.labeling.pipeline`: ``label_room``, one room labeled end to end (not
+  imported here: it samples point clouds, which loads open3d).
 """
 
 from ilcrf_pyro.labeling.affordance_features import affordance_features

@@ -66,6 +66,7 @@ import torch
 from tqdm.auto import tqdm
 
 from ilcrf_pyro.arrangement.evaluation import folds as room_folds
+from ilcrf_pyro.data.thor import balanced_subset
 from ilcrf_pyro.distributed import Task, run_tasks
 from ilcrf_pyro.labeling.affordance_features import (
     dataset_affordance_features,
@@ -147,32 +148,6 @@ ROW_TITLES = {
 }
 
 
-def main_thor_rooms() -> list[Scene]:
-    """The 90 "main" THOR rooms: 30 living rooms, 30 bedrooms, 30 kitchens."""
-    from ilcrf_pyro.data import load_thor
-    from ilcrf_pyro.data.thor import THOR_MAIN
-
-    return list(load_thor(THOR_MAIN))
-
-
-def balanced_subset(scenes: Sequence[Scene], num_rooms: int | None) -> list[Scene]:
-    """``num_rooms`` of ``scenes``, round-robin over room types in the given order."""
-    scenes = list(scenes)
-    if num_rooms is None or num_rooms >= len(scenes):
-        return scenes
-    by_type: dict[str, list[Scene]] = {}
-    for scene in scenes:
-        by_type.setdefault(scene.room_type, []).append(scene)
-    picked: list[Scene] = []
-    queues = [list(v) for v in by_type.values()]
-    while len(picked) < num_rooms:
-        for queue in queues:
-            if queue and len(picked) < num_rooms:
-                picked.append(queue.pop(0))
-    chosen = {id(s) for s in picked}
-    return [s for s in scenes if id(s) in chosen]  # keep the given order
-
-
 def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int = 0,
                      classes: Sequence[str] | None = None, settings: dict | None = None,
                      threads: int = 1, workers: int | None = 1, scheduler: str | None = None,
@@ -181,7 +156,7 @@ def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int =
     """Table 2's rows by ``num_folds``-fold cross-validation by room (module docstring).
 
     Args:
-        scenes: THOR rooms (e.g. :func:`main_thor_rooms`).
+        scenes: THOR rooms (e.g. :func:`~ilcrf_pyro.data.thor.main_thor_rooms`).
         num_folds: folds (>= 2, at most the number of rooms).
         seed: the one seed of everything random.
         classes: label vocabulary (default: :func:`thor_label_classes` of the rooms used,
@@ -232,7 +207,7 @@ def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int =
         train = [rooms[i] for i in range(len(rooms)) if i not in test_set]
         test = [rooms[i] for i in test_index]
         jobs.append(Task({"fold": f, "seed": seed}, (train, test, classes, knobs),
-                         {"fold_seed": _derived_seed(seed, f), "threads": threads,
+                         {"fold_seed": derived_seed(seed, f), "threads": threads,
                           "progress": progress and workers == 1 and scheduler is None}))
     report = run_tasks(jobs, evaluate_fold, scheduler=scheduler, workers=workers,
                        results_dir=results_dir, resume=resume, progress=progress,
@@ -339,7 +314,7 @@ def _run_fold(train: list[RoomSegments], test: list[RoomSegments], classes: tupl
     tick = time.perf_counter()
     features = dataset_affordance_features(
         train + test, learned, classes=classes, progress=progress,
-        seeds=[_derived_seed(fold_seed, j) % (2 ** 31) for j in range(len(train + test))],
+        seeds=[derived_seed(fold_seed, j) % (2 ** 31) for j in range(len(train + test))],
         num_sweeps=knobs["num_sweeps"], burn_in=knobs["burn_in"],
         grid_step=knobs["feature_grid_step"], num_yaws=knobs["num_yaws"])
     afford_train, afford_test = features[:len(train)], features[len(train):]
@@ -370,7 +345,9 @@ def _run_fold(train: list[RoomSegments], test: list[RoomSegments], classes: tupl
     return predictions
 
 
-def _derived_seed(seed: int, index: int) -> int:
+def derived_seed(seed: int, index: int) -> int:
+    """The seed of item ``index`` (a fold, a room) of a run seeded with ``seed``: an
+    independent stream per item (``numpy.random.SeedSequence``)."""
     return int(np.random.SeedSequence([seed, 7919, index]).generate_state(1)[0])
 
 
@@ -446,6 +423,5 @@ def format_thor_table(result: dict) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["CRF_ROWS", "DEFAULTS", "QUICK", "QUICK_FOLDS", "ROWS",
-           "balanced_subset", "evaluate_fold", "format_thor_table", "main_thor_rooms",
-           "thor_labeling_cv"]
+__all__ = ["CRF_ROWS", "DEFAULTS", "QUICK", "QUICK_FOLDS", "ROWS", "derived_seed",
+           "evaluate_fold", "format_thor_table", "thor_labeling_cv"]
