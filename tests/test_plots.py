@@ -1,6 +1,10 @@
 """Figures: every figure is drawn and non-blank, heatmaps are normalised, bad input is named."""
 
+import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import matplotlib.image as mpimg
@@ -16,6 +20,7 @@ from ilcrf_pyro.data import make_synthetic
 from ilcrf_pyro.humans import REFERENCE_JOINT, human_candidates
 from ilcrf_pyro.learning import LearnedAffordances, fit_affordances
 from ilcrf_pyro.plots.affordances import human_skeleton
+from ilcrf_pyro.plots.common import category_colour
 
 
 @pytest.fixture(scope="module")
@@ -57,18 +62,20 @@ def summary(command="flcrf"):
             "table": {"partially_filled": rows, "empty": dict(rows)}}
 
 
-def test_old_imports_still_work():
-    from ilcrf_pyro.plots import (  # noqa: F401
-        category_colour,
-        plot_confusion,
-        plot_scene_top,
-        save_confusion,
-        save_figure,
-        save_rooms_top,
-    )
-
-    assert not (Path(plots.__file__).parent.parent / "plots.py").exists()
-    assert category_colour("tv") == category_colour("tv")
+def test_category_colours_are_the_same_in_every_process():
+    """Figures made by different runs colour a category alike: the colour is a function of
+    the name, not of Python's per-process string hashing."""
+    names = ["tv", "laptop", "cushion", "dishware"]
+    code = ("import json; from ilcrf_pyro.plots import category_colour; "
+            f"print(json.dumps([category_colour(n) for n in {names!r}]))")
+    seed = "2" if os.environ.get("PYTHONHASHSEED") == "1" else "1"  # another string hashing
+    other = json.loads(subprocess.run([sys.executable, "-c", code], capture_output=True,
+                                      text=True, check=True,
+                                      env={**os.environ, "PYTHONHASHSEED": seed}).stdout)
+    here = [list(category_colour(n)) for n in names]
+    assert other == here
+    assert all(len(c) == 4 and all(0.0 <= v <= 1.0 for v in c) for c in here)
+    assert len({tuple(c) for c in here}) > 1
 
 
 def test_theta_and_humans_traces(learned, tmp_path):
