@@ -21,10 +21,12 @@ measures, all in the same run:
   of stock Pyro would, one ``poutine.trace(poutine.condition(ilcrf_model, ...))``
   log joint per option (:func:`ilcrf_pyro.model.log_joint`), divided by the kernel's
   cost of the same conditional, one Algorithm 8 step: ``z_update_s / N``. Both are
-  computed on the same state and with the same auxiliary humans, and
-  ``pyro_kernel_max_abs_diff`` is the largest difference of the two normalised
-  probability vectors (the kernel's weights:
+  computed on the state after the warm-up sweeps (before the timed ones, so that the
+  numbers do not depend on how many sweeps the machine fits in the budget) and with
+  the same auxiliary humans, and ``pyro_kernel_max_abs_diff`` is the largest difference
+  of the two normalised probability vectors (the kernel's weights:
   :func:`~ilcrf_pyro.inference.z_log_weights`, the function its pass calls).
+  ``num_humans`` is that state's.
 * ``peak_mem_mb``: the peak resident set size of the subprocess up to the end of the
   sweep timings (``resource.getrusage(RUSAGE_SELF).ru_maxrss``; the process holds
   nothing else, so this measures what the sweeps need plus the interpreter with
@@ -269,7 +271,16 @@ def measure(num_objects: int, num_candidates: int, *, device: str = "cpu", seed:
     if device.startswith("cuda"):
         torch.cuda.reset_peak_memory_stats()
     state, generator = make_state(num_objects, num_candidates, seed, device)
-    result = {"N": num_objects, "C": num_candidates}
+    result = {"N": num_objects, "C": num_candidates, "num_humans": state.num_humans}
+    # The Pyro check runs on the state before the timed sweeps, with its own generator:
+    # how many sweeps the timing runs depends on the machine, and a seed must give the
+    # same numbers everywhere (timings aside).
+    differences, pyro_times = [], []
+    check_generator = torch.Generator(device=device).manual_seed(seed + 1)
+    for _ in range(3):
+        difference, seconds = compare_conditionals(state, check_generator)
+        differences.append(difference)
+        pyro_times.append(seconds)
     fixed, sweep_times, no_diag_times = time_sweeps(state, generator, device,
                                                     budget_s=budget_s)
     peak = peak_memory(device)
@@ -287,16 +298,10 @@ def measure(num_objects: int, num_candidates: int, *, device: str = "cpu", seed:
     result["floor_ratio"] = result["h_update_s"] / result["floor_s"]
     result["sweeps_per_s"] = 1.0 / statistics.median(sweep_times)
     result["sweeps_per_s_no_diag"] = 1.0 / statistics.median(no_diag_times)
-    differences, pyro_times = [], []
-    for _ in range(3):
-        difference, seconds = compare_conditionals(fixed, generator)
-        differences.append(difference)
-        pyro_times.append(seconds)
     result["pyro_conditional_s"] = statistics.median(pyro_times)
     result["kernel_conditional_s"] = result["z_update_s"] / num_objects
     result["pyro_trace_speedup"] = result["pyro_conditional_s"] / result["kernel_conditional_s"]
     result["pyro_kernel_max_abs_diff"] = max(differences)
-    result["num_humans"] = fixed.num_humans
     result["torch_threads"] = torch.get_num_threads()
     result["table_mb"] = table.numel() * table.element_size() / 2**20
     result["baseline_mem_mb"] = baseline_kb / 1024

@@ -89,6 +89,7 @@ def measure_sweep(num_objects: int, num_candidates: int, *, device: str = "cpu",
                                               warmup_sweeps=3 if updates else 1)
     setup_s = time.perf_counter() - start
     setup_peak = bench_gibbs.peak_memory(device)["peak_mem_mb"]  # problem + warm-up sweeps
+    num_humans = state.num_humans  # before the timed sweeps, whose number the machine sets
     state, sweep_times, no_diag_times = bench_gibbs.time_sweeps(
         state, generator, device, budget_s=budget_s, min_repeats=5 if updates else 3)
     result = {"N": num_objects, "C": num_candidates,
@@ -96,7 +97,7 @@ def measure_sweep(num_objects: int, num_candidates: int, *, device: str = "cpu",
               "sweep_no_diag_s": statistics.median(no_diag_times),
               "sweep_times_s": sweep_times, "sweep_no_diag_times_s": no_diag_times,
               "setup_s": setup_s, "setup_peak_mem_mb": setup_peak,
-              "num_humans": state.num_humans, "storage": _storage(state),
+              "num_humans": num_humans, "storage": _storage(state),
               "baseline_mem_mb": baseline, **bench_gibbs.peak_memory(device)}
     if updates:
         for name in ("z", "h", "omega"):
