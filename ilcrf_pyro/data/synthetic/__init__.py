@@ -7,7 +7,9 @@ persona is a rule set that stands for one kind of person arranging the room. Eve
 is written in terms of furniture and of the places where a person would be: sitting on
 a chair, on a sofa or at the bed head, or standing at the stove or the sink.
 :func:`make_synthetic_rooms` also returns those places as :class:`Occupant` records,
-with each room's persona. They are ground truth for analysis and never model input.
+with each room's persona and, for each small object, the occupant it was arranged for
+(:attr:`SyntheticRoom.users`, see "Users" below). They are ground truth for analysis and
+never model input.
 
 **No ILCRF potential, affordance or learned quantity is used here.** The rules are
 hand-written geometry (offsets from furniture and from occupants), so an ILCRF that
@@ -93,11 +95,38 @@ points toward its user.
   side its user sits at, a piece against a wall faces into the room, and the bed's
   front points from head to foot.
 - Small objects: yaw is the direction from the object to the occupant it was arranged
-  for. The screens of monitors and laptops face the user, the near edge of a keyboard
-  faces the typist, and phones, books, plates and utensils face the person. A tv faces
-  the middle of the sofa seat, or the person at the bed head.
+  for, its *user*. The screens of monitors and laptops face the user, the near edge of a
+  keyboard faces the typist, and phones, books, plates and utensils face the person. A
+  tv faces the middle of the sofa seat, or the person at the bed head.
 - Objects with no single user (on shelves, cushions, pillows, decorations, shared dishes
   in a table's middle) face the way their furniture faces.
+
+Users: ``SyntheticRoom.users[i]`` is the index in ``occupants`` of the user of
+``scene.objects[i]``, or None for an object with no single user. A rule records a user
+where it aims the object at that person; every such object's yaw is the exact bearing
+from the object to the user's position, except the remote lying along a sofa arm, which
+faces across the sofa toward the sitter's side (a few degrees off the bearing). By rule:
+
+- The sofa sitter (``couch_potato``, ``home_worker``): the remote, snack, mug, laptop,
+  phone and floor lamp put for them. The ``host``'s remote on the coffee table and the
+  ``reader``'s remote beside the tv (2 m from its user) face the sofa sitter too.
+- The reading corner's sitter (the armchair, else the sofa): its floor lamp, mug, books.
+- Each desk's sitter: everything the persona puts on that desk for work (monitors,
+  keyboard, mouse, laptop, books, pen, mug, desk lamp, phone).
+- The cook at the stove: pans, utensil holder, vegetables and bowl; the person at the
+  sink: the dishes in and beside it, the soap and the sponge.
+- Each dining chair's diner: their place setting (plate, fork, knife, glass); the
+  ``tidy`` persona's mug and phone in front of one chair.
+- The person at the bed head: the nightstand kit and a bedroom's tv.
+- None: a living room's tv (it faces the middle of the sofa, for whoever sits there;
+  the rules aim it before anyone is imagined on the sofa); cushions and pillows;
+  everything on shelves, cabinets and dressers; decorations; the shared things in the
+  middle of the coffee and dining tables; the ``host``'s dishes, which face the guests'
+  places (points in front of every sofa place and armchair, not occupants); and the
+  shoes, which face the side of the bed, not the sleeper at its head.
+
+An occupant may have no object (e.g. the reader's sofa sitter when the tv stand has no
+room for the remote).
 
 Physical consistency:
 
@@ -166,7 +195,8 @@ def make_synthetic_room(room_type: str, seed: int = 0, index: int = 0) -> Synthe
         rule(room)
     top_up_decorations(room)
     scene = room.to_scene(f"synthetic_{room_type}_{index:03d}").validate()
-    return SyntheticRoom(scene=scene, persona=persona.name, occupants=room.occupants)
+    return SyntheticRoom(scene=scene, persona=persona.name, occupants=room.occupants,
+                         users=room.users)
 
 
 def make_synthetic_rooms(n_scenes: int, seed: int = 0,

@@ -1,8 +1,9 @@
 """A room under construction, and the records a finished room comes with.
 
 :class:`Room` holds the walls, the furniture groups placed so far with their free zones,
-the occupants the rules have imagined and the small objects; the layout and arranging
-rules work on it, and :meth:`Room.to_scene` freezes it into a :class:`~ilcrf_pyro.Scene`.
+the occupants the rules have imagined and the small objects with their users; the layout
+and arranging rules work on it, and :meth:`Room.to_scene` freezes it into a
+:class:`~ilcrf_pyro.Scene`.
 """
 
 from __future__ import annotations
@@ -89,11 +90,18 @@ class Occupant:
 
 @dataclass(frozen=True)
 class SyntheticRoom:
-    """One generated room: the scene, the persona that arranged it, its imagined people."""
+    """One generated room: the scene, the persona that arranged it, its imagined people.
+
+    ``users`` is aligned with ``scene.objects``: for each small object, the index into
+    ``occupants`` of the person it was arranged for (it faces them), or None for an
+    object with no single user (see the package docstring for each rule's choice).
+    Occupants and users are ground truth for analysis, never model input.
+    """
 
     scene: Scene
     persona: str
     occupants: tuple[Occupant, ...]
+    users: tuple[int | None, ...]
 
 
 class Room:
@@ -108,6 +116,7 @@ class Room:
         self.walls = _walls(self.width, self.depth)
         self.furniture: list[SceneObject] = []
         self.objects: list[SceneObject] = []
+        self._users: list[int | None] = []  # per object, its occupant's index or None
         self.stations: list[tuple[SceneObject, SceneObject]] = []  # (desk, its chair)
         self._occupants: dict[tuple[str, str], Occupant] = {}
         self._bodies: list[Polygon] = []
@@ -230,18 +239,23 @@ class Room:
         return self._occupant((piece.id, "standing"), make)
 
     # -- small objects -----------------------------------------------------------------
-    def put(self, item: str, support: SceneObject, xy: Vec2, *, face: Vec2 | None = None,
-            yaw: float | None = None, level: int | None = None, size: Vec3 | None = None,
-            tries: int = 6, jitter: float = 0.04) -> SceneObject | None:
+    def put(self, item: str, support: SceneObject, xy: Vec2, *, user: Occupant | None = None,
+            face: Vec2 | None = None, yaw: float | None = None, level: int | None = None,
+            size: Vec3 | None = None, tries: int = 6,
+            jitter: float = 0.04) -> SceneObject | None:
         """Rest a small object on ``support`` at ``xy``, or at a spot nearby.
 
-        The object faces the point ``face`` (its +x toward it) or takes ``yaw``; ``level``
-        picks the support surface (default: the one containing ``xy``, else the first).
-        When the spot is off the surface or taken, later tries drift toward the surface
-        centre (10 % of the way per try) with ``jitter`` metres of noise.
+        An object put for ``user`` (one of this room's occupants, recorded as its user)
+        faces them: its +x points at their position. Otherwise, or where ``face`` is
+        given, it faces the point ``face``, else takes ``yaw``. ``level`` picks the support
+        surface (default: the one containing ``xy``, else the first). When the spot is off
+        the surface or taken, later tries drift toward the surface centre (10 % of the way
+        per try) with ``jitter`` metres of noise.
         """
         if len(self.objects) >= MAX_OBJECTS:
             return None
+        if face is None and user is not None:
+            face = user.xy
         kind = ITEMS[item]
         if size is None:
             scale = uniform(self.rng, 0.9, 1.1)
@@ -263,14 +277,20 @@ class Room:
                 continue
             if self._claim((support.id, index), footprint):
                 return self._add_object(kind, item, spot, surface.height, angle, size,
-                                        support.id)
+                                        support.id, user)
         return None
 
-    def put_on_floor(self, item: str, xy: Vec2, *, face: Vec2,
-                     tries: int = 6, jitter: float = 0.05) -> SceneObject | None:
-        """Stand a small object on the floor, clear of furniture and the walls."""
+    def put_on_floor(self, item: str, xy: Vec2, *, user: Occupant | None = None,
+                     face: Vec2 | None = None, tries: int = 6,
+                     jitter: float = 0.05) -> SceneObject | None:
+        """Stand a small object on the floor, clear of furniture and the walls, facing
+        ``face`` or else its ``user`` (as in :meth:`put`; one of the two is needed)."""
         if len(self.objects) >= MAX_OBJECTS:
             return None
+        if face is None:
+            if user is None:
+                raise ValueError("put_on_floor needs a user or a point to face")
+            face = user.xy
         kind = ITEMS[item]
         scale = uniform(self.rng, 0.9, 1.1)
         size = (kind.size[0] * scale, kind.size[1] * scale, kind.size[2] * scale)
@@ -282,7 +302,7 @@ class Room:
             if (self._inside(footprint, WALL_GAP)
                     and all(separated(footprint, b, 0.02) for b in self._bodies)
                     and self._claim((None, 0), footprint)):
-                return self._add_object(kind, item, spot, 0.0, angle, size, None)
+                return self._add_object(kind, item, spot, 0.0, angle, size, None, user)
         return None
 
     @staticmethod
@@ -309,12 +329,20 @@ class Room:
         return False
 
     def _add_object(self, kind: Item, item: str, xy: Vec2, bottom: float, yaw: float,
-                    size: Vec3, support: str | None) -> SceneObject:
+                    size: Vec3, support: str | None, user: Occupant | None) -> SceneObject:
         obj = SceneObject(id=self._next_id(kind.category), category=kind.category,
                           position=(xy[0], xy[1], bottom + 0.5 * size[2]), yaw=yaw, size=size,
                           support=support, shape=kind.shape, source_type=item)
         self.objects.append(obj)
+        self._users.append(None if user is None else self._occupant_index(user))
         return obj
+
+    def _occupant_index(self, person: Occupant) -> int:
+        """``person``'s index in :attr:`occupants` (by identity: one of this room's)."""
+        for k, occupant in enumerate(self._occupants.values()):
+            if occupant is person:
+                return k
+        raise ValueError(f"{person!r} is not an occupant of this room")
 
     def to_scene(self, scene_id: str) -> Scene:
         extent = ((0.0, 0.0), (self.width, 0.0), (self.width, self.depth), (0.0, self.depth))
@@ -324,3 +352,8 @@ class Room:
     @property
     def occupants(self) -> tuple[Occupant, ...]:
         return tuple(self._occupants.values())
+
+    @property
+    def users(self) -> tuple[int | None, ...]:
+        """Per small object (in order), the index of its occupant in :attr:`occupants`."""
+        return tuple(self._users)

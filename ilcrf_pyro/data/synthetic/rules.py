@@ -2,7 +2,8 @@
 
 A rule is ``rule(room)`` on a furnished :class:`~.room.Room`; the persona table binds its
 parameters with :func:`functools.partial`. Rules are written in terms of furniture and
-occupants only.
+occupants only. An object a rule arranges for one person is put with ``user=`` that
+occupant (it then faces them); shared and decorative objects are put without one.
 """
 
 from __future__ import annotations
@@ -41,16 +42,21 @@ def _nearest(pieces: Sequence[SceneObject], xy: Vec2) -> SceneObject | None:
 
 # -- the rules ---------------------------------------------------------------------------
 def tv_for_viewers(room: Room) -> None:
-    """The TV stands on the tv stand, its screen toward the sofa centre or the bed head."""
+    """The TV stands on the tv stand, its screen toward the sofa centre or the bed head.
+
+    A sofa's tv is for whoever sits there (no single user); a bedroom's is for the person
+    at the bed head.
+    """
     stand = room.first("tv_stand")
     sofa, bed = room.first("sofa"), room.first("bed")
     if stand is None or (sofa is None and bed is None):
         return
-    viewer = sofa.seats[0].centroid if sofa is not None else room.bed_sitter(bed).xy
+    viewer = room.bed_sitter(bed) if sofa is None else None
+    middle = sofa.seats[0].centroid if sofa is not None else None
     width = min(uniform(room.rng, 0.8, 1.4), stand.size[1] - 0.25)
     size = (0.22, width, 0.58 * width)
     spot = offset(stand.position[:2], stand.yaw, 0.5 * size[0] - 0.5 * stand.size[0] + 0.04, 0)
-    room.put("tv", stand, spot, face=viewer, size=size, jitter=0.02)
+    room.put("tv", stand, spot, user=viewer, face=middle, size=size, jitter=0.02)
 
 
 def remote(room: Room, spot: str) -> None:
@@ -64,13 +70,13 @@ def remote(room: Room, spot: str) -> None:
         xy = offset(sofa.support_surfaces[level].centroid, sofa.yaw, 0.15, 0.0)
         toward = offset(sofa.position[:2], sofa.yaw, to_local(sofa.position, sofa.yaw, xy)[0],
                         to_local(sofa.position, sofa.yaw, sitter.xy)[1])
-        room.put("remote", sofa, xy, face=toward, level=level, jitter=0.02)
+        room.put("remote", sofa, xy, user=sitter, face=toward, level=level, jitter=0.02)
     elif spot == "coffee_table" and (table := room.first("coffee_table")) is not None:
         xy = offset(_near_edge(table, sitter.xy, 0.12), sitter.yaw, 0.0, 0.25 * sitter.hand_side)
-        room.put("remote", table, xy, face=sitter.xy)
+        room.put("remote", table, xy, user=sitter)
     elif spot == "tv_stand" and (stand := room.first("tv_stand")) is not None:
         xy = offset(stand.position[:2], stand.yaw, 0.05, 0.5 * stand.size[1] - 0.15)
-        room.put("remote", stand, xy, face=sitter.xy)
+        room.put("remote", stand, xy, user=sitter)
 
 
 def sofa_cushions(room: Room, count: tuple[int, int], spread: bool) -> None:
@@ -107,7 +113,7 @@ def snacks_in_front(room: Room, items: Sequence[str]) -> None:
     sitter = room.sitter(sofa)
     edge = _near_edge(table, sitter.xy, 0.14)
     for k, item in enumerate(items):  # side by side at the near edge, toward the middle
-        room.put(item, table, _toward(edge, table.position[:2], 0.22 * k), face=sitter.xy)
+        room.put(item, table, _toward(edge, table.position[:2], 0.22 * k), user=sitter)
 
 
 def floor_lamp_beside(room: Room, seat_category: str) -> None:
@@ -121,7 +127,7 @@ def floor_lamp_beside(room: Room, seat_category: str) -> None:
         for side in sides:
             xy = offset(seat.position[:2], seat.yaw, forward * seat.size[0],
                         side * (0.5 * seat.size[1] + beyond))
-            if room.put_on_floor("floor_lamp", xy, face=sitter.xy, tries=3):
+            if room.put_on_floor("floor_lamp", xy, user=sitter, tries=3):
                 return
 
 
@@ -134,10 +140,10 @@ def reading_corner(room: Room, books: tuple[int, int]) -> None:
     sitter = room.sitter(seat)
     table = _nearest(tables, seat.position[:2])
     edge = _near_edge(table, sitter.xy, 0.08)
-    room.put("mug", table, offset(edge, sitter.yaw, 0.0, 0.0), face=sitter.xy)
+    room.put("mug", table, offset(edge, sitter.yaw, 0.0, 0.0), user=sitter)
     for k in range(draw_count(room.rng, books)):
         spot = _toward(table.position[:2], sitter.xy, 0.05 - 0.12 * k)
-        room.put("book", table, spot, face=sitter.xy, tries=8, jitter=0.03)
+        room.put("book", table, spot, user=sitter, tries=8, jitter=0.03)
 
 
 def shelf_display(room: Room, books: tuple[int, int], decorations: tuple[int, int],
@@ -186,7 +192,10 @@ def _put_somewhere(room: Room, item: str, piece: SceneObject, level: int) -> Non
 
 
 def coffee_table_party(room: Room) -> None:
-    """A dish in front of every sofa place and the armchair; food and a vase in the centre."""
+    """A dish in front of every sofa place and the armchair; food and a vase in the centre.
+
+    The dishes face the guests' places, which are not occupants, so they have no user.
+    """
     sofa, table = room.first("sofa"), room.first("coffee_table")
     if sofa is None or table is None:
         return
@@ -208,11 +217,10 @@ def laptop_on_coffee_table(room: Room) -> None:
         return
     sitter = room.sitter(sofa)
     spot = _near_edge(table, sitter.xy, 0.16)
-    room.put("laptop", table, spot, face=sitter.xy)
-    room.put("mug", table, offset(spot, sitter.yaw, 0.0, sitter.hand_side * 0.3),
-             face=sitter.xy)
+    room.put("laptop", table, spot, user=sitter)
+    room.put("mug", table, offset(spot, sitter.yaw, 0.0, sitter.hand_side * 0.3), user=sitter)
     room.put("phone", table, offset(spot, sitter.yaw, 0.0, -sitter.hand_side * 0.3),
-             face=sitter.xy)
+             user=sitter)
 
 
 def phone_on_side_table(room: Room) -> None:
@@ -222,7 +230,7 @@ def phone_on_side_table(room: Room) -> None:
         return
     sitter = room.sitter(sofa)
     table = _nearest(tables, sitter.xy)
-    room.put("phone", table, _toward(table.position[:2], sitter.xy, 0.08), face=sitter.xy)
+    room.put("phone", table, _toward(table.position[:2], sitter.xy, 0.08), user=sitter)
 
 
 def workstations(room: Room, kit: str, mug: str | None, lamp: float, phone: bool) -> None:
@@ -242,31 +250,30 @@ def workstations(room: Room, kit: str, mug: str | None, lamp: float, phone: bool
             back = _near_edge(desk, offset(edge, user.yaw, 1.0, 0.0), 0.18)
             laterals = [0.0] if rng.random() < 0.6 else [-0.32, 0.32]
             for lateral in laterals:
-                room.put("monitor", desk, offset(back, user.yaw, 0.0, lateral), face=user.xy)
-            room.put("keyboard", desk, edge, face=user.xy, jitter=0.02)
-            room.put("mouse", desk, offset(edge, user.yaw, 0.0, hand * 0.32), face=user.xy)
+                room.put("monitor", desk, offset(back, user.yaw, 0.0, lateral), user=user)
+            room.put("keyboard", desk, edge, user=user, jitter=0.02)
+            room.put("mouse", desk, offset(edge, user.yaw, 0.0, hand * 0.32), user=user)
         elif kit == "laptop":
-            room.put("laptop", desk, offset(edge, user.yaw, 0.06, 0.0), face=user.xy)
+            room.put("laptop", desk, offset(edge, user.yaw, 0.06, 0.0), user=user)
             if rng.random() < 0.5:
-                room.put("mouse", desk, offset(edge, user.yaw, 0.0, hand * 0.3), face=user.xy)
+                room.put("mouse", desk, offset(edge, user.yaw, 0.0, hand * 0.3), user=user)
         else:
             for k in range(draw_count(rng, (1, 3))):
                 xy = offset(edge, user.yaw, 0.1 + 0.04 * k, -hand * (0.2 + 0.19 * k))
-                room.put("book", desk, xy, face=user.xy)
-            room.put("pen", desk, offset(edge, user.yaw, 0.02, hand * 0.38), face=user.xy)
+                room.put("book", desk, xy, user=user)
+            room.put("pen", desk, offset(edge, user.yaw, 0.02, hand * 0.38), user=user)
             if rng.random() < 0.5:
-                room.put("laptop", desk, offset(edge, user.yaw, 0.1, hand * 0.15),
-                         face=user.xy)
+                room.put("laptop", desk, offset(edge, user.yaw, 0.1, hand * 0.15), user=user)
         if mug == "hand":
-            room.put("mug", desk, offset(edge, user.yaw, 0.08, hand * 0.5), face=user.xy)
+            room.put("mug", desk, offset(edge, user.yaw, 0.08, hand * 0.5), user=user)
         elif mug == "far":
             room.put("mug", desk, _near_edge(desk, user.point(1.0, -hand * 1.0), 0.1),
-                     face=user.xy)
+                     user=user)
         if rng.random() < lamp:  # light falls from the side of the other hand
             room.put("desk_lamp", desk, _near_edge(desk, user.point(1.0, -hand * 1.0), 0.12),
-                     face=user.xy, jitter=0.06)
+                     user=user, jitter=0.06)
         if phone:
-            room.put("phone", desk, offset(edge, user.yaw, 0.05, -hand * 0.42), face=user.xy)
+            room.put("phone", desk, offset(edge, user.yaw, 0.05, -hand * 0.42), user=user)
 
 
 def cabinet_top(room: Room, items: Sequence[str]) -> None:
@@ -294,14 +301,14 @@ def cooking(room: Room) -> None:
     for lateral in room.rng.permutation([-0.14, 0.14])[:draw_count(room.rng, (1, 2))]:
         xy = offset(stove.position[:2], stove.yaw, 0.0, float(lateral))
         item = "frying_pan" if room.rng.random() < 0.6 else "pot"
-        room.put(item, stove, xy, face=cook.xy, jitter=0.02)
+        room.put(item, stove, xy, user=cook, jitter=0.02)
     counter = _nearest(room.pieces("counter"), stove.position[:2])
     if counter is None:
         return
     back, front = -0.5 * counter.size[0] + 0.1, 0.5 * counter.size[0] - 0.16
-    room.put("utensil_holder", counter, _end_spot(counter, stove, back, 0.1), face=cook.xy)
-    room.put("vegetables", counter, _end_spot(counter, stove, front, 0.16), face=cook.xy)
-    room.put("bowl", counter, _end_spot(counter, stove, 0.0, 0.45), face=cook.xy)
+    room.put("utensil_holder", counter, _end_spot(counter, stove, back, 0.1), user=cook)
+    room.put("vegetables", counter, _end_spot(counter, stove, front, 0.16), user=cook)
+    room.put("bowl", counter, _end_spot(counter, stove, 0.0, 0.45), user=cook)
 
 
 def by_the_sink(room: Room, dishes: tuple[int, int], tools: Sequence[str]) -> None:
@@ -315,15 +322,15 @@ def by_the_sink(room: Room, dishes: tuple[int, int], tools: Sequence[str]) -> No
     for _ in range(draw_count(room.rng, dishes)):
         item = str(room.rng.choice(("plate", "bowl", "mug", "glass")))
         if item == "plate" and counter is not None and room.rng.random() < 0.5:
-            room.put(item, counter, _end_spot(counter, sink, 0.0, 0.2), face=washer.xy)
+            room.put(item, counter, _end_spot(counter, sink, 0.0, 0.2), user=washer)
             continue
         level = 2 if item == "plate" else int(room.rng.integers(2))
-        room.put(item, sink, sink.support_surfaces[level].centroid, face=washer.xy,
+        room.put(item, sink, sink.support_surfaces[level].centroid, user=washer,
                  level=level, jitter=0.05)
     for k, item in enumerate(tools):
         xy = offset(sink.position[:2], sink.yaw, -0.5 * sink.size[0] + 0.09,
                     0.5 * sink.size[1] - 0.07 - 0.11 * k)
-        room.put(item, sink, xy, face=washer.xy, level=0, jitter=0.02)
+        room.put(item, sink, xy, user=washer, level=0, jitter=0.02)
 
 
 def table_settings(room: Room, share: float) -> None:
@@ -336,10 +343,10 @@ def table_settings(room: Room, share: float) -> None:
             continue
         diner = room.sitter(chair)
         plate = _near_edge(table, diner.xy, 0.17)
-        room.put("plate", table, plate, face=diner.xy, jitter=0.02)
-        room.put("fork", table, offset(plate, diner.yaw, 0.0, 0.19), face=diner.xy)
-        room.put("knife", table, offset(plate, diner.yaw, 0.0, -0.19), face=diner.xy)
-        room.put("glass", table, offset(plate, diner.yaw, 0.2, -0.2), face=diner.xy)
+        room.put("plate", table, plate, user=diner, jitter=0.02)
+        room.put("fork", table, offset(plate, diner.yaw, 0.0, 0.19), user=diner)
+        room.put("knife", table, offset(plate, diner.yaw, 0.0, -0.19), user=diner)
+        room.put("glass", table, offset(plate, diner.yaw, 0.2, -0.2), user=diner)
 
 
 def table_centre(room: Room, items: Sequence[str]) -> None:
@@ -359,9 +366,9 @@ def mug_at_one_chair(room: Room) -> None:
         return
     diner = room.sitter(chairs[int(room.rng.integers(len(chairs)))])
     spot = _near_edge(table, diner.xy, 0.12)
-    room.put("mug", table, offset(spot, diner.yaw, 0.0, diner.hand_side * 0.12), face=diner.xy)
+    room.put("mug", table, offset(spot, diner.yaw, 0.0, diner.hand_side * 0.12), user=diner)
     room.put("phone", table, offset(spot, diner.yaw, 0.0, -diner.hand_side * 0.15),
-             face=diner.xy)
+             user=diner)
 
 
 def pillows(room: Room) -> None:
@@ -388,13 +395,16 @@ def nightstand_kit(room: Room, items: Sequence[str]) -> None:
     for item in items:  # a lamp takes the far quarter, the rest the nearest free ones
         order = quarters[::-1] if item == "desk_lamp" else quarters
         for spot in order:
-            if room.put(item, stand, spot, face=sleeper.xy, tries=3, jitter=0.02):
+            if room.put(item, stand, spot, user=sleeper, tries=3, jitter=0.02):
                 quarters.remove(spot)
                 break
 
 
 def shoes_by_bed(room: Room) -> None:
-    """A pair of shoes on the floor where the sleeper gets out of bed."""
+    """A pair of shoes on the floor where the sleeper gets out of bed.
+
+    They face the bed's side, not the sleeper at its head, so they record no user.
+    """
     bed = room.first("bed")
     if bed is None:
         return
