@@ -317,6 +317,153 @@ def test_cushions_rest_on_seats_or_beds(scenes):
             assert scene.get(cushion.support).category in ("sofa", "armchair", "bed")
 
 
+# -- users: the occupant each object was arranged for ----------------------------------------
+def _with_users(room):
+    """(object, its user's index or None, the support's category) per small object."""
+    return [(obj, u, None if obj.support is None else room.scene.get(obj.support).category)
+            for obj, u in zip(room.scene.objects, room.users, strict=True)]
+
+
+def test_users_are_aligned_with_the_objects_and_index_the_occupants(rooms):
+    for room in rooms:
+        assert len(room.users) == len(room.scene.objects), room.scene.id
+        for user in room.users:
+            assert user is None or (type(user) is int and 0 <= user < len(room.occupants)), (
+                room.scene.id, user)
+    assert sum(u is not None for room in rooms for u in room.users) >= 500
+
+
+def test_objects_face_their_users(rooms):
+    """The facing convention: an object with a user points its +x at that person.
+
+    Every rule aims the objects it puts for a person at that person's position after the
+    last placement jitter, so the bearing is exact: measured max 4e-16 rad over 1,600
+    living rooms and bedrooms (5 seeds x 400), hence 1e-9 here. The one exception is
+    the remote lying along a sofa arm, which faces across the sofa toward a point level
+    with itself at the sitter's lateral place: measured max 6.7 deg over 500 arm
+    remotes, hence 10 deg.
+    """
+    checked = Counter()
+    for room in rooms:
+        for obj, u, support in _with_users(room):
+            if u is None:
+                continue
+            arm_remote = obj.category == "remote" and support == "sofa"
+            tolerance = math.radians(10.0) if arm_remote else 1e-9
+            error = _angle_to(obj, room.occupants[u].position[:2])
+            assert error <= tolerance, (room.scene.id, obj.id)
+            checked["arm remote" if arm_remote else "aimed"] += 1
+    assert checked["aimed"] >= 1000 and checked["arm remote"] >= 20
+
+
+def test_shared_and_decorative_objects_have_no_user(rooms):
+    for room in rooms:
+        for obj, u, support in _with_users(room):
+            shared = (obj.category in ("decoration", "cushion", "shoe")
+                      or support in ("shelf", "cabinet", "dresser")
+                      or (obj.category == "tv" and support == "tv_stand"
+                          and room.scene.room_type == "living_room")
+                      or obj.source_type in ("bread", "fruit_bowl", "vase"))
+            if shared:
+                assert u is None, (room.scene.id, obj.id)
+
+
+def _rooms_of(rooms, persona: str) -> list:
+    chosen = [room for room in rooms if room.persona == persona]
+    assert len(chosen) >= 8, persona
+    return chosen
+
+
+def test_couch_potato_arranges_for_the_sofa_sitter(rooms):
+    """Remote, snack and mug (and phone, floor lamp) share one user: the sofa sitter."""
+    for room in _rooms_of(rooms, "couch_potato"):
+        kinds = {"remote", "snack", "mug", "phone", "floor_lamp"}
+        users = {u for obj, u, _ in _with_users(room) if obj.source_type in kinds}
+        assert len(users) == 1 and None not in users, room.scene.id
+        sitter = room.occupants[users.pop()]
+        assert sitter.posture == "sitting"
+        assert room.scene.get(sitter.furniture).category == "sofa"
+        placed = {o.source_type for o in room.scene.objects}
+        assert {"remote", "snack", "mug"} <= placed, room.scene.id
+
+
+def test_family_diners_each_get_one_place_setting(rooms):
+    """One diner per dining chair; a diner's plate, fork, knife and glass are one setting."""
+    for room in _rooms_of(rooms, "family"):
+        chairs = {f.id for f in room.scene.furniture if f.category == "chair"}
+        settings: dict[int, list] = {}
+        for obj, u, support in _with_users(room):
+            if u is not None and support == "dining_table":
+                settings.setdefault(u, []).append(obj)
+        diners = {room.occupants[u].furniture for u in settings}
+        assert diners == chairs, room.scene.id
+        for objects in settings.values():
+            kinds = [o.source_type for o in objects]
+            assert len(kinds) == len(set(kinds)), (room.scene.id, kinds)
+            assert set(kinds) <= {"plate", "fork", "knife", "glass"}, (room.scene.id, kinds)
+        plates = [o for o in room.scene.objects if o.source_type == "plate"
+                  and room.scene.get(o.support).category == "dining_table"]
+        assert len(plates) >= len(chairs) - 1, room.scene.id
+
+
+def test_a_desk_holds_the_things_of_one_user(rooms):
+    """Programmer and nomad: everything with a user on one desk shares the desk's sitter,
+    keyboard and mouse included, and the desks of a room have different sitters."""
+    checked = Counter()
+    for persona in ("programmer", "laptop_nomad"):
+        for room in _rooms_of(rooms, persona):
+            desk_users: dict[str, set] = {}
+            for obj, u, support in _with_users(room):
+                if support != "desk":
+                    continue
+                if obj.category in ("monitor", "keyboard", "mouse", "laptop", "pen"):
+                    assert u is not None, (room.scene.id, obj.id)
+                if u is not None:
+                    desk_users.setdefault(obj.support, set()).add(u)
+                    checked[obj.category] += 1
+            assert all(len(users) == 1 for users in desk_users.values()), room.scene.id
+            sitters = [next(iter(users)) for users in desk_users.values()]
+            assert len(set(sitters)) == len(sitters), room.scene.id
+            assert all(room.occupants[u].posture == "sitting" for u in sitters)
+    assert checked["keyboard"] >= 10 and checked["mouse"] >= 10 and checked["laptop"] >= 10
+
+
+def test_kitchen_and_bedroom_users(rooms):
+    """The cook's things are for the person at the stove, the sink's for the person at
+    the sink, a nightstand's kit and a bedroom tv for the person at the bed head."""
+    for room in rooms:
+        for obj, u, support in _with_users(room):
+            user = None if u is None else room.occupants[u]
+            if support in ("stove", "sink") or obj.source_type == "vegetables":
+                assert user is not None and user.posture == "standing", (room.scene.id, obj.id)
+                assert room.scene.get(user.furniture).category in ("stove", "sink")
+            if support == "nightstand" or (obj.category == "tv"
+                                           and room.scene.room_type == "bedroom"):
+                assert user is not None, (room.scene.id, obj.id)
+                assert room.scene.get(user.furniture).category == "bed"
+
+
+def test_share_of_objects_with_a_user(rooms):
+    """Per category, the share of objects with a recorded user. Measured on these 200
+    rooms: 1.0 for laptop, monitor, keyboard, mouse, pen, remote, phone, desk_light,
+    floor_light, utensil and clean_tool (every rule that puts them puts them for one
+    person); dishware 0.83 (385 / 466: the host's dishes and the stored ones have none);
+    food 0.40; all objects 0.47 (1238 / 2628); decoration, cushion and shoe 0."""
+    with_user, total = Counter(), Counter()
+    for room in rooms:
+        for obj, u, _ in _with_users(room):
+            total[obj.category] += 1
+            with_user[obj.category] += u is not None
+    minimum = {"laptop": 0.95, "monitor": 0.95, "keyboard": 0.95, "mouse": 0.95,
+               "pen": 0.95, "remote": 0.95, "phone": 0.95, "desk_light": 0.95,
+               "floor_light": 0.95, "utensil": 0.95, "clean_tool": 0.95,
+               "dishware": 0.75, "food": 0.3}
+    for category, share in minimum.items():
+        assert with_user[category] / total[category] >= share, category
+    assert sum(with_user.values()) / sum(total.values()) >= 0.42
+    assert with_user["decoration"] == with_user["cushion"] == with_user["shoe"] == 0
+
+
 # -- speed and independence from the model -------------------------------------------------------
 def test_one_hundred_scenes_are_fast():
     make_synthetic(1)  # imports done
