@@ -26,9 +26,22 @@ Angles are wrapped to [-pi, pi).
 
 Affordance (Eq. 2-6)
 --------------------
-``log psi_ho = log LogNormal(d; mu_d, sigma_d) + log VonMises(r; mu_r, kappa_r)
-+ log VonMises(o; mu_o, kappa_o) + log Normal(v; mu_v, sigma_v)``, each fully
-normalised::
+psi_ho is a density over the object's relative location and yaw (the notes, "Affordance
+psi_ho"; Section 3.2: "the probability distribution of the object's relative 3D location
+x with respect to a human pose h")::
+
+    log psi_ho = log LogNormal(d; mu_d, sigma_d) + log VonMises(r; mu_r, kappa_r)
+                 + log VonMises(o; mu_o, kappa_o) + log Normal(v; mu_v, sigma_v) - log d
+
+(d, r, v) are coordinates of the space around the reference joint: with rho the
+horizontal distance, dx dy dz = rho drho dr dv = d dd dr dv (rho drho = d dd at fixed v),
+so the product of the four densities, a density over (d, r, o, v), becomes one over
+(x, y, z, yaw) by the Jacobian 1/d. Without it the posterior of the human given an object
+picks up the floor's area element (the humans at horizontal distance rho grow like rho)
+and every MAP step moves mu_d outward by about sigma_d^2. The normaliser of the truncated
+support d >= |v| is ignored, as the paper ignores it. :data:`DENSITIES` names the two
+forms, ``density="location"`` (the default, the model) and ``density="features"`` (the
+density over (d, r, o, v), kept as an ablation). Each term is fully normalised::
 
     log LogNormal(d; mu, sigma) = -log d - log sigma - log(2 pi)/2 - (log d - mu)^2 / (2 sigma^2)
     log VonMises(x; mu, kappa)  = kappa cos(x - mu) - log(2 pi) - log I0(kappa)
@@ -156,6 +169,10 @@ NEWTON_STEPS = 20
 MAX_LOG_STEP = 2.0
 #: Default number of (object, candidate, type) entries per chunk of :func:`log_psi_table`.
 TABLE_CHUNK_ELEMENTS = 1 << 17
+#: The forms of psi_ho (module docstring): over the relative location (the model), or over
+#: the features (d, r, o, v) without the Jacobian 1/d (an ablation).
+DENSITIES = ("location", "features")
+DEFAULT_DENSITY = "location"
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -394,8 +411,16 @@ def _raise_first_bad(bad: Tensor, value: Tensor, name: str, requirement: str) ->
 # --------------------------------------------------------------------------- density
 
 
+def check_density(density: str) -> str:
+    """``density`` if it is one of :data:`DENSITIES`, else a ``ValueError``."""
+    if density not in DENSITIES:
+        raise ValueError(f"affordance_density must be one of {DENSITIES}, got {density!r}")
+    return density
+
+
 def affordance_log_density(features: RelativeFeatures, params: AffordanceParams,
-                           types: Tensor | None = None) -> Tensor:
+                           types: Tensor | None = None, *,
+                           density: str = DEFAULT_DENSITY) -> Tensor:
     """log psi_ho (Eq. 2-6), fully normalised.
 
     Args:
@@ -404,6 +429,8 @@ def affordance_log_density(features: RelativeFeatures, params: AffordanceParams,
         types: ``None`` to score every type, or an integer tensor of type indices
             broadcasting against ``F`` (e.g. ``(N, 1)`` for per-object types against
             ``(N, C)`` features).
+        density: ``"location"`` (over the object's relative location and yaw, with the
+            Jacobian 1/d) or ``"features"`` (over (d, r, o, v)); module docstring.
 
     Returns:
         ``F + (M,)`` if ``types`` is None, else the broadcast shape of ``F`` and ``types``.
@@ -412,11 +439,11 @@ def affordance_log_density(features: RelativeFeatures, params: AffordanceParams,
     """
     d, r, o, v = features
     geometry = (d.log(), torch.cos(r), torch.sin(r), torch.cos(o), torch.sin(o), v)
-    return _log_psi(geometry, params, types)
+    return _log_psi(geometry, params, types, check_density(density))
 
 
 def _log_psi(geometry: tuple[Tensor, ...], params: AffordanceParams,
-             types: Tensor | None) -> Tensor:
+             types: Tensor | None, density: str) -> Tensor:
     """The density from ``(log d, cos r, sin r, cos o, sin o, v)``, each of shape ``F``.
 
     The von Mises exponent is written -kappa/2 |u(x) - u(mu)|^2: the difference of
@@ -436,9 +463,11 @@ def _log_psi(geometry: tuple[Tensor, ...], params: AffordanceParams,
                   + _log_i0e(kappa_r) + _log_i0e(kappa_o))
     z_d = (log_d - mu_d) * torch.exp(-log_sigma_d)
     z_v = (v - mu_v) * torch.exp(-log_sigma_v)
-    return -(normaliser + log_d + 0.5 * (z_d * z_d + z_v * z_v
-                                         + kappa_r * _chord2(cos_r, sin_r, mu_r)
-                                         + kappa_o * _chord2(cos_o, sin_o, mu_o)))
+    # LogNormal's own 1/d, and for a density over location the Jacobian's 1/d as well
+    jacobian = log_d + log_d if density == "location" else log_d
+    return -(normaliser + jacobian + 0.5 * (z_d * z_d + z_v * z_v
+                                            + kappa_r * _chord2(cos_r, sin_r, mu_r)
+                                            + kappa_o * _chord2(cos_o, sin_o, mu_o)))
 
 
 def _chord2(cos_x: Tensor, sin_x: Tensor, mu: Tensor) -> Tensor:
@@ -454,7 +483,7 @@ def _log_i0e(kappa: Tensor) -> Tensor:
 
 def log_psi_table(obj_position: Tensor, obj_yaw: Tensor, reference: Tensor, human_yaw: Tensor,
                   params: AffordanceParams, types: Tensor | None = None, *,
-                  chunk_size: int | None = None) -> Tensor:
+                  density: str = DEFAULT_DENSITY, chunk_size: int | None = None) -> Tensor:
     """log psi of every object against every candidate human, for the h-update (Eq. 14).
 
     Equal (to float rounding) to ``affordance_log_density(pairwise_features(...), params)``
@@ -465,6 +494,7 @@ def log_psi_table(obj_position: Tensor, obj_yaw: Tensor, reference: Tensor, huma
         obj_position: ``(N, 3)``; obj_yaw: ``(N,)``; reference: ``(C, 3)``; human_yaw: ``(C,)``.
         params: Theta of M types.
         types: ``None`` for all types, or ``(N,)`` type indices, one per object.
+        density: the form of psi (:func:`affordance_log_density`).
         chunk_size: candidates per chunk; default about :data:`TABLE_CHUNK_ELEMENTS`
             table entries per chunk, small enough for the temporaries to stay in cache.
 
@@ -474,6 +504,7 @@ def log_psi_table(obj_position: Tensor, obj_yaw: Tensor, reference: Tensor, huma
         chunk, ``N * chunk_size * M`` elements each (512 KiB in float32 at the default
         size), whatever C is.
     """
+    check_density(density)
     num_objects, num_candidates = obj_position.shape[0], reference.shape[0]
     width = params.num_types if types is None else 1
     if chunk_size is None:
@@ -488,7 +519,7 @@ def log_psi_table(obj_position: Tensor, obj_yaw: Tensor, reference: Tensor, huma
         stop = min(start + chunk_size, num_candidates)
         geometry = _pairwise_geometry(obj_position, obj_heading, reference[start:stop],
                                       human_yaw[start:stop])
-        table[:, start:stop] = _log_psi(geometry, params, object_types)
+        table[:, start:stop] = _log_psi(geometry, params, object_types, density)
     return table
 
 

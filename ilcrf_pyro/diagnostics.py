@@ -372,7 +372,8 @@ class LabelingChains:
             position, yaw, human_candidates(self.scene, self.grid_step, self.num_yaws,
                                             dtype=theta.dtype),
             theta, self.affordances.prior, alpha_h=self.alpha_h, num_aux=self.num_aux,
-            type_concentration=self.type_concentration))
+            type_concentration=self.type_concentration,
+            affordance_density=self.affordances.density))
 
 
 @dataclass(eq=False)

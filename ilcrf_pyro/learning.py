@@ -59,7 +59,7 @@ import dataclasses
 import math
 import os
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -68,15 +68,17 @@ from torch import Tensor
 from tqdm.auto import tqdm
 
 from ilcrf_pyro.affordances import (
+    DEFAULT_DENSITY,
     FIELDS,
     KAPPA_MIN,
     LOG_KAPPA_O,
     AffordanceParams,
     AffordancePrior,
+    check_density,
 )
 from ilcrf_pyro.checks import check_int, check_positive
 from ilcrf_pyro.human_priors import HUMAN_PRIORS, DirichletProcess, HumanPrior, human_prior
-from ilcrf_pyro.humans import human_candidates
+from ilcrf_pyro.humans import HumanCandidates, human_candidates
 from ilcrf_pyro.inference import (
     PHASES,
     Chain,
@@ -142,8 +144,9 @@ class LearnedAffordances:
         theta: :class:`~ilcrf_pyro.affordances.AffordanceParams` ``(M, 8)``.
         counts: training objects per class, ``(M,)`` ints.
         settings: every argument that fixes the run (:data:`RUN_SETTINGS`, ``dtype``,
-            the human prior as ``human_prior``, ``num_humans``, ``alpha_h``, ``classes``,
-            ``prior`` as ``{"loc", "scale"}`` lists); plain Python values.
+            the human prior as ``human_prior``, ``num_humans``, ``alpha_h``,
+            ``affordance_density``, ``classes``, ``prior`` as ``{"loc", "scale"}``
+            lists); plain Python values.
         log_joint_trace: per iteration, the log joint summed over scenes.
         num_humans_trace: per iteration, the occupied humans summed over scenes.
         theta_trace: per iteration, Theta after its MAP update: an ``(M, 8)`` CPU tensor
@@ -151,8 +154,9 @@ class LearnedAffordances:
             Empty for files saved before it was recorded.
         humans_trace: per iteration, ``{scene_id: (K_s,) long}``: the distinct candidate
             indices (into the scene's :func:`~ilcrf_pyro.humans.human_candidates` with the
-            run's ``grid_step`` and ``num_yaws``) of the occupied humans of each chain after
-            the iteration. Empty for files saved before it was recorded.
+            run's ``grid_step`` and ``num_yaws``, or into its set of ``human_sets``) of the
+            occupied humans of each chain after the iteration. Empty for files saved before
+            it was recorded.
         chains: per trained scene, ``{"scene_id", "object_ids", "z" (N,), "h" (N,),
             "sitting" (N,) bool}``: the final chain state (z, h as in
             :class:`~ilcrf_pyro.inference.problem.GibbsState`) and whether each object's
@@ -181,6 +185,13 @@ class LearnedAffordances:
     def prior(self) -> AffordancePrior:
         """B_psi of the run, in Theta's dtype (test-time samplers use the same prior)."""
         return _prior_from_settings(self.settings, self.theta.dtype)
+
+    @property
+    def density(self) -> str:
+        """The form of psi_ho the affordances were learned with (:data:`~ilcrf_pyro.
+        affordances.DENSITIES`); files written before it was a setting used
+        ``"features"``."""
+        return self.settings.get("affordance_density", LEGACY_DENSITY)
 
     @property
     def num_iterations(self) -> int:
@@ -268,7 +279,10 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
                     num_yaws: int | None = None, num_aux: int | None = None,
                     seed: int | None = None, min_count: int | None = None,
                     humans: HumanPrior | None = None, prior: AffordancePrior | None = None,
-                    classes: Sequence[str] | None = None, progress: bool = True,
+                    affordance_density: str | None = None,
+                    classes: Sequence[str] | None = None,
+                    human_sets: Mapping[str, HumanCandidates] | None = None,
+                    progress: bool = True,
                     device: torch.device | str | None = None,
                     dtype: torch.dtype | None = None,
                     resume: LearnedAffordances | None = None) -> LearnedAffordances:
@@ -285,8 +299,13 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
             FLCRF, :class:`~ilcrf_pyro.human_priors.PerObjectHumans` the ILCRF-NSH; a
             prior without humans learns nothing and is refused).
         prior: B_psi (default ``AffordancePrior()``).
+        affordance_density: the form of psi_ho in the chains (default ``"location"``, a
+            density over the object's relative location; ``"features"``: the ablation).
         classes: class names to learn (default: every category with >= ``min_count``
             objects).
+        human_sets: ``{scene id: candidate set}``, the humans of those scenes instead of
+            their lattice (e.g. the true occupants of synthetic rooms: an oracle); not a
+            setting of the run, so a resumed run must be given the same.
         progress: show a tqdm bar over iterations with the summed log joint.
         device: where the chains run (default CPU); dtype: float dtype (default float32).
         resume: a previous result for the same scenes: its chains, Theta, generator state
@@ -308,6 +327,8 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
              "num_yaws": num_yaws, "num_aux": num_aux, "seed": seed, "min_count": min_count,
              "dtype": None if dtype is None else _dtype_name(dtype),
              **({} if humans is None else _humans_settings(humans)),
+             "affordance_density": (None if affordance_density is None
+                                    else check_density(affordance_density)),
              "classes": None if classes is None else list(classes),
              "prior": None if prior is None else _prior_settings(prior)}
     scenes = list(scenes)
@@ -316,7 +337,8 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
     settings = _resolve_settings(given, resume)
     device = torch.device("cpu") if device is None else torch.device(device)
     generator = torch.Generator(device=device)
-    chains, learned, counts = _start(scenes, settings, device, generator, resume)
+    chains, learned, counts = _start(scenes, settings, device, generator, resume,
+                                     human_sets or {})
     log_joints = [] if resume is None else list(resume.log_joint_trace)
     num_humans = [] if resume is None else list(resume.num_humans_trace)
     thetas = [] if resume is None else list(resume.theta_trace)
@@ -353,7 +375,8 @@ def _pooled_map(states: Sequence[GibbsState]) -> AffordanceParams:
 
 
 def _start(scenes: list[Scene], settings: dict, device: torch.device,
-           generator: torch.Generator, resume: LearnedAffordances | None):
+           generator: torch.Generator, resume: LearnedAffordances | None,
+           human_sets: Mapping[str, HumanCandidates]):
     """The chains, the learned class names and their counts, fresh or resumed."""
     learned, counts = _select_classes(scenes, settings["classes"], settings["min_count"])
     dtype = getattr(torch, settings["dtype"])
@@ -374,11 +397,13 @@ def _start(scenes: list[Scene], settings: dict, device: torch.device,
             continue
         if resume is not None and scene.id not in saved:
             raise ValueError(f"resume: scene {scene.id!r} has no saved chain")
+        candidates = (human_sets[scene.id].to(device, dtype) if scene.id in human_sets else
+                      human_candidates(scene, settings["grid_step"], settings["num_yaws"],
+                                       device=device, dtype=dtype))
         problem = GibbsProblem(
-            human_candidates(scene, settings["grid_step"], settings["num_yaws"], device=device,
-                             dtype=dtype),
+            candidates,
             prior=prior, humans=humans, alpha_psi=1.0, num_aux=settings["num_aux"],
-            omega_mode="fixed")
+            omega_mode="fixed", affordance_density=settings["affordance_density"])
         position, yaw, omega = object_tensors(objects, learned, dtype=dtype, device=device)
         ids = [obj.id for obj in objects]
         if resume is None:
@@ -465,13 +490,16 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
     """Fill defaults (fresh run) or the saved settings (resume); check the values."""
     if resume is None:
         defaults = {**dataclasses.asdict(LearningSettings()), "dtype": "float32",
-                    **_humans_settings(DirichletProcess())}
+                    **_humans_settings(DirichletProcess()),
+                    "affordance_density": DEFAULT_DENSITY}
         settings = {key: defaults[key] for key in _SETTINGS_ORDER}
         settings |= {"classes": None, "prior": _prior_settings(AffordancePrior())}
         settings.update({key: value for key, value in given.items() if value is not None})
     else:
-        # runs saved before the human prior was a setting had the DP
-        settings = {**_humans_settings(DirichletProcess()), **resume.settings}
+        # runs saved before the human prior and the density were settings had the DP and
+        # the density over the features
+        settings = {**_humans_settings(DirichletProcess()),
+                    "affordance_density": LEGACY_DENSITY, **resume.settings}
         for key, value in given.items():
             if value is not None and value != settings.get(key):
                 raise ValueError(f"resume: {key}={value!r} differs from the saved run's "
@@ -485,7 +513,9 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
 
 #: The order of the keys of :attr:`LearnedAffordances.settings` (then classes, prior).
 _SETTINGS_ORDER = ("sweeps_per_iteration", "grid_step", "num_yaws", "alpha_h", "num_aux", "seed",
-                   "min_count", "dtype", "human_prior", "num_humans")
+                   "min_count", "dtype", "human_prior", "num_humans", "affordance_density")
+#: The form of psi_ho of runs saved before it was a setting.
+LEGACY_DENSITY = "features"
 
 
 def _humans_settings(humans: HumanPrior) -> dict:

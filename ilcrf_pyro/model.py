@@ -100,6 +100,7 @@ from pyro.distributions import constraints
 from torch import Tensor
 
 from ilcrf_pyro.affordances import (
+    DEFAULT_DENSITY,
     AffordanceParams,
     AffordancePrior,
     affordance_log_density,
@@ -433,7 +434,8 @@ def ilcrf_model(obj_position: Tensor, obj_yaw: Tensor, candidates: HumanCandidat
                 theta: AffordanceParams | None = None, omega: Tensor | None = None,
                 num_types: int | None = None,
                 object_potentials: ObjectPotentials | None = None,
-                type_concentration: Tensor | None = None) -> ILCRFState:
+                type_concentration: Tensor | None = None,
+                affordance_density: str = DEFAULT_DENSITY) -> ILCRFState:
     """The ILCRF of one scene (Definition 3; module docstring for the sites and choices).
 
     Args:
@@ -453,6 +455,9 @@ def ilcrf_model(obj_position: Tensor, obj_yaw: Tensor, candidates: HumanCandidat
         type_concentration: ``(M,)`` Dirichlet weights: omega ~ DirichletCategorical over
             M fixed types (the learned ones, testing) instead of CRP(alpha_psi); M is
             then its length.
+        affordance_density: the form of psi_ho: ``"location"``, a density over the
+            object's relative location (the model), or ``"features"`` (an ablation);
+            :mod:`ilcrf_pyro.affordances`.
 
     Returns:
         The :class:`ILCRFState` of the run (prior draw, or the conditioned values).
@@ -480,7 +485,8 @@ def ilcrf_model(obj_position: Tensor, obj_yaw: Tensor, candidates: HumanCandidat
     human = h[z]
     features = relative_features(obj_position, obj_yaw, reference[human], human_yaw[human])
     with pyro.plate("objects", num_objects):
-        pyro.factor("psi_ho", affordance_log_density(features, params, types=omega))
+        pyro.factor("psi_ho", affordance_log_density(features, params, types=omega,
+                                                     density=affordance_density))
     if object_potentials is not None:
         pyro.factor("psi_oo", _object_log_potential(object_potentials, obj_position, obj_yaw))
     return ILCRFState(z, h, omega, params)
@@ -490,7 +496,8 @@ def log_joint(state: ILCRFState, obj_position: Tensor, obj_yaw: Tensor,
               candidates: HumanCandidates, *, alpha_h, alpha_psi, prior: AffordancePrior,
               omega_fixed: bool = False,
               object_potentials: ObjectPotentials | None = None,
-              type_concentration: Tensor | None = None) -> Tensor:
+              type_concentration: Tensor | None = None,
+              affordance_density: str = DEFAULT_DENSITY) -> Tensor:
     """Log joint of a full state, by tracing :func:`ilcrf_model` conditioned on it.
 
     Args:
@@ -515,7 +522,8 @@ def log_joint(state: ILCRFState, obj_position: Tensor, obj_yaw: Tensor,
     trace = poutine.trace(poutine.condition(ilcrf_model, data=data)).get_trace(
         obj_position, obj_yaw, candidates, alpha_h=alpha_h, alpha_psi=alpha_psi, prior=prior,
         omega=omega, num_types=state.theta.num_types,
-        object_potentials=object_potentials, type_concentration=type_concentration)
+        object_potentials=object_potentials, type_concentration=type_concentration,
+        affordance_density=affordance_density)
     return trace.log_prob_sum()
 
 
@@ -523,7 +531,8 @@ def log_joint_direct(state: ILCRFState, obj_position: Tensor, obj_yaw: Tensor,
                      candidates: HumanCandidates, *, alpha_h, alpha_psi, prior: AffordancePrior,
                      omega_fixed: bool = False,
                      object_potentials: ObjectPotentials | None = None,
-                     type_concentration: Tensor | None = None) -> Tensor:
+                     type_concentration: Tensor | None = None,
+                     affordance_density: str = DEFAULT_DENSITY) -> Tensor:
     """:func:`log_joint` in plain torch: EPPF(z) + EPPF(omega) - N log C + sum log B_psi
     + sum_i log psi_{omega_i}(x_i, h_{z_i}) + psi_oo.
 
@@ -550,7 +559,7 @@ def log_joint_direct(state: ILCRFState, obj_position: Tensor, obj_yaw: Tensor,
                                  inputs.alpha_psi)
     total = total + prior.log_prob(state.theta).sum()
     slots = log_psi_table(obj_position, obj_yaw, reference[state.h], human_yaw[state.h],
-                          state.theta, types=state.omega)
+                          state.theta, types=state.omega, density=affordance_density)
     total = total + slots.gather(1, state.z[:, None]).sum()
     if object_potentials is not None:
         total = total + _object_log_potential(object_potentials, obj_position, obj_yaw)

@@ -19,6 +19,7 @@ A ``models/`` file names settings of the one ILCRF (no model code lives in it)::
     object_context = true           # psi_oo edges (E_Y)
     shared_affordance = false       # one affordance for all classes
     support_prior = true            # psi_o: weigh placements by support-type frequency
+    affordance_density = "location" # psi_ho over the relative location; "features": ablation
     engine = "gibbs"                # gibbs | mix | svi | nuts | chance | obj
     num_crfs = 5                    # the engine's options: num_crfs (gibbs, mix),
                                     # mix_weight (mix), truncation (svi, nuts),
@@ -48,11 +49,12 @@ from __future__ import annotations
 import dataclasses
 import os
 import tomllib
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from ilcrf_pyro.affordances import DEFAULT_DENSITY, check_density
 from ilcrf_pyro.arrangement.algorithm import ArrangementSettings
 from ilcrf_pyro.arrangement.engines import ENGINES, Engine, Gibbs, engine_options
 from ilcrf_pyro.checks import check_bool
@@ -93,6 +95,10 @@ class ModelSpec:
         shared_affordance: one affordance for all classes (ILCRF-Aff).
         support_prior: the chain weighs placements by psi_o, the learned support-type
             frequencies; False: uniform.
+        affordance_density: the form of psi_ho, ``"location"`` (a density over the
+            object's relative location, the model) or ``"features"`` (the density over
+            (d, r, o, v) without the Jacobian 1/d, an ablation); in learning and at test.
+            Models without humans have no psi_ho and ignore it.
         engine: the arrangement engine with its options.
         learning: the training phase's settings.
         arrangement: :func:`~ilcrf_pyro.arrangement.algorithm.arrange`'s settings.
@@ -105,6 +111,7 @@ class ModelSpec:
     object_context: bool = True
     shared_affordance: bool = False
     support_prior: bool = True
+    affordance_density: str = DEFAULT_DENSITY
     engine: Engine = field(default_factory=Gibbs)
     learning: LearningSettings = field(default_factory=LearningSettings)
     arrangement: ArrangementSettings = field(default_factory=ArrangementSettings)
@@ -126,6 +133,7 @@ class ModelSpec:
         for key in _FLAGS:
             check_bool(key, getattr(self, key), where)
         try:
+            check_density(self.affordance_density)
             self.engine.check(self)
         except ValueError as error:
             raise ValueError(f"{where}: {error}") from error
@@ -152,7 +160,8 @@ class ModelSpec:
         options = {key: value for key, value in self.engine.options().items()
                    if value is not None}
         return {"name": self.name, "description": self.description, **self.humans.settings(),
-                **{key: getattr(self, key) for key in _FLAGS}, "engine": self.engine.name,
+                **{key: getattr(self, key) for key in _FLAGS},
+                "affordance_density": self.affordance_density, "engine": self.engine.name,
                 **options, "learning": dataclasses.asdict(self.learning),
                 "arrangement": dataclasses.asdict(self.arrangement)}
 
@@ -169,7 +178,8 @@ class ModelSpec:
         if not isinstance(data, dict):
             raise ValueError(f"{where}: a model is a table of settings, got {data!r}")
         options = engine_options()
-        allowed = {"name", "description", *_HUMAN_KEYS, *_FLAGS, "engine", *options, *_TABLES}
+        allowed = {"name", "description", *_HUMAN_KEYS, *_FLAGS, "affordance_density", "engine",
+                   *options, *_TABLES}
         unknown = sorted(set(data) - allowed)
         if unknown:
             raise ValueError(f"{where}: unknown keys {unknown}; allowed: {sorted(allowed)}")
@@ -202,6 +212,7 @@ class ModelSpec:
                                    num_humans=data.get("num_humans"),
                                    alpha_h=data.get("alpha_h")),
                 **{key: data[key] for key in _FLAGS if key in data},
+                affordance_density=data.get("affordance_density", DEFAULT_DENSITY),
                 engine=ENGINES[engine_name](**given),
                 learning=LearningSettings(**tables["learning"]),
                 arrangement=ArrangementSettings(**tables["arrangement"]), source=source)
@@ -232,7 +243,8 @@ class ModelSpec:
             data.pop("num_humans", None)
             if new_humans in HUMAN_PRIORS and not HUMAN_PRIORS[new_humans].has_concentration:
                 data.pop("alpha_h", None)
-        top = {"name", "description", *_HUMAN_KEYS, *_FLAGS, "engine", *engine_options()}
+        top = {"name", "description", *_HUMAN_KEYS, *_FLAGS, "affordance_density", "engine",
+               *engine_options()}
         for key, value in overrides.items():
             if key in top:
                 data[key] = value
@@ -248,7 +260,7 @@ class ModelSpec:
         """A copy with arrangement settings or engine options changed, the changes a fitted
         model can take (:meth:`with_settings` for the rest)."""
         allowed = {*_fields(ArrangementSettings), *engine_options()}
-        known = {"name", "description", *_HUMAN_KEYS, *_FLAGS, "engine",
+        known = {"name", "description", *_HUMAN_KEYS, *_FLAGS, "affordance_density", "engine",
                  *_fields(LearningSettings), *_TABLES}
         unknown = sorted(set(overrides) - allowed - known)
         if unknown:
@@ -264,13 +276,14 @@ class ModelSpec:
                                   **{key: value for key, value in overrides.items()
                                      if key not in _fields(ArrangementSettings)})
 
-    def fit(self, train_scenes: Sequence[Scene], *, progress: bool = False) -> FittedModel:
+    def fit(self, train_scenes: Sequence[Scene], *, progress: bool = False,
+            human_sets: Mapping | None = None) -> FittedModel:
         """Fit on ``train_scenes``: :meth:`FittedModel.fit
         <ilcrf_pyro.arrangement.fitted.FittedModel.fit>` (support model, psi_oo and
-        affordances as the model needs)."""
+        affordances as the model needs; ``human_sets``: an oracle's humans)."""
         from ilcrf_pyro.arrangement.fitted import FittedModel  # it imports this module
 
-        return FittedModel.fit(self, train_scenes, progress=progress)
+        return FittedModel.fit(self, train_scenes, progress=progress, human_sets=human_sets)
 
 
 # ------------------------------------------------------------------------------ files

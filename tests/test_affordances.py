@@ -13,6 +13,7 @@ from scipy import stats
 from torch.distributions import LogNormal, Normal, VonMises
 
 from ilcrf_pyro.affordances import (
+    DENSITIES,
     DISTANCE_EPS,
     FIELDS,
     KAPPA_MAX,
@@ -61,12 +62,17 @@ def random_features(shape, generator: torch.Generator, dtype=torch.float64) -> R
                             uniform(-1.5, 1.5))
 
 
-def reference_log_density(features: RelativeFeatures, params: AffordanceParams) -> torch.Tensor:
-    """The same sum through torch.distributions, features (...,) -> (..., M)."""
+def reference_log_density(features: RelativeFeatures, params: AffordanceParams,
+                          density: str = "location") -> torch.Tensor:
+    """The same sum through torch.distributions, features (...,) -> (..., M); the density
+    over location divides by the Jacobian d."""
     d, r, o, v = (t.unsqueeze(-1) for t in features)
     p = params
-    return (LogNormal(p.mu_d, p.sigma_d).log_prob(d) + VonMises(p.mu_r, p.kappa_r).log_prob(r)
-            + VonMises(p.mu_o, p.kappa_o).log_prob(o) + Normal(p.mu_v, p.sigma_v).log_prob(v))
+    features_form = (LogNormal(p.mu_d, p.sigma_d).log_prob(d)
+                     + VonMises(p.mu_r, p.kappa_r).log_prob(r)
+                     + VonMises(p.mu_o, p.kappa_o).log_prob(o)
+                     + Normal(p.mu_v, p.sigma_v).log_prob(v))
+    return features_form - d.log() if density == "location" else features_form
 
 
 # --------------------------------------------------------------------------- features
@@ -244,13 +250,59 @@ def test_bad_shapes_and_state_rejected():
 # --------------------------------------------------------------------------- density
 
 
-def test_density_matches_torch_distributions():
+@pytest.mark.parametrize("density", DENSITIES)
+def test_density_matches_torch_distributions(density):
     g = torch.Generator().manual_seed(2)
     params = random_params(3, g)
     features = random_features((7, 5), g)
-    ours = affordance_log_density(features, params)
+    ours = affordance_log_density(features, params, density=density)
     assert ours.shape == (7, 5, 3)
-    assert torch.allclose(ours, reference_log_density(features, params), rtol=1e-6, atol=1e-6)
+    assert torch.allclose(ours, reference_log_density(features, params, density), rtol=1e-6,
+                          atol=1e-6)
+
+
+def test_the_two_forms_differ_by_the_jacobian_only():
+    g = torch.Generator().manual_seed(12)
+    params = random_params(2, g)
+    features = random_features((40,), g)
+    location = affordance_log_density(features, params)  # the default
+    torch.testing.assert_close(location, affordance_log_density(features, params,
+                                                                density="location"))
+    torch.testing.assert_close(location + features.d.log()[:, None],
+                               affordance_log_density(features, params, density="features"))
+    with pytest.raises(ValueError, match=r"affordance_density must be one of \('location', "
+                                         r"'features'\), got 'volume'"):
+        affordance_log_density(features, params, density="volume")
+
+
+def _integral_over_location(params: AffordanceParams, density: str, step: float = 0.05,
+                            num_yaws: int = 16) -> float:
+    """The midpoint-rule integral of psi over a 3 x 3 x 2.4 m box around a torso at
+    (0, 0, 1.2) facing +x, and over the object's yaw."""
+    axis = torch.arange(-1.5 + step / 2, 1.5, step, dtype=torch.float64)
+    heights = torch.arange(step / 2, 2.4, step, dtype=torch.float64)
+    grid = torch.stack(torch.meshgrid(axis, axis, heights, indexing="ij"), -1).reshape(-1, 3)
+    reference = torch.tensor([0.0, 0.0, 1.2], dtype=torch.float64)
+    total = 0.0
+    for yaw in 2 * math.pi * torch.arange(num_yaws, dtype=torch.float64) / num_yaws:
+        features = relative_features(grid, yaw.expand(len(grid)), reference,
+                                     torch.zeros((), dtype=torch.float64))
+        psi = affordance_log_density(features, params, density=density).exp()[:, 0]
+        total += float(psi.sum()) * step ** 3 * (2 * math.pi / num_yaws)
+    return total
+
+
+def test_psi_is_a_density_over_the_objects_location_and_yaw():
+    """Its mass inside a box that holds the affordance is 1 (to the grid's resolution and
+    the ignored truncation d >= |v|). The density over the features is not one over space:
+    it weighs every point by d more (dx dy dz = d dd dr dv), so over space it integrates to
+    E[d] = exp(mu_d + sigma_d^2 / 2), 0.816 here."""
+    params = AffordanceParams.from_constrained(
+        mu_d=math.log(0.8), sigma_d=0.2, mu_r=0.4, kappa_r=3.0, mu_o=2.0, kappa_o=1.5,
+        mu_v=-0.1, sigma_v=0.1, dtype=torch.float64)
+    assert _integral_over_location(params, "location") == pytest.approx(1.0, abs=0.02)
+    features_mass = _integral_over_location(params, "features")  # E[d] of the log-normal
+    assert features_mass == pytest.approx(math.exp(math.log(0.8) + 0.2 ** 2 / 2), rel=0.02)
 
 
 def test_density_with_per_object_types_gathers_the_type():
@@ -273,7 +325,7 @@ def test_density_is_differentiable_in_theta():
 
 
 def scipy_log_density(features: RelativeFeatures, params: AffordanceParams) -> np.ndarray:
-    """float64 scipy reference, features (...,) -> (..., M)."""
+    """float64 scipy reference of the density over location, features (...,) -> (..., M)."""
     d, r, o, v = (t.double().numpy()[..., None] for t in features)
     p = params.to(dtype=torch.float64)
     mu_d, sigma_d, mu_r, kappa_r, mu_o, kappa_o, mu_v, sigma_v = (
@@ -281,7 +333,7 @@ def scipy_log_density(features: RelativeFeatures, params: AffordanceParams) -> n
     return (stats.lognorm.logpdf(d, s=sigma_d, scale=np.exp(mu_d))
             + stats.vonmises.logpdf(r, kappa_r, loc=mu_r)
             + stats.vonmises.logpdf(o, kappa_o, loc=mu_o)
-            + stats.norm.logpdf(v, loc=mu_v, scale=sigma_v))
+            + stats.norm.logpdf(v, loc=mu_v, scale=sigma_v) - np.log(d))
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])

@@ -79,7 +79,8 @@ def sharp_theta(num_types: int) -> AffordanceParams:
 
 
 def model_kwargs(problem: GibbsProblem, omega_mode: str, num_types: int) -> dict:
-    kwargs = dict(alpha_h=problem.humans.alpha, alpha_psi=problem.alpha_psi, prior=PRIOR)
+    kwargs = dict(alpha_h=problem.humans.alpha, alpha_psi=problem.alpha_psi, prior=PRIOR,
+                  affordance_density=problem.affordance_density)
     if omega_mode == "fixed":
         kwargs["omega_fixed"] = True
     if omega_mode == "types":
@@ -95,7 +96,7 @@ def trace_log_joint(state_like: ILCRFState, position, yaw, problem, omega_mode):
 
 
 def random_state(seed: int, omega_mode: str, num_objects: int = 5, num_candidates: int = 7,
-                 sweeps: int = 3):
+                 sweeps: int = 3, density: str = "location"):
     generator = torch.Generator().manual_seed(seed)
     candidates = make_candidates(num_candidates, seed)
     position, yaw = make_objects(num_objects, seed)
@@ -105,7 +106,7 @@ def random_state(seed: int, omega_mode: str, num_objects: int = 5, num_candidate
     if omega_mode == "dp":
         omega = canonicalize(omega)[0]
     problem = GibbsProblem(candidates, prior=PRIOR, humans=DirichletProcess(0.8), alpha_psi=1.3,
-                           num_aux=1, omega_mode=omega_mode)
+                           num_aux=1, omega_mode=omega_mode, affordance_density=density)
     state = init_state(problem, position, yaw, theta, omega, generator)
     updates = ("z", "h") + (("omega",) if omega_mode != "fixed" else ())
     for _ in range(sweeps):
@@ -114,10 +115,12 @@ def random_state(seed: int, omega_mode: str, num_objects: int = 5, num_candidate
 
 
 # -- 1. conditionals are differences of the Pyro model's log joint ------------------------
+@pytest.mark.parametrize("density", ["location", "features"])
 @pytest.mark.parametrize("omega_mode", ["fixed", "types", "dp"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_kernel_log_joint_equals_pyro_trace(omega_mode, seed):
-    state, _ = random_state(seed, omega_mode)
+def test_kernel_log_joint_equals_pyro_trace(omega_mode, seed, density):
+    state, _ = random_state(seed, omega_mode, density=density)
+    assert state.problem.affordance_density == density
     model_state = ILCRFState(state.z, state.h, state.omega, state.theta)
     expected = trace_log_joint(model_state, state.obj_position, state.obj_yaw, state.problem,
                                omega_mode)
@@ -133,11 +136,12 @@ def _moved(state, i: int, slot: int, h_value: int | None = None) -> ILCRFState:
     return ILCRFState(z, h, state.omega, state.theta)
 
 
+@pytest.mark.parametrize("density", ["location", "features"])
 @pytest.mark.parametrize("omega_mode", ["fixed", "dp"])
 @pytest.mark.parametrize("seed", range(4))
-def test_z_conditional_is_the_log_joint_difference(omega_mode, seed):
+def test_z_conditional_is_the_log_joint_difference(omega_mode, seed, density):
     """Eq. 13 with m = 1: the weights of moving object i equal log joint differences."""
-    state, generator = random_state(seed, omega_mode)
+    state, generator = random_state(seed, omega_mode, density=density)
     problem, n = state.problem, state.num_objects
     table = state.log_psi.numpy()
     aux_value = int(torch.randint(problem.num_candidates, (), generator=generator))

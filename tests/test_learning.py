@@ -1,4 +1,7 @@
-"""Affordance learning (Section 4.4): parameter recovery, save/load, exact resume, errors."""
+"""Affordance learning (Section 4.4): parameter recovery (one human per room, and 2-3
+standing and sitting humans per room), no drift of the distances under the density over
+location (and the drift of the old density over the features), save/load, exact resume,
+errors."""
 
 from __future__ import annotations
 
@@ -8,12 +11,14 @@ import numpy as np
 import pytest
 import torch
 
-from ilcrf_pyro.affordances import FIELDS
+from ilcrf_pyro.affordances import FIELDS, AffordancePrior, relative_features
 from ilcrf_pyro.data import make_synthetic
+from ilcrf_pyro.geometry import box_footprint
 from ilcrf_pyro.human_priors import DirichletProcess
-from ilcrf_pyro.humans import human_candidates
+from ilcrf_pyro.humans import SITTING, STANDING, human_candidates
+from ilcrf_pyro.inference import map_theta
 from ilcrf_pyro.learning import AffordanceLearner, LearnedAffordances, fit_affordances
-from ilcrf_pyro.scene import Scene, SceneObject
+from ilcrf_pyro.scene import Scene, SceneObject, Surface
 
 #: Known Theta per class (constrained), the data-generating affordances of the recovery test.
 TRUE_THETA = {
@@ -28,38 +33,153 @@ ROOM_SIDE = 7.0
 GRID = 0.5
 
 
-def known_human_scenes(num_scenes: int = 30, per_class: int = 5, seed: int = 0) -> list[Scene]:
-    """Empty rooms, each with one upright human at a random candidate of C and, around it,
-    ``per_class`` objects per class of :data:`TRUE_THETA`, drawn from the affordance.
+def objects_around(human: int, candidates, truth: dict[str, dict], per_class: int,
+                   rng: np.random.Generator, tag: str = "") -> list[SceneObject]:
+    """``per_class`` objects per class of ``truth`` around candidate ``human``, drawn from
+    the affordance psi_ho: (d, r, o, v) from the four terms and placed in space, which is
+    a draw from the density over location (the Jacobian 1/d is the map's).
 
     (d, v) are drawn jointly with |v| < d (the horizontal distance must exist); for these
     Theta the truncation removes well under 1e-6 of the mass.
     """
+    reference = candidates.reference_points().double().numpy()[human]
+    yaw = float(candidates.yaw[human])
+    objects = []
+    for name, theta in truth.items():
+        for j in range(per_class):
+            d, v = math.inf, math.inf
+            while abs(v) >= d:
+                d = rng.lognormal(theta["mu_d"], theta["sigma_d"])
+                v = rng.normal(theta["mu_v"], theta["sigma_v"])
+            r = rng.vonmises(theta["mu_r"], theta["kappa_r"])
+            o = rng.vonmises(theta["mu_o"], theta["kappa_o"])
+            horizontal, bearing = math.sqrt(d * d - v * v), yaw + r
+            position = (reference[0] + horizontal * math.cos(bearing),
+                        reference[1] + horizontal * math.sin(bearing), reference[2] + v)
+            objects.append(SceneObject(f"{name}{tag}_{j}", name, position, yaw + o,
+                                       (0.1, 0.1, 0.1)))
+    return objects
+
+
+def known_human_scenes(num_scenes: int = 30, per_class: int = 5, seed: int = 0) -> list[Scene]:
+    """Empty rooms, each with one upright human at a random candidate of C and, around it,
+    ``per_class`` objects per class of :data:`TRUE_THETA` (:func:`objects_around`)."""
     rng = np.random.default_rng(seed)
     extent = ((0.0, 0.0), (ROOM_SIDE, 0.0), (ROOM_SIDE, ROOM_SIDE), (0.0, ROOM_SIDE))
     candidates = human_candidates(Scene("empty", "test", extent), GRID, 8)
-    reference = candidates.reference_points().double().numpy()
-    yaws = candidates.yaw.double().numpy()
     upright = np.flatnonzero(candidates.pose.numpy() == 0)
     scenes = []
     for s in range(num_scenes):
-        k = int(rng.choice(upright))
-        objects = []
-        for name, theta in TRUE_THETA.items():
-            for j in range(per_class):
-                d, v = math.inf, math.inf
-                while abs(v) >= d:
-                    d = rng.lognormal(theta["mu_d"], theta["sigma_d"])
-                    v = rng.normal(theta["mu_v"], theta["sigma_v"])
-                r = rng.vonmises(theta["mu_r"], theta["kappa_r"])
-                o = rng.vonmises(theta["mu_o"], theta["kappa_o"])
-                horizontal, bearing = math.sqrt(d * d - v * v), yaws[k] + r
-                position = (reference[k, 0] + horizontal * math.cos(bearing),
-                            reference[k, 1] + horizontal * math.sin(bearing), reference[k, 2] + v)
-                objects.append(SceneObject(f"{name}_{j}", name, position, float(yaws[k] + o),
-                                           (0.1, 0.1, 0.1)))
+        objects = objects_around(int(rng.choice(upright)), candidates, TRUE_THETA, per_class,
+                                 rng)
         scenes.append(Scene(f"known_{s:02d}", "test", extent, (), tuple(objects)))
     return scenes
+
+
+#: Known Theta of the rooms with several humans: wider distances (sigma_d 0.25, as learned
+#: on real rooms), so that a density that drifts does so within 30 iterations.
+SEVERAL_THETA = {
+    "laptop": {**TRUE_THETA["laptop"], "mu_d": math.log(0.55), "sigma_d": 0.25,
+               "mu_v": -0.2},
+    "lamp": {**TRUE_THETA["lamp"], "mu_d": math.log(1.6), "sigma_d": 0.25},
+    "tv": {**TRUE_THETA["tv"], "mu_d": math.log(2.6), "sigma_d": 0.25},
+}
+SEVERAL_GRID = 0.3
+
+
+def several_human_scenes(num_scenes: int = 16, per_class: int = 3,
+                         seed: int = 0) -> list[tuple[Scene, list[int]]]:
+    """7 x 7 m rooms with one chair and 2-3 planted humans: one sitting on the chair, the
+    others standing upright, more than 2 m apart; around each, ``per_class`` objects per
+    class of :data:`SEVERAL_THETA` (:func:`objects_around`). Returns each room with its
+    planted humans (candidate indices of ``human_candidates(room, SEVERAL_GRID, 8)``)."""
+    rng = np.random.default_rng(seed)
+    extent = ((0.0, 0.0), (ROOM_SIDE, 0.0), (ROOM_SIDE, ROOM_SIDE), (0.0, ROOM_SIDE))
+    scenes = []
+    for s in range(num_scenes):
+        x, y, yaw = rng.uniform(1.0, 6.0), rng.uniform(1.0, 6.0), rng.uniform(-3.0, 3.0)
+        seat = Surface(0.45, tuple(map(tuple, box_footprint((x, y), (0.4, 0.4), yaw))))
+        chair = SceneObject("chair", "chair", (x, y, 0.225), yaw, (0.5, 0.5, 0.45),
+                            seats=(seat,))
+        room = Scene(f"several_{s:02d}", "test", extent, (chair,))
+        candidates = human_candidates(room, SEVERAL_GRID, 8)
+        pose = candidates.pose.numpy()
+        planted = [int(rng.choice(np.flatnonzero(pose == SITTING[0])))]
+        reference = candidates.reference_points().numpy()
+        upright = np.flatnonzero(pose == STANDING[0])
+        wanted = int(rng.integers(2, 4))
+        while len(planted) < wanted:
+            k = int(rng.choice(upright))
+            if all(np.linalg.norm(reference[k, :2] - reference[j, :2]) > 2.0 for j in planted):
+                planted.append(k)
+        objects = [obj for n, k in enumerate(planted)
+                   for obj in objects_around(k, candidates, SEVERAL_THETA, per_class, rng,
+                                             tag=f"_{n}")]
+        scenes.append((Scene(room.id, "test", extent, (chair,), tuple(objects)), planted))
+    return scenes
+
+
+def oracle_theta(rooms: list[tuple[Scene, list[int]]], classes: list[str]) -> dict:
+    """The MAP Theta from the planted humans themselves (each object relative to the human
+    it was drawn around): what a learner that found the humans would give, sampling noise
+    of the finite data included."""
+    features, omega = [], []
+    for room, planted in rooms:
+        candidates = human_candidates(room, SEVERAL_GRID, 8, dtype=torch.float64)
+        human = torch.tensor([planted[int(o.id.split("_")[1])] for o in room.objects])
+        features.append(relative_features(
+            torch.tensor([o.position for o in room.objects], dtype=torch.float64),
+            torch.tensor([o.yaw for o in room.objects], dtype=torch.float64),
+            candidates.reference_points()[human], candidates.yaw[human]))
+        omega.append(torch.tensor([classes.index(o.category) for o in room.objects]))
+    theta = map_theta(AffordancePrior(dtype=torch.float64), features, omega, len(classes))
+    return LearnedAffordances(classes, theta, [0] * len(classes), {}).constrained()
+
+
+@pytest.fixture(scope="module")
+def several() -> dict[str, LearnedAffordances]:
+    """30 iterations on the rooms with several humans, under each density."""
+    rooms = [room for room, _ in several_human_scenes()]
+    return {density: fit_affordances(rooms, num_iterations=30, grid_step=SEVERAL_GRID,
+                                     humans=DirichletProcess(0.1), progress=False,
+                                     affordance_density=density)
+            for density in ("location", "features")}
+
+
+def test_no_drift_under_the_density_over_location(several):
+    """The notes' "Affordance psi_ho": with the Jacobian 1/d the MAP steps keep the true
+    distances, with 2-3 standing and sitting humans per room, while the density over the
+    features pushes them out (by about sigma_d^2 a step). The truth is the MAP from the
+    planted humans (the finite data's own sampling error, 0.01-0.04 in mu_d here, is not
+    the learner's). Measured (location): the last ten iterations' mean within 0.033 of
+    the truth, every iteration from the 11th within 0.048 (the sampled humans move, so a
+    MAP step is noisy); features: +0.19 to +0.78 at the end."""
+    truth = oracle_theta(several_human_scenes(), several["location"].classes)
+    mu_d = {density: torch.stack(learned.theta_trace)[:, :, 0]
+            - torch.tensor([truth[name]["mu_d"] for name in learned.classes])
+            for density, learned in several.items()}  # (iterations, classes)
+    location, features = mu_d["location"], mu_d["features"]
+    assert location.shape == (30, 3)
+    assert float(location[-10:].mean(0).abs().max()) < 0.05, location[-10:].mean(0)
+    assert float(location[10:].abs().max()) < 0.075, location[10:].abs().max(0)
+    assert float(features[-10:].mean(0).max()) > 0.15, features[-10:].mean(0)
+    assert bool((features[-10:].mean(0) > location[-10:].mean(0)).all())
+
+
+def test_recovers_affordances_with_several_humans_per_room(several):
+    """The case that failed with the density over the features: 2-3 unknown humans per
+    room, one of them sitting. The spreads and concentrations are recovered too."""
+    learned = several["location"]
+    assert learned.classes == sorted(SEVERAL_THETA)
+    rooms = several_human_scenes()
+    assert sum(len(r.objects) for r, _ in rooms) == sum(learned.counts)
+    planted = sum(len(humans) for _, humans in rooms)
+    assert abs(learned.num_humans_trace[-1] - planted) <= 0.15 * planted
+    truth = oracle_theta(rooms, learned.classes)
+    for name, got in learned.constrained().items():
+        true = truth[name]
+        for field in ("sigma_d", "kappa_r", "kappa_o", "sigma_v"):
+            assert got[field] == pytest.approx(true[field], rel=0.3), (name, field, got)
 
 
 @pytest.fixture(scope="module")
@@ -86,16 +206,17 @@ def test_recovers_known_affordances(recovered):
 
     mu_r and mu_o are not checked: rotating every human about its torso by the same
     angle leaves d, v and r - o unchanged, so only their difference is identified.
-    The median distance exp(mu_d) is checked to 5%: an upright human and a slightly
-    leaning one (stand_reach, torso 4 cm forward) explain the data almost equally well,
-    which biases log d of the 0.5 m class by a few hundredths.
+    The median distance exp(mu_d) is checked to 5%, and to 6.5% for the 0.5 m laptop: an
+    upright human and a slightly leaning one (stand_reach, torso 4 cm forward, towards
+    the laptop in front) explain the data almost equally well, which shortens the
+    laptop's learned distance (measured: 5.5% shorter under the density over location;
+    3.8% under the density over the features, whose outward push partly offset it).
     """
     errors = recovery_errors(recovered)
-    print({name: {k: round(v, 3) for k, v in e.items()} for name, e in errors.items()})
     assert recovered.classes == sorted(TRUE_THETA)
     assert recovered.counts == [150, 150, 150]
     for name, e in errors.items():
-        assert e["median_d"] < 0.05, (name, e)
+        assert e["median_d"] < (0.065 if name == "laptop" else 0.05), (name, e)
         assert max(e["kappa_r"], e["kappa_o"]) < 0.25, (name, e)
         assert max(e["sigma_d"], e["sigma_v"]) < 0.10, (name, e)
         if name != "laptop":

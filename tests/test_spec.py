@@ -95,6 +95,8 @@ def test_the_defaults_are_the_full_ilcrf():
     assert (spec.object_context, spec.shared_affordance, spec.support_prior) == (True, False,
                                                                                 True)
     assert spec.learning == LearningSettings() and spec.arrangement == ArrangementSettings()
+    assert spec.affordance_density == "location"
+    assert load_model("ilcrf", affordance_density="features").affordance_density == "features"
     assert (spec.learning.num_iterations, spec.arrangement.num_sweeps,
             spec.arrangement.burn_in) == (10, 40, 10)
     assert spec.uses_humans and spec.uses_context
@@ -195,6 +197,7 @@ def test_unknown_override_is_named():
     (dict(alpha_h=0.0), "alpha_h must be a finite number > 0"),
     (dict(seed=1.5), "seed must be an integer"),
     (dict(object_context="yes"), "object_context must be true or false"),
+    (dict(affordance_density="volume"), "affordance_density must be one of"),
     (dict(humans="none"), None),  # the full ILCRF without humans is the CRF: valid
     (dict(humans="none", object_context=False), "a chain with no humans and no object "
                                                 "context scores nothing"),

@@ -275,8 +275,9 @@ def test_loading_a_non_model_file_names_it(tmp_path):
 
 def test_model_files_check_their_version_and_read_version_1(fitted, task, tmp_path):
     """A newer format is a clear error; a version 1 file (engine options under
-    [arrangement], alpha_h and mix_weight for every model) reads into the same
-    specification and arranges as the model did."""
+    [arrangement], alpha_h and mix_weight for every model, affordances learned under the
+    density over the features and saved without that setting) reads into the equivalent
+    specification, with the features density its Theta was learned with."""
     path = fitted["ilcrf"].save(tmp_path / "m.pt")
     record = torch.load(path, weights_only=True)
     torch.save({**record, "version": 99}, tmp_path / "newer.pt")
@@ -290,20 +291,34 @@ def test_model_files_check_their_version_and_read_version_1(fitted, task, tmp_pa
           "support_prior": True, "learning": dataclasses.asdict(spec.learning),
           "arrangement": {**dataclasses.asdict(spec.arrangement), "truncation": 10},
           "source": "models/ilcrf.toml"}
+    old_settings = {k: v for k, v in record["affordances"]["settings"].items()
+                    if k != "affordance_density"}
+    old_affordances = {**record["affordances"], "settings": old_settings}
 
     def load_v1(variant: dict) -> FittedModel:
-        torch.save({**record, "version": 1, "variant": variant}, tmp_path / "v1.pt")
+        torch.save({**record, "version": 1, "variant": variant,
+                    "affordances": old_affordances}, tmp_path / "v1.pt")
         return FittedModel.load(tmp_path / "v1.pt")
 
     loaded = load_v1(v1)
-    assert loaded.spec == spec
+    assert loaded.spec == dataclasses.replace(spec, affordance_density="features")
+    assert loaded.affordances.density == "features"
     scene, categories = task
-    assert [p.position.tolist() for p in loaded.arrange(scene, categories, seed=2).placements] \
-        == [p.position.tolist() for p in fitted["ilcrf"].arrange(scene, categories,
-                                                                  seed=2).placements]
+    assert len(loaded.arrange(scene, categories, seed=2).placements) == len(categories)
     svi = load_v1({**v1, "engine": "svi", "arrangement": {"num_sweeps": 300, "truncation": 7,
                                                             "learning_rate": 0.05}}).spec
     assert svi.engine == SVI(truncation=7, learning_rate=0.05)
     assert svi.arrangement == ArrangementSettings(num_sweeps=300)
     nsh = load_v1({**v1, "humans": "per_object", "arrangement": {}}).spec
     assert nsh.humans == PerObjectHumans() and nsh.engine == Gibbs()
+
+
+def test_affordances_and_spec_agree_on_the_density(fitted):
+    ilcrf = fitted["ilcrf"]
+    assert ilcrf.spec.affordance_density == ilcrf.affordances.density == "location"
+    with pytest.raises(ValueError, match="learned with affordance_density = 'location', the "
+                                         "model says 'features'"):
+        FittedModel(dataclasses.replace(ilcrf.spec, affordance_density="features"),
+                    ilcrf.support, ilcrf.affordances, ilcrf.context)
+    with pytest.raises(ValueError, match=r"fits \['affordance_density'\] differently"):
+        ilcrf.with_spec(ilcrf.spec.with_settings(affordance_density="features"))

@@ -89,12 +89,15 @@ class ArrangementTask:
         categories: the N_new categories to place, in order.
         candidates: per requested object, its :class:`PlacementCandidates`.
         model: the fitted model (its specification, support model, psi_oo, affordances).
+        humans: the candidate set C of the humans, or None: the room's lattice
+            (``human_grid_step``, ``num_yaws``).
     """
 
     scene: Scene
     categories: list[str]
     candidates: list[PlacementCandidates]
     model: FittedModel
+    humans: HumanCandidates | None = None
 
     @property
     def settings(self) -> ArrangementSettings:
@@ -205,7 +208,7 @@ def neighbourhood_mode(points: np.ndarray, radius: float,
 
 
 def arrange(scene: Scene, categories: Sequence[str], model: FittedModel, *, seed: int = 0,
-            **overrides) -> ArrangementResult:
+            humans: HumanCandidates | None = None, **overrides) -> ArrangementResult:
     """Place objects of ``categories`` in ``scene`` (Algorithm 2, module docstring).
 
     Args:
@@ -214,6 +217,8 @@ def arrange(scene: Scene, categories: Sequence[str], model: FittedModel, *, seed
         model: a fitted model (any variant).
         seed: seed of the engine's randomness (the chain's ``torch.Generator``, Chance's
             draws, Pyro's RNG): a result is a function of its arguments.
+        humans: the candidate set C of the humans instead of the room's lattice (e.g. the
+            true occupants of a synthetic room: an oracle).
         overrides: settings of this call only: :class:`ArrangementSettings` fields or
             options of the model's engine (``num_crfs``, ``truncation``, ...).
 
@@ -233,7 +238,7 @@ def arrange(scene: Scene, categories: Sequence[str], model: FittedModel, *, seed
     settings = model.spec.arrangement
     candidates = [placement_candidates(scene, cat, model.support, grid_step=settings.grid_step,
                                        num_yaws=settings.num_yaws) for cat in categories]
-    task = ArrangementTask(scene, categories, candidates, model)
+    task = ArrangementTask(scene, categories, candidates, model, humans)
     out = model.spec.engine.run(task, seed)
     chosen = out.chosen if out.chosen is not None else [
         task.mode(cands, density) for cands, density in zip(candidates, out.density,

@@ -116,10 +116,13 @@ def chain_nodes(task: ArrangementTask, context: ObjectContext | None) -> ChainNo
                                [False] * len(fixed) + [True] * len(categories),
                                pair_log_potential=pair, log_priors=[None] * len(fixed)
                                + log_priors, dtype=dtype)
-    problem = GibbsProblem(human_candidates(scene, settings.human_grid_step, settings.num_yaws,
-                                            dtype=dtype),
+    humans_set = (human_candidates(scene, settings.human_grid_step, settings.num_yaws,
+                                   dtype=dtype)
+                  if task.humans is None else task.humans.to(dtype=dtype))
+    problem = GibbsProblem(humans_set,
                            prior=prior, humans=humans, alpha_psi=1.0, omega_mode="fixed",
-                           placements=placements)
+                           placements=placements,
+                           affordance_density=model.spec.affordance_density)
     return ChainNodes(problem, position, yaw, omega, theta, node_categories)
 
 
@@ -333,7 +336,8 @@ class _Stock(Engine):
             placements.movable, problem.humans,
             problem.humans.truncated_slots(len(nodes.categories), self.truncation),
             None if context is None else context.object_potentials_fn(nodes.categories),
-            (0.5 * settings.human_grid_step, 0.5 * settings.grid_step))
+            (0.5 * settings.human_grid_step, 0.5 * settings.grid_step),
+            problem.affordance_density)
 
     def output(self, task: ArrangementTask, draws: torch.Tensor) -> EngineOutput:
         """The densities of the snapped draws ``(S, N_new)``."""

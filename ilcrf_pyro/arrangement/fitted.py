@@ -12,14 +12,14 @@ tensors, lists and dicts (loadable with ``weights_only=True``): ``format``,
 ``version`` (:data:`MODEL_VERSION`), ``data`` (what it was fitted on), ``variant`` (the
 specification, :meth:`ModelSpec.to_dict`), ``support``, ``context``, ``affordances``.
 Version 1 files (engine options under ``[arrangement]``, every prior with an
-``alpha_h``) are read too.
+``alpha_h``, psi_ho over the features) are read too.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,8 +35,9 @@ from ilcrf_pyro.arrangement.context import ObjectContext
 from ilcrf_pyro.arrangement.engines import engine_options
 from ilcrf_pyro.arrangement.placements import SupportModel
 from ilcrf_pyro.human_priors import HUMAN_PRIORS, DirichletProcess
+from ilcrf_pyro.humans import HumanCandidates
 from ilcrf_pyro.io import atomic_output
-from ilcrf_pyro.learning import LearnedAffordances, fit_affordances
+from ilcrf_pyro.learning import LEGACY_DENSITY, LearnedAffordances, fit_affordances
 from ilcrf_pyro.scene import Scene
 from ilcrf_pyro.spec import ModelSpec
 
@@ -66,15 +67,20 @@ class FittedModel:
         if spec.uses_humans and self.affordances is None:
             raise ValueError(f"model {spec.name!r}: engine {spec.engine.name!r} with humans "
                              f"{spec.humans.name!r} needs learned affordances")
+        if self.affordances is not None and self.affordances.density != spec.affordance_density:
+            raise ValueError(f"model {spec.name!r}: its affordances were learned with "
+                             f"affordance_density = {self.affordances.density!r}, the model says "
+                             f"{spec.affordance_density!r}")
         if spec.uses_context and self.context is None:
             raise ValueError(f"model {spec.name!r}: engine {spec.engine.name!r} with "
                              f"object_context = {spec.object_context} needs an ObjectContext")
 
     @classmethod
-    def fit(cls, spec: ModelSpec, train_scenes: Sequence[Scene], *,
-            progress: bool = False) -> FittedModel:
+    def fit(cls, spec: ModelSpec, train_scenes: Sequence[Scene], *, progress: bool = False,
+            human_sets: Mapping[str, HumanCandidates] | None = None) -> FittedModel:
         """Fit the support model, the object context (if used) and the affordances (if the
-        model has humans) on ``train_scenes``."""
+        model has humans) on ``train_scenes``; ``human_sets`` as in
+        :func:`~ilcrf_pyro.learning.fit_affordances` (an oracle's humans)."""
         train_scenes = list(train_scenes)
         if not train_scenes:
             raise ValueError(f"model {spec.name!r}: no training scenes")
@@ -83,7 +89,9 @@ class FittedModel:
             scenes = ([shared_scene(scene) for scene in train_scenes]
                       if spec.shared_affordance else train_scenes)
             affordances = fit_affordances(scenes, **dataclasses.asdict(spec.learning),
-                                          humans=spec.humans, progress=progress)
+                                          humans=spec.humans,
+                                          affordance_density=spec.affordance_density,
+                                          human_sets=human_sets, progress=progress)
         return cls(spec, SupportModel().fit(train_scenes), affordances,
                    ObjectContext().fit(train_scenes) if spec.uses_context else None)
 
@@ -116,7 +124,7 @@ class FittedModel:
             ValueError: ``spec`` fits differently (learning settings, human prior,
                 affordance sharing) or needs a part this model lacks.
         """
-        fitted = ("learning", "humans", "shared_affordance")
+        fitted = ("learning", "humans", "shared_affordance", "affordance_density")
         if self.spec.uses_humans and spec.uses_humans:
             changed = [key for key in fitted if getattr(spec, key) != getattr(self.spec, key)]
             if changed:
@@ -126,9 +134,9 @@ class FittedModel:
                            self.context if spec.uses_context else None)
 
     def arrange(self, scene: Scene, categories: Sequence[str], *, seed: int = 0,
-                **overrides) -> ArrangementResult:
+                humans: HumanCandidates | None = None, **overrides) -> ArrangementResult:
         """:func:`~ilcrf_pyro.arrangement.algorithm.arrange` with this model."""
-        return arrange(scene, categories, self, seed=seed, **overrides)
+        return arrange(scene, categories, self, seed=seed, humans=humans, **overrides)
 
     def save(self, path: str | os.PathLike, *, data: str = "") -> Path:
         """Write the specification and the fitted parts as plain tensors and dicts,
@@ -179,8 +187,9 @@ class FittedModel:
 def _from_version_1(variant: dict) -> dict:
     """A version 1 ``variant`` dict in the current form: engine options move from
     ``arrangement`` to the top level (those the engine has; the others were ignored),
-    ``alpha_h`` / ``num_humans`` stay only where the human prior has them."""
-    variant = dict(variant)
+    ``alpha_h`` / ``num_humans`` stay only where the human prior has them; psi_ho was the
+    density over the features."""
+    variant = {"affordance_density": LEGACY_DENSITY, **variant}
     variant.pop("source", None)
     arrangement = dict(variant.pop("arrangement", {}))
     options = engine_options()

@@ -27,7 +27,13 @@ from dataclasses import KW_ONLY, dataclass, field, replace
 import torch
 from torch import Tensor
 
-from ilcrf_pyro.affordances import AffordanceParams, AffordancePrior, relative_features
+from ilcrf_pyro.affordances import (
+    DEFAULT_DENSITY,
+    AffordanceParams,
+    AffordancePrior,
+    check_density,
+    relative_features,
+)
 from ilcrf_pyro.human_priors import DirichletProcess, HumanPrior
 from ilcrf_pyro.humans import HumanCandidates
 from ilcrf_pyro.model import ILCRFState
@@ -94,6 +100,8 @@ class GibbsProblem:
         type_concentration: ``(S,)`` Dirichlet weights a_m for ``omega_mode="types"``;
             default ``alpha_psi / S`` each.
         placements: candidate placements for the y and (z, y) updates, or None.
+        affordance_density: the form of psi_ho, ``"location"`` (the model) or
+            ``"features"`` (an ablation; :mod:`ilcrf_pyro.affordances`).
     """
 
     candidates: HumanCandidates
@@ -105,6 +113,7 @@ class GibbsProblem:
     omega_mode: str = "fixed"
     type_concentration: Tensor | None = None
     placements: Placements | None = None
+    affordance_density: str = DEFAULT_DENSITY
     reference: Tensor = field(init=False, repr=False)
     human_yaw: Tensor = field(init=False, repr=False)
 
@@ -119,6 +128,7 @@ class GibbsProblem:
             raise ValueError(f"num_aux must be an integer >= 1, got {self.num_aux!r}")
         if self.omega_mode not in OMEGA_MODES:
             raise ValueError(f"omega_mode must be one of {OMEGA_MODES}, got {self.omega_mode!r}")
+        check_density(self.affordance_density)
         object.__setattr__(self, "reference", self.candidates.reference_points())
         object.__setattr__(self, "human_yaw", self.candidates.yaw)
 

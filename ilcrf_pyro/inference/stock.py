@@ -55,7 +55,12 @@ from pyro.infer.autoguide.initialization import init_to_value
 from pyro.ops.indexing import Vindex
 from torch import Tensor
 
-from ilcrf_pyro.affordances import AffordanceParams, affordance_log_density, relative_features
+from ilcrf_pyro.affordances import (
+    DEFAULT_DENSITY,
+    AffordanceParams,
+    affordance_log_density,
+    relative_features,
+)
 from ilcrf_pyro.human_priors import HumanPrior
 from ilcrf_pyro.model import ObjectPotentials
 
@@ -87,6 +92,7 @@ class StockProblem:
         object_potentials: psi_oo over the nodes, ``(N, 3), (N,) -> (N, N)`` (strict
             upper triangle used), or None.
         bandwidth: ``(human, placement)`` kernel standard deviations, metres.
+        affordance_density: the form of psi_ho (:mod:`ilcrf_pyro.affordances`).
     """
 
     human_points: Tensor
@@ -101,6 +107,7 @@ class StockProblem:
     num_slots: int
     object_potentials: ObjectPotentials | None
     bandwidth: tuple[float, float]
+    affordance_density: str = DEFAULT_DENSITY
 
     @property
     def has_humans(self) -> bool:
@@ -190,7 +197,8 @@ def _humans_and_z(problem: StockProblem, position: Tensor, yaw: Tensor) -> None:
                                               log_weights, problem.bandwidth[0])[..., 0])
     features = relative_features(position[:, None], yaw[:, None], human[None, :, :3],
                                  human[None, :, 3])
-    table = affordance_log_density(features, problem.theta, types=problem.omega[:, None])
+    table = affordance_log_density(features, problem.theta, types=problem.omega[:, None],
+                                   density=problem.affordance_density)
     objects = torch.arange(num_objects, device=position.device)
     with pyro.plate("objects", num_objects):
         if not humans.resamples_assignments:

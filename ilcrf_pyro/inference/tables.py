@@ -55,11 +55,13 @@ def build_tables(problem: GibbsProblem, obj_position: Tensor, obj_yaw: Tensor,
     table_bytes = obj_position.shape[0] * problem.num_candidates * entry
     if problem.omega_mode == "types" and table_bytes * theta.num_types <= TABLE_BUDGET_BYTES:
         type_tables = log_psi_table(obj_position, obj_yaw, problem.reference,
-                                    problem.human_yaw, theta).permute(2, 0, 1).contiguous()
+                                    problem.human_yaw, theta,
+                                    density=problem.affordance_density
+                                    ).permute(2, 0, 1).contiguous()
         return None, type_tables
     if 2 * table_bytes <= TABLE_BUDGET_BYTES:
         return log_psi_table(obj_position, obj_yaw, problem.reference, problem.human_yaw,
-                             theta, types=omega), None
+                             theta, types=omega, density=problem.affordance_density), None
     return None, None
 
 
@@ -74,7 +76,8 @@ def recomputed_rows(state: GibbsState, objects: Tensor, candidates: Tensor) -> T
     problem = state.problem
     return log_psi_table(state.obj_position[objects], state.obj_yaw[objects],
                          problem.reference[candidates], problem.human_yaw[candidates],
-                         state.theta, types=state.omega[objects])
+                         state.theta, types=state.omega[objects],
+                         density=problem.affordance_density)
 
 
 def object_table(state: GibbsState) -> Tensor:
@@ -87,7 +90,8 @@ def object_table(state: GibbsState) -> Tensor:
     if has_no_table(state):
         problem = state.problem
         return log_psi_table(state.obj_position, state.obj_yaw, problem.reference,
-                             problem.human_yaw, state.theta, types=state.omega)
+                             problem.human_yaw, state.theta, types=state.omega,
+                             density=problem.affordance_density)
     return _flat_type_tables(state).index_select(0, _type_rows(state))
 
 
@@ -128,7 +132,8 @@ def psi_at_humans(state: GibbsState) -> Tensor:
     if state.log_psi is not None:
         return state.log_psi.gather(1, candidate[:, None]).squeeze(1)
     if has_no_table(state):
-        return affordance_log_density(human_features(state), state.theta, types=state.omega)
+        return affordance_log_density(human_features(state), state.theta, types=state.omega,
+                                      density=state.problem.affordance_density)
     return _flat_type_tables(state)[_type_rows(state), candidate]
 
 
@@ -248,10 +253,12 @@ def moved_rows(state: GibbsState, movable: Tensor, position: Tensor, yaw: Tensor
     if type_tables is None:
         return table.index_copy(0, movable, log_psi_table(
             position[movable], yaw[movable], problem.reference, problem.human_yaw,
-            state.theta, types=state.omega[movable])), None
+            state.theta, types=state.omega[movable], density=problem.affordance_density)), None
     type_tables = type_tables.clone()
     type_tables[:, movable] = log_psi_table(position[movable], yaw[movable], problem.reference,
-                                            problem.human_yaw, state.theta).permute(2, 0, 1)
+                                            problem.human_yaw, state.theta,
+                                            density=problem.affordance_density
+                                            ).permute(2, 0, 1)
     return table, type_tables
 
 

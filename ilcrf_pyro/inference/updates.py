@@ -198,7 +198,8 @@ def update_omega(state: GibbsState, generator: torch.Generator) -> tuple[GibbsSt
     features = human_features(state)
     n, m = state.num_objects, problem.num_aux
     uniforms = torch.rand(n, generator=generator, device=problem.device, dtype=torch.float64)
-    slot_log_psi = affordance_log_density(features, state.theta)  # (N, S)
+    density = problem.affordance_density
+    slot_log_psi = affordance_log_density(features, state.theta, density=density)  # (N, S)
     if problem.omega_mode == "types":
         omega, counts = dirichlet_pass(
             state.omega.cpu().numpy(), state.type_counts.cpu().numpy(),
@@ -207,7 +208,7 @@ def update_omega(state: GibbsState, generator: torch.Generator) -> tuple[GibbsSt
         theta = state.theta
     else:
         aux = problem.prior.to(problem.device, state.theta.dtype).sample(n * m, generator)
-        aux_log_psi = affordance_log_density(features, aux)  # (N, N m)
+        aux_log_psi = affordance_log_density(features, aux, density=density)  # (N, N m)
         slots = state.theta.num_types
         omega, column_of_slot, counts = crp_pass(
             labels=state.omega.cpu().numpy(), counts=state.type_counts.cpu().numpy(),
@@ -222,7 +223,7 @@ def update_omega(state: GibbsState, generator: torch.Generator) -> tuple[GibbsSt
     if changed.numel() and table is not None:  # with type_tables the rows follow omega
         table = table.index_copy(0, changed, log_psi_table(
             state.obj_position[changed], state.obj_yaw[changed], problem.reference,
-            problem.human_yaw, theta, types=omega[changed]))
+            problem.human_yaw, theta, types=omega[changed], density=density))
     log_prior = state.theta_log_prior if theta is state.theta else theta_log_prior(problem, theta)
     new = state.replace(omega=omega, theta=theta, theta_log_prior=log_prior,
                         type_counts=_long(counts, problem),
@@ -354,8 +355,9 @@ def update_zy(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState
             features = relative_features(placements.position[i][None], placements.yaw[i][None],
                                          problem.reference[human][:, None],
                                          problem.human_yaw[human][:, None])
-            log_w = (log_prior[:, None] + affordance_log_density(features, state.theta,
-                                                                 types=state.omega[i])
+            log_w = (log_prior[:, None]
+                     + affordance_log_density(features, state.theta, types=state.omega[i],
+                                              density=problem.affordance_density)
                      + log_w[None])
         log_w = log_w.reshape(-1, placements.valid.shape[1]).masked_fill(
             ~placements.valid[i], -math.inf)
@@ -423,7 +425,8 @@ def placement_log_weights(state: GibbsState, objects: Tensor) -> Tensor:
     candidate = state.h[state.z[objects]][:, None]
     features = relative_features(placements.position[objects], placements.yaw[objects],
                                  problem.reference[candidate], problem.human_yaw[candidate])
-    log_w = affordance_log_density(features, state.theta, types=state.omega[objects][:, None])
+    log_w = affordance_log_density(features, state.theta, types=state.omega[objects][:, None],
+                                   density=problem.affordance_density)
     return log_w.masked_fill(~placements.valid[objects], -math.inf)
 
 

@@ -37,7 +37,13 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from ilcrf_pyro.affordances import KAPPA_MIN, LOG_KAPPA_O, AffordanceParams, AffordancePrior
+from ilcrf_pyro.affordances import (
+    DEFAULT_DENSITY,
+    KAPPA_MIN,
+    LOG_KAPPA_O,
+    AffordanceParams,
+    AffordancePrior,
+)
 from ilcrf_pyro.human_priors import DirichletProcess
 from ilcrf_pyro.humans import HumanCandidates, human_candidates
 from ilcrf_pyro.inference import PHASES, ChainSetup, GibbsProblem
@@ -112,14 +118,16 @@ def affordance_features(scene_segments: SceneSegments, affordances: LearnedAffor
     candidates = human_candidates(scene, grid_step, num_yaws, dtype=theta.dtype)
     return omega_histogram(positions, yaws, candidates, theta, affordances.prior,
                            num_sweeps=num_sweeps, burn_in=burn_in, seed=seed, alpha_h=alpha_h,
-                           num_aux=num_aux, type_concentration=type_concentration)
+                           num_aux=num_aux, type_concentration=type_concentration,
+                           affordance_density=affordances.density)
 
 
 def omega_histogram(positions: np.ndarray, yaws: np.ndarray, candidates: HumanCandidates,
                     theta: AffordanceParams, prior: AffordancePrior, *, num_sweeps: int = 30,
                     burn_in: int = 10, seed: int = 0, alpha_h: float = ALPHA_H,
                     num_aux: int = NUM_AUX,
-                    type_concentration: float = TYPE_CONCENTRATION) -> np.ndarray:
+                    type_concentration: float = TYPE_CONCENTRATION,
+                    affordance_density: str = DEFAULT_DENSITY) -> np.ndarray:
     """Algorithm 1 on given candidates: ``(S, M)`` fractions of the kept omega samples.
 
     Args:
@@ -130,6 +138,7 @@ def omega_histogram(positions: np.ndarray, yaws: np.ndarray, candidates: HumanCa
         seed: of the ``torch.Generator`` that drives every draw.
         alpha_h: the humans' DP concentration; num_aux: m auxiliary humans (Eq. 13).
         type_concentration: a_m > 0 of every type (module docstring).
+        affordance_density: the form of psi_ho Theta was learned with.
     """
     for name, value, low in (("num_sweeps", num_sweeps, 1), ("burn_in", burn_in, 0)):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
@@ -141,7 +150,8 @@ def omega_histogram(positions: np.ndarray, yaws: np.ndarray, candidates: HumanCa
     chain = labeling_setup(torch.as_tensor(positions, dtype=theta.dtype),
                            torch.as_tensor(yaws, dtype=theta.dtype), candidates, theta, prior,
                            alpha_h=alpha_h, num_aux=num_aux,
-                           type_concentration=type_concentration).start(seed)
+                           type_concentration=type_concentration,
+                           affordance_density=affordance_density).start(seed)
     counts = torch.zeros(n, num_types, dtype=torch.float64)
     rows = torch.arange(n)
     for s, _info in enumerate(chain.run(num_sweeps)):
@@ -153,7 +163,8 @@ def omega_histogram(positions: np.ndarray, yaws: np.ndarray, candidates: HumanCa
 def labeling_setup(positions: torch.Tensor, yaws: torch.Tensor, candidates: HumanCandidates,
                    theta: AffordanceParams, prior: AffordancePrior, *,
                    alpha_h: float = ALPHA_H, num_aux: int = NUM_AUX,
-                   type_concentration: float = TYPE_CONCENTRATION) -> ChainSetup:
+                   type_concentration: float = TYPE_CONCENTRATION,
+                   affordance_density: str = DEFAULT_DENSITY) -> ChainSetup:
     """The labeling testing chain (Table 1: z, h, omega over the M learned types, Theta
     fixed) of ``positions`` ``(S, 3)`` / ``yaws`` ``(S,)``, started at random
     (module docstring, step 1); arguments as in :func:`omega_histogram`."""
@@ -166,7 +177,8 @@ def labeling_setup(positions: torch.Tensor, yaws: torch.Tensor, candidates: Huma
                            alpha_psi=type_concentration * num_types, num_aux=num_aux,
                            omega_mode="types",
                            type_concentration=torch.full((num_types,), float(type_concentration),
-                                                         dtype=torch.float64))
+                                                         dtype=torch.float64),
+                           affordance_density=affordance_density)
     return ChainSetup(problem, positions, yaws, theta,
                       torch.zeros(len(positions), dtype=torch.long), TEST_UPDATES,
                       random_start=True)

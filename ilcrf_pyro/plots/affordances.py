@@ -29,7 +29,9 @@ Normalisation
 Each heatmap is a probability mass function over its cells: exp(log psi - max) summed
 over the marginalised axis (height for a top view, y for a side view), divided by the
 total (float64). Cells have equal volume, so this is the density integrated per cell
-(to the midpoint rule).
+(to the midpoint rule) for affordances of the ``"location"`` form, a density over the
+object's relative location; for the ``"features"`` ablation (a density over (d, r, o, v))
+the same masses are not a density over space: they overweight far cells by d.
 """
 
 from __future__ import annotations
@@ -173,7 +175,9 @@ def _marginal(mass: torch.Tensor, view: str) -> np.ndarray:
 def affordance_heatmap(affordances, class_name: str, view: str = "top",
                        resolution: float = 0.05, pose: str | int = "standing", *,
                        iteration: int | None = None) -> tuple[np.ndarray, tuple[float, ...]]:
-    """The affordance psi of ``class_name`` around a human at the box centre facing +x.
+    """The affordance psi of ``class_name`` around a human at the box centre facing +x: a
+    density over the object's location when the affordances are of that form (the
+    default; ``affordances.density``), cell masses on the grid.
 
     Args:
         affordances: a :class:`~ilcrf_pyro.learning.LearnedAffordances`.
@@ -195,7 +199,7 @@ def affordance_heatmap(affordances, class_name: str, view: str = "top",
     reference = human_skeleton(pose)[REFERENCE_JOINT]
     human_yaw = torch.zeros((), dtype=_DTYPE)
     features = relative_features(grid, params.mu_o[0], reference, human_yaw)
-    log_psi = affordance_log_density(features, params)[..., 0]
+    log_psi = affordance_log_density(features, params, density=affordances.density)[..., 0]
     mass = torch.exp(log_psi - log_psi.max())
     return normalise(_marginal(mass, view), "affordance_heatmap"), _extent(view)
 
@@ -236,14 +240,16 @@ def relation_heatmap(affordances, class_name: str, given: str, view: str = "top"
     t4 = (slice(None),) + (None,) * 3
     features = relative_features(grid[None], yaws[t4] + theta[i].mu_o[0],
                                  torso[:, None, None, None, :], yaws[t4])
-    log_i = affordance_log_density(features, theta[i])[..., 0]  # (T, 2n-1, 2n-1, Z)
+    log_i = affordance_log_density(features, theta[i],
+                                   density=affordances.density)[..., 0]  # (T, 2n-1, 2n-1, Z)
     # psi_j of the given object from a human whose origin is at lattice point (a, b).
     px, py = torch.meshgrid(xy, xy, indexing="ij")
     reference = torso[:, None, None, :] + torch.stack([px, py, torch.zeros_like(px)], -1)
     given_position = torch.tensor([0.0, 0.0, float(given_height)], dtype=_DTYPE)
     features_j = relative_features(given_position, torch.zeros((), dtype=_DTYPE), reference,
                                    yaws[:, None, None])
-    log_j = affordance_log_density(features_j, theta[j])[..., 0]  # (T, n, n)
+    log_j = affordance_log_density(features_j, theta[j],
+                                   density=affordances.density)[..., 0]  # (T, n, n)
     psi_i = torch.exp(log_i - log_i.max())
     psi_j = torch.exp(log_j - log_j.max())
     if view == "top":
