@@ -1,0 +1,150 @@
+"""Are the hidden humans where the people are? Sampled humans against the occupants of
+held-out synthetic rooms, under each psi_ho form.
+
+    python experiments/humans_vs_truth.py --out DIR [--rooms 40] [--folds 4]
+        [--densities location,features] [--seed S] [--quick]
+
+The synthetic rooms are arranged by personas around imagined people
+(:func:`~ilcrf_pyro.data.synthetic.make_synthetic_rooms`: the occupants, and the occupant
+each small object was arranged for). The rooms are cut into folds; for each fold and each
+density, affordances are learned on the other folds' rooms (the ILCRF's learning settings,
+:class:`~ilcrf_pyro.learning.LearningSettings`), then each held-out room's humans are
+sampled given its objects (:func:`~ilcrf_pyro.human_recovery.sample_humans`: Theta
+fixed, omega the class) and scored against its occupants
+(:func:`~ilcrf_pyro.human_recovery.humans_vs_occupants`): the share of objects whose
+most-sampled human is within 0.5 m of their user with the user's posture
+(``object_share``), the share of occupants with a human within 0.5 m (``occupant_share``,
+the mean over kept sweeps), and the share of humans within 0.5 m of some occupant
+(``human_precision``).
+
+Outputs (atomic): ``DIR/humans.json`` with ``{density: {"object_share", "occupant_share",
+"human_precision", counts, "per_category": {category: {"object_share", "num_objects"}}}}``,
+``"settings"`` and ``"seconds"``; ``DIR/humans.png``, one held-out room per density: its
+furniture, its occupants (circles: standing, squares: sitting) and the sampled humans.
+``--quick``: 8 rooms, 2 folds, 3 learning iterations on a coarse grid (the tests).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+
+from ilcrf_pyro import plots
+from ilcrf_pyro.affordances import DENSITIES
+from ilcrf_pyro.arrangement.evaluation import folds
+from ilcrf_pyro.data.synthetic import make_synthetic_rooms
+from ilcrf_pyro.human_recovery import (
+    RADIUS,
+    humans_vs_occupants,
+    recovery_summary,
+    sample_humans,
+)
+from ilcrf_pyro.io import atomic_write_text
+from ilcrf_pyro.learning import LearningSettings, fit_affordances
+
+#: Rooms, folds, learning settings and chain lengths of the full and the quick runs.
+FULL = {"rooms": 40, "folds": 4, "learning": LearningSettings(), "num_sweeps": 60,
+        "burn_in": 20}
+QUICK = {"rooms": 8, "folds": 2,
+         "learning": LearningSettings(num_iterations=3, grid_step=0.5, num_yaws=4),
+         "num_sweeps": 12, "burn_in": 4}
+
+
+def run(args: argparse.Namespace) -> dict:
+    torch.set_num_threads(1)
+    config = dict(QUICK if args.quick else FULL)
+    num_rooms = args.rooms or config["rooms"]
+    num_folds = args.folds or config["folds"]
+    learning = dataclasses.replace(config["learning"], seed=args.seed)
+    rooms = make_synthetic_rooms(num_rooms, seed=args.seed)
+    parts = folds([room.scene for room in rooms], num_folds, args.seed)
+    start = time.perf_counter()
+    results, shown = {}, {}
+    for density in args.densities:
+        recoveries, per_category = [], defaultdict(list)
+        for f, test_index in enumerate(parts):
+            train = [room.scene for i, room in enumerate(rooms) if i not in set(test_index)]
+            learned = fit_affordances(train, **dataclasses.asdict(learning),
+                                      affordance_density=density, progress=False)
+            for i in test_index:
+                room = rooms[i]
+                if not any(o.category in learned.classes for o in room.scene.objects):
+                    continue
+                samples = sample_humans(room.scene, learned, num_sweeps=config["num_sweeps"],
+                                        burn_in=config["burn_in"], seed=args.seed + 1000 * f + i)
+                recovery = humans_vs_occupants(room, samples)
+                recoveries.append(recovery)
+                for object_id, hit in recovery.object_hits.items():
+                    per_category[room.scene.get(object_id).category].append(hit)
+                if i == parts[0][0]:
+                    shown[density] = (room, samples)
+        results[density] = {**recovery_summary(recoveries), "per_category": {
+            name: {"object_share": float(np.mean(hits)), "num_objects": len(hits)}
+            for name, hits in sorted(per_category.items())}}
+    summary = {**results, "seconds": round(time.perf_counter() - start, 1),
+               "settings": {"rooms": num_rooms, "folds": num_folds, "seed": args.seed,
+                            "quick": args.quick, "radius_m": RADIUS,
+                            "num_sweeps": config["num_sweeps"], "burn_in": config["burn_in"],
+                            "learning": dataclasses.asdict(learning),
+                            "densities": list(args.densities)}}
+    args.out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(args.out / "humans.json", json.dumps(summary, indent=2) + "\n")
+    plots.save_figure(figure(shown, results), args.out / "humans.png")
+    return summary
+
+
+def figure(shown: dict, results: dict):
+    """One held-out room per density: furniture, occupants and the sampled humans."""
+    fig, axes = plt.subplots(1, len(shown), figsize=(6.5 * len(shown), 6.5), squeeze=False)
+    for ax, (density, (room, samples)) in zip(axes[0], shown.items(), strict=True):
+        humans = np.concatenate(samples.occupied)
+        plots.plot_scene_top(room.scene, ax, legend=False, label_furniture=False,
+                             title=f"{density}: {room.scene.id} ({room.persona}); object "
+                                   f"share {results[density]['object_share']:.2f}")
+        plots.plot_sampled_humans(samples.candidates, humans, None, ax, top_k=4, legend=False)
+        for occupant in room.occupants:
+            ax.scatter(*occupant.position[:2], s=160, facecolors="none", edgecolors="black",
+                       linewidths=2.0, zorder=9,
+                       marker="s" if occupant.posture == "sitting" else "o")
+    fig.tight_layout()
+    return fig
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--rooms", type=int, default=None, help="synthetic rooms (default 40)")
+    parser.add_argument("--folds", type=int, default=None, help="folds (default 4)")
+    parser.add_argument("--densities", default=",".join(DENSITIES),
+                        help="psi_ho forms, comma-separated (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--quick", action="store_true", help="8 rooms, 2 folds, short runs")
+    args = parser.parse_args(argv)
+    args.densities = tuple(d.strip() for d in args.densities.split(",") if d.strip())
+    if not args.densities or any(d not in DENSITIES for d in args.densities):
+        parser.error(f"--densities: use names from {DENSITIES}")
+    summary = run(args)
+    for density in args.densities:
+        row = summary[density]
+        print(f"{density:9s} object share {row['object_share']:.3f} ({row['num_objects']} "
+              f"objects), occupant share {row['occupant_share']:.3f} ({row['num_occupants']} "
+              f"occupants), human precision {row['human_precision']:.3f}")
+    print(f"wrote {args.out / 'humans.json'} and {args.out / 'humans.png'} "
+          f"({summary['seconds']} s)", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

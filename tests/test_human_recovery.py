@@ -1,0 +1,179 @@
+"""Sampled humans against the synthetic rooms' occupants (ilcrf_pyro.human_recovery) and the
+experiment that reports them (experiments/humans_vs_truth.py --quick)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ilcrf_pyro.data.synthetic import make_synthetic_rooms
+from ilcrf_pyro.human_recovery import (
+    HumanSamples,
+    humans_vs_occupants,
+    occupant_candidates,
+    recovery_summary,
+    sample_humans,
+)
+from ilcrf_pyro.humans import SITTING, STANDING, human_candidates
+from ilcrf_pyro.learning import fit_affordances
+
+SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "humans_vs_truth.py"
+GRID = 0.5
+
+
+@pytest.fixture(scope="module")
+def rooms():
+    return make_synthetic_rooms(10, seed=2)
+
+
+@pytest.fixture(scope="module")
+def learned(rooms):
+    return fit_affordances([room.scene for room in rooms[2:]], num_iterations=2,
+                           grid_step=GRID, num_yaws=4, progress=False)
+
+
+def _served_room(rooms):
+    """A room with objects that have users, sitting and standing occupants alike."""
+    return next(room for room in rooms if any(u is not None for u in room.users))
+
+
+def _samples_at(room, candidate_of_user, sweeps: int = 3) -> HumanSamples:
+    """Hand-made samples: every object's human is ``candidate_of_user(user)`` (objects
+    without a user: the first candidate), the same in every sweep."""
+    candidates = human_candidates(room.scene, GRID, 4)
+    ids = [obj.id for obj in room.scene.objects]
+    chosen = np.array([candidate_of_user(candidates, user) if user is not None else 0
+                       for user in room.users])
+    return HumanSamples(candidates, ids, np.tile(chosen, (sweeps, 1)),
+                        [np.unique(chosen)] * sweeps)
+
+
+def _nearest(candidates, occupant, same_posture: bool = True) -> int:
+    xy = candidates.xy.double().numpy()
+    sitting = candidates.is_sitting.numpy()
+    want = (occupant.posture == "sitting") == same_posture
+    gap = np.linalg.norm(xy - np.asarray(occupant.position[:2]), axis=1)
+    gap[sitting != want] = np.inf
+    return int(gap.argmin())
+
+
+def test_humans_at_the_occupants_score_one(rooms):
+    room = _served_room(rooms)
+    samples = _samples_at(room, lambda c, user: _nearest(c, room.occupants[user]))
+    recovery = humans_vs_occupants(room, samples)
+    users = [u for u in room.users if u is not None]
+    assert len(recovery.object_hits) == len(users) > 0
+    for (object_id, hit), user in zip(recovery.object_hits.items(), users, strict=True):
+        # the lattice is 0.5 m: the nearest candidate of the right posture is within it
+        xy = samples.candidates.xy.double().numpy()[_nearest(samples.candidates,
+                                                              room.occupants[user])]
+        assert hit == (np.linalg.norm(xy - room.occupants[user].position[:2]) <= 0.5), object_id
+    assert np.mean(list(recovery.object_hits.values())) > 0.8
+    assert set(recovery.occupant_found) == set(users)
+    assert all(share in (0.0, 1.0) for share in recovery.occupant_found.values())
+
+
+def test_humans_elsewhere_or_in_the_wrong_posture_score_zero(rooms):
+    room = _served_room(rooms)
+
+    def far(candidates, user):
+        xy = candidates.xy.double().numpy()
+        gap = np.linalg.norm(xy[:, None] - np.array([o.position[:2] for o in room.occupants]),
+                             axis=-1).min(1)
+        return int(gap.argmax())  # farthest from every occupant
+
+    recovery = humans_vs_occupants(room, _samples_at(room, far))
+    assert not any(recovery.object_hits.values())
+    assert all(share == 0.0 for share in recovery.occupant_found.values())
+    assert recovery.human_precision == 0.0
+    wrong = humans_vs_occupants(room, _samples_at(
+        room, lambda c, user: _nearest(c, room.occupants[user], same_posture=False)))
+    sitting_users = [i for i, u in enumerate(room.users) if u is not None
+                     and room.occupants[u].posture == "sitting"]
+    for index in sitting_users:  # near the seat but standing: a miss
+        assert not wrong.object_hits[room.scene.objects[index].id]
+
+
+def test_summary_pools_objects_and_occupants(rooms):
+    room = _served_room(rooms)
+    hit = humans_vs_occupants(room, _samples_at(room, lambda c, u: _nearest(
+        c, room.occupants[u])))
+    summary = recovery_summary([hit, hit])
+    assert summary["num_rooms"] == 2 and summary["num_objects"] == 2 * len(hit.object_hits)
+    assert summary["object_share"] == pytest.approx(np.mean(list(hit.object_hits.values())))
+    assert recovery_summary([]) == {"object_share": None, "occupant_share": None,
+                                    "human_precision": None, "num_objects": 0,
+                                    "num_occupants": 0, "num_rooms": 0}
+
+
+def test_sample_humans_shapes_determinism_and_errors(rooms, learned):
+    room = rooms[0]
+    samples = sample_humans(room.scene, learned, num_sweeps=6, burn_in=2, seed=3)
+    kept = [o.id for o in room.scene.objects if o.category in learned.classes]
+    assert samples.object_ids == kept
+    assert samples.object_humans.shape == (4, len(kept)) and len(samples.occupied) == 4
+    assert int(samples.object_humans.max()) < len(samples.candidates)
+    for row, occupied in zip(samples.object_humans, samples.occupied, strict=True):
+        assert set(row.tolist()) == set(occupied.tolist())
+    again = sample_humans(room.scene, learned, num_sweeps=6, burn_in=2, seed=3)
+    assert np.array_equal(samples.object_humans, again.object_humans)
+    assert samples.most_sampled().shape == (len(kept),)
+    with pytest.raises(ValueError, match="burn_in"):
+        sample_humans(room.scene, learned, num_sweeps=3, burn_in=3)
+    with pytest.raises(ValueError, match="no small object of the learned classes"):
+        sample_humans(room.scene.without_objects(), learned)
+
+
+def test_quick_script_writes_both_densities(tmp_path):
+    done = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    result = json.loads((tmp_path / "humans.json").read_text())
+    for density in ("location", "features"):
+        row = result[density]
+        for key in ("object_share", "occupant_share", "human_precision"):
+            assert 0.0 <= row[key] <= 1.0 and math.isfinite(row[key]), (density, key)
+        assert row["num_objects"] > 10 and row["num_occupants"] > 3
+        assert sum(c["num_objects"] for c in row["per_category"].values()) == row["num_objects"]
+    assert result["settings"]["quick"] and result["settings"]["radius_m"] == 0.5
+    assert (tmp_path / "humans.png").stat().st_size > 20_000
+    assert "object share" in done.stdout
+
+
+def test_occupant_candidates_are_the_occupants_in_their_postures(rooms):
+    for room in rooms:
+        candidates = occupant_candidates(room)
+        assert len(candidates) == 3 * len(room.occupants)
+        for k, occupant in enumerate(room.occupants):
+            block = slice(3 * k, 3 * k + 3)
+            np.testing.assert_allclose(candidates.xy[block].numpy(),
+                                       np.tile(occupant.position[:2], (3, 1)), atol=1e-6)
+            np.testing.assert_allclose(candidates.z[block].numpy(), occupant.position[2],
+                                       atol=1e-6)
+            np.testing.assert_allclose(candidates.yaw[block].numpy(), occupant.yaw, atol=1e-6)
+            poses = SITTING if occupant.posture == "sitting" else STANDING
+            assert candidates.pose[block].tolist() == list(poses)
+    empty = dataclasses.replace(rooms[0], occupants=())
+    with pytest.raises(ValueError, match=rooms[0].scene.id):
+        occupant_candidates(empty)
+
+
+def test_learning_with_occupants_samples_only_them(rooms):
+    scenes = [room.scene for room in rooms[:4]]
+    sets = {room.scene.id: occupant_candidates(room) for room in rooms[:4]}
+    learned = fit_affordances(scenes, num_iterations=2, grid_step=GRID, num_yaws=4,
+                              human_sets=sets, progress=False)
+    assert learned.humans_trace and learned.chains
+    for trace in learned.humans_trace:
+        for scene_id, humans in trace.items():
+            assert int(humans.max()) < len(sets[scene_id])
+    for chain in learned.chains:
+        candidates = sets[chain["scene_id"]]
+        assert chain["sitting"].tolist() == candidates.is_sitting[chain["h"][chain["z"]]].tolist()
