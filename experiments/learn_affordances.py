@@ -1,24 +1,36 @@
-"""Learn object affordances (Section 4.4) on AI2-THOR or synthetic rooms and check them.
+"""Learn object affordances (Section 4.4) on AI2-THOR or synthetic rooms and check them,
+under the density over location and, beside it, the old density over the features.
 
     python experiments/learn_affordances.py --dataset thor|synthetic --out DIR
-        [--quick] [--seed S] [--iterations K] [--sweeps S]
+        [--densities location,features] [--quick] [--seed S] [--iterations K] [--sweeps S]
 
 Runs :func:`ilcrf_pyro.learning.fit_affordances` (omega = class, sweeps over z and h
 per room, one pooled MAP Theta per iteration) on all rooms of the dataset (``--quick``:
-a few rooms, a few iterations, under a minute) and writes, atomically:
+a few rooms, a few iterations, under a minute), once per psi_ho form of ``--densities``
+(default both: ``location``, the model, and ``features``, the ablation that drifted), and
+writes, atomically:
 
-* ``DIR/affordances.json``: per class the constrained Theta (mu_d, sigma_d, mu_r,
-  kappa_r, mu_o, kappa_o, mu_v, sigma_v), the median distance exp(mu_d), the number of
-  training objects, the share of its objects whose sampled human sits, and the mean
-  height of its objects and of their humans' torsos; the plausibility checks; timings.
-* ``DIR/affordances.pt``: the saved :class:`~ilcrf_pyro.learning.LearnedAffordances`.
-* ``DIR/report.md``: a table of the classes and the plausibility checks of the issue:
-  is a tv farther from its human than a laptop (median d)? Is a laptop in front of a
-  sitting person (|mu_r| small, its humans mostly sitting)? Are cushions (THOR's
-  pillows are ``cushion``) at seat or bed height (mu_v relative to the torso, plus the
-  torso height of their humans, within :data:`SEAT_OR_BED_HEIGHT`; for reference, the
-  mu_v of an object on the seat of an upright sitting prototype)? Every number in it is
-  computed.
+* ``DIR/affordances.json``: per density, per class the constrained Theta (mu_d, sigma_d,
+  mu_r, kappa_r, mu_o, kappa_o, mu_v, sigma_v), the median distance exp(mu_d), the
+  number of training objects, the share of its objects whose sampled human sits, and the
+  mean height of its objects and of their humans' torsos; the checks; timings.
+* ``DIR/affordances_<density>.pt``: the saved
+  :class:`~ilcrf_pyro.learning.LearnedAffordances` of each density.
+* ``DIR/report.md``: the class tables and the checks side by side. The checks (issue 14,
+  "THOR affordances that a person would believe"), each a computed row:
+
+  - ``laptop_close_and_sat_at``: a laptop's median distance below
+    :data:`LAPTOP_MAX_DISTANCE` and at least :data:`LAPTOP_MIN_SITTING` of its humans
+    sitting;
+  - ``tv_farther_and_facing``: the tv's median distance at least :data:`TV_MARGIN` beyond
+    the laptop's, and the tv facing its human: the front of an object points at its
+    user (the data's convention: local +x is the front), so o = object yaw - human yaw
+    is pi; |mu_o - pi| within :data:`FACING_DEGREES`;
+  - ``cushions_sat_on``: at least :data:`CUSHION_MIN_SITTING` of the cushions' humans
+    sitting (THOR's pillows are ``cushion``);
+  - ``no_collapsed_spread``: no class with :data:`COLLAPSE_MIN_OBJECTS` objects or more
+    whose sigma_d is at its floor (within a factor :data:`COLLAPSE_FACTOR` of the MAP's
+    ``sigma_min``).
 """
 
 from __future__ import annotations
@@ -31,9 +43,9 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
-from ilcrf_pyro.affordances import FIELDS
+from ilcrf_pyro.affordances import DENSITIES, FIELDS, SIGMA_MIN
 from ilcrf_pyro.data import load_thor, make_synthetic
-from ilcrf_pyro.humans import PROTOTYPES, REFERENCE_JOINT, SITTING, human_candidates
+from ilcrf_pyro.humans import human_candidates
 from ilcrf_pyro.io import atomic_write_text
 from ilcrf_pyro.learning import LearnedAffordances, fit_affordances
 from ilcrf_pyro.scene import Scene
@@ -42,10 +54,11 @@ from ilcrf_pyro.scene import Scene
 SYNTHETIC_ROOMS, QUICK_SYNTHETIC_ROOMS = 24, 4
 QUICK_THOR_ROOMS_PER_TYPE = 2
 ITERATIONS, QUICK_ITERATIONS = 20, 3
-#: Heights (m) of the seat and bed surfaces that a cushion at "seat or bed height" lies on.
-SEAT_OR_BED_HEIGHT = (0.3, 0.9)
-#: |mu_r| below this (degrees) counts as "in front".
-FRONT_DEGREES = 45.0
+#: The checks' thresholds (module docstring).
+LAPTOP_MAX_DISTANCE, LAPTOP_MIN_SITTING = 1.0, 0.4
+TV_MARGIN, FACING_DEGREES = 0.8, 45.0
+CUSHION_MIN_SITTING = 0.5
+COLLAPSE_MIN_OBJECTS, COLLAPSE_FACTOR = 5, 2.0
 
 
 def load_rooms(dataset: str, quick: bool, seed: int) -> list[Scene]:
@@ -93,83 +106,106 @@ def class_table(learned: LearnedAffordances, rooms: list[Scene]) -> dict[str, di
 
 
 def plausibility(table: dict[str, dict]) -> dict[str, dict]:
-    """The issue's three checks, for the classes present (a missing class gives None)."""
+    """The four checks of the module docstring; a check whose classes were not learned is
+    left out."""
     checks: dict[str, dict] = {}
     tv, laptop, cushion = (table.get(name) for name in ("tv", "laptop", "cushion"))
-    if tv and laptop:
-        checks["tv_farther_than_laptop"] = {
-            "tv_median_distance": tv["median_distance"],
-            "laptop_median_distance": laptop["median_distance"],
-            "passed": tv["median_distance"] > laptop["median_distance"]}
     if laptop:
-        degrees = abs(math.degrees(laptop["mu_r"]))
-        checks["laptop_in_front_of_sitting_person"] = {
-            "laptop_abs_mu_r_degrees": degrees, "laptop_kappa_r": laptop["kappa_r"],
+        checks["laptop_close_and_sat_at"] = {
+            "laptop_median_distance": laptop["median_distance"],
             "laptop_sitting_fraction": laptop["sitting_fraction"],
-            "passed": degrees < FRONT_DEGREES and laptop["sitting_fraction"] > 0.5}
+            "passed": (laptop["median_distance"] < LAPTOP_MAX_DISTANCE
+                       and laptop["sitting_fraction"] >= LAPTOP_MIN_SITTING)}
+    if tv and laptop:
+        facing = abs(math.degrees(math.remainder(tv["mu_o"] - math.pi, 2 * math.pi)))
+        margin = tv["median_distance"] - laptop["median_distance"]
+        checks["tv_farther_and_facing"] = {
+            "tv_median_distance": tv["median_distance"], "tv_minus_laptop": margin,
+            "tv_mu_o_off_facing_degrees": facing,
+            "passed": margin >= TV_MARGIN and facing <= FACING_DEGREES}
     if cushion:
-        # the height where the learned affordance puts a cushion for the humans it sampled
-        implied = cushion["mean_torso_height"] + cushion["mu_v"]
-        low, high = SEAT_OR_BED_HEIGHT
-        checks["cushion_at_seat_or_bed_height"] = {
-            "cushion_mu_v": cushion["mu_v"],
-            "mu_v_on_seat_of_sitting_person": -float(PROTOTYPES[SITTING[0], REFERENCE_JOINT, 2]),
-            "cushion_mean_torso_height":
-            cushion["mean_torso_height"], "implied_height": implied,
-            "cushion_mean_object_height": cushion["mean_object_height"],
+        checks["cushions_sat_on"] = {
             "cushion_sitting_fraction": cushion["sitting_fraction"],
-            "passed": low <= implied <= high}
+            "passed": cushion["sitting_fraction"] >= CUSHION_MIN_SITTING}
+    collapsed = [name for name, row in table.items()
+                 if row["num_objects"] >= COLLAPSE_MIN_OBJECTS
+                 and row["sigma_d"] <= COLLAPSE_FACTOR * SIGMA_MIN]
+    checks["no_collapsed_spread"] = {
+        "smallest_sigma_d": min(row["sigma_d"] for row in table.values()
+                                if row["num_objects"] >= COLLAPSE_MIN_OBJECTS),
+        "collapsed_classes": len(collapsed), "passed": not collapsed}
     return checks
 
 
 def report_markdown(summary: dict) -> str:
-    """The short report: run facts, the class table and the checks."""
-    lines = [f"# Learned affordances: {summary['dataset']}", "",
-             f"{summary['num_rooms']} rooms, {summary['num_objects']} objects, "
-             f"{summary['num_iterations']} iterations x {summary['sweeps_per_iteration']} sweeps, "
-             f"learning took {summary['learning_seconds']:.1f} s; final log joint "
-             f"{summary['final_log_joint']:.1f}, {summary['final_num_humans']} humans.", "",
-             "| class | n | median d (m) | sigma_d | mu_r (deg) | kappa_r | mu_o (deg) | "
-             "kappa_o | mu_v (m) | sigma_v | sitting |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for name, row in summary["classes"].items():
-        lines.append(
-            f"| {name} | {row['num_objects']} | {row['median_distance']:.2f} | "
-            f"{row['sigma_d']:.2f} | {math.degrees(row['mu_r']):.0f} | {row['kappa_r']:.2f} | "
-            f"{math.degrees(row['mu_o']):.0f} | {row['kappa_o']:.2f} | {row['mu_v']:.2f} | "
-            f"{row['sigma_v']:.2f} | {row['sitting_fraction']:.0%} |")
-    lines += ["", "## Plausibility checks", ""]
-    if not summary["checks"]:
-        lines.append("None of tv, laptop, cushion was learned.")
-    for name, check in summary["checks"].items():
-        values = ", ".join(f"{key} = {value:.3f}" for key, value in check.items()
-                           if key != "passed")
-        lines.append(f"- **{name}**: {'yes' if check['passed'] else 'no'} ({values})")
+    """The report: per density the run facts and the class table, then the checks."""
+    lines = [f"# Learned affordances: {summary['dataset']}", ""]
+    for density, run in summary["densities"].items():
+        lines += [f"## psi_ho over the {density}", "",
+                  f"{run['num_rooms']} rooms, {run['num_objects']} objects, "
+                  f"{run['num_iterations']} iterations x {run['sweeps_per_iteration']} "
+                  f"sweeps, learning took {run['learning_seconds']:.1f} s; final log joint "
+                  f"{run['final_log_joint']:.1f}, {run['final_num_humans']} humans.", "",
+                  "| class | n | median d (m) | sigma_d | mu_r (deg) | kappa_r | mu_o (deg) | "
+                  "kappa_o | mu_v (m) | sigma_v | sitting |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for name, row in run["classes"].items():
+            lines.append(
+                f"| {name} | {row['num_objects']} | {row['median_distance']:.2f} | "
+                f"{row['sigma_d']:.2f} | {math.degrees(row['mu_r']):.0f} | "
+                f"{row['kappa_r']:.2f} | {math.degrees(row['mu_o']):.0f} | "
+                f"{row['kappa_o']:.2f} | {row['mu_v']:.2f} | {row['sigma_v']:.2f} | "
+                f"{row['sitting_fraction']:.0%} |")
+        lines.append("")
+    densities = list(summary["densities"])
+    lines += ["## Checks", "", "| check | " + " | ".join(densities) + " |",
+              "|---|" + "---|" * len(densities)]
+    names = dict.fromkeys(name for run in summary["densities"].values() for name in run["checks"])
+    for name in names:
+        cells = []
+        for density in densities:
+            check = summary["densities"][density]["checks"].get(name)
+            cells.append("n/a" if check is None else
+                         ("yes" if check["passed"] else "no") + " (" + ", ".join(
+                             f"{key} {value:.3g}" for key, value in check.items()
+                             if key != "passed") + ")")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
-def run(dataset: str, out: Path, quick: bool, seed: int, iterations: int | None,
-        sweeps: int | None) -> dict:
-    """Learn, write the three files, return the summary written to the JSON."""
-    rooms = load_rooms(dataset, quick, seed)
-    iterations = (QUICK_ITERATIONS if quick else ITERATIONS) if iterations is None else iterations
+def learn(rooms: list[Scene], density: str, iterations: int, sweeps: int | None,
+          seed: int) -> tuple[LearnedAffordances, dict]:
+    """One density's run and its summary."""
     start = time.perf_counter()
     learned = fit_affordances(rooms, num_iterations=iterations, sweeps_per_iteration=sweeps,
-                              seed=seed, progress=sys.stderr.isatty())
+                              seed=seed, affordance_density=density,
+                              progress=sys.stderr.isatty())
     seconds = time.perf_counter() - start
     table = class_table(learned, rooms)
-    summary = {
-        "dataset": dataset, "quick": quick, "seed": seed, "num_rooms": len(learned.chains),
-        "num_objects": sum(learned.counts), "num_iterations": learned.num_iterations,
+    return learned, {
+        "num_rooms": len(learned.chains), "num_objects": sum(learned.counts),
+        "num_iterations": learned.num_iterations,
         "sweeps_per_iteration": learned.settings["sweeps_per_iteration"],
         "learning_seconds": seconds, "final_log_joint": learned.log_joint_trace[-1],
-        "final_num_humans": learned.num_humans_trace[-1], "fields": list(FIELDS),
-        "classes": table, "checks": plausibility(table),
-        "log_joint_trace": learned.log_joint_trace,
+        "final_num_humans": learned.num_humans_trace[-1], "classes": table,
+        "checks": plausibility(table), "log_joint_trace": learned.log_joint_trace,
         "num_humans_trace": learned.num_humans_trace,
     }
+
+
+def run(dataset: str, out: Path, quick: bool, seed: int, iterations: int | None,
+        sweeps: int | None, densities: tuple[str, ...] = DENSITIES) -> dict:
+    """Learn under each density, write the files, return the summary written to the JSON."""
+    rooms = load_rooms(dataset, quick, seed)
+    iterations = (QUICK_ITERATIONS if quick else ITERATIONS) if iterations is None else iterations
+    learned, runs = {}, {}
+    for density in densities:
+        learned[density], runs[density] = learn(rooms, density, iterations, sweeps, seed)
+    summary = {"dataset": dataset, "quick": quick, "seed": seed, "fields": list(FIELDS),
+               "densities": runs}
     out.mkdir(parents=True, exist_ok=True)
-    learned.save(out / "affordances.pt")
+    for density, result in learned.items():
+        result.save(out / f"affordances_{density}.pt")
     atomic_write_text(out / "affordances.json", json.dumps(summary, indent=2) + "\n")
     atomic_write_text(out / "report.md", report_markdown(summary))
     return summary
@@ -200,9 +236,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--iterations", type=int, default=None,
                         help=f"default {ITERATIONS} ({QUICK_ITERATIONS} with --quick)")
     parser.add_argument("--sweeps", type=int, default=None, help="z/h sweeps per iteration")
+    parser.add_argument("--densities", default=",".join(DENSITIES),
+                        help="psi_ho forms to learn under, comma-separated (default: "
+                             "%(default)s)")
     args = parser.parse_args(argv)
+    densities = tuple(d.strip() for d in args.densities.split(",") if d.strip())
+    unknown = [d for d in densities if d not in DENSITIES]
+    if unknown or not densities:
+        parser.error(f"--densities: use names from {DENSITIES}, got {args.densities!r}")
     summary = run(args.dataset, _check_out(args.out), args.quick, args.seed, args.iterations,
-                  args.sweeps)
+                  args.sweeps, densities)
     print(report_markdown(summary))
     return 0
 

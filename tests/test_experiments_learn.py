@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from ilcrf_pyro.affordances import FIELDS
+from ilcrf_pyro.affordances import DENSITIES, FIELDS
 from ilcrf_pyro.learning import LearnedAffordances
 
 SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "learn_affordances.py"
@@ -24,26 +24,44 @@ def test_quick_run_writes_complete_finite_results(dataset, tmp_path):
     assert done.returncode == 0, done.stderr
     summary = json.loads((out / "affordances.json").read_text())
     assert summary["dataset"] == dataset and summary["quick"] and summary["seed"] == 1
-    assert summary["classes"]
-    for name, row in summary["classes"].items():
-        for key in (*FIELDS, "median_distance", "num_objects", "sitting_fraction"):
-            assert math.isfinite(row[key]), (name, key)
-        assert row["median_distance"] == pytest.approx(math.exp(row["mu_d"]))
-        assert row["num_objects"] >= 1
-    assert all(math.isfinite(x) for x in summary["log_joint_trace"])
-    assert set(summary["checks"]) <= {"tv_farther_than_laptop",
-                                      "laptop_in_front_of_sitting_person",
-                                      "cushion_at_seat_or_bed_height"}
-    for check in summary["checks"].values():
-        assert isinstance(check["passed"], bool)
-        assert all(math.isfinite(v) for k, v in check.items() if k != "passed")
-    learned = LearnedAffordances.load(out / "affordances.pt")
-    assert learned.classes == list(summary["classes"])
-    assert learned.log_joint_trace == summary["log_joint_trace"]
+    assert list(summary["densities"]) == list(DENSITIES)
     report = (out / "report.md").read_text()
-    assert "Plausibility checks" in report and all(name in report for name in learned.classes)
-    assert sorted(p.name for p in out.iterdir()) == ["affordances.json", "affordances.pt",
-                                                      "report.md"]
+    for density, run in summary["densities"].items():
+        assert run["classes"]
+        for name, row in run["classes"].items():
+            for key in (*FIELDS, "median_distance", "num_objects", "sitting_fraction"):
+                assert math.isfinite(row[key]), (name, key)
+            assert row["median_distance"] == pytest.approx(math.exp(row["mu_d"]))
+            assert row["num_objects"] >= 1
+        assert all(math.isfinite(x) for x in run["log_joint_trace"])
+        assert set(run["checks"]) <= {"laptop_close_and_sat_at", "tv_farther_and_facing",
+                                      "cushions_sat_on", "no_collapsed_spread"}
+        assert "no_collapsed_spread" in run["checks"]
+        for check in run["checks"].values():
+            assert isinstance(check["passed"], bool)
+            assert all(math.isfinite(v) for k, v in check.items() if k != "passed")
+        learned = LearnedAffordances.load(out / f"affordances_{density}.pt")
+        assert learned.density == density
+        assert learned.classes == list(run["classes"])
+        assert learned.log_joint_trace == run["log_joint_trace"]
+        assert f"psi_ho over the {density}" in report
+        assert all(name in report for name in learned.classes)
+    assert "## Checks" in report and "| check | location | features |" in report
+    assert sorted(p.name for p in out.iterdir()) == [
+        "affordances.json", "affordances_features.pt", "affordances_location.pt", "report.md"]
+
+
+def test_one_density_and_a_bad_name(tmp_path):
+    done = subprocess.run([sys.executable, str(SCRIPT), "--dataset", "synthetic", "--out",
+                           str(tmp_path), "--quick", "--densities", "location"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((tmp_path / "affordances.json").read_text())
+    assert list(summary["densities"]) == ["location"]
+    bad = subprocess.run([sys.executable, str(SCRIPT), "--dataset", "synthetic", "--out",
+                          str(tmp_path / "x"), "--quick", "--densities", "volume"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--densities" in bad.stderr
 
 
 def test_refuses_shared_output(tmp_path):
