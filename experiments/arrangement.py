@@ -3,6 +3,7 @@
     python experiments/arrangement.py --dataset thor|synthetic --out DIR
         [--models chance,obj,...] [--folds 5] [--rooms main|apartments] [--types paper|all]
         [--workers N | --serial | --scheduler tcp://HOST:PORT] [--resume] [--seed S] [--quick]
+        [--no-oracle]
 
 Cross-validates every variant of ``models/`` (default: the paper's nine) by room
 (:func:`ilcrf_pyro.arrangement.evaluation.cross_validate`) in the two scenarios,
@@ -26,6 +27,12 @@ atomically:
   predicted and true positions and errors;
 * ``DIR/tasks/<fold, model, seed>.json``: each task's result (for ``--resume``).
 
+Synthetic rooms know their people: unless ``--no-oracle``, ILCRF-H and ILCRF are also
+run with the rooms' occupants as their humans
+(:class:`~ilcrf_pyro.arrangement.evaluation.OracleHumans`), at test only
+(``<name>_oracle_test``) and in learning too (``<name>_oracle_learning``): the ceiling
+of the human term. They are listed apart and left out of the ratios.
+
 THOR rooms: ``main`` = the living rooms, bedrooms and kitchens; ``apartments`` = the
 RoboTHOR apartments. ``--types paper`` arranges the paper's 19 categories;
 ``all`` every small-object type with at least 20 instances in the rooms.
@@ -48,9 +55,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from ilcrf_pyro.arrangement.evaluation import SCENARIOS, cross_validate
-from ilcrf_pyro.data import load_thor, make_synthetic
-from ilcrf_pyro.data.synthetic import OBJECT_CATEGORIES
+from ilcrf_pyro.arrangement.evaluation import (
+    SCENARIOS,
+    OracleHumans,
+    cross_validate,
+    paired_comparison,
+)
+from ilcrf_pyro.data import load_thor
+from ilcrf_pyro.data.synthetic import OBJECT_CATEGORIES, make_synthetic_rooms
 from ilcrf_pyro.data.thor import THOR_MAIN
 from ilcrf_pyro.distributed import (
     SCHEDULER_ENV,
@@ -58,6 +70,7 @@ from ilcrf_pyro.distributed import (
     report_failures,
     results_folder,
 )
+from ilcrf_pyro.human_recovery import occupant_candidates
 from ilcrf_pyro.io import atomic_write_text
 from ilcrf_pyro.plots import save_figure
 from ilcrf_pyro.spec import PAPER_VARIANTS, load_model
@@ -71,6 +84,8 @@ PAPER_TABLE3 = {
     "ilcrf": ((1.33, 0.09), (1.52, 0.10)),
 }
 MIN_INSTANCES = 20
+#: The variants also run with oracle humans on the synthetic rooms.
+ORACLE_MODELS = ("ilcrf_h", "ilcrf")
 #: Settings of the full and the quick runs (chains, grids).
 #: An empty-room chain costs N^2 P per sweep (psi_oo between all N objects, P candidates
 #: each), so the full run uses a 0.2 m placement grid with 4 yaws and 16 sweeps.
@@ -81,20 +96,23 @@ QUICK = {"num_sweeps": 6, "burn_in": 2, "grid_step": 0.3, "num_yaws": 4,
 QUICK_ROOMS_PER_TYPE = 2
 
 
-def load_rooms(dataset: str, rooms: str, quick: bool, seed: int) -> list:
-    """The rooms of the experiment (quick: a few of each type)."""
+def load_rooms(dataset: str, rooms: str, quick: bool, seed: int) -> tuple[list, dict]:
+    """The scenes of the experiment (quick: a few of each type) and, for synthetic rooms,
+    ``{scene id: its occupants as candidates}`` (else empty)."""
     if dataset == "synthetic":
-        return make_synthetic(6 if quick else 40, seed=seed)
+        synthetic = make_synthetic_rooms(6 if quick else 40, seed=seed)
+        return ([room.scene for room in synthetic],
+                {room.scene.id: occupant_candidates(room) for room in synthetic})
     scenes = load_thor(THOR_MAIN if rooms == "main" else ("robothor",))
     if not quick:
-        return scenes
+        return scenes, {}
     seen: Counter = Counter()
     picked = []
     for scene in scenes:
         if seen[scene.room_type] < QUICK_ROOMS_PER_TYPE:
             picked.append(scene)
             seen[scene.room_type] += 1
-    return picked
+    return picked, {}
 
 
 def evaluated_types(scenes: list, types: str) -> list[str]:
@@ -113,13 +131,18 @@ def run(args: argparse.Namespace) -> dict:
     settings = dict(QUICK if args.quick else FULL)
     names = args.models.split(",") if args.models else list(PAPER_VARIANTS)
     variants = [load_model(name, **settings) for name in names]
-    rooms = load_rooms(args.dataset, args.rooms, args.quick, args.seed)
+    rooms, occupants = load_rooms(args.dataset, args.rooms, args.quick, args.seed)
+    if occupants and not args.no_oracle:
+        variants += [OracleHumans(v, occupants, in_learning)
+                     for in_learning in (False, True) for v in variants
+                     if v.name in ORACLE_MODELS]
     types = evaluated_types(rooms, args.types)
     folds = 2 if args.quick else args.folds
     experiment = {"dataset": args.dataset, "rooms": args.rooms, "types": args.types,
                   "num_rooms": len(rooms), "folds": folds, "seed": args.seed,
                   "quick": args.quick, **settings}
-    tasks = results_folder(args.out / "tasks", {**experiment, "models": names},
+    tasks = results_folder(args.out / "tasks",
+                           {**experiment, "models": [v.name for v in variants]},
                            resume=args.resume)
     start = time.perf_counter()
     result = cross_validate(variants, rooms, num_folds=folds, types=types, seed=args.seed,
@@ -127,7 +150,9 @@ def run(args: argparse.Namespace) -> dict:
                             results_dir=tasks, resume=args.resume, progress=not args.quick)
     seconds = time.perf_counter() - start
     table = result["table"]
-    summary = {**table, "ratios": ratios(table), "seconds": round(seconds, 1),
+    paired = (paired_comparison(result["predictions"], "ilcrf")
+              if "ilcrf" in result["predictions"] else {})
+    summary = {**table, "ratios": ratios(table), "paired": paired, "seconds": round(seconds, 1),
                "settings": {**experiment, "workers": args.workers,
                             "scheduler": args.scheduler or os.environ.get(SCHEDULER_ENV)},
                "folds": result["folds"], "categories": result["categories"],
@@ -141,11 +166,18 @@ def run(args: argparse.Namespace) -> dict:
     return summary
 
 
+def is_oracle(name: str) -> bool:
+    """Whether a table row is a variant with oracle humans."""
+    return "_oracle_" in name
+
+
 def ratios(table: dict) -> dict:
-    """ILCRF / Chance and ILCRF vs the best non-human baseline, per scenario (if present)."""
+    """ILCRF / Chance and ILCRF vs the best non-human baseline, per scenario (if present);
+    the lowest errors among the variants without oracle humans."""
     out = {}
     for scenario, rows in table.items():
-        rows = {n: r for n, r in rows.items() if r["location_m"] is not None}
+        rows = {n: r for n, r in rows.items() if r["location_m"] is not None
+                and not is_oracle(n)}
         if "ilcrf" not in rows:
             continue
         ilcrf = rows["ilcrf"]["location_m"]
@@ -168,7 +200,10 @@ def markdown(summary: dict) -> str:
              f"rooms, {s['folds']}-fold CV, types: {s['types']})", "",
              "Location error (m) / height error (m), mean +- std over folds.", "",
              "| model | partially filled | empty |", "|---|---|---|"]
-    for name in summary["partially_filled"]:
+    names = sorted(summary["partially_filled"], key=is_oracle)  # oracle rows last
+    for k, name in enumerate(names):
+        if is_oracle(name) and (k == 0 or not is_oracle(names[k - 1])):
+            lines.append("| *with the rooms' occupants as the humans (oracle):* | | |")
         cells = []
         for scenario in SCENARIOS:
             r = {k: ("n/a" if v is None else f"{v:.2f}")
@@ -179,6 +214,7 @@ def markdown(summary: dict) -> str:
     lines += ["", "Ratios (ours): " + json.dumps(
         {k: {a: (round(b, 3) if isinstance(b, float) else b) for a, b in v.items()}
          for k, v in summary["ratios"].items()}), "",
+        *paired_markdown(summary.get("paired", {})),
         "## The paper's Table 3 (their synthetic rooms, for side-by-side reading)", "",
         "| model | partially filled | empty |", "|---|---|---|"]
     for name, (partial, empty) in PAPER_TABLE3.items():
@@ -186,6 +222,28 @@ def markdown(summary: dict) -> str:
                      f"{empty[0]:.2f} / {empty[1]:.2f} |")
     lines += ["", f"Run time: {summary['seconds']} s."]
     return "\n".join(lines) + "\n"
+
+
+def paired_markdown(paired: dict) -> list[str]:
+    """The paired comparisons of ILCRF against each variant, as markdown lines."""
+    if not paired:
+        return []
+    lines = ["## ILCRF against each variant, task by task", "",
+             "Other minus ILCRF (m; positive: ILCRF lower), two-sided Wilcoxon signed-rank "
+             "p, share of tasks where ILCRF's location error is lower.", "",
+             "| variant | scenario | tasks | location diff | p | height diff | p | "
+             "ILCRF lower |", "|---|---|---|---|---|---|---|---|"]
+
+    def cell(value, spec: str = ".3f") -> str:
+        return "n/a" if value is None else format(value, spec)
+
+    for scenario, rows in paired.items():
+        for name, row in rows.items():
+            lines.append(f"| {name} | {scenario.replace('_', ' ')} | {row['n']} | "
+                         f"{cell(row['mean_diff_location'])} | {cell(row['p_location'], '.2g')} "
+                         f"| {cell(row['mean_diff_height'])} | {cell(row['p_height'], '.2g')} | "
+                         f"{cell(row['reference_better_location'])} |")
+    return [*lines, ""]
 
 
 def figure(table: dict):
@@ -219,6 +277,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--types", choices=("paper", "all"), default="paper")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="few rooms, short chains")
+    parser.add_argument("--no-oracle", action="store_true",
+                        help="synthetic: skip the rows with the occupants as the humans")
     add_task_options(parser)
     return parser
 

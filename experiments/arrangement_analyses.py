@@ -71,7 +71,7 @@ def run(command: str, args: argparse.Namespace) -> dict:
     full_values, quick_values, label, log_x = SWEEPS[command]
     values = quick_values if args.quick else full_values
     settings = dict(QUICK if args.quick else FULL)
-    rooms = load_rooms(args.dataset, "main", args.quick, args.seed)
+    rooms, _ = load_rooms(args.dataset, "main", args.quick, args.seed)
     scenarios = ("empty",) if command == "num_crfs" else SCENARIOS
     num_folds = 2 if args.quick else args.folds
     experiment = {"dataset": args.dataset, "num_rooms": len(rooms), "quick": args.quick,

@@ -166,7 +166,7 @@ def measure_distributed(quick: bool, seed: int = 0) -> dict:
 
     names = list(QUICK_VARIANTS if quick else PAPER_VARIANTS)
     variants = [load_model(name, **arrangement.QUICK) for name in names]
-    rooms = arrangement.load_rooms("thor", "main", True, seed)
+    rooms, _ = arrangement.load_rooms("thor", "main", True, seed)
     types = arrangement.evaluated_types(rooms, "paper")
 
     def run(**where) -> tuple[float, dict]:

@@ -147,7 +147,7 @@ def run(args: argparse.Namespace) -> dict:
     budgets = QUICK_BUDGETS if args.quick else FULL_BUDGETS
     limit = 2 if args.quick else args.tasks_per_fold
     num_folds = 2 if args.quick else args.folds
-    rooms = load_rooms("thor", "main", True, args.seed)
+    rooms, _ = load_rooms("thor", "main", True, args.seed)
     types = evaluated_types(rooms, "paper")
     grid = {key: settings[key] for key in ("grid_step", "num_yaws")}
     parts = folds(rooms, num_folds, args.seed)

@@ -6,6 +6,7 @@ paper's targets (those are benchmarks: the full runs).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -15,18 +16,25 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy import stats
 
-from ilcrf_pyro.arrangement import SupportModel
+from ilcrf_pyro.arrangement import SupportModel, fitted
 from ilcrf_pyro.arrangement.evaluation import (
     SCENARIOS,
+    OracleHumans,
+    Tuned,
     cross_validate,
+    fold_means,
     folds,
+    paired_comparison,
     placement_errors,
     score,
     tasks,
 )
 from ilcrf_pyro.data import make_synthetic
-from ilcrf_pyro.spec import PAPER_VARIANTS, load_model
+from ilcrf_pyro.data.synthetic import make_synthetic_rooms
+from ilcrf_pyro.human_recovery import occupant_candidates
+from ilcrf_pyro.spec import PAPER_VARIANTS, ModelSpec, load_model
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
 METRICS = ("location_m", "location_std", "height_m", "height_std")
@@ -124,8 +132,13 @@ def test_table3_quick_on_thor_is_complete_and_finite(tmp_path):
             assert row["location_m"] > 0
     assert summary["settings"]["quick"] and summary["settings"]["folds"] == 2
     assert set(summary["ratios"]) == set(SCENARIOS)
+    for scenario in SCENARIOS:  # ILCRF against the eight others, task by task
+        assert set(summary["paired"][scenario]) == set(PAPER_VARIANTS) - {"ilcrf"}
+        for row in summary["paired"][scenario].values():
+            assert row["n"] > 0 and 0.0 <= row["p_location"] <= 1.0
     markdown = (tmp_path / "table3.md").read_text()
     assert "| ilcrf |" in markdown and "1.33 / 0.09" in markdown  # ours, then the paper's
+    assert "ILCRF against each variant, task by task" in markdown
     assert (tmp_path / "table3.png").read_bytes()[:4] == b"\x89PNG"
     predictions = json.loads((tmp_path / "predictions.json").read_text())
     assert set(predictions) == set(PAPER_VARIANTS)
@@ -168,3 +181,115 @@ def test_types_all_needs_enough_instances(tmp_path):
     assert done.returncode == 2
     assert "no object type has >= 20 instances in the 6 rooms" in done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_paired_comparison_pairs_tasks_and_tests_them():
+    def row(fold, room, scenario, categories, location, height, seed=0):
+        return {"fold": fold, "seed": seed, "room": room, "scenario": scenario,
+                "categories": categories, "location_m": location, "height_m": height}
+
+    ours = [row(0, f"r{k}", "partially_filled", ["tv"], 1.0 + 0.1 * k, 0.2) for k in range(8)]
+    worse = [row(0, f"r{k}", "partially_filled", ["tv"], 1.5 + 0.1 * k + 0.01 * k * k, 0.2)
+             for k in range(8)]
+    worse.append(row(1, "unpaired", "partially_filled", ["tv"], 9.0, 9.0))  # no partner
+    result = paired_comparison({"ilcrf": ours, "crf": worse, "same": list(ours)}, "ilcrf",
+                               scenarios=("partially_filled", "empty"))
+    crf = result["partially_filled"]["crf"]
+    diff = np.array([b["location_m"] - a["location_m"] for a, b in zip(ours, worse[:8],
+                                                                           strict=True)])
+    assert crf["n"] == 8
+    assert crf["p_location"] == pytest.approx(stats.wilcoxon(diff).pvalue)
+    assert crf["p_location"] < 0.01 and crf["mean_diff_location"] == pytest.approx(diff.mean())
+    assert crf["reference_better_location"] == 1.0
+    assert crf["p_height"] == 1.0 and crf["mean_diff_height"] == 0.0  # every pair ties
+    assert result["partially_filled"]["same"]["p_location"] == 1.0
+    assert result["empty"]["crf"] == {"n": 0, "p_location": None, "mean_diff_location": None,
+                                      "p_height": None, "mean_diff_height": None,
+                                      "reference_better_location": None}
+    with pytest.raises(ValueError, match="no predictions of 'ilcrf'"):
+        paired_comparison({"crf": worse}, "ilcrf")
+
+
+def test_oracle_humans_are_given_in_learning_and_at_test(monkeypatch):
+    synthetic = make_synthetic_rooms(4, seed=4)
+    rooms = [room.scene for room in synthetic]
+    sets = {room.scene.id: occupant_candidates(room) for room in synthetic}
+    spec = load_model("ilcrf_h", num_sweeps=3, burn_in=1, grid_step=0.4, num_yaws=2,
+                      human_grid_step=0.6, num_iterations=1)
+    learned_with, arranged_with = [], []
+    original_fit, original_arrange = fitted.fit_affordances, fitted.arrange
+
+    def fit_spy(scenes, **kwargs):
+        learned_with.append(({scene.id for scene in scenes}, kwargs["human_sets"]))
+        return original_fit(scenes, **kwargs)
+
+    def arrange_spy(scene, categories, model, **kwargs):
+        arranged_with.append((scene.id, kwargs["humans"]))
+        return original_arrange(scene, categories, model, **kwargs)
+
+    monkeypatch.setattr(fitted, "fit_affordances", fit_spy)
+    monkeypatch.setattr(fitted, "arrange", arrange_spy)
+    oracles = [OracleHumans(spec, sets, in_learning) for in_learning in (False, True)]
+    assert [o.name for o in oracles] == ["ilcrf_h_oracle_test", "ilcrf_h_oracle_learning"]
+    result = cross_validate([spec, *oracles], rooms, num_folds=2,
+                            scenarios=("partially_filled",), progress=False)
+    # per fold: the plain model and the test-only oracle learn from the lattice, the
+    # learning oracle from exactly its training rooms' occupants
+    assert [given is None for _, given in learned_with] == [True, True, False] * 2
+    for train, given in learned_with[2::3]:
+        assert set(given) == train and all(given[i] is sets[i] for i in train)
+    plain = [humans for _, humans in arranged_with if humans is None]
+    given = [(scene_id, humans) for scene_id, humans in arranged_with if humans is not None]
+    assert plain and len(given) == 2 * len(plain)
+    assert all(humans is sets[scene_id] for scene_id, humans in given)
+    for name in ("ilcrf_h", *[o.name for o in oracles]):
+        assert math.isfinite(result["table"]["partially_filled"][name]["location_m"])
+    with pytest.raises(ValueError, match="'obj' has no humans"):
+        OracleHumans(load_model("obj"), sets, False)
+    with pytest.raises(ValueError, match="no humans for scene 'elsewhere'"):
+        oracles[0].room_humans(dataclasses.replace(rooms[0], id="elsewhere"))
+
+
+def test_tuned_settings_are_chosen_inside_the_training_rooms(monkeypatch):
+    rooms = make_synthetic(6, seed=4)
+    from ilcrf_pyro.arrangement import evaluation
+
+    calls = []
+    original = evaluation.evaluate_fold
+
+    def spy(variant, train, test, *args, **kwargs):
+        output = original(variant, train, test, *args, **kwargs)
+        if isinstance(variant, ModelSpec):
+            calls.append(({r.id for r in train}, {r.id for r in test},
+                          variant.arrangement.grid_step, output["rows"]))
+        return output
+
+    monkeypatch.setattr(evaluation, "evaluate_fold", spy)
+    grid = [{"grid_step": 0.6}, {"grid_step": 0.3}]
+    tuned = Tuned(load_model("chance"), grid, inner_folds=2)
+    result = cross_validate([tuned], rooms, num_folds=3, scenarios=("partially_filled",),
+                            progress=False)
+    assert len(calls) == 3 * (2 * 2 + 1)  # per outer fold: 2 candidates x 2 inner, 1 final
+    choices = result["selection"]["chance"]
+    assert [c["fold"] for c in choices] == [0, 1, 2]
+    for fold, choice in enumerate(choices):
+        inner, (train, test, step, _) = calls[5 * fold:5 * fold + 4], calls[5 * fold + 4]
+        assert not train & test
+        for inner_train, inner_test, _, _ in inner:
+            assert inner_train | inner_test == train and not inner_train & inner_test
+        for k, candidate in enumerate(choice["validation"]):
+            assert candidate["settings"] == grid[k]
+            rows = [row for call in inner[2 * k:2 * k + 2] for row in call[3]]
+            assert {call[2] for call in inner[2 * k:2 * k + 2]} == {grid[k]["grid_step"]}
+            means = [fold_means(call[3], "partially_filled") for call in
+                     inner[2 * k:2 * k + 2]]
+            assert candidate["location_m"] == pytest.approx(np.mean([m[0] for m in means]))
+            assert rows
+        best = min(choice["validation"], key=lambda c: c["location_m"])
+        assert choice["chosen"] == best["settings"] and step == best["settings"]["grid_step"]
+    with pytest.raises(ValueError, match="unknown setting 'colour'"):
+        Tuned(load_model("chance"), [{"colour": 1}])
+    with pytest.raises(ValueError, match="inner_folds"):
+        Tuned(load_model("chance"), grid, inner_folds=1)
+    with pytest.raises(ValueError, match="non-empty"):
+        Tuned(load_model("chance"), [])

@@ -14,6 +14,17 @@
 * Evaluated types: categories that every compared variant can place in the fold
   (a known support type and, for human variants, a learned Theta), restricted to
   ``types`` (e.g. the paper's 19 categories).
+* Oracle humans (:class:`OracleHumans`): a variant given the rooms' true humans as its
+  candidate set C (e.g. the synthetic rooms' occupants,
+  :func:`~ilcrf_pyro.human_recovery.occupant_candidates`), at test only or in learning
+  too: the ceiling of the human term.
+* Nested selection (:class:`Tuned`): a variant whose settings are chosen per outer fold
+  among a grid, by the mean location error on validation folds cut from that fold's
+  training rooms (the test rooms are never seen); the output records the choice and
+  every candidate's validation errors.
+* Paired comparisons (:func:`paired_comparison`): two variants are compared task by task
+  (the same fold, seed, room, scenario and requested categories), with the Wilcoxon
+  signed-rank test of the per-task errors, not by their means against a fold std.
 
 Work is split into (fold, variant, seed) tasks, each a fit on the fold's training rooms
 and the arrangements of its test rooms with chains seeded by the seed; they run through
@@ -23,20 +34,123 @@ existing scheduler), optionally written to and resumed from a results folder.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import torch
+from scipy import stats
 
 from ilcrf_pyro.arrangement.algorithm import ArrangementSettings
 from ilcrf_pyro.arrangement.placements import SupportModel, placement_candidates
 from ilcrf_pyro.distributed import Task, run_tasks
+from ilcrf_pyro.humans import HumanCandidates
 from ilcrf_pyro.scene import Scene
 from ilcrf_pyro.spec import ModelSpec
 
 SCENARIOS = ("partially_filled", "empty")
+
+
+@dataclass(frozen=True, eq=False)
+class OracleHumans:
+    """``spec`` with the true humans of the rooms as its candidate set C.
+
+    Attributes:
+        spec: a variant with humans.
+        humans: ``{room id: candidate set}`` for every room it is evaluated on (and,
+            with ``in_learning``, trained on).
+        in_learning: the affordances are learned from these humans too (else from the
+            training rooms' lattices, as ``spec`` learns them).
+    """
+
+    spec: ModelSpec
+    humans: Mapping[str, HumanCandidates]
+    in_learning: bool
+
+    def __post_init__(self) -> None:
+        if not self.spec.uses_humans:
+            raise ValueError(f"OracleHumans: model {self.spec.name!r} has no humans to give")
+
+    @property
+    def name(self) -> str:
+        """``<spec>_oracle_learning`` or ``<spec>_oracle_test``."""
+        return f"{self.spec.name}_oracle_{'learning' if self.in_learning else 'test'}"
+
+    def room_humans(self, room: Scene) -> HumanCandidates:
+        """The humans of ``room`` (``ValueError`` naming it if there are none)."""
+        if room.id not in self.humans:
+            raise ValueError(f"OracleHumans {self.name!r}: no humans for scene {room.id!r}")
+        return self.humans[room.id]
+
+
+@dataclass(frozen=True, eq=False)
+class Tuned:
+    """``variant`` with its settings chosen on validation folds (nested cross-validation).
+
+    Attributes:
+        variant: a model or a model with oracle humans.
+        grid: the candidate settings, each ``{key: value}`` of
+            :meth:`~ilcrf_pyro.spec.ModelSpec.with_settings` (at least one).
+        inner_folds: validation folds cut from each outer fold's training rooms.
+
+    In each outer fold, every candidate is fitted on the other inner folds and scored on
+    each validation fold (its room-averaged location error, the mean over the scenarios
+    and the inner folds); the lowest wins (ties: the first in ``grid``), is refitted on
+    all the training rooms and tested.
+    """
+
+    variant: ModelSpec | OracleHumans
+    grid: tuple[dict, ...]
+    inner_folds: int = 3
+
+    def __post_init__(self) -> None:
+        if isinstance(self.grid, Sequence) and not isinstance(self.grid, str):
+            object.__setattr__(self, "grid", tuple(self.grid))
+        if not self.grid or not all(isinstance(c, dict) for c in self.grid):
+            raise ValueError(f"Tuned {self.name!r}: grid must be a non-empty sequence of "
+                             f"setting dicts, got {self.grid!r}")
+        for candidate in self.grid:
+            self.candidate(candidate)  # a bad key or value fails here, not in a worker
+        if isinstance(self.inner_folds, bool) or not isinstance(self.inner_folds, int) or \
+                self.inner_folds < 2:
+            raise ValueError(f"Tuned {self.name!r}: inner_folds must be an integer >= 2, got "
+                             f"{self.inner_folds!r}")
+
+    @property
+    def name(self) -> str:
+        return self.variant.name
+
+    def candidate(self, settings: dict) -> ModelSpec | OracleHumans:
+        """The variant with ``settings``."""
+        if isinstance(self.variant, OracleHumans):
+            return dataclasses.replace(self.variant,
+                                       spec=self.variant.spec.with_settings(**settings))
+        return self.variant.with_settings(**settings)
+
+    def select(self, train: Sequence[Scene], scenarios: Sequence[str],
+               types: Iterable[str] | None, known: Sequence[str] | None,
+               seed: int) -> tuple[dict, list[dict]]:
+        """The winning settings on ``train``'s validation folds and every candidate's
+        ``{"settings", "location_m", "height_m"}`` (means over scenarios and folds)."""
+        parts = folds(train, self.inner_folds, seed)
+        scores = []
+        for settings in self.grid:
+            variant = self.candidate(settings)
+            values = []
+            for part in parts:
+                inner_train = [room for i, room in enumerate(train) if i not in set(part)]
+                output = evaluate_fold(variant, inner_train, [train[i] for i in part],
+                                       scenarios, types, known=known, seed=seed)
+                values += [fold_means(output["rows"], scenario) for scenario in scenarios]
+            location, height = _nanmean(np.array(values, dtype=float), axis=0)
+            scores.append({"settings": dict(settings), "location_m": float(location),
+                           "height_m": float(height)})
+        finite = [k for k, score in enumerate(scores) if math.isfinite(score["location_m"])]
+        best = min(finite, key=lambda k: scores[k]["location_m"]) if finite else 0
+        return dict(self.grid[best]), scores
 
 
 def folds(rooms: Sequence[Scene], num_folds: int, seed: int = 0) -> list[list[int]]:
@@ -111,21 +225,33 @@ def score(categories: list[str], predicted: np.ndarray, truth: np.ndarray,
     return float(np.mean([r[0] for r in rows])), float(np.mean([r[1] for r in rows]))
 
 
-def evaluate_fold(variant: ModelSpec, train: Sequence[Scene], test: Sequence[Scene],
-                  scenarios: Sequence[str], types: Iterable[str] | None, *,
-                  known: Sequence[str] | None = None, seed: int = 0) -> dict:
+def evaluate_fold(variant: ModelSpec | OracleHumans | Tuned, train: Sequence[Scene],
+                  test: Sequence[Scene], scenarios: Sequence[str], types: Iterable[str] | None,
+                  *, known: Sequence[str] | None = None, seed: int = 0) -> dict:
     """Fit ``variant`` on ``train``; arrange every task of ``test``.
 
     Args:
+        variant: a model, a model with oracle humans (:class:`OracleHumans`) or one whose
+            settings are chosen on validation folds of ``train`` (:class:`Tuned`).
         known: the types to evaluate (default: those the fitted variant can place,
             within ``types``).
 
     Returns ``{"categories": [...], "rows": [{"room", "scenario", "categories",
-    "predicted", "truth", "location_m", "height_m"}, ...]}``.
+    "predicted", "truth", "location_m", "height_m"}, ...]}``, for a :class:`Tuned`
+    variant also ``"selection": {"chosen": settings, "validation": [...]}``
+    (:meth:`Tuned.select`).
     """
     torch.set_num_threads(1)
-    fitted = variant.fit(train)
-    grid = {"grid_step": variant.arrangement.grid_step, "num_yaws": variant.arrangement.num_yaws}
+    if isinstance(variant, Tuned):
+        chosen, validation = variant.select(train, scenarios, types, known, seed)
+        output = evaluate_fold(variant.candidate(chosen), train, test, scenarios, types,
+                               known=known, seed=seed)
+        return {**output, "selection": {"chosen": chosen, "validation": validation}}
+    oracle = variant if isinstance(variant, OracleHumans) else None
+    spec = variant if oracle is None else oracle.spec
+    fitted = spec.fit(train, human_sets=None if oracle is None or not oracle.in_learning else {
+        room.id: oracle.room_humans(room) for room in train})
+    grid = {"grid_step": spec.arrangement.grid_step, "num_yaws": spec.arrangement.num_yaws}
     evaluated = set(fitted.categories) if known is None else set(known) & set(
         fitted.categories)
     if types is not None:
@@ -135,8 +261,9 @@ def evaluate_fold(variant: ModelSpec, train: Sequence[Scene], test: Sequence[Sce
         for scenario in scenarios:
             for task_index, (scene, categories, truth) in enumerate(
                     tasks(room, scenario, evaluated, fitted.support, **grid)):
-                result = fitted.arrange(scene, categories,
-                                        seed=seed + 1000 * room_index + task_index)
+                result = fitted.arrange(
+                    scene, categories, seed=seed + 1000 * room_index + task_index,
+                    humans=None if oracle is None else oracle.room_humans(room))
                 predicted = np.array([p.position for p in result.placements])
                 location, height = score(categories, predicted, truth)
                 rows.append({"room": room.id, "scenario": scenario, "categories": categories,
@@ -158,7 +285,7 @@ def fold_means(rows: list[dict], scenario: str) -> tuple[float, float]:
     return float(np.mean([r[0] for r in rooms])), float(np.mean([r[1] for r in rooms]))
 
 
-def cross_validate(variants: Sequence[ModelSpec], rooms: Sequence[Scene], *,
+def cross_validate(variants: Sequence[ModelSpec | OracleHumans | Tuned], rooms: Sequence[Scene], *,
                    num_folds: int = 5, scenarios: Sequence[str] = SCENARIOS,
                    types: Iterable[str] | None = None, seed: int = 0,
                    seeds: Sequence[int] | None = None, workers: int | None = 1,
@@ -169,7 +296,8 @@ def cross_validate(variants: Sequence[ModelSpec], rooms: Sequence[Scene], *,
     """Cross-validate every variant (module docstring).
 
     Args:
-        variants: the variants to compare (distinct names).
+        variants: the variants to compare (distinct names): models,
+            :class:`OracleHumans` or :class:`Tuned`.
         rooms: all rooms; folds are cut from them with ``seed``.
         types: the types that may be evaluated (default: any placeable).
         seeds: the arrangement chains' seeds, one task per seed (default: ``[seed]``); a
@@ -184,7 +312,9 @@ def cross_validate(variants: Sequence[ModelSpec], rooms: Sequence[Scene], *,
     Returns ``{"table": {scenario: {name: {"location_m", "location_std", "height_m",
     "height_std", "per_fold": [[loc, height], ...]}}}, "folds": [[room ids]],
     "categories": {fold: [...]}, "predictions": {name: [rows with "fold", "seed"]},
-    "seeds": [...], "failures": [{"fold", "model", "seed", "error"}, ...]}``; with more
+    "seeds": [...], "selection": {name: [{"fold", "seed", "chosen", "validation"}]} (the
+    :class:`Tuned` variants' choices), "failures": [{"fold", "model", "seed", "error"},
+    ...]}``; with more
     than one seed a row also has ``"per_seed"`` (``[loc, height]`` per seed, means over
     folds). A failed task's rows are missing; a statistic is None (JSON null) where no
     fold had a task of its scenario.
@@ -213,11 +343,15 @@ def cross_validate(variants: Sequence[ModelSpec], rooms: Sequence[Scene], *,
                        description="folds x models x seeds")
     predictions: dict = {name: [] for name in names}
     categories: dict = {}
+    selection: dict = {}
     for job, output in zip(jobs, report.results, strict=True):
         if output is not None:
             f, name, s = job.key["fold"], job.key["model"], job.key["seed"]
             categories[f] = output["categories"]
             predictions[name] += [{**row, "fold": f, "seed": s} for row in output["rows"]]
+            if "selection" in output:
+                selection.setdefault(name, []).append(
+                    {"fold": f, "seed": s, **output["selection"]})
     table: dict = {scenario: {} for scenario in scenarios}
     for scenario in scenarios:
         for name in names:
@@ -236,7 +370,62 @@ def cross_validate(variants: Sequence[ModelSpec], rooms: Sequence[Scene], *,
     failures = [{**failure.key, "error": failure.error} for failure in report.failures]
     return {"table": table, "folds": [[rooms[i].id for i in part] for part in parts],
             "categories": categories, "predictions": predictions, "seeds": seeds,
-            "failures": failures}
+            "selection": selection, "failures": failures}
+
+
+def paired_comparison(predictions: dict[str, list[dict]], reference: str,
+                      scenarios: Sequence[str] = SCENARIOS) -> dict:
+    """``reference`` against every other variant, task by task (module docstring).
+
+    Args:
+        predictions: ``{variant: rows}`` as :func:`cross_validate` returns them (each row
+            with ``fold``, ``seed``, ``room``, ``scenario``, ``categories``,
+            ``location_m``, ``height_m``).
+        reference: the variant the others are compared with.
+
+    Returns:
+        ``{scenario: {variant: {"n", "p_location", "p_height", "mean_diff_location",
+        "mean_diff_height", "reference_better_location"}}}``: the tasks both variants
+        have, the two-sided Wilcoxon signed-rank p-values (ties at zero dropped; 1.0
+        when every pair ties), the mean of other minus reference (positive: the
+        reference has the lower error) and the share of tasks where the reference's
+        location error is strictly lower.
+    """
+    def key(row: dict) -> tuple:
+        return (row["fold"], row["seed"], row["room"], row["scenario"],
+                tuple(row["categories"]))
+
+    if reference not in predictions:
+        raise ValueError(f"paired_comparison: no predictions of {reference!r}; have "
+                         f"{sorted(predictions)}")
+    ours = {key(row): row for row in predictions[reference]}
+    out: dict = {}
+    for scenario in scenarios:
+        out[scenario] = {}
+        for name, rows in predictions.items():
+            if name == reference:
+                continue
+            pairs = [(ours[key(row)], row) for row in rows
+                     if row["scenario"] == scenario and key(row) in ours]
+            entry: dict = {"n": len(pairs)}
+            for metric in ("location", "height"):
+                diff = np.array([b[f"{metric}_m"] - a[f"{metric}_m"] for a, b in pairs])
+                entry[f"p_{metric}"] = _wilcoxon(diff)
+                entry[f"mean_diff_{metric}"] = float(diff.mean()) if len(diff) else None
+            entry["reference_better_location"] = (
+                float(np.mean([a["location_m"] < b["location_m"] for a, b in pairs]))
+                if pairs else None)
+            out[scenario][name] = entry
+    return out
+
+
+def _wilcoxon(diff: np.ndarray) -> float | None:
+    """Two-sided Wilcoxon signed-rank p-value of paired differences (None: no pairs)."""
+    if len(diff) == 0:
+        return None
+    if not np.any(diff != 0):
+        return 1.0
+    return float(stats.wilcoxon(diff, zero_method="wilcox").pvalue)
 
 
 def _nanmean(values: np.ndarray, axis: int) -> np.ndarray:
@@ -263,5 +452,5 @@ def _common_types(train: Sequence[Scene], types: Iterable[str] | None) -> list[s
     return sorted(known if types is None else known & set(types))
 
 
-__all__ = ["SCENARIOS", "cross_validate", "evaluate_fold", "folds", "placement_errors",
-           "score", "tasks"]
+__all__ = ["SCENARIOS", "OracleHumans", "Tuned", "cross_validate", "evaluate_fold",
+           "fold_means", "folds", "paired_comparison", "placement_errors", "score", "tasks"]
