@@ -84,6 +84,7 @@ from ilcrf_pyro.inference import (
     Chain,
     GibbsProblem,
     GibbsState,
+    expected_human_features,
     human_features,
     init_state,
     log_joint,
@@ -108,6 +109,11 @@ class LearningSettings:
         num_aux: m, auxiliary humans per Algorithm 8 step.
         seed: seed of the one generator that drives all chains.
         min_count: classes with fewer training objects are skipped.
+        theta_step: the pooled Theta update of each iteration (:data:`THETA_STEPS`):
+            ``"sampled"``, the MAP from each object's one sampled human (Eq. 16 as
+            written); ``"expected"``, EM over the humans given z: the MAP from every
+            object's features weighted by its human's posterior over the candidates
+            (:func:`~ilcrf_pyro.inference.updates.expected_human_features`).
     """
 
     num_iterations: int = 10
@@ -117,6 +123,7 @@ class LearningSettings:
     num_aux: int = 3
     seed: int = 0
     min_count: int = 1
+    theta_step: str = "sampled"
 
     def __post_init__(self) -> None:
         check_int("num_iterations", self.num_iterations, 0)
@@ -125,6 +132,13 @@ class LearningSettings:
         check_positive("grid_step", self.grid_step)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):
             raise ValueError(f"seed must be an integer, got {self.seed!r}")
+        if self.theta_step not in THETA_STEPS:
+            raise ValueError(f"theta_step must be one of {THETA_STEPS}, got "
+                             f"{self.theta_step!r}")
+
+
+#: The forms of the pooled Theta update of :func:`fit_affordances`.
+THETA_STEPS = ("sampled", "expected")
 
 
 #: The settings of :class:`LearningSettings` that fix a run (a resumed run keeps them).
@@ -278,7 +292,8 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
                     sweeps_per_iteration: int | None = None, grid_step: float | None = None,
                     num_yaws: int | None = None, num_aux: int | None = None,
                     seed: int | None = None, min_count: int | None = None,
-                    humans: HumanPrior | None = None, prior: AffordancePrior | None = None,
+                    theta_step: str | None = None, humans: HumanPrior | None = None,
+                    prior: AffordancePrior | None = None,
                     affordance_density: str | None = None,
                     classes: Sequence[str] | None = None,
                     human_sets: Mapping[str, HumanCandidates] | None = None,
@@ -292,7 +307,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
         scenes: the training scenes; only their furniture (for C) and small objects
             (``category``, ``position``, ``yaw``) are read.
         num_iterations, sweeps_per_iteration, grid_step, num_yaws, num_aux, seed,
-            min_count: the :class:`LearningSettings` (None: its default, or with
+            min_count, theta_step: the :class:`LearningSettings` (None: its default, or with
             ``resume`` the saved run's); ``num_iterations`` are the iterations to run now.
         humans: the human prior of each scene (:mod:`ilcrf_pyro.human_priors`; default
             the DP with alpha_h = 1; :class:`~ilcrf_pyro.human_priors.FixedHumans` is the
@@ -325,6 +340,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
     check_int("num_iterations", num_iterations, 0)
     given = {"sweeps_per_iteration": sweeps_per_iteration, "grid_step": grid_step,
              "num_yaws": num_yaws, "num_aux": num_aux, "seed": seed, "min_count": min_count,
+             "theta_step": theta_step,
              "dtype": None if dtype is None else _dtype_name(dtype),
              **({} if humans is None else _humans_settings(humans)),
              "affordance_density": (None if affordance_density is None
@@ -345,7 +361,8 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
     humans = [] if resume is None else list(resume.humans_trace)
     bar = tqdm(range(num_iterations), desc="learning affordances", disable=not progress)
     for _ in bar:
-        chains = _iterate(chains, settings["sweeps_per_iteration"], generator)
+        chains = _iterate(chains, settings["sweeps_per_iteration"], settings["theta_step"],
+                          generator)
         log_joints.append(sum(float(log_joint(chain.state)) for chain in chains))
         num_humans.append(sum(chain.state.num_humans for chain in chains))
         thetas.append(chains[0].state.theta.unconstrained.detach().to("cpu").clone())
@@ -359,19 +376,26 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
         generator_state=generator.get_state(), theta_trace=thetas, humans_trace=humans)
 
 
-def _iterate(chains: list[_Chain], sweeps: int, generator: torch.Generator) -> list[_Chain]:
+def _iterate(chains: list[_Chain], sweeps: int, theta_step: str,
+             generator: torch.Generator) -> list[_Chain]:
     """One iteration: ``sweeps`` z/h sweeps per scene, then one pooled MAP Theta for all."""
     swept = [Chain(chain.state, generator, SCENE_UPDATES).advance(sweeps) for chain in chains]
-    theta = _pooled_map(swept)
+    theta = _pooled_map(swept, theta_step)
     return [_Chain(chain.scene_id, chain.object_ids, with_theta(state, theta))
             for chain, state in zip(chains, swept, strict=True)]
 
 
-def _pooled_map(states: Sequence[GibbsState]) -> AffordanceParams:
-    """Eq. 16 over the objects of all scenes, each relative to its own sampled human."""
+def _pooled_map(states: Sequence[GibbsState], theta_step: str) -> AffordanceParams:
+    """Eq. 16 over the objects of all scenes, each relative to its own sampled human
+    (``"sampled"``) or to its human's likeliest candidates, weighted (``"expected"``)."""
     first = states[0]
-    return map_theta(first.problem.prior, [human_features(s) for s in states],
-                     [s.omega for s in states], first.theta.num_types)
+    omegas = [s.omega for s in states]
+    if theta_step == "sampled":
+        return map_theta(first.problem.prior, [human_features(s) for s in states], omegas,
+                         first.theta.num_types)
+    features, weights, _ = zip(*(expected_human_features(s) for s in states), strict=True)
+    return map_theta(first.problem.prior, list(features), omegas, first.theta.num_types,
+                     list(weights))
 
 
 def _start(scenes: list[Scene], settings: dict, device: torch.device,
@@ -496,10 +520,11 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
         settings |= {"classes": None, "prior": _prior_settings(AffordancePrior())}
         settings.update({key: value for key, value in given.items() if value is not None})
     else:
-        # runs saved before the human prior and the density were settings had the DP and
-        # the density over the features
+        # runs saved before the human prior, the density and the Theta step were settings
+        # had the DP, the density over the features and the sampled step
         settings = {**_humans_settings(DirichletProcess()),
-                    "affordance_density": LEGACY_DENSITY, **resume.settings}
+                    "affordance_density": LEGACY_DENSITY, "theta_step": "sampled",
+                    **resume.settings}
         for key, value in given.items():
             if value is not None and value != settings.get(key):
                 raise ValueError(f"resume: {key}={value!r} differs from the saved run's "
@@ -513,7 +538,8 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
 
 #: The order of the keys of :attr:`LearnedAffordances.settings` (then classes, prior).
 _SETTINGS_ORDER = ("sweeps_per_iteration", "grid_step", "num_yaws", "alpha_h", "num_aux", "seed",
-                   "min_count", "dtype", "human_prior", "num_humans", "affordance_density")
+                   "min_count", "dtype", "human_prior", "num_humans", "affordance_density",
+                   "theta_step")
 #: The form of psi_ho of runs saved before it was a setting.
 LEGACY_DENSITY = "features"
 

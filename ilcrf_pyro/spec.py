@@ -26,7 +26,8 @@ A ``models/`` file names settings of the one ILCRF (no model code lives in it)::
                                     # learning_rate (svi)
 
     [learning]                      # LearningSettings: num_iterations, sweeps_per_iteration,
-    num_iterations = 10             # grid_step, num_yaws, num_aux, seed, min_count
+    num_iterations = 10             # grid_step, num_yaws, num_aux, seed, min_count,
+                                    # theta_step ("sampled" | "expected": EM over h)
 
     [arrangement]                   # ArrangementSettings: num_sweeps, burn_in, grid_step,
     num_sweeps = 40                 # num_yaws, human_grid_step, mode_radius

@@ -31,8 +31,10 @@ from ilcrf_pyro.humans import HumanCandidates
 from ilcrf_pyro.inference import (
     GibbsProblem,
     Placements,
+    expected_human_features,
     human_features,
     init_state,
+    map_theta,
     resolve_updates,
     sweep,
     update_h,
@@ -253,6 +255,46 @@ def test_theta_map_is_a_stationary_point_of_the_log_joint():
     (grad,) = torch.autograd.grad(total, values)
     assert float(grad[occupied].abs().max()) < 1e-5
     assert float(inference.log_joint(state)) == pytest.approx(total.item(), abs=1e-8)
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_expected_theta_step_is_em_on_the_log_joint(seed):
+    """The "expected" Theta step of learning is EM over the humans given z: the weights of
+    :func:`expected_human_features` are each human's exact posterior over C (softmax of
+    log joint differences), and the weighted MAP zeroes the gradient of the expected log
+    joint Q(Theta) = E_h[log p(x, z, h, Theta)] under those posteriors (the E-step's, at
+    the Theta before the step)."""
+    state, _ = random_state(seed, "fixed", num_objects=8, sweeps=2)
+    problem = state.problem
+    features, weights, candidate = expected_human_features(state)  # T = 64 >= C = 7: exact
+    theta = map_theta(problem.prior, [features], [state.omega], 3, [weights])
+    values = theta.unconstrained.clone().requires_grad_(True)
+    z, order = canonicalize(state.z)
+    occupied = torch.nonzero(state.human_counts).squeeze(1).tolist()
+
+    def joint(h: torch.Tensor, theta: torch.Tensor) -> torch.Tensor:
+        canonical = ILCRFState(z, h[order], state.omega, AffordanceParams(theta))
+        return log_joint(canonical, state.obj_position, state.obj_yaw, problem.candidates,
+                         **model_kwargs(problem, "fixed", 3))
+
+    q = -(len(occupied) - 1) * joint(state.h, values)
+    for k in occupied:
+        moved, old = [], []
+        for c in range(problem.num_candidates):
+            h = state.h.clone()
+            h[k] = c
+            moved.append(joint(h, values))
+            old.append(joint(h, state.theta.unconstrained).detach())
+        moved = torch.stack(moved)
+        posterior = torch.softmax(torch.stack(old), 0)  # under the Theta before the step
+        first = int(torch.nonzero(state.z == k)[0])  # every object of k has k's weights
+        got = torch.zeros(problem.num_candidates, dtype=DT).index_add_(
+            0, candidate[first], weights[first])
+        np.testing.assert_allclose(got.numpy(), posterior.numpy(), atol=1e-8)
+        q = q + (posterior * moved).sum()
+    (grad,) = torch.autograd.grad(q, values)
+    types = torch.unique(state.omega)
+    assert float(grad[types].abs().max()) < 1e-5, grad[types]
 
 
 def test_y_conditional_with_object_potentials_matches_the_model():

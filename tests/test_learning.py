@@ -138,12 +138,15 @@ def oracle_theta(rooms: list[tuple[Scene, list[int]]], classes: list[str]) -> di
 
 @pytest.fixture(scope="module")
 def several() -> dict[str, LearnedAffordances]:
-    """30 iterations on the rooms with several humans, under each density."""
+    """30 iterations on the rooms with several humans, under each density (and the EM
+    Theta step under the density over location, as "expected")."""
     rooms = [room for room, _ in several_human_scenes()]
-    return {density: fit_affordances(rooms, num_iterations=30, grid_step=SEVERAL_GRID,
-                                     humans=DirichletProcess(0.1), progress=False,
-                                     affordance_density=density)
-            for density in ("location", "features")}
+    fits = {"location": {}, "features": {}, "expected": {"theta_step": "expected"}}
+    return {name: fit_affordances(rooms, num_iterations=30, grid_step=SEVERAL_GRID,
+                                  humans=DirichletProcess(0.1), progress=False,
+                                  affordance_density=name if name != "expected" else None,
+                                  **options)
+            for name, options in fits.items()}
 
 
 def test_no_drift_under_the_density_over_location(several):
@@ -166,10 +169,26 @@ def test_no_drift_under_the_density_over_location(several):
     assert bool((features[-10:].mean(0) > location[-10:].mean(0)).all())
 
 
-def test_recovers_affordances_with_several_humans_per_room(several):
+def test_expected_theta_step_keeps_the_truth_with_less_noise(several):
+    """The EM Theta step (each object's features weighted by its human's posterior over
+    the candidates) on the same rooms: no drift either, and steadier than the step from
+    one sampled human. Measured: last ten iterations within 0.029 of the truth, every
+    iteration from the 11th within 0.038 (sampled: 0.048)."""
+    truth = oracle_theta(several_human_scenes(), several["expected"].classes)
+    assert several["expected"].settings["theta_step"] == "expected"
+    assert several["location"].settings["theta_step"] == "sampled"
+    mu_d = torch.stack(several["expected"].theta_trace)[:, :, 0] - torch.tensor(
+        [truth[name]["mu_d"] for name in several["expected"].classes])
+    assert float(mu_d[-10:].mean(0).abs().max()) < 0.05, mu_d[-10:].mean(0)
+    assert float(mu_d[10:].abs().max()) < 0.05, mu_d[10:].abs().max(0)
+
+
+@pytest.mark.parametrize("name", ["location", "expected"])
+def test_recovers_affordances_with_several_humans_per_room(several, name):
     """The case that failed with the density over the features: 2-3 unknown humans per
-    room, one of them sitting. The spreads and concentrations are recovered too."""
-    learned = several["location"]
+    room, one of them sitting. The spreads and concentrations are recovered too, by
+    either Theta step."""
+    learned = several[name]
     assert learned.classes == sorted(SEVERAL_THETA)
     rooms = several_human_scenes()
     assert sum(len(r.objects) for r, _ in rooms) == sum(learned.counts)
@@ -252,13 +271,15 @@ def same(a: LearnedAffordances, b: LearnedAffordances) -> bool:
             and a.num_humans_trace == b.num_humans_trace and a.classes == b.classes)
 
 
-def test_resume_equals_uninterrupted(rooms, tmp_path):
-    whole = small_fit(rooms, num_iterations=6, seed=5)
-    half = small_fit(rooms, num_iterations=3, seed=5)
+@pytest.mark.parametrize("theta_step", ["sampled", "expected"])
+def test_resume_equals_uninterrupted(rooms, tmp_path, theta_step):
+    whole = small_fit(rooms, num_iterations=6, seed=5, theta_step=theta_step)
+    half = small_fit(rooms, num_iterations=3, seed=5, theta_step=theta_step)
     path = half.save(tmp_path / "half.pt")
     resumed = small_fit(rooms, num_iterations=3, resume=LearnedAffordances.load(path))
     assert same(whole, resumed)
     assert resumed.settings["seed"] == 5 and resumed.num_iterations == 6
+    assert resumed.settings["theta_step"] == theta_step
 
 
 def test_save_load_round_trip(rooms, tmp_path):
@@ -324,9 +345,13 @@ def test_bad_inputs(rooms):
         small_fit(rooms, num_iterations=-1)
     with pytest.raises(ValueError, match="grid_step"):
         fit_affordances(rooms, grid_step=0.0, progress=False)
+    with pytest.raises(ValueError, match="theta_step must be one of"):
+        small_fit(rooms, num_iterations=1, theta_step="mean")
     learned = small_fit(rooms, num_iterations=1)
     with pytest.raises(ValueError, match="seed"):
         small_fit(rooms, num_iterations=1, seed=9, resume=learned)
+    with pytest.raises(ValueError, match="theta_step"):
+        small_fit(rooms, num_iterations=1, theta_step="expected", resume=learned)
     with pytest.raises(ValueError, match="resume"):
         small_fit(rooms[:2], num_iterations=1, resume=learned)
 

@@ -36,6 +36,7 @@ from ilcrf_pyro.inference.problem import (
 )
 from ilcrf_pyro.inference.updates import (
     UPDATES,
+    expected_human_features,
     map_theta,
     update_h,
     update_omega,
@@ -57,6 +58,7 @@ __all__ = [
     "Placements",
     "StepInfo",
     "SweepInfo",
+    "expected_human_features",
     "human_features",
     "init_state",
     "log_joint",

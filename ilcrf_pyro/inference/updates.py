@@ -76,6 +76,9 @@ from ilcrf_pyro.inference.tables import (
     table_columns,
 )
 
+#: Candidates per human kept by :func:`expected_human_features` (its posterior's top mass).
+EXPECTED_CANDIDATES = 64
+
 
 def update_z(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState, StepInfo]:
     """Resample every z_i in turn (Eq. 13).
@@ -257,20 +260,67 @@ def update_theta(state: GibbsState, generator: torch.Generator) -> tuple[GibbsSt
 
 
 def map_theta(prior: AffordancePrior, features: Sequence, omegas: Sequence[Tensor],
-              num_types: int) -> AffordanceParams:
+              num_types: int, weights: Sequence[Tensor] | None = None) -> AffordanceParams:
     """Pooled MAP Theta (Eq. 16) over several scenes' objects.
 
     Args:
         features: per scene, the :class:`~ilcrf_pyro.affordances.RelativeFeatures` ``(N_s,)``
-            of each object relative to its human (:func:`human_features`).
+            of each object relative to its human (:func:`human_features`), or ``(N_s, T)``
+            relative to T candidates of its human (:func:`expected_human_features`).
         omegas: per scene, ``(N_s,)`` type of each object.
         num_types: the number of type slots S.
+        weights: per scene, the ``(N_s, T)`` weights of the candidates (None: one each).
     """
-    pooled = type(features[0])(*(torch.cat([getattr(f, name) for f in features])
+    pooled = type(features[0])(*(torch.cat([getattr(f, name).reshape(-1) for f in features])
                                  for name in features[0]._fields))
-    assignment = torch.cat(list(omegas))
-    return map_update_batched(pooled, assignment, num_types, prior.to(assignment.device,
-                                                                    pooled.d.dtype))
+    assignment = torch.cat([  # each object's type, for each of its (1 or T) rows
+        omega.reshape(-1, *[1] * (f.d.dim() - 1)).expand(f.d.shape).reshape(-1)
+        for omega, f in zip(omegas, features, strict=True)])
+    pooled_weights = None if weights is None else torch.cat([w.reshape(-1) for w in weights])
+    return map_update_batched(pooled, assignment, num_types,
+                              prior.to(assignment.device, pooled.d.dtype), pooled_weights)
+
+
+def expected_human_features(state: GibbsState, num_candidates: int = EXPECTED_CANDIDATES):
+    """The E-step of EM over the humans given z: each object's features relative to the
+    ``num_candidates`` likeliest candidates of its human, with their posterior weights.
+
+    Human k's posterior over C is B_h(h) prod_{i: z_i = k} psi(x_i, h) normalised (the
+    h-update's conditional, :func:`update_h`); it is truncated to its T = min(
+    ``num_candidates``, C) largest entries and renormalised. A MAP Theta from these
+    weighted features (:func:`map_theta`) maximises the expected complete-data log
+    posterior, so the learning loop climbs the likelihood with the humans integrated out
+    rather than fitting Theta to one draw of each (which lets a spread shrink onto the
+    candidate grid).
+
+    Returns:
+        ``(features, weights, candidates)``: :class:`~ilcrf_pyro.affordances.
+        RelativeFeatures` ``(N, T)``, ``(N, T)`` weights whose rows sum to 1 and the
+        ``(N, T)`` candidate indices they belong to.
+    """
+    problem = state.problem
+    occupied = torch.nonzero(state.human_counts > 0).squeeze(1)  # (K,)
+    compact = torch.full_like(state.human_counts, -1)
+    compact[occupied] = torch.arange(occupied.shape[0], device=problem.device)
+    human, num_humans = compact[state.z], occupied.shape[0]
+    width = problem.num_candidates
+    keep = min(num_candidates, width)
+    entry = torch.finfo(state.theta.dtype).bits // 8
+    chunk = sums_chunk(max(num_humans, state.num_objects), width, entry) or width
+    values = torch.empty(num_humans, 0, dtype=torch.float64, device=problem.device)
+    index = torch.empty(num_humans, 0, dtype=torch.long, device=problem.device)
+    for start in range(0, width, chunk):  # a running top-T over chunks of the (K, C) sums
+        part = human_row_sums(state, human, num_humans, start, min(start + chunk, width))
+        values = torch.cat([values, part.to(torch.float64)], 1)
+        index = torch.cat([index, torch.arange(start, start + part.shape[1],
+                                               device=problem.device).expand_as(part)], 1)
+        values, top = values.topk(min(keep, values.shape[1]), dim=1)
+        index = index.gather(1, top)
+    weights = torch.softmax(values, 1)  # (K, T)
+    candidate = index[human]  # (N, T)
+    features = relative_features(state.obj_position[:, None], state.obj_yaw[:, None],
+                                 problem.reference[candidate], problem.human_yaw[candidate])
+    return features, weights[human].to(state.theta.dtype), candidate
 
 
 def with_theta(state: GibbsState, theta: AffordanceParams) -> GibbsState:
@@ -441,6 +491,7 @@ def _long(values: np.ndarray, problem: GibbsProblem) -> Tensor:
     return torch.as_tensor(values, dtype=torch.long, device=problem.device)
 
 
-__all__ = ["UPDATES", "human_options", "map_theta", "placement_log_weights",
-           "type_concentration", "update_h", "update_omega", "update_theta", "update_y",
-           "update_z", "update_zy", "with_theta", "z_log_weights"]
+__all__ = ["EXPECTED_CANDIDATES", "UPDATES", "expected_human_features", "human_options",
+           "map_theta", "placement_log_weights", "type_concentration", "update_h",
+           "update_omega", "update_theta", "update_y", "update_z", "update_zy", "with_theta",
+           "z_log_weights"]
