@@ -3,7 +3,7 @@
     python experiments/arrangement.py --dataset thor|synthetic --out DIR
         [--models chance,obj,...] [--folds 5] [--rooms main|apartments] [--types paper|all]
         [--workers N | --serial | --scheduler tcp://HOST:PORT] [--resume] [--seed S] [--quick]
-        [--no-oracle]
+        [--no-oracle] [--tune KEY=V1,V2 ...] [--tune-models ilcrf_h,ilcrf]
 
 Cross-validates every variant of ``models/`` (default: the paper's nine) by room
 (:func:`ilcrf_pyro.arrangement.evaluation.cross_validate`) in the two scenarios,
@@ -33,6 +33,14 @@ run with the rooms' occupants as their humans
 (``<name>_oracle_test``) and in learning too (``<name>_oracle_learning``): the ceiling
 of the human term. They are listed apart and left out of the ratios.
 
+``--tune KEY=V1,V2`` (repeatable; any key of a model file, e.g. ``theta_step=sampled,
+expected``): the ``--tune-models`` (default ILCRF-H and ILCRF) choose among the product
+of the values in each outer fold by nested cross-validation inside its training rooms
+(:class:`~ilcrf_pyro.arrangement.evaluation.Tuned`, 3 inner folds); the test rooms only
+report. The grid goes to ``"settings"``, every fold's choice and validation errors to
+``"selection"`` in ``table3.json`` and a table in ``table3.md``. Without
+``--tune-models``, the defaults among the models run.
+
 THOR rooms: ``main`` = the living rooms, bedrooms and kitchens; ``apartments`` = the
 RoboTHOR apartments. ``--types paper`` arranges the paper's 19 categories;
 ``all`` every small-object type with at least 20 instances in the rooms.
@@ -47,6 +55,7 @@ import os
 import sys
 import time
 from collections import Counter
+from itertools import product
 from pathlib import Path
 
 import matplotlib
@@ -58,6 +67,7 @@ import numpy as np
 from ilcrf_pyro.arrangement.evaluation import (
     SCENARIOS,
     OracleHumans,
+    Tuned,
     cross_validate,
     paired_comparison,
 )
@@ -86,6 +96,8 @@ PAPER_TABLE3 = {
 MIN_INSTANCES = 20
 #: The variants also run with oracle humans on the synthetic rooms.
 ORACLE_MODELS = ("ilcrf_h", "ilcrf")
+#: The variants that ``--tune`` chooses settings for unless ``--tune-models`` says.
+TUNED_MODELS = ("ilcrf_h", "ilcrf")
 #: Settings of the full and the quick runs (chains, grids).
 #: An empty-room chain costs N^2 P per sweep (psi_oo between all N objects, P candidates
 #: each), so the full run uses a 0.2 m placement grid with 4 yaws and 16 sweeps.
@@ -136,11 +148,24 @@ def run(args: argparse.Namespace) -> dict:
         variants += [OracleHumans(v, occupants, in_learning)
                      for in_learning in (False, True) for v in variants
                      if v.name in ORACLE_MODELS]
+    grid = tune_grid(args.tune)
+    run_names = [v.name for v in variants]
+    tuned = (args.tune_models.split(",") if args.tune_models
+             else [name for name in TUNED_MODELS if name in run_names])
+    if grid:
+        missing = sorted(set(tuned) - set(run_names))
+        if missing or not tuned:
+            raise ValueError(f"--tune-models: {', '.join(missing) or 'none of the defaults'} "
+                             f"not among the models run ({', '.join(run_names)})")
+        variants = [Tuned(v, grid) if v.name in tuned and not is_oracle(v.name) else v
+                    for v in variants]
     types = evaluated_types(rooms, args.types)
     folds = 2 if args.quick else args.folds
     experiment = {"dataset": args.dataset, "rooms": args.rooms, "types": args.types,
                   "num_rooms": len(rooms), "folds": folds, "seed": args.seed,
-                  "quick": args.quick, **settings}
+                  "quick": args.quick, **settings,
+                  **({"tune": {"grid": grid, "models": tuned, "inner_folds": Tuned.inner_folds}}
+                     if grid else {})}
     tasks = results_folder(args.out / "tasks",
                            {**experiment, "models": [v.name for v in variants]},
                            resume=args.resume)
@@ -156,7 +181,7 @@ def run(args: argparse.Namespace) -> dict:
                "settings": {**experiment, "workers": args.workers,
                             "scheduler": args.scheduler or os.environ.get(SCHEDULER_ENV)},
                "folds": result["folds"], "categories": result["categories"],
-               "failures": result["failures"]}
+               "selection": result["selection"], "failures": result["failures"]}
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "table3.json", json.dumps(summary, indent=2) + "\n")
@@ -164,6 +189,28 @@ def run(args: argparse.Namespace) -> dict:
     atomic_write_text(out / "predictions.json", json.dumps(result["predictions"]) + "\n")
     save_figure(figure(table), out / "table3.png")
     return summary
+
+
+def tune_grid(options: list[str] | None) -> list[dict]:
+    """The candidate settings of ``--tune KEY=V1,V2 ...``: the product of the values (each
+    read as JSON, else as a string); empty without ``--tune``."""
+    keys, values = [], []
+    for option in options or []:
+        key, sep, listed = option.partition("=")
+        if not sep or not key or not listed:
+            raise ValueError(f"--tune: expected KEY=V1,V2, got {option!r}")
+        if key in keys:
+            raise ValueError(f"--tune: {key!r} given twice")
+        keys.append(key)
+        values.append([_value(text) for text in listed.split(",")])
+    return [dict(zip(keys, combination, strict=True)) for combination in product(*values)]
+
+
+def _value(text: str):
+    try:
+        return json.loads(text)
+    except ValueError:
+        return text
 
 
 def is_oracle(name: str) -> bool:
@@ -215,6 +262,7 @@ def markdown(summary: dict) -> str:
         {k: {a: (round(b, 3) if isinstance(b, float) else b) for a, b in v.items()}
          for k, v in summary["ratios"].items()}), "",
         *paired_markdown(summary.get("paired", {})),
+        *selection_markdown(summary.get("selection", {})),
         "## The paper's Table 3 (their synthetic rooms, for side-by-side reading)", "",
         "| model | partially filled | empty |", "|---|---|---|"]
     for name, (partial, empty) in PAPER_TABLE3.items():
@@ -243,6 +291,22 @@ def paired_markdown(paired: dict) -> list[str]:
                          f"{cell(row['mean_diff_location'])} | {cell(row['p_location'], '.2g')} "
                          f"| {cell(row['mean_diff_height'])} | {cell(row['p_height'], '.2g')} | "
                          f"{cell(row['reference_better_location'])} |")
+    return [*lines, ""]
+
+
+def selection_markdown(selection: dict) -> list[str]:
+    """The settings each tuned variant chose per outer fold, with the validation errors."""
+    if not selection:
+        return []
+    lines = ["## Settings chosen on validation folds (inside each fold's training rooms)", "",
+             "| variant | fold | chosen | validation location (m) per candidate |",
+             "|---|---|---|---|"]
+    for name, choices in selection.items():
+        for choice in choices:
+            scores = "; ".join(f"{json.dumps(c['settings'])}: {c['location_m']:.3f}"
+                               for c in choice["validation"])
+            lines.append(f"| {name} | {choice['fold']} | {json.dumps(choice['chosen'])} | "
+                         f"{scores} |")
     return [*lines, ""]
 
 
@@ -279,6 +343,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--quick", action="store_true", help="few rooms, short chains")
     parser.add_argument("--no-oracle", action="store_true",
                         help="synthetic: skip the rows with the occupants as the humans")
+    parser.add_argument("--tune", action="append", metavar="KEY=V1,V2",
+                        help="choose KEY among the values on validation folds (repeatable)")
+    parser.add_argument("--tune-models", default=None,
+                        help="comma-separated variants that --tune applies to "
+                             f"(default: {','.join(TUNED_MODELS)})")
     add_task_options(parser)
     return parser
 

@@ -293,3 +293,39 @@ def test_tuned_settings_are_chosen_inside_the_training_rooms(monkeypatch):
         Tuned(load_model("chance"), grid, inner_folds=1)
     with pytest.raises(ValueError, match="non-empty"):
         Tuned(load_model("chance"), [])
+
+
+def test_table3_tune_chooses_on_validation_folds(tmp_path):
+    """``--tune``: ILCRF's Theta step is chosen per outer fold inside its training rooms;
+    the choices and every candidate's validation error are in the JSON and the markdown."""
+    done, _ = run_script("arrangement.py", "--dataset", "synthetic", "--out", str(tmp_path),
+                         "--quick", "--workers", "1", "--models", "chance,ilcrf", "--no-oracle",
+                         "--tune", "theta_step=sampled,expected", "--tune-models", "ilcrf",
+                         timeout=300)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((tmp_path / "table3.json").read_text())
+    grid = [{"theta_step": "sampled"}, {"theta_step": "expected"}]
+    assert summary["settings"]["tune"] == {"grid": grid, "models": ["ilcrf"], "inner_folds": 3}
+    assert set(summary["selection"]) == {"ilcrf"}
+    choices = summary["selection"]["ilcrf"]
+    assert [c["fold"] for c in choices] == [0, 1]
+    for choice in choices:
+        assert [c["settings"] for c in choice["validation"]] == grid
+        best = min(choice["validation"], key=lambda c: c["location_m"])
+        assert choice["chosen"] == best["settings"]
+    assert all(math.isfinite(summary[s]["ilcrf"]["location_m"]) for s in SCENARIOS)
+    markdown = (tmp_path / "table3.md").read_text()
+    assert "Settings chosen on validation folds" in markdown
+    assert '{"theta_step": "expected"}:' in markdown
+
+
+@pytest.mark.parametrize("tune, message", [
+    (["--tune", "theta_step"], "--tune: expected KEY=V1,V2, got 'theta_step'"),
+    (["--tune", "colour=1,2"], "unknown setting 'colour'"),
+    (["--tune", "theta_step=sampled", "--tune-models", "crf"], "--tune-models: crf not among"),
+])
+def test_table3_bad_tune_is_one_line(tmp_path, tune, message):
+    done, _ = run_script("arrangement.py", "--dataset", "synthetic", "--out", str(tmp_path),
+                         "--quick", "--models", "chance,ilcrf", *tune)
+    assert done.returncode == 2, done.stderr
+    assert message in done.stderr and "Traceback" not in done.stderr
