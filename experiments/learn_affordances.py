@@ -1,21 +1,26 @@
 """Learn object affordances (Section 4.4) on AI2-THOR or synthetic rooms and check them,
-under the density over location and, beside it, the old density over the features.
+under the density over location and, beside it, the old density over the features and
+the EM Theta step.
 
     python experiments/learn_affordances.py --dataset thor|synthetic --out DIR
-        [--densities location,features] [--quick] [--seed S] [--iterations K] [--sweeps S]
+        [--runs location,features,location-expected] [--quick] [--seed S]
+        [--iterations K] [--sweeps S]
 
 Runs :func:`ilcrf_pyro.learning.fit_affordances` (omega = class, sweeps over z and h
 per room, one pooled MAP Theta per iteration) on all rooms of the dataset (``--quick``:
-a few rooms, a few iterations, under a minute), once per psi_ho form of ``--densities``
-(default both: ``location``, the model, and ``features``, the ablation that drifted), and
-writes, atomically:
+a few rooms, a few iterations, under a minute), once per run of ``--runs``: a psi_ho
+form (``location``, the model; ``features``, the ablation that drifted) with the Theta
+step of Eq. 16 from each object's sampled human, or ``DENSITY-expected`` with the EM
+step (each object's features weighted by its human's posterior over the candidates,
+``LearningSettings.theta_step``). Default: all three. It writes, atomically:
 
-* ``DIR/affordances.json``: per density, per class the constrained Theta (mu_d, sigma_d,
-  mu_r, kappa_r, mu_o, kappa_o, mu_v, sigma_v), the median distance exp(mu_d), the
-  number of training objects, the share of its objects whose sampled human sits, and the
-  mean height of its objects and of their humans' torsos; the checks; timings.
-* ``DIR/affordances_<density>.pt``: the saved
-  :class:`~ilcrf_pyro.learning.LearnedAffordances` of each density.
+* ``DIR/affordances.json``: per run (its ``density`` and ``theta_step``), per class the
+  constrained Theta (mu_d, sigma_d, mu_r, kappa_r, mu_o, kappa_o, mu_v, sigma_v), the
+  median distance exp(mu_d), the number of training objects, the share of its objects
+  whose sampled human sits, and the mean height of its objects and of their humans'
+  torsos; the checks; timings.
+* ``DIR/affordances_<run>.pt``: the saved
+  :class:`~ilcrf_pyro.learning.LearnedAffordances` of each run.
 * ``DIR/report.md``: the class tables and the checks side by side. The checks (issue 14,
   "THOR affordances that a person would believe"), each a computed row:
 
@@ -47,13 +52,15 @@ from ilcrf_pyro.affordances import DENSITIES, FIELDS, SIGMA_MIN
 from ilcrf_pyro.data import load_thor, make_synthetic
 from ilcrf_pyro.humans import human_candidates
 from ilcrf_pyro.io import atomic_write_text
-from ilcrf_pyro.learning import LearnedAffordances, fit_affordances
+from ilcrf_pyro.learning import THETA_STEPS, LearnedAffordances, fit_affordances
 from ilcrf_pyro.scene import Scene
 
 #: Rooms and iterations of the full and the quick runs.
 SYNTHETIC_ROOMS, QUICK_SYNTHETIC_ROOMS = 24, 4
 QUICK_THOR_ROOMS_PER_TYPE = 2
 ITERATIONS, QUICK_ITERATIONS = 20, 3
+#: The runs of the default ``--runs``: (density, Theta step).
+RUNS = (("location", "sampled"), ("features", "sampled"), ("location", "expected"))
 #: The checks' thresholds (module docstring).
 LAPTOP_MAX_DISTANCE, LAPTOP_MIN_SITTING = 1.0, 0.4
 TV_MARGIN, FACING_DEGREES = 0.8, 45.0
@@ -137,11 +144,33 @@ def plausibility(table: dict[str, dict]) -> dict[str, dict]:
     return checks
 
 
+def run_name(density: str, theta_step: str) -> str:
+    """A run's name: the density, with ``-<step>`` unless the step is Eq. 16's sampled one."""
+    return density if theta_step == "sampled" else f"{density}-{theta_step}"
+
+
+def parse_runs(text: str) -> tuple[tuple[str, str], ...]:
+    """``--runs``: comma-separated ``DENSITY`` or ``DENSITY-STEP`` -> (density, step)."""
+    runs = []
+    for name in (part.strip() for part in text.split(",")):
+        if not name:
+            continue
+        density, _, step = name.partition("-")
+        if density not in DENSITIES or (step or "sampled") not in THETA_STEPS:
+            raise ValueError(f"--runs: {name!r} is not DENSITY or DENSITY-STEP with DENSITY "
+                             f"in {DENSITIES} and STEP in {THETA_STEPS}")
+        runs.append((density, step or "sampled"))
+    if not runs:
+        raise ValueError(f"--runs: no run in {text!r}")
+    return tuple(dict.fromkeys(runs))
+
+
 def report_markdown(summary: dict) -> str:
-    """The report: per density the run facts and the class table, then the checks."""
+    """The report: per run its facts and the class table, then the checks side by side."""
     lines = [f"# Learned affordances: {summary['dataset']}", ""]
-    for density, run in summary["densities"].items():
-        lines += [f"## psi_ho over the {density}", "",
+    for name, run in summary["runs"].items():
+        lines += [f"## {name}: psi_ho over the {run['density']}, {run['theta_step']} "
+                  "Theta step", "",
                   f"{run['num_rooms']} rooms, {run['num_objects']} objects, "
                   f"{run['num_iterations']} iterations x {run['sweeps_per_iteration']} "
                   f"sweeps, learning took {run['learning_seconds']:.1f} s; final log joint "
@@ -157,14 +186,14 @@ def report_markdown(summary: dict) -> str:
                 f"{row['kappa_o']:.2f} | {row['mu_v']:.2f} | {row['sigma_v']:.2f} | "
                 f"{row['sitting_fraction']:.0%} |")
         lines.append("")
-    densities = list(summary["densities"])
-    lines += ["## Checks", "", "| check | " + " | ".join(densities) + " |",
-              "|---|" + "---|" * len(densities)]
-    names = dict.fromkeys(name for run in summary["densities"].values() for name in run["checks"])
+    runs = list(summary["runs"])
+    lines += ["## Checks", "", "| check | " + " | ".join(runs) + " |",
+              "|---|" + "---|" * len(runs)]
+    names = dict.fromkeys(name for run in summary["runs"].values() for name in run["checks"])
     for name in names:
         cells = []
-        for density in densities:
-            check = summary["densities"][density]["checks"].get(name)
+        for run in runs:
+            check = summary["runs"][run]["checks"].get(name)
             cells.append("n/a" if check is None else
                          ("yes" if check["passed"] else "no") + " (" + ", ".join(
                              f"{key} {value:.3g}" for key, value in check.items()
@@ -173,16 +202,17 @@ def report_markdown(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def learn(rooms: list[Scene], density: str, iterations: int, sweeps: int | None,
-          seed: int) -> tuple[LearnedAffordances, dict]:
-    """One density's run and its summary."""
+def learn(rooms: list[Scene], density: str, theta_step: str, iterations: int,
+          sweeps: int | None, seed: int) -> tuple[LearnedAffordances, dict]:
+    """One run and its summary."""
     start = time.perf_counter()
     learned = fit_affordances(rooms, num_iterations=iterations, sweeps_per_iteration=sweeps,
-                              seed=seed, affordance_density=density,
+                              seed=seed, affordance_density=density, theta_step=theta_step,
                               progress=sys.stderr.isatty())
     seconds = time.perf_counter() - start
     table = class_table(learned, rooms)
     return learned, {
+        "density": density, "theta_step": theta_step,
         "num_rooms": len(learned.chains), "num_objects": sum(learned.counts),
         "num_iterations": learned.num_iterations,
         "sweeps_per_iteration": learned.settings["sweeps_per_iteration"],
@@ -194,18 +224,21 @@ def learn(rooms: list[Scene], density: str, iterations: int, sweeps: int | None,
 
 
 def run(dataset: str, out: Path, quick: bool, seed: int, iterations: int | None,
-        sweeps: int | None, densities: tuple[str, ...] = DENSITIES) -> dict:
-    """Learn under each density, write the files, return the summary written to the JSON."""
+        sweeps: int | None, runs: tuple[tuple[str, str], ...] = RUNS) -> dict:
+    """Learn in each (density, Theta step) run, write the files, return the summary written
+    to the JSON."""
     rooms = load_rooms(dataset, quick, seed)
     iterations = (QUICK_ITERATIONS if quick else ITERATIONS) if iterations is None else iterations
-    learned, runs = {}, {}
-    for density in densities:
-        learned[density], runs[density] = learn(rooms, density, iterations, sweeps, seed)
+    learned, summaries = {}, {}
+    for density, theta_step in runs:
+        name = run_name(density, theta_step)
+        learned[name], summaries[name] = learn(rooms, density, theta_step, iterations, sweeps,
+                                               seed)
     summary = {"dataset": dataset, "quick": quick, "seed": seed, "fields": list(FIELDS),
-               "densities": runs}
+               "runs": summaries}
     out.mkdir(parents=True, exist_ok=True)
-    for density, result in learned.items():
-        result.save(out / f"affordances_{density}.pt")
+    for name, result in learned.items():
+        result.save(out / f"affordances_{name}.pt")
     atomic_write_text(out / "affordances.json", json.dumps(summary, indent=2) + "\n")
     atomic_write_text(out / "report.md", report_markdown(summary))
     return summary
@@ -236,16 +269,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--iterations", type=int, default=None,
                         help=f"default {ITERATIONS} ({QUICK_ITERATIONS} with --quick)")
     parser.add_argument("--sweeps", type=int, default=None, help="z/h sweeps per iteration")
-    parser.add_argument("--densities", default=",".join(DENSITIES),
-                        help="psi_ho forms to learn under, comma-separated (default: "
-                             "%(default)s)")
+    parser.add_argument("--runs", default=",".join(run_name(*r) for r in RUNS),
+                        help="DENSITY or DENSITY-STEP (Theta step, default sampled), "
+                             "comma-separated (default: %(default)s)")
     args = parser.parse_args(argv)
-    densities = tuple(d.strip() for d in args.densities.split(",") if d.strip())
-    unknown = [d for d in densities if d not in DENSITIES]
-    if unknown or not densities:
-        parser.error(f"--densities: use names from {DENSITIES}, got {args.densities!r}")
+    try:
+        runs = parse_runs(args.runs)
+    except ValueError as error:
+        parser.error(str(error))
     summary = run(args.dataset, _check_out(args.out), args.quick, args.seed, args.iterations,
-                  args.sweeps, densities)
+                  args.sweeps, runs)
     print(report_markdown(summary))
     return 0
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from ilcrf_pyro.affordances import DENSITIES, FIELDS
+from ilcrf_pyro.affordances import FIELDS
 from ilcrf_pyro.learning import LearnedAffordances
 
 SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "learn_affordances.py"
@@ -24,9 +24,11 @@ def test_quick_run_writes_complete_finite_results(dataset, tmp_path):
     assert done.returncode == 0, done.stderr
     summary = json.loads((out / "affordances.json").read_text())
     assert summary["dataset"] == dataset and summary["quick"] and summary["seed"] == 1
-    assert list(summary["densities"]) == list(DENSITIES)
+    assert list(summary["runs"]) == ["location", "features", "location-expected"]
     report = (out / "report.md").read_text()
-    for density, run in summary["densities"].items():
+    for label, run in summary["runs"].items():
+        density, step = label.partition("-")[0], label.partition("-")[2] or "sampled"
+        assert (run["density"], run["theta_step"]) == (density, step)
         assert run["classes"]
         for name, row in run["classes"].items():
             for key in (*FIELDS, "median_distance", "num_objects", "sitting_fraction"):
@@ -40,28 +42,32 @@ def test_quick_run_writes_complete_finite_results(dataset, tmp_path):
         for check in run["checks"].values():
             assert isinstance(check["passed"], bool)
             assert all(math.isfinite(v) for k, v in check.items() if k != "passed")
-        learned = LearnedAffordances.load(out / f"affordances_{density}.pt")
-        assert learned.density == density
+        learned = LearnedAffordances.load(out / f"affordances_{label}.pt")
+        assert learned.density == density and learned.settings["theta_step"] == step
         assert learned.classes == list(run["classes"])
         assert learned.log_joint_trace == run["log_joint_trace"]
-        assert f"psi_ho over the {density}" in report
-        assert all(name in report for name in learned.classes)
-    assert "## Checks" in report and "| check | location | features |" in report
+        assert f"## {label}: psi_ho over the {density}, {step} Theta step" in report
+        assert all(c in report for c in learned.classes)
+    assert "## Checks" in report
+    assert "| check | location | features | location-expected |" in report
     assert sorted(p.name for p in out.iterdir()) == [
-        "affordances.json", "affordances_features.pt", "affordances_location.pt", "report.md"]
+        "affordances.json", "affordances_features.pt", "affordances_location-expected.pt",
+        "affordances_location.pt", "report.md"]
 
 
-def test_one_density_and_a_bad_name(tmp_path):
+def test_one_run_and_bad_names(tmp_path):
     done = subprocess.run([sys.executable, str(SCRIPT), "--dataset", "synthetic", "--out",
-                           str(tmp_path), "--quick", "--densities", "location"],
+                           str(tmp_path), "--quick", "--runs", "features-expected"],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     summary = json.loads((tmp_path / "affordances.json").read_text())
-    assert list(summary["densities"]) == ["location"]
-    bad = subprocess.run([sys.executable, str(SCRIPT), "--dataset", "synthetic", "--out",
-                          str(tmp_path / "x"), "--quick", "--densities", "volume"],
-                         capture_output=True, text=True, timeout=60)
-    assert bad.returncode == 2 and "--densities" in bad.stderr
+    assert list(summary["runs"]) == ["features-expected"]
+    for bad_runs in ("volume", "location-mean", ","):
+        bad = subprocess.run([sys.executable, str(SCRIPT), "--dataset", "synthetic", "--out",
+                              str(tmp_path / "x"), "--quick", "--runs", bad_runs],
+                             capture_output=True, text=True, timeout=60)
+        assert bad.returncode == 2 and "--runs" in bad.stderr, bad.stderr
+        assert "Traceback" not in bad.stderr
 
 
 def test_refuses_shared_output(tmp_path):
