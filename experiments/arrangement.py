@@ -3,7 +3,7 @@
     python experiments/arrangement.py --dataset thor|synthetic --out DIR
         [--models chance,obj,...] [--folds 5] [--rooms main|apartments] [--types paper|all]
         [--workers N | --serial | --scheduler tcp://HOST:PORT] [--resume] [--seed S] [--quick]
-        [--no-oracle] [--tune KEY=V1,V2 ...] [--tune-models ilcrf_h,ilcrf]
+        [--no-oracle] [--set KEY=VALUE ...] [--tune KEY=V1,V2 ...] [--tune-models ilcrf_h,ilcrf]
 
 Cross-validates every variant of ``models/`` (default: the paper's nine) by room
 (:func:`ilcrf_pyro.arrangement.evaluation.cross_validate`) in the two scenarios,
@@ -33,6 +33,8 @@ run with the rooms' occupants as their humans
 (``<name>_oracle_test``) and in learning too (``<name>_oracle_learning``): the ceiling
 of the human term. They are listed apart and left out of the ratios.
 
+``--set KEY=VALUE`` (repeatable; any key of a model file, e.g. ``theta_step=expected``)
+sets it in every variant, fixed in advance (an ablation, not a choice: ``--tune`` chooses).
 ``--tune KEY=V1,V2`` (repeatable; any key of a model file, e.g. ``theta_step=sampled,
 expected``): the ``--tune-models`` (default ILCRF-H and ILCRF) choose among the product
 of the values in each outer fold by nested cross-validation inside its training rooms
@@ -140,7 +142,7 @@ def evaluated_types(scenes: list, types: str) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> dict:
-    settings = dict(QUICK if args.quick else FULL)
+    settings = {**(QUICK if args.quick else FULL), **fixed_settings(args.set)}
     names = args.models.split(",") if args.models else list(PAPER_VARIANTS)
     variants = [load_model(name, **settings) for name in names]
     rooms, occupants = load_rooms(args.dataset, args.rooms, args.quick, args.seed)
@@ -189,6 +191,17 @@ def run(args: argparse.Namespace) -> dict:
     atomic_write_text(out / "predictions.json", json.dumps(result["predictions"]) + "\n")
     save_figure(figure(table), out / "table3.png")
     return summary
+
+
+def fixed_settings(options: list[str] | None) -> dict:
+    """The settings of ``--set KEY=VALUE ...`` (each value read as JSON, else a string)."""
+    out = {}
+    for option in options or []:
+        key, sep, text = option.partition("=")
+        if not sep or not key or not text or key in out:
+            raise ValueError(f"--set: expected KEY=VALUE with each KEY once, got {option!r}")
+        out[key] = _value(text)
+    return out
 
 
 def tune_grid(options: list[str] | None) -> list[dict]:
@@ -343,6 +356,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--quick", action="store_true", help="few rooms, short chains")
     parser.add_argument("--no-oracle", action="store_true",
                         help="synthetic: skip the rows with the occupants as the humans")
+    parser.add_argument("--set", action="append", metavar="KEY=VALUE",
+                        help="set KEY in every variant (repeatable)")
     parser.add_argument("--tune", action="append", metavar="KEY=V1,V2",
                         help="choose KEY among the values on validation folds (repeatable)")
     parser.add_argument("--tune-models", default=None,

@@ -323,9 +323,23 @@ def test_table3_tune_chooses_on_validation_folds(tmp_path):
     (["--tune", "theta_step"], "--tune: expected KEY=V1,V2, got 'theta_step'"),
     (["--tune", "colour=1,2"], "unknown setting 'colour'"),
     (["--tune", "theta_step=sampled", "--tune-models", "crf"], "--tune-models: crf not among"),
+    (["--set", "theta_step"], "--set: expected KEY=VALUE"),
+    (["--set", "theta_step=mean"], "theta_step must be one of"),
 ])
 def test_table3_bad_tune_is_one_line(tmp_path, tune, message):
     done, _ = run_script("arrangement.py", "--dataset", "synthetic", "--out", str(tmp_path),
                          "--quick", "--models", "chance,ilcrf", *tune)
     assert done.returncode == 2, done.stderr
     assert message in done.stderr and "Traceback" not in done.stderr
+
+
+def test_table3_set_fixes_a_setting_in_every_variant(tmp_path):
+    done, _ = run_script("arrangement.py", "--dataset", "synthetic", "--out", str(tmp_path),
+                         "--quick", "--workers", "1", "--models", "ilcrf_h",
+                         "--set", "theta_step=expected", "--set", "num_sweeps=4")
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((tmp_path / "table3.json").read_text())
+    assert summary["settings"]["theta_step"] == "expected"
+    assert summary["settings"]["num_sweeps"] == 4
+    assert set(summary["partially_filled"]) == {"ilcrf_h", "ilcrf_h_oracle_test",
+                                                "ilcrf_h_oracle_learning"}
