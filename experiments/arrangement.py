@@ -216,6 +216,8 @@ def tune_grid(options: list[str] | None) -> list[dict]:
             raise ValueError(f"--tune: {key!r} given twice")
         keys.append(key)
         values.append([_value(text) for text in listed.split(",")])
+    if not keys:
+        return []
     return [dict(zip(keys, combination, strict=True)) for combination in product(*values)]
 
 

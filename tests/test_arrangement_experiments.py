@@ -131,6 +131,8 @@ def test_table3_quick_on_thor_is_complete_and_finite(tmp_path):
                 assert math.isfinite(row[key]), (scenario, name, key)
             assert row["location_m"] > 0
     assert summary["settings"]["quick"] and summary["settings"]["folds"] == 2
+    assert summary["selection"] == {} and "tune" not in summary["settings"]  # no --tune
+    assert "Settings chosen on validation folds" not in (tmp_path / "table3.md").read_text()
     assert set(summary["ratios"]) == set(SCENARIOS)
     for scenario in SCENARIOS:  # ILCRF against the eight others, task by task
         assert set(summary["paired"][scenario]) == set(PAPER_VARIANTS) - {"ilcrf"}
