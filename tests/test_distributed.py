@@ -21,6 +21,7 @@ from _distributed_tasks import logged_square, process_id, square
 
 from ilcrf_pyro.arrangement import evaluation
 from ilcrf_pyro.distributed import SCHEDULER_ENV, Task, results_folder, run_tasks
+from ilcrf_pyro.spec import PAPER_VARIANTS
 
 SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "arrangement.py"
 QUICK_ARGS = ["--dataset", "synthetic", "--quick"]
@@ -71,7 +72,8 @@ def test_quick_table3_is_identical_serially_and_on_two_workers(table3, tmp_path)
     assert serial[0]["failures"] == []
     assert json.loads((tmp_path / "dask" / "table3.json").read_text())["settings"][
         "workers"] == 2
-    assert len(list((tmp_path / "dask" / "tasks").glob("fold-*.json"))) == 2 * 9
+    variants = len(PAPER_VARIANTS) + 2 * len(table3.ORACLE_MODELS)  # and the oracle rows
+    assert len(list((tmp_path / "dask" / "tasks").glob("fold-*.json"))) == 2 * variants
 
 
 def test_a_failing_task_is_reported_and_the_others_complete(tmp_path):
