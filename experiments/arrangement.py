@@ -195,30 +195,31 @@ def run(args: argparse.Namespace) -> dict:
 
 def fixed_settings(options: list[str] | None) -> dict:
     """The settings of ``--set KEY=VALUE ...`` (each value read as JSON, else a string)."""
-    out = {}
-    for option in options or []:
-        key, sep, text = option.partition("=")
-        if not sep or not key or not text or key in out:
-            raise ValueError(f"--set: expected KEY=VALUE with each KEY once, got {option!r}")
-        out[key] = _value(text)
-    return out
+    return {key: _value(text) for key, text in _key_options("--set", "KEY=VALUE", options)}
 
 
 def tune_grid(options: list[str] | None) -> list[dict]:
     """The candidate settings of ``--tune KEY=V1,V2 ...``: the product of the values (each
     read as JSON, else as a string); empty without ``--tune``."""
-    keys, values = [], []
-    for option in options or []:
-        key, sep, listed = option.partition("=")
-        if not sep or not key or not listed:
-            raise ValueError(f"--tune: expected KEY=V1,V2, got {option!r}")
-        if key in keys:
-            raise ValueError(f"--tune: {key!r} given twice")
-        keys.append(key)
-        values.append([_value(text) for text in listed.split(",")])
-    if not keys:
+    pairs = _key_options("--tune", "KEY=V1,V2", options)
+    if not pairs:
         return []
+    keys = [key for key, _ in pairs]
+    values = [[_value(text) for text in listed.split(",")] for _, listed in pairs]
     return [dict(zip(keys, combination, strict=True)) for combination in product(*values)]
+
+
+def _key_options(flag: str, form: str, options: list[str] | None) -> list[tuple[str, str]]:
+    """``(key, text)`` of each ``KEY=TEXT`` of a repeatable option, each key once."""
+    pairs: dict[str, str] = {}
+    for option in options or []:
+        key, sep, text = option.partition("=")
+        if not sep or not key or not text:
+            raise ValueError(f"{flag}: expected {form}, got {option!r}")
+        if key in pairs:
+            raise ValueError(f"{flag}: {key!r} given twice")
+        pairs[key] = text
+    return list(pairs.items())
 
 
 def _value(text: str):
