@@ -8,13 +8,13 @@ independent, naive re-parses of its files.
 
 from __future__ import annotations
 
-import os
 import re
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _cornell_data import real_root
 
 import ilcrf_pyro.data.cornell as cornell
 from ilcrf_pyro.data.cornell import (
@@ -380,17 +380,6 @@ def test_default_root_is_beside_the_repo() -> None:
 # ---------------------------------------------------------------------------------------
 # The real data
 
-REAL_ROOT = cornell.default_root()
-
-
-def require_real_data() -> None:
-    """Skip where the real data is absent (a user's machine); CI has it, so fail there."""
-    if not REAL_ROOT.is_dir():
-        message = f"real Cornell data not at {REAL_ROOT}"
-        if os.environ.get("CI"):
-            pytest.fail(message + " (CI must see ../shared)")
-        pytest.skip(message)
-
 COUNTS = {  # scenes, segments, in the 17 classes, majority class count (README table)
     "home": (28, 1387, 800, 235),
     "office": (24, 1108, 690, 181),
@@ -407,8 +396,8 @@ CLASS_NAMES = {
 
 @pytest.fixture(scope="module")
 def real() -> dict[str, CornellDataset]:
-    require_real_data()
-    return {room: load_cornell(room, root=REAL_ROOT) for room in COUNTS}
+    root = real_root()
+    return {room: load_cornell(room, root=root) for room in COUNTS}
 
 
 @pytest.mark.parametrize("room", sorted(COUNTS))
@@ -469,7 +458,7 @@ def test_real_folds_partition_scenes(real: dict[str, CornellDataset], room: str)
 
 def test_real_home_folds_are_the_original_files(real: dict[str, CornellDataset]) -> None:
     for k, fold in enumerate(real["home"].folds, 1):
-        text = (REAL_ROOT / f"home/svmstruct/fold{k}.test").read_text()
+        text = (real_root() / f"home/svmstruct/fold{k}.test").read_text()
         assert fold == [int(re.fullmatch(r"datas_(\d+)\.txt", line)[1])
                         for line in text.split()]
     assert [len(fold) for fold in real["home"].folds] == [7, 7, 7, 7]
@@ -502,7 +491,7 @@ def test_real_svmstruct_agrees_with_labelmap_and_segments(
     # The svm-struct node classes were written from the same labelmap: checked here
     # independently of the loader, over every home scene.
     for scene in real["home"]:
-        nodes, edges = _naive_svmstruct(REAL_ROOT / f"home/svmstruct/datas_{scene.scene}.txt")
+        nodes, edges = _naive_svmstruct(real_root() / f"home/svmstruct/datas_{scene.scene}.txt")
         row_of = {int(seg): row for row, seg in enumerate(scene.segment_ids)}
         assert sorted(row_of[seg] for _, seg, _ in nodes) == np.flatnonzero(
             scene.evaluated).tolist()
@@ -554,7 +543,7 @@ def test_real_edge_quirks(real: dict[str, CornellDataset]) -> None:
 
 
 def test_real_load_is_deterministic(real: dict[str, CornellDataset]) -> None:
-    again = load_cornell("home", root=REAL_ROOT)
+    again = load_cornell("home", root=real_root())
     first = real["home"]
     assert again.folds == first.folds and again.class_names == first.class_names
     for a, b in zip(first, again, strict=True):
@@ -569,10 +558,10 @@ def test_real_load_is_deterministic(real: dict[str, CornellDataset]) -> None:
 
 @pytest.fixture
 def real_mirror(tmp_path: Path) -> Path:
-    require_real_data()
+    root = real_root()
     mirror = tmp_path / "mirror"
-    for source in REAL_ROOT.rglob("*"):
-        target = mirror / source.relative_to(REAL_ROOT)
+    for source in root.rglob("*"):
+        target = mirror / source.relative_to(root)
         if source.is_dir():
             target.mkdir(parents=True, exist_ok=True)
         else:

@@ -53,6 +53,7 @@ def cluster():
         yield local.scheduler_address
 
 
+@pytest.mark.cornell
 def test_cornell_script_gives_one_table_serially_on_two_workers_and_resumed(tmp_path):
     serial, workers = tmp_path / "serial", tmp_path / "workers"
     common = ("--dataset", "cornell", "--room", "office", "--quick")
@@ -82,6 +83,7 @@ def test_cornell_script_gives_one_table_serially_on_two_workers_and_resumed(tmp_
     assert done.returncode == 2 and "holds results of other settings" in done.stderr
 
 
+@pytest.mark.cornell
 def test_home_context_and_thor_folds_give_the_same_numbers_on_a_cluster(cluster, tmp_path):
     home = load_cornell("home")
     options = {"rows": ("context",), "epochs": cornell_evaluation.QUICK_EPOCHS,
@@ -102,6 +104,7 @@ def test_home_context_and_thor_folds_give_the_same_numbers_on_a_cluster(cluster,
     assert set(serial["timings"]) >= {"graphs_s", "learning_s", "crf_ilcrf_s", "total_s"}
 
 
+@pytest.mark.cornell
 def test_a_failed_cornell_task_is_printed_listed_and_left_out(tmp_path, monkeypatch, capsys):
     script = _labeling_script()
     real = cornell_evaluation.evaluate_fold_row

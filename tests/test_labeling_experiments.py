@@ -17,6 +17,7 @@ from ilcrf_pyro.labeling.metrics import MEASURES
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
 
 
+@pytest.mark.cornell
 @pytest.mark.parametrize("room, expected", [("home", (29.38, 29.38, 5.88)),
                                             ("office", (26.23, 26.23, 5.88))])
 def test_majority_row_reproduces_the_published_numbers(room, expected):
@@ -26,6 +27,7 @@ def test_majority_row_reproduces_the_published_numbers(room, expected):
     assert sum(row["support"]) == result["num_evaluated"]
 
 
+@pytest.mark.cornell
 def test_cornell_graphs_keep_unevaluated_segments_unlabeled():
     dataset = load_cornell("home")
     scene = dataset.scenes[0]
@@ -40,12 +42,14 @@ def test_cornell_graphs_keep_unevaluated_segments_unlabeled():
         scene_graph(load_cornell("office").scenes[0], "office", "svmstruct")
 
 
+@pytest.mark.cornell
 def test_office_context_is_reported_as_impossible_not_faked():
     result = cornell_cv(load_cornell("office"), rows=["context"], progress=False)
     assert result["rows"]["context"] is None
     assert "no segment position" in result["rows_reason"]["context"]
 
 
+@pytest.mark.cornell
 def test_unknown_rows_are_rejected():
     with pytest.raises(ValueError, match="unknown rows"):
         cornell_cv(load_cornell("office"), rows=["svm"], progress=False)
@@ -56,6 +60,7 @@ def _run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, cwd=cwd, timeout=600)
 
 
+@pytest.mark.cornell
 def test_cornell_quick_run_writes_table2(tmp_path):
     done = _run("--dataset", "cornell", "--room", "office", "--quick", "--serial", "--out",
                 str(tmp_path), cwd=tmp_path)

@@ -10,12 +10,16 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from _cornell_data import cornell_marks
 
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 pytest.importorskip("ipykernel")
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
+#: The notebooks to run, those that read the real Cornell data marked ``cornell``.
+RUNS = [pytest.param(p, id=p.stem, marks=cornell_marks(p.read_text(encoding="utf-8")))
+        for p in NOTEBOOKS]
 TIMEOUT_S = 120  # per cell; each notebook runs in < 2 minutes in all
 
 
@@ -33,7 +37,7 @@ def test_notebook_is_committed_clean(path):
                 f"{path.name}: outputs must not be committed"
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+@pytest.mark.parametrize("path", RUNS)
 def test_notebook_runs(path, tmp_path, monkeypatch):
     monkeypatch.setenv("OMP_NUM_THREADS", "1")  # the kernel inherits the environment
     notebook = nbformat.read(path, as_version=4)
