@@ -30,8 +30,10 @@ atomically:
 Synthetic rooms know their people: unless ``--no-oracle``, ILCRF-H and ILCRF are also
 run with the rooms' occupants as their humans
 (:class:`~ilcrf_pyro.arrangement.evaluation.OracleHumans`), at test only
-(``<name>_oracle_test``) and in learning too (``<name>_oracle_learning``): the ceiling
-of the human term. They are listed apart and left out of the ratios.
+(``<name>_oracle_test``), in learning too (``<name>_oracle_learning``: the ceiling of the
+human term) and in learning only (``<name>_oracle_learning_only``: Theta from the
+occupants, the test rooms' humans inferred). They are listed apart and left out of the
+ratios.
 
 ``--set KEY=VALUE`` (repeatable; any key of a model file, e.g. ``theta_step=expected``)
 sets it in every variant, fixed in advance (an ablation, not a choice: ``--tune`` chooses).
@@ -98,6 +100,9 @@ PAPER_TABLE3 = {
 MIN_INSTANCES = 20
 #: The variants also run with oracle humans on the synthetic rooms.
 ORACLE_MODELS = ("ilcrf_h", "ilcrf")
+#: Where they are given the occupants, (in learning, at test): at test only, in both,
+#: in learning only (:class:`~ilcrf_pyro.arrangement.evaluation.OracleHumans`).
+ORACLE_MODES = ((False, True), (True, True), (True, False))
 #: The variants that ``--tune`` chooses settings for unless ``--tune-models`` says.
 TUNED_MODELS = ("ilcrf_h", "ilcrf")
 #: Settings of the full and the quick runs (chains, grids).
@@ -147,8 +152,8 @@ def run(args: argparse.Namespace) -> dict:
     variants = [load_model(name, **settings) for name in names]
     rooms, occupants = load_rooms(args.dataset, args.rooms, args.quick, args.seed)
     if occupants and not args.no_oracle:
-        variants += [OracleHumans(v, occupants, in_learning)
-                     for in_learning in (False, True) for v in variants
+        variants += [OracleHumans(v, occupants, in_learning, at_test)
+                     for in_learning, at_test in ORACLE_MODES for v in variants
                      if v.name in ORACLE_MODELS]
     grid = tune_grid(args.tune)
     run_names = [v.name for v in variants]

@@ -232,22 +232,29 @@ def test_oracle_humans_are_given_in_learning_and_at_test(monkeypatch):
     monkeypatch.setattr(fitted, "fit_affordances", fit_spy)
     monkeypatch.setattr(fitted, "arrange", arrange_spy)
     oracles = [OracleHumans(spec, sets, in_learning) for in_learning in (False, True)]
-    assert [o.name for o in oracles] == ["ilcrf_h_oracle_test", "ilcrf_h_oracle_learning"]
+    oracles.append(OracleHumans(spec, sets, True, at_test=False))
+    assert [o.name for o in oracles] == ["ilcrf_h_oracle_test", "ilcrf_h_oracle_learning",
+                                         "ilcrf_h_oracle_learning_only"]
     result = cross_validate([spec, *oracles], rooms, num_folds=2,
                             scenarios=("partially_filled",), progress=False)
     # per fold: the plain model and the test-only oracle learn from the lattice, the
-    # learning oracle from exactly its training rooms' occupants
-    assert [given is None for _, given in learned_with] == [True, True, False] * 2
-    for train, given in learned_with[2::3]:
-        assert set(given) == train and all(given[i] is sets[i] for i in train)
+    # learning oracles from exactly their training rooms' occupants
+    assert [given is None for _, given in learned_with] == [True, True, False, False] * 2
+    for k, (train, given) in enumerate(learned_with):
+        if k % 4 >= 2:
+            assert set(given) == train and all(given[i] is sets[i] for i in train)
+    # per fold and test task: the plain model and the learning-only oracle infer the
+    # test humans; the other two are given the test room's occupants
     plain = [humans for _, humans in arranged_with if humans is None]
     given = [(scene_id, humans) for scene_id, humans in arranged_with if humans is not None]
-    assert plain and len(given) == 2 * len(plain)
+    assert plain and len(given) == len(plain)
     assert all(humans is sets[scene_id] for scene_id, humans in given)
     for name in ("ilcrf_h", *[o.name for o in oracles]):
         assert math.isfinite(result["table"]["partially_filled"][name]["location_m"])
     with pytest.raises(ValueError, match="'obj' has no humans"):
         OracleHumans(load_model("obj"), sets, False)
+    with pytest.raises(ValueError, match="neither in learning nor at test"):
+        OracleHumans(spec, sets, False, at_test=False)
     with pytest.raises(ValueError, match="no humans for scene 'elsewhere'"):
         oracles[0].room_humans(dataclasses.replace(rooms[0], id="elsewhere"))
 
@@ -344,4 +351,5 @@ def test_table3_set_fixes_a_setting_in_every_variant(tmp_path):
     assert summary["settings"]["theta_step"] == "expected"
     assert summary["settings"]["num_sweeps"] == 4
     assert set(summary["partially_filled"]) == {"ilcrf_h", "ilcrf_h_oracle_test",
-                                                "ilcrf_h_oracle_learning"}
+                                                "ilcrf_h_oracle_learning",
+                                                "ilcrf_h_oracle_learning_only"}

@@ -72,7 +72,8 @@ def test_quick_table3_is_identical_serially_and_on_two_workers(table3, tmp_path)
     assert serial[0]["failures"] == []
     assert json.loads((tmp_path / "dask" / "table3.json").read_text())["settings"][
         "workers"] == 2
-    variants = len(PAPER_VARIANTS) + 2 * len(table3.ORACLE_MODELS)  # and the oracle rows
+    # and the oracle rows
+    variants = len(PAPER_VARIANTS) + len(table3.ORACLE_MODES) * len(table3.ORACLE_MODELS)
     assert len(list((tmp_path / "dask" / "tasks").glob("fold-*.json"))) == 2 * variants
 
 

@@ -16,8 +16,11 @@
   ``types`` (e.g. the paper's 19 categories).
 * Oracle humans (:class:`OracleHumans`): a variant given the rooms' true humans as its
   candidate set C (e.g. the synthetic rooms' occupants,
-  :func:`~ilcrf_pyro.human_recovery.occupant_candidates`), at test only or in learning
-  too: the ceiling of the human term.
+  :func:`~ilcrf_pyro.human_recovery.occupant_candidates`), at test only, in learning
+  too (the ceiling of the human term), or in learning only (the humans inferred at test,
+  as the variant would be used): the three split the gap between a variant and its
+  ceiling into what learning Theta from inferred humans loses and what inferring the
+  test rooms' humans loses.
 * Nested selection (:class:`Tuned`): a variant whose settings are chosen per outer fold
   among a grid, by the mean location error on validation folds cut from that fold's
   training rooms (the test rooms are never seen); the output records the choice and
@@ -62,21 +65,30 @@ class OracleHumans:
         spec: a variant with humans.
         humans: ``{room id: candidate set}`` for every room it is evaluated on (and,
             with ``in_learning``, trained on).
-        in_learning: the affordances are learned from these humans too (else from the
+        in_learning: the affordances are learned from these humans (else from the
             training rooms' lattices, as ``spec`` learns them).
+        at_test: the test rooms' humans are these (else inferred on their lattices, as
+            ``spec`` arranges); at least one of the two.
     """
 
     spec: ModelSpec
     humans: Mapping[str, HumanCandidates]
     in_learning: bool
+    at_test: bool = True
 
     def __post_init__(self) -> None:
         if not self.spec.uses_humans:
             raise ValueError(f"OracleHumans: model {self.spec.name!r} has no humans to give")
+        if not (self.in_learning or self.at_test):
+            raise ValueError(f"OracleHumans {self.spec.name!r}: oracle humans neither in "
+                             f"learning nor at test is the model itself")
 
     @property
     def name(self) -> str:
-        """``<spec>_oracle_learning`` or ``<spec>_oracle_test``."""
+        """``<spec>_oracle_test`` (at test only), ``<spec>_oracle_learning`` (in learning
+        and at test) or ``<spec>_oracle_learning_only``."""
+        if not self.at_test:
+            return f"{self.spec.name}_oracle_learning_only"
         return f"{self.spec.name}_oracle_{'learning' if self.in_learning else 'test'}"
 
     def room_humans(self, room: Scene) -> HumanCandidates:
@@ -263,7 +275,8 @@ def evaluate_fold(variant: ModelSpec | OracleHumans | Tuned, train: Sequence[Sce
                     tasks(room, scenario, evaluated, fitted.support, **grid)):
                 result = fitted.arrange(
                     scene, categories, seed=seed + 1000 * room_index + task_index,
-                    humans=None if oracle is None else oracle.room_humans(room))
+                    humans=None if oracle is None or not oracle.at_test
+                    else oracle.room_humans(room))
                 predicted = np.array([p.position for p in result.placements])
                 location, height = score(categories, predicted, truth)
                 rows.append({"room": room.id, "scenario": scenario, "categories": categories,
