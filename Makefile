@@ -8,7 +8,7 @@ OUT    ?= out/demo
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint setup system-libs clean
+.PHONY: demo test lint setup system-libs wheel-check clean
 
 demo: $(STAMP)
 	$(BIN)/ilcrf demo --out $(OUT)
@@ -16,6 +16,11 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q -n auto --dist loadfile
+	.ci/wheel-check
+
+# The built wheel, installed outside the checkout: the variants load and the demo runs.
+wheel-check: $(STAMP)
+	.ci/wheel-check
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -39,7 +39,7 @@ belongs to another prior or another engine (``num_humans`` with ``humans = "dp"`
 value: the ``ValueError`` names the file and the key.
 
 :func:`load_model` reads a file by path or by name (looked up in ``$ILCRF_MODELS_DIR``,
-then in the repository's ``models/``), with keyword overrides (``num_humans=7``), and
+then in the shipped variants, :data:`MODELS_DIR`), with keyword overrides (``num_humans=7``), and
 returns the :class:`ModelSpec`; ``spec.fit(train_scenes)`` gives the fitted model whose
 ``arrange(scene, categories, seed=...)`` is Algorithm 2 under those settings. Adding a
 variant is a new file; a new mechanism is one new engine or human prior.
@@ -52,6 +52,8 @@ import os
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -67,8 +69,10 @@ if TYPE_CHECKING:
     from ilcrf_pyro.arrangement.fitted import FittedModel
 
 ENV_VAR = "ILCRF_MODELS_DIR"
-#: The repository's ``models/`` folder (present in a checkout / editable install).
-MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+#: The shipped variant files, the package resources ``ilcrf_pyro.models``: the
+#: repository's top-level ``models/`` folder, which the build maps to that package (the
+#: wheel holds it as ``ilcrf_pyro/models``, an editable install reads the folder itself).
+MODELS_DIR = resources.files("ilcrf_pyro.models")
 #: The nine variants of the paper's Table 3, in its row order.
 PAPER_VARIANTS = ("chance", "obj", "crf", "ilcrf_h", "human_obj", "ilcrf_aff", "ilcrf_nsh",
                   "flcrf", "ilcrf")
@@ -292,7 +296,9 @@ def available_models(directory: str | os.PathLike | None = None) -> list[str]:
     """Names of the variant files in ``directory`` (default: the search path)."""
     names = set()
     for folder in _search_path(directory):
-        names.update(path.stem for path in folder.glob("*.toml"))
+        if folder.is_dir():
+            names.update(entry.name.removesuffix(".toml") for entry in folder.iterdir()
+                         if entry.name.endswith(".toml") and entry.is_file())
     return sorted(names)
 
 
@@ -309,25 +315,26 @@ def load_model(name_or_path: str | os.PathLike, **overrides) -> ModelSpec:
         data = tomllib.loads(path.read_text())
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
         raise ValueError(f"{str(path)!r}: cannot read model file ({error})") from error
-    spec = ModelSpec.from_dict({"name": path.stem, **data}, source=str(path))
+    spec = ModelSpec.from_dict({"name": path.name.removesuffix(".toml"), **data},
+                               source=str(path))
     return spec.with_settings(**overrides) if overrides else spec
 
 
-def _resolve(name_or_path: str | os.PathLike) -> Path:
+def _resolve(name_or_path: str | os.PathLike) -> Path | Traversable:
     path = Path(name_or_path)
     if path.suffix == ".toml" or len(path.parts) > 1:
         if not path.is_file():
             raise ValueError(f"model file {str(path)!r} does not exist")
         return path
     for folder in _search_path(None):
-        candidate = folder / f"{path.name}.toml"
+        candidate = folder.joinpath(f"{path.name}.toml")
         if candidate.is_file():
             return candidate
     raise ValueError(f"unknown model {str(name_or_path)!r}; known: {available_models()} (set "
                      f"{ENV_VAR} to add a folder)")
 
 
-def _search_path(directory: str | os.PathLike | None) -> list[Path]:
+def _search_path(directory: str | os.PathLike | None) -> list[Path | Traversable]:
     if directory is not None:
         return [Path(directory)]
     folders = [Path(p) for p in os.environ.get(ENV_VAR, "").split(os.pathsep) if p]

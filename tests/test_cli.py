@@ -52,9 +52,7 @@ def fitted(tmp_path_factory):
 
 
 def test_demo_writes_every_promised_file(tmp_path):
-    result = run_cli("demo", "--out", str(tmp_path), "--synthetic", "8", "--quiet",
-                     "--iterations", "4", "--sweeps", "15", "--label-rooms", "6",
-                     "--epochs", "6", "--diag-sweeps", "12")
+    result = run_cli("demo", "--out", str(tmp_path), "--quick", "--quiet")
     assert result.returncode == 0, result.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())
     rows = {(r["source"], r["room_type"]): r for r in summary["table"]}

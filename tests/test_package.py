@@ -23,3 +23,21 @@ def test_import_does_not_load_pyro():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout
     assert out.strip() == "False"
+
+
+def test_the_wheel_lists_every_package_and_ships_the_models_folder():
+    """pyproject.toml lists the packages (the models/ folder is mapped into the wheel as
+    ``ilcrf_pyro.models``): every package folder is listed, and nothing else."""
+    import tomllib
+    from pathlib import Path
+
+    from ilcrf_pyro.spec import MODELS_DIR
+
+    repo = Path(__file__).resolve().parents[1]
+    setuptools = tomllib.loads((repo / "pyproject.toml").read_text())["tool"]["setuptools"]
+    folders = {".".join(path.parent.relative_to(repo).parts)
+               for path in (repo / "ilcrf_pyro").rglob("__init__.py")}
+    assert sorted(setuptools["packages"]) == sorted(folders | {"ilcrf_pyro.models"})
+    assert setuptools["package-dir"] == {"ilcrf_pyro.models": "models"}
+    assert setuptools["package-data"] == {"ilcrf_pyro.models": ["*.toml"]}
+    assert Path(MODELS_DIR).resolve() == (repo / "models").resolve()  # editable: the folder

@@ -19,11 +19,21 @@ DEMO_LEARNING = {"num_iterations": 12, "sweeps_per_iteration": 2, "grid_step": 0
                  "num_yaws": 8}
 DEMO_ARRANGEMENT = {"num_sweeps": 40, "burn_in": 10, "grid_step": 0.1, "num_yaws": 8,
                     "human_grid_step": 0.3}
+#: The sizes of the demo's steps (command-line options) and ``--quick``'s: a check that
+#: every step runs (about a minute), not a result to read.
+DEMO_SIZES = {"synthetic": 24, "label_rooms": 12, "diag_sweeps": 24, "epochs": 20,
+              "iterations": None, "sweeps": None}
+QUICK_SIZES = {"synthetic": 8, "label_rooms": 6, "diag_sweeps": 12, "epochs": 6,
+               "iterations": 4, "sweeps": 15}
 
 
 
 # ------------------------------------------------------------------------------ demo
 def run_demo(args: argparse.Namespace) -> int:
+    sizes = QUICK_SIZES if args.quick else DEMO_SIZES
+    for key, value in sizes.items():  # an option given on the command line wins
+        if getattr(args, key) is None:
+            setattr(args, key, value)
     out = Path(args.out)
     with user_errors():
         out.mkdir(parents=True, exist_ok=True)

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 from ilcrf_pyro.cli.commands import run_arrange, run_compare, run_fit, run_label, run_plot
 from ilcrf_pyro.cli.common import PLOT_KINDS, UserError
-from ilcrf_pyro.cli.demo import run_demo
+from ilcrf_pyro.cli.demo import DEMO_SIZES, run_demo
 
 
 # ------------------------------------------------------------------------------ parser
@@ -38,16 +38,19 @@ def build_parser() -> argparse.ArgumentParser:
         "arrangement_ilcrf.png, arrangement_obj.png, confusion.png, rooms_top.png, "
         "arranged.glb, arranged_scene.json, model.pt, summary.json and report.md.")
     demo.add_argument("--out", default="ilcrf-demo", help="output folder (default: %(default)s)")
-    demo.add_argument("--synthetic", type=_positive_int, default=24,
-                      help="number of synthetic rooms (default: %(default)s)")
-    demo.add_argument("--label-rooms", type=_positive_int, default=12,
-                      help="THOR training rooms of the labeling step (default: %(default)s)")
+    demo.add_argument("--synthetic", type=_positive_int,
+                      help=f"number of synthetic rooms (default: {DEMO_SIZES['synthetic']})")
+    demo.add_argument("--label-rooms", type=_positive_int,
+                      help="THOR training rooms of the labeling step (default: "
+                      f"{DEMO_SIZES['label_rooms']})")
     demo.add_argument("--workers", type=_positive_int, default=2,
                       help="processes of the diagnostic chains (default: %(default)s)")
     demo.add_argument("--iterations", type=_positive_int, help=hidden)
     demo.add_argument("--sweeps", type=_positive_int, help=hidden)
-    demo.add_argument("--diag-sweeps", type=_positive_int, default=24, help=hidden)
-    demo.add_argument("--epochs", type=_positive_int, default=20, help=hidden)
+    demo.add_argument("--diag-sweeps", type=_positive_int, help=hidden)
+    demo.add_argument("--epochs", type=_positive_int, help=hidden)
+    demo.add_argument("--quick", action="store_true",
+                      help="small sizes: a check that every step runs (about a minute)")
     common(demo)
     demo.set_defaults(run=run_demo)
 
