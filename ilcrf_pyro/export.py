@@ -10,6 +10,11 @@ object id / ``human_<k>`` / ``placed_<k>_<category>`` / ``floor``) or ``.ply`` (
 concatenated mesh with per-vertex colours), atomically. Every part carries per-vertex
 RGBA colours, so any viewer (Blender, MeshLab, three.js, Windows 3D Viewer) shows them.
 
+Up axis: glTF is y-up by its specification, so the GLB's root carries the rotation
+:data:`Z_UP_TO_Y_UP` (scene (x, y, z) -> glTF (x, z, -y)) and a viewer shows the room
+upright; PLY has no axis convention and keeps the scene's z-up coordinates (Blender and
+MeshLab import it z-up).
+
 Humans can be given as a :class:`~ilcrf_pyro.humans.HumanCandidates` (e.g.
 ``candidates.subset(result.sampled_humans["candidate"])`` after
 :func:`~ilcrf_pyro.arrangement.algorithm.arrange`, or ``candidates.subset(state.h[z])``
@@ -31,6 +36,10 @@ from ilcrf_pyro.scene import Scene
 
 #: File suffixes :func:`export_scene` writes.
 SUFFIXES = (".glb", ".ply")
+#: The scene's z-up frame to glTF's y-up one: (x, y, z) -> (x, z, -y), a rotation of
+#: -90 degrees about x (homogeneous 4 x 4).
+Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, -1.0, 0.0, 0.0],
+                         [0.0, 0.0, 0.0, 1.0]])
 
 
 #: RGBA (0-255) of the humans, the arranged objects and the floor.
@@ -87,7 +96,8 @@ def export_scene(path: str | os.PathLike, scene: Scene, *, humans=None, placemen
                  floor: bool = True) -> Path:
     """Write :func:`scene_mesh` to ``path`` (``.glb`` or ``.ply`` by suffix), atomically.
 
-    GLB keeps one node per part; PLY holds one concatenated mesh with per-vertex RGBA
+    GLB keeps one node per part under a root turned y-up (:data:`Z_UP_TO_Y_UP`); PLY
+    holds one concatenated mesh in the scene's z-up coordinates with per-vertex RGBA
     colours (binary little-endian). Returns the path; ``ValueError`` for another suffix
     (checked before anything is built or written).
     """
@@ -100,6 +110,7 @@ def export_scene(path: str | os.PathLike, scene: Scene, *, humans=None, placemen
                          f"of {SUFFIXES}")
     mesh_scene = scene_mesh(scene, humans=humans, placements=placements, floor=floor)
     if suffix == ".glb":
+        mesh_scene.apply_transform(Z_UP_TO_Y_UP)
         data = mesh_scene.export(file_type="glb")
     else:
         if not mesh_scene.geometry:

@@ -68,11 +68,28 @@ def test_glb_round_trip(tmp_path, scene, parts):
     built = scene_mesh(scene, **parts)
     assert len(loaded.geometry) == len(built.geometry)
     assert set(loaded.geometry) == set(built.geometry)
-    assert np.allclose(loaded.bounds, built.bounds, atol=1e-5)
+    # glTF is y-up: the scene's (x, y, z) is the file's (x, z, -y)
+    (x0, y0, z0), (x1, y1, z1) = built.bounds
+    assert np.allclose(loaded.bounds, [[x0, z0, -y1], [x1, z1, -y0]], atol=1e-5)
     for name, geometry in loaded.geometry.items():
         assert geometry.visual.kind == "vertex", name
         assert np.array_equal(geometry.visual.vertex_colors[0],
                               built.geometry[name].visual.vertex_colors[0]), name
+
+
+def test_glb_up_is_plus_y(tmp_path, scene, parts):
+    """A viewer that follows glTF sees the room upright: the floor's top faces +y, the
+    humans stand above it along +y, and the laptop placed at z = 0.8 m is 0.8 m up."""
+    loaded = trimesh.load(export_scene(tmp_path / "room.glb", scene, **parts))
+    world = {name: loaded.graph[name][0] for name in loaded.graph.nodes_geometry}
+    floor = loaded.geometry["floor"].copy().apply_transform(world["floor"])
+    top = floor.face_normals[floor.triangles_center[:, 1] > floor.bounds[1, 1] - 1e-6]
+    assert len(top) and np.allclose(top, [0.0, 1.0, 0.0], atol=1e-6)
+    human = loaded.geometry["human_1"].copy().apply_transform(world["human_1"])
+    assert human.bounds[1, 1] > 1.0 > human.bounds[0, 1] >= floor.bounds[0, 1] - 1e-6
+    laptop = loaded.geometry["placed_0_laptop"].copy().apply_transform(
+        world["placed_0_laptop"])
+    assert np.allclose(laptop.centroid, [1.0, 0.8, -1.0])
 
 
 def test_ply_round_trip(tmp_path, scene, parts):
