@@ -11,9 +11,9 @@ concatenated mesh with per-vertex colours), atomically. Every part carries per-v
 RGBA colours, so any viewer (Blender, MeshLab, three.js, Windows 3D Viewer) shows them.
 
 Up axis: glTF is y-up by its specification, so the GLB's root carries the rotation
-:data:`Z_UP_TO_Y_UP` (scene (x, y, z) -> glTF (x, z, -y)) and a viewer shows the room
-upright; PLY has no axis convention and keeps the scene's z-up coordinates (Blender and
-MeshLab import it z-up).
+:data:`~ilcrf_pyro.geometry.Z_UP_TO_Y_UP` (scene (x, y, z) -> glTF (x, z, -y)) and a
+viewer shows the room upright; PLY has no axis convention and keeps the scene's z-up
+coordinates (Blender and MeshLab import it z-up).
 
 Humans can be given as a :class:`~ilcrf_pyro.humans.HumanCandidates` (e.g.
 ``candidates.subset(result.sampled_humans["candidate"])`` after
@@ -30,16 +30,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ilcrf_pyro.geometry import Z_UP_TO_Y_UP
 from ilcrf_pyro.humans import BONE_NAMES, BONES, JOINT_NAMES, HumanCandidates
 from ilcrf_pyro.io import atomic_output
 from ilcrf_pyro.scene import Scene
 
 #: File suffixes :func:`export_scene` writes.
 SUFFIXES = (".glb", ".ply")
-#: The scene's z-up frame to glTF's y-up one: (x, y, z) -> (x, z, -y), a rotation of
-#: -90 degrees about x (homogeneous 4 x 4).
-Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, -1.0, 0.0, 0.0],
-                         [0.0, 0.0, 0.0, 1.0]])
 
 
 #: RGBA (0-255) of the humans, the arranged objects and the floor.
@@ -96,7 +93,7 @@ def export_scene(path: str | os.PathLike, scene: Scene, *, humans=None, placemen
                  floor: bool = True) -> Path:
     """Write :func:`scene_mesh` to ``path`` (``.glb`` or ``.ply`` by suffix), atomically.
 
-    GLB keeps one node per part under a root turned y-up (:data:`Z_UP_TO_Y_UP`); PLY
+    GLB keeps one node per part under a root turned y-up; PLY
     holds one concatenated mesh in the scene's z-up coordinates with per-vertex RGBA
     colours (binary little-endian). Returns the path; ``ValueError`` for another suffix
     (checked before anything is built or written).

@@ -1,4 +1,5 @@
-"""Plane geometry of rooms: frames, rotated rectangles, convex polygons, distances.
+"""Plane geometry of rooms: frames, rotated rectangles, convex polygons, distances; and
+the turn between the scenes' z-up frame and glTF's y-up one (:data:`Z_UP_TO_Y_UP`).
 
 Everything is in the floor plane, metres, angles in radians from +x (the conventions of
 :mod:`ilcrf_pyro.scene`). A yawed rectangle's corners always come in the order of
@@ -27,6 +28,12 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+
+#: The scenes' z-up frame to glTF's y-up one (the glTF specification's up axis):
+#: (x, y, z) -> (x, z, -y), a rotation of -90 degrees about x (homogeneous 4 x 4). GLB
+#: files are written turned by it and read turned back.
+Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, -1.0, 0.0, 0.0],
+                         [0.0, 0.0, 0.0, 1.0]])
 
 Vec2 = tuple[float, float]
 Polygon = tuple[Vec2, ...]

@@ -49,7 +49,7 @@ from matplotlib.colors import hsv_to_rgb, rgb_to_hsv
 from matplotlib.path import Path as MplPath
 from scipy.spatial import QhullError
 
-from ilcrf_pyro.geometry import polygon_area
+from ilcrf_pyro.geometry import Z_UP_TO_Y_UP, polygon_area
 from ilcrf_pyro.io import atomic_output, atomic_write_bytes
 from ilcrf_pyro.scene import Scene
 
@@ -679,24 +679,33 @@ def write_pointcloud(path: str | os.PathLike, cloud: o3d.geometry.PointCloud) ->
 
 
 def read_mesh(path: str | os.PathLike) -> trimesh.Trimesh:
-    """Read an OBJ, GLB or PLY mesh as one ``trimesh.Trimesh`` (scenes are concatenated)."""
+    """Read an OBJ, GLB or PLY mesh as one ``trimesh.Trimesh`` (scenes are concatenated),
+    in the scenes' z-up frame: a GLB (y-up, as glTF specifies) is turned back by the
+    inverse of :data:`~ilcrf_pyro.geometry.Z_UP_TO_Y_UP`; OBJ and PLY are read as they are."""
     path = _existing(path, MESH_SUFFIXES, "mesh")
     mesh = trimesh.load(path, force="mesh")
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ValueError(f"{path}: file holds no triangle mesh")
+    if path.suffix.lower() == ".glb":
+        mesh.apply_transform(Z_UP_TO_Y_UP.T)  # a rotation: its inverse is its transpose
     return mesh
 
 
 def write_mesh(path: str | os.PathLike, mesh: trimesh.Trimesh) -> Path:
     """Write a mesh as OBJ, GLB or PLY (by suffix), atomically. Returns the path.
 
-    OBJ is written without material files, so the temp-then-rename stays one file.
+    OBJ is written without material files, so the temp-then-rename stays one file. A GLB
+    is written y-up (turned by :data:`~ilcrf_pyro.geometry.Z_UP_TO_Y_UP`); OBJ and PLY
+    keep the scene's z-up coordinates.
     """
     path = _suffix_checked(path, MESH_SUFFIXES, "mesh")
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ValueError(f"mesh must be a trimesh.Trimesh with faces, got {type(mesh).__name__}")
     _check_xyz(mesh.vertices, "mesh.vertices")
-    data = mesh.export(file_type=path.suffix.lower()[1:])
+    suffix = path.suffix.lower()
+    if suffix == ".glb":
+        mesh = mesh.copy().apply_transform(Z_UP_TO_Y_UP)
+    data = mesh.export(file_type=suffix[1:])
     atomic_write_bytes(path, data.encode("utf-8") if isinstance(data, str) else data)
     return path
 

@@ -315,6 +315,10 @@ def test_mesh_round_trip(tmp_path, suffix, shape):
     assert back.vertices.shape == mesh.vertices.shape and back.faces.shape == mesh.faces.shape
     np.testing.assert_allclose(back.bounds, mesh.bounds, atol=1e-6)
     assert os.listdir(tmp_path) == [path.name]
+    stored = trimesh.load(path, force="mesh")  # as any other reader sees the file
+    (x0, y0, z0), (x1, y1, z1) = mesh.bounds
+    expected = [[x0, z0, -y1], [x1, z1, -y0]] if suffix == ".glb" else mesh.bounds
+    np.testing.assert_allclose(stored.bounds, expected, atol=1e-6)
 
 
 def test_failed_write_keeps_old_file_and_leaves_no_temp(tmp_path, monkeypatch):
