@@ -64,6 +64,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
+from sklearn.base import BaseEstimator
 from torch import Tensor
 from tqdm.auto import tqdm
 
@@ -593,20 +594,44 @@ def _dtype_name(dtype: torch.dtype) -> str:
     return str(dtype).removeprefix("torch.")
 
 
-class AffordanceLearner:
-    """scikit-learn style estimator over :func:`fit_affordances`.
-
-    ``__init__`` stores the keyword arguments of :func:`fit_affordances` (all but
-    ``scenes`` and ``resume``); :meth:`fit` sets ``affordances_``
-    (:class:`LearnedAffordances`), ``classes_`` and ``log_joint_trace_``.
+class AffordanceLearner(BaseEstimator):
+    """A scikit-learn estimator over :func:`fit_affordances`: ``get_params`` /
+    ``set_params`` / ``sklearn.base.clone`` see the constructor arguments, which are
+    :func:`fit_affordances`'s keyword arguments (all but ``scenes`` and ``resume``; None:
+    its default). :meth:`fit` sets ``affordances_`` (:class:`LearnedAffordances`),
+    ``classes_`` and ``log_joint_trace_``.
     """
 
-    def __init__(self, **params):
-        self.params = params
+    def __init__(self, *, num_iterations: int | None = None,
+                 sweeps_per_iteration: int | None = None, grid_step: float | None = None,
+                 num_yaws: int | None = None, num_aux: int | None = None,
+                 seed: int | None = None, min_count: int | None = None,
+                 theta_step: str | None = None, humans: HumanPrior | None = None,
+                 prior: AffordancePrior | None = None, affordance_density: str | None = None,
+                 classes: Sequence[str] | None = None,
+                 human_sets: Mapping[str, HumanCandidates] | None = None,
+                 progress: bool = True, device: torch.device | str | None = None,
+                 dtype: torch.dtype | None = None):
+        self.num_iterations = num_iterations
+        self.sweeps_per_iteration = sweeps_per_iteration
+        self.grid_step = grid_step
+        self.num_yaws = num_yaws
+        self.num_aux = num_aux
+        self.seed = seed
+        self.min_count = min_count
+        self.theta_step = theta_step
+        self.humans = humans
+        self.prior = prior
+        self.affordance_density = affordance_density
+        self.classes = classes
+        self.human_sets = human_sets
+        self.progress = progress
+        self.device = device
+        self.dtype = dtype
 
     def fit(self, scenes: Sequence[Scene]) -> AffordanceLearner:
         """Learn the affordances of ``scenes``; returns ``self``."""
-        self.affordances_ = fit_affordances(scenes, **self.params)
+        self.affordances_ = fit_affordances(scenes, **self.get_params())
         self.classes_ = list(self.affordances_.classes)
         self.log_joint_trace_ = list(self.affordances_.log_joint_trace)
         return self

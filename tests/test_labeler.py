@@ -275,6 +275,32 @@ def test_unfitted_and_unlabeled_inputs_are_reported():
         CRFLabeler().fit([bare])
 
 
+def test_labeler_is_a_scikit_learn_estimator():
+    import inspect
+
+    from sklearn.base import clone
+    from sklearn.model_selection import ParameterGrid
+
+    graphs = _separable(np.random.default_rng(20))
+    labeler = CRFLabeler("full", num_classes=3, C=5.0, max_epochs=8)
+    assert set(labeler.get_params()) == set(inspect.signature(CRFLabeler).parameters)
+    copy = clone(labeler)
+    assert copy is not labeler and copy.get_params() == labeler.get_params()
+    assert copy.set_params(C=2.0, seed=3) is copy and (copy.C, copy.seed) == (2.0, 3)
+    assert labeler.C == 5.0
+    fitted = clone(labeler).fit(graphs)
+    assert not hasattr(clone(fitted), "weights_")  # a clone is unfitted
+    # a grid over its arguments, as a user's model selection would run it
+    scores = [labeling_metrics(np.concatenate([g.labels for g in graphs]), np.concatenate(
+        clone(labeler).set_params(**p).fit(graphs).predict(graphs)), 3)["micro"]
+              for p in ParameterGrid({"C": [0.1, 10.0]})]
+    assert len(scores) == 2 and all(0.0 <= v <= 100.0 for v in scores)
+    with pytest.raises(ValueError, match="Invalid parameter"):
+        labeler.set_params(c=1.0)
+    assert repr(CRFLabeler("full", C=5.0, same_object=np.eye(2, dtype=bool))) == \
+        "CRFLabeler(C=5.0, context='full', same_object=<(2, 2) mask>)"
+
+
 # ----------------------------------------------------------------------- files
 def test_save_and_load_round_trip(tmp_path):
     graphs = _context_toy(np.random.default_rng(19), 6)

@@ -364,3 +364,21 @@ def test_estimator_wraps_fit(rooms):
     assert same(learner.affordances_, direct)
     assert learner.classes_ == direct.classes
     assert learner.log_joint_trace_ == direct.log_joint_trace
+
+
+def test_estimator_is_a_scikit_learn_estimator(rooms):
+    import inspect
+
+    from sklearn.base import clone
+
+    wrapped = set(inspect.signature(fit_affordances).parameters) - {"scenes", "resume"}
+    assert set(AffordanceLearner().get_params()) == wrapped  # every setting, nothing else
+    learner = AffordanceLearner(num_iterations=2, grid_step=0.5, num_yaws=4, progress=False)
+    copy = clone(learner)
+    assert copy is not learner and copy.get_params() == learner.get_params()
+    assert copy.set_params(seed=1) is copy and copy.seed == 1 and learner.seed is None
+    assert same(copy.fit(rooms).affordances_,
+                small_fit(rooms, num_iterations=2, seed=1))
+    assert not hasattr(clone(copy), "affordances_")  # a clone is unfitted
+    with pytest.raises(ValueError, match="Invalid parameter"):
+        learner.set_params(num_iteration=3)

@@ -53,6 +53,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from sklearn.base import BaseEstimator
 from torch import Tensor
 from tqdm.auto import tqdm
 
@@ -174,8 +175,10 @@ def _argmax(unary: Tensor, pairwise: Tensor, edges: Tensor, inference: str,
                            **approximate)
 
 
-class CRFLabeler:
-    """Log-linear CRF labeler head, scikit-learn style (module docstring for the model).
+class CRFLabeler(BaseEstimator):
+    """Log-linear CRF labeler head, a scikit-learn estimator (module docstring for the
+    model): ``get_params`` / ``set_params`` / ``sklearn.base.clone`` see the constructor
+    arguments, :meth:`fit` takes a list of graphs.
 
     Args:
         context: ``"none"`` (node-only), ``"full"`` or ``"parsimonious"``.
@@ -225,17 +228,14 @@ class CRFLabeler:
         self.dtype = dtype
         self.device = device
 
-    _PARAMS = ("context", "num_classes", "same_object", "num_assoc", "C", "edge_C", "loss",
-               "max_epochs", "tolerance", "inference", "seed", "progress", "dtype", "device")
-
-    def get_params(self) -> dict:
-        """The constructor arguments."""
-        return {name: getattr(self, name) for name in self._PARAMS}
-
-    def __repr__(self) -> str:
-        changed = {k: v for k, v in self.get_params().items()
-                   if k != "same_object" and v != _DEFAULTS[k]}
-        return f"CRFLabeler({', '.join(f'{k}={v!r}' for k, v in changed.items())})"
+    def __repr__(self, N_CHAR_MAX: int = 700) -> str:
+        """The arguments that differ from the defaults (``same_object`` as its shape)."""
+        defaults = CRFLabeler().get_params()
+        parts = [f"{k}={v!r}" for k, v in self.get_params().items()
+                 if k != "same_object" and v != defaults[k]]
+        if self.same_object is not None:
+            parts.append(f"same_object=<{np.shape(self.same_object)} mask>")
+        return f"CRFLabeler({', '.join(parts)})"
 
     # ------------------------------------------------------------------ fitting
     def fit(self, graphs: Sequence[SegmentGraph]) -> CRFLabeler:
@@ -495,10 +495,6 @@ class CRFLabeler:
             raise ValueError(f"{str(path)!r}: not a readable CRFLabeler file "
                              f"({type(error).__name__}: {error})") from None
         return labeler
-
-
-_DEFAULTS = {name: CRFLabeler.__init__.__kwdefaults__.get(name, "none")
-             for name in CRFLabeler._PARAMS}
 
 
 def _check_labels(graphs: Sequence[SegmentGraph], num_classes: int) -> None:
