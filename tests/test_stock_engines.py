@@ -265,6 +265,35 @@ def test_nuts_and_svi_recover_an_exact_gaussian_posterior():
     assert torch.allclose(svi.std(0), sd, rtol=0.15)
 
 
+def test_stock_engines_leave_the_callers_parameters_and_random_state_alone():
+    """A notebook's Pyro parameters and RNG streams are as they were after a run, and a
+    run's result does not depend on what the caller did before."""
+    import random
+
+    import numpy as np
+    import pyro
+
+    problem, _, _ = _gaussian_problem()
+    pyro.clear_param_store()
+    mine = pyro.param("my_weight", torch.tensor([1.5, -2.0]))
+    pyro.set_rng_seed(7)  # torch, numpy's global and random's streams
+    expected = (torch.rand(3), np.random.rand(3), random.random())  # noqa: NPY002
+    pyro.set_rng_seed(7)
+    first = run_svi(problem, num_steps=20, seed=1, num_draws=8)
+    nuts = run_nuts(problem, num_samples=5, warmup_steps=5, seed=1)
+    assert list(pyro.get_param_store().keys()) == ["my_weight"]
+    assert torch.equal(pyro.param("my_weight"), mine.detach())
+    after = (torch.rand(3), np.random.rand(3), random.random())  # noqa: NPY002
+    assert torch.equal(after[0], expected[0]) and np.array_equal(after[1], expected[1])
+    assert after[2] == expected[2]
+    torch.manual_seed(123)  # another caller state, the same results
+    assert torch.equal(run_svi(problem, num_steps=20, seed=1, num_draws=8)["draws"],
+                       first["draws"])
+    assert torch.equal(run_nuts(problem, num_samples=5, warmup_steps=5, seed=1)["draws"],
+                       nuts["draws"])
+    pyro.clear_param_store()
+
+
 @pytest.mark.parametrize(("setting", "value"), [("truncation", 0), ("truncation", 2.5),
                                                 ("learning_rate", -0.1)])
 def test_bad_stock_settings_name_the_setting(fitted, setting, value):

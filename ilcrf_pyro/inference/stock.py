@@ -34,14 +34,19 @@ What the stock engines can and cannot express
   (:func:`snap`), giving a density over the candidates whose neighbourhood mode is the
   placement. It is always a valid placement.
 
-Randomness: the engines use Pyro's global RNG (``pyro.set_rng_seed(seed)`` at the
-start; the initial humans and placements are drawn from a ``torch.Generator`` with the
-same seed), so a result is a function of its arguments.
+Randomness and global state: the engines draw from Pyro's global RNG, seeded with
+``pyro.set_rng_seed(seed)`` at the start (the initial humans and placements come from a
+``torch.Generator`` with the same seed), so a result is a function of its arguments.
+They leave the caller's state as they found it (:func:`_own_state`): the global RNG
+states (torch, numpy, random) are restored afterwards, and SVI's parameters live in a
+scope of the param store of their own, so a notebook's parameters survive a run.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import pyro
@@ -244,6 +249,19 @@ def snap(problem: StockProblem, draws: Tensor) -> Tensor:
     return score.masked_fill(~valid, -math.inf).argmax(-1)
 
 
+@contextmanager
+def _own_state(seed: int) -> Iterator[None]:
+    """Seed Pyro's global RNG and open an empty param-store scope; on exit restore the
+    caller's RNG states and parameters (module docstring)."""
+    rng = pyro.util.get_rng_state()
+    try:
+        with pyro.get_param_store().scope():
+            pyro.set_rng_seed(seed)
+            yield
+    finally:
+        pyro.util.set_rng_state(rng)
+
+
 def run_svi(problem: StockProblem, *, num_steps: int, seed: int = 0,
             learning_rate: float = 0.02, num_draws: int = 64) -> dict:
     """SVI with ``TraceEnum_ELBO`` (z enumerated) and an ``AutoNormal`` guide for the rest
@@ -258,9 +276,13 @@ def run_svi(problem: StockProblem, *, num_steps: int, seed: int = 0,
         ``{"draws": (num_draws, N_new, 4) guide draws of y, "candidates": (num_draws,
         N_new) long, their snapped candidates, "loss": [negative ELBO per step]}``.
     """
+    with _own_state(seed):
+        return _svi(problem, num_steps, seed, learning_rate, num_draws)
+
+
+def _svi(problem: StockProblem, num_steps: int, seed: int, learning_rate: float,
+         num_draws: int) -> dict:
     generator = torch.Generator().manual_seed(seed)
-    pyro.set_rng_seed(seed)
-    pyro.clear_param_store()
     init = initial_values(problem, generator)
     guide = AutoNormal(poutine.block(stock_model, hide=["z"]),
                        init_loc_fn=init_to_value(values=init), init_scale=0.05)
@@ -284,8 +306,13 @@ def run_nuts(problem: StockProblem, *, num_samples: int, warmup_steps: int, seed
         N_new) long, their snapped candidates, "diverging": int, "acceptance": float}``
         (the last two from the NUTS kernel's diagnostics).
     """
+    with _own_state(seed):
+        return _nuts(problem, num_samples, warmup_steps, seed, max_tree_depth)
+
+
+def _nuts(problem: StockProblem, num_samples: int, warmup_steps: int, seed: int,
+          max_tree_depth: int) -> dict:
     generator = torch.Generator().manual_seed(seed)
-    pyro.set_rng_seed(seed)
     kernel = NUTS(stock_model, max_plate_nesting=1, max_tree_depth=max_tree_depth,
                   init_strategy=init_to_value(values=initial_values(problem, generator)))
     diagnostics = {"divergences": [], "acceptance rate": float("nan")}
