@@ -542,6 +542,25 @@ def test_pyro_mcmc_drives_the_kernel():
     assert torch.equal(again.get_samples()["z"], samples["z"])
 
 
+def test_arviz_reads_the_kernels_mcmc():
+    import arviz as az
+
+    state, _ = random_state(8, "types", sweeps=0)
+    mcmc = MCMC(ILCRFGibbs(state.problem, state.obj_position, state.obj_yaw, state.theta,
+                           state.omega, updates=("labeling", "testing"), seed=3),
+                num_samples=12, warmup_steps=3, disable_progbar=True)
+    mcmc.run()
+    data = az.from_pyro(mcmc)
+    posterior = data.posterior
+    assert (posterior.sizes["chain"], posterior.sizes["draw"]) == (1, 12)
+    assert np.array_equal(posterior["z"].values[0], mcmc.get_samples()["z"].numpy())
+    assert np.array_equal(posterior["log_joint"].values[0],
+                          mcmc.get_samples()["log_joint"].numpy())
+    assert not data.sample_stats["diverging"].values.any()
+    summary = az.summary(data, var_names=["log_joint", "num_humans"], kind="diagnostics")
+    assert list(summary.index) == ["log_joint", "num_humans"]
+
+
 def test_bad_input_gives_clear_errors():
     candidates = make_candidates(4, seed=0)
     generator = torch.Generator().manual_seed(0)

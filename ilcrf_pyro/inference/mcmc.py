@@ -12,6 +12,11 @@ diagnostics ``num_humans``, ``num_types``, ``log_joint`` as 0-d tensors. ``MCMC`
 concatenates the parameters into one float tensor per sample, so the integer
 sites come back as floats holding whole numbers (``.long()`` them). No transforms:
 every site is already in its own space (``transforms = {}``).
+
+ArviZ: ``arviz.from_pyro(mcmc)`` gives an ``InferenceData`` with every site in its
+``posterior`` group and ``sample_stats.diverging`` (all False: a Gibbs sweep has no
+divergences). The kernel samples one fixed problem rather than a model callable, so its
+``model`` is None and ArviZ adds no observed data or log likelihood.
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ class ILCRFGibbs(MCMCKernel):
                  updates: Sequence[str] = ("z", "h", "omega"), seed: int = 0,
                  state: GibbsState | None = None):
         self.transforms: dict = {}
+        self.model = None  # no model callable to trace (module docstring: ArviZ)
         self.problem = problem
         self.updates = resolve_updates(updates)
         self.seed = seed
@@ -95,9 +101,11 @@ class ILCRFGibbs(MCMCKernel):
                             ("log joint", f"{self.info.log_joint:.1f}")])
 
     def diagnostics(self) -> dict:
-        """Per-sweep traces of the number of humans, of types and the log joint."""
-        return {name: [getattr(step, name) for step in self.trace]
-                for name in ("num_humans", "num_types", "log_joint")}
+        """Per-sweep traces of the number of humans, of types and the log joint, and
+        ``"divergences"``: the indices of divergent samples (none; ArviZ reads it)."""
+        return {"divergences": [],
+                **{name: [getattr(step, name) for step in self.trace]
+                   for name in ("num_humans", "num_types", "log_joint")}}
 
     @staticmethod
     def _params(state: GibbsState, info: SweepInfo | None) -> dict[str, torch.Tensor]:
