@@ -471,6 +471,11 @@ def ilcrf_model(obj_position: Tensor, obj_yaw: Tensor, candidates: HumanCandidat
     reference, human_yaw = _candidate_geometry(candidates, obj_position.dtype)
 
     z = pyro.sample("z", CRPPartition(inputs.alpha_h, num_objects))
+    if z.dim() != 1:
+        raise ValueError(f"ilcrf_model draws one scene at a time, its sites are not batched "
+                         f"(got z of shape {tuple(z.shape)}, not ({num_objects},)): "
+                         f"Predictive(..., parallel=True) and vectorised ELBO particles are "
+                         f"not supported; use Predictive's default parallel=False")
     with pyro.plate("humans", num_objects):
         h = pyro.sample("h", dist.Categorical(logits=reference.new_zeros(len(candidates))))
     if omega is None:

@@ -370,6 +370,22 @@ def test_prior_samples_are_valid_reproducible_states(device):
     assert any(not torch.equal(o.h, state.h) for o in others)
 
 
+def test_predictive_draws_prior_scenes_and_refuses_parallel():
+    """Pyro's Predictive draws prior states one at a time; parallel=True (vectorised
+    draws) is not supported and says so instead of failing deep inside."""
+    from pyro.infer import Predictive
+
+    position, yaw, candidates = scene(5, 6, seed=9)
+    kwargs = dict(alpha_h=1.0, alpha_psi=1.0, prior=narrow_prior())
+    pyro.set_rng_seed(2)
+    draws = Predictive(ilcrf_model, num_samples=4)(position, yaw, candidates, **kwargs)
+    assert draws["h"].shape == (4, 5) and draws["theta"].shape == (4, 5, 8)
+    assert ((draws["h"] >= 0) & (draws["h"] < 6)).all()
+    with pytest.raises(ValueError, match=r"not batched.*parallel=True.*not supported"):
+        Predictive(ilcrf_model, num_samples=4, parallel=True)(position, yaw, candidates,
+                                                             **kwargs)
+
+
 def test_given_theta_is_observed():
     prior = narrow_prior()
     position, yaw, candidates = scene(4, 5, seed=8)
