@@ -52,6 +52,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+from tqdm.auto import tqdm
 
 from ilcrf_pyro.checks import check_int, check_positive
 from ilcrf_pyro.inference import PHASES, ChainSetup
@@ -129,20 +130,26 @@ def run_chain(chains: Chains, seed: int, num_sweeps: int) -> dict[str, np.ndarra
     return out
 
 
-def _run_group(factory: Callable[[], Chains], seeds: Sequence[int],
-               num_sweeps: int) -> list[dict[str, np.ndarray]]:
-    """Build the setup once and run the chains of ``seeds`` (one worker's share)."""
+def _run_group(factory: Callable[[], Chains], seeds: Sequence[int], num_sweeps: int,
+               on_chain: Callable[[int], object] | None = None) -> list[dict[str, np.ndarray]]:
+    """Build the setup once and run the chains of ``seeds`` (one worker's share);
+    ``on_chain(1)`` after each chain."""
     torch.set_num_threads(1)
     chains = factory()
     if not isinstance(chains, Chains):
         raise TypeError(f"the chain factory must return a Chains, got "
                         f"{type(chains).__name__}")
-    return [run_chain(chains, s, num_sweeps) for s in seeds]
+    traces = []
+    for s in seeds:
+        traces.append(run_chain(chains, s, num_sweeps))
+        if on_chain is not None:
+            on_chain(1)
+    return traces
 
 
 def run_chains(factory: Callable[[], Chains], *, num_chains: int = 4,
-               num_sweeps: int = 50, seed: int = 0,
-               workers: int = 2) -> list[dict[str, np.ndarray]]:
+               num_sweeps: int = 50, seed: int = 0, workers: int = 2,
+               progress: bool = False) -> list[dict[str, np.ndarray]]:
     """``num_chains`` independent chains of ``num_sweeps`` sweeps (module docstring).
 
     Args:
@@ -154,6 +161,8 @@ def run_chains(factory: Callable[[], Chains], *, num_chains: int = 4,
         seed: the root seed (:func:`chain_seeds`).
         workers: processes (>= 1); 1 runs in this process. At most ``num_chains`` are
             used; chains are split into contiguous groups, one per process.
+        progress: a tqdm bar counting finished chains (a process's group counts when it
+            is done).
 
     Returns:
         one trace dict per chain, in chain order (:func:`run_chain`).
@@ -166,13 +175,19 @@ def run_chains(factory: Callable[[], Chains], *, num_chains: int = 4,
                         f"{type(factory).__name__}")
     seeds = chain_seeds(seed, num_chains)
     workers = min(workers, num_chains)
-    if workers == 1:
-        return _run_group(factory, seeds, num_sweeps)
-    groups = [list(part) for part in np.array_split(np.asarray(seeds, dtype=object), workers)]
-    context = multiprocessing.get_context("spawn")
-    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context) as pool:
-        futures = [pool.submit(_run_group, factory, group, num_sweeps) for group in groups]
-        return [trace for future in futures for trace in future.result()]
+    with tqdm(total=num_chains, unit="chain", desc="diagnostic chains",
+              disable=not progress) as bar:
+        if workers == 1:
+            return _run_group(factory, seeds, num_sweeps, bar.update)
+        groups = [list(part)
+                  for part in np.array_split(np.asarray(seeds, dtype=object), workers)]
+        context = multiprocessing.get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context) as pool:
+            futures = {pool.submit(_run_group, factory, group, num_sweeps): len(group)
+                       for group in groups}  # in chain order
+            for future in concurrent.futures.as_completed(futures):
+                bar.update(futures[future])
+            return [trace for future in futures for trace in future.result()]
 
 
 # ------------------------------------------------------------------------------ ArviZ
@@ -389,8 +404,9 @@ class ChainDiagnostics:
 
 def chain_diagnostics(factory: Callable[[], Chains], *, num_chains: int = 4,
                       num_sweeps: int = 60, burn_in: int = 20, seed: int = 0,
-                      workers: int = 2) -> ChainDiagnostics:
-    """:func:`run_chains`, :func:`to_inference_data` (dropping ``burn_in``), :func:`summary`."""
+                      workers: int = 2, progress: bool = False) -> ChainDiagnostics:
+    """:func:`run_chains` (``progress``: its bar), :func:`to_inference_data` (dropping
+    ``burn_in``), :func:`summary`."""
     import time
 
     check_int("burn_in", burn_in, 0)
@@ -398,7 +414,7 @@ def chain_diagnostics(factory: Callable[[], Chains], *, num_chains: int = 4,
         raise ValueError(f"burn_in ({burn_in}) must be below num_sweeps ({num_sweeps})")
     start = time.perf_counter()
     traces = run_chains(factory, num_chains=num_chains, num_sweeps=num_sweeps, seed=seed,
-                        workers=workers)
+                        workers=workers, progress=progress)
     idata = to_inference_data(traces, burn_in=burn_in)
     return ChainDiagnostics(traces, idata, summary(idata), burn_in,
                             time.perf_counter() - start)
@@ -406,7 +422,8 @@ def chain_diagnostics(factory: Callable[[], Chains], *, num_chains: int = 4,
 
 def arrangement_diagnostics(scene: Scene, categories: Sequence[str], model, *,
                             num_chains: int = 4, num_sweeps: int = 60, burn_in: int = 20,
-                            seed: int = 0, workers: int = 2, **overrides) -> ChainDiagnostics:
+                            seed: int = 0, workers: int = 2, progress: bool = False,
+                            **overrides) -> ChainDiagnostics:
     """Several chains of :func:`~ilcrf_pyro.arrangement.algorithm.arrange`'s sampler for
     placing ``categories`` in ``scene`` with ``model`` (a fitted model, its candidate
     settings changed by ``overrides``, as :func:`arrange` takes them): mixing of the
@@ -415,17 +432,18 @@ def arrangement_diagnostics(scene: Scene, categories: Sequence[str], model, *,
         model = model.with_settings(**overrides)
     return chain_diagnostics(ArrangementChains(scene, categories, model),
                              num_chains=num_chains, num_sweeps=num_sweeps, burn_in=burn_in,
-                             seed=seed, workers=workers)
+                             seed=seed, workers=workers, progress=progress)
 
 
 def labeling_diagnostics(scene: Scene, affordances, *, num_chains: int = 4,
                          num_sweeps: int = 30, burn_in: int = 10, seed: int = 0,
-                         workers: int = 2, **settings) -> ChainDiagnostics:
+                         workers: int = 2, progress: bool = False,
+                         **settings) -> ChainDiagnostics:
     """Several labeling testing chains (z, h, omega) on ``scene``'s small objects;
     ``settings`` go to :class:`LabelingChains`."""
     return chain_diagnostics(LabelingChains(scene, affordances, **settings),
                              num_chains=num_chains, num_sweeps=num_sweeps, burn_in=burn_in,
-                             seed=seed, workers=workers)
+                             seed=seed, workers=workers, progress=progress)
 
 
 __all__ = [

@@ -65,6 +65,22 @@ def test_deterministic_for_a_seed(model, living_room):
     assert first.log_joint_trace == second.log_joint_trace
 
 
+@pytest.mark.parametrize("engine", ["gibbs", "svi"])
+def test_progress_bar_is_shown_on_request_and_changes_nothing(model, living_room, capsys,
+                                                              engine):
+    if engine != "gibbs":
+        model = model.with_spec(model.spec.with_settings(engine=engine))
+    quiet = arrange(living_room, ["tv", "laptop"], model, seed=3, **SETTINGS)
+    assert capsys.readouterr().err == ""
+    shown = arrange(living_room, ["tv", "laptop"], model, seed=3, progress=True, **SETTINGS)
+    err = capsys.readouterr().err
+    unit = "sweep" if engine == "gibbs" else "step"
+    assert f"arrange {living_room.id}" in err and f"/{SETTINGS['num_sweeps']} " in err
+    assert unit in err
+    for a, b in zip(quiet.placements, shown.placements, strict=True):
+        np.testing.assert_array_equal(a.position, b.position)
+
+
 def test_without_context(model, living_room):
     plain = model.with_spec(model.spec.with_settings(object_context=False))
     assert plain.context is None and plain.affordances is model.affordances

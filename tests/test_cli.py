@@ -10,6 +10,8 @@ import sys
 
 import pytest
 
+from ilcrf_pyro.cli.demo import RHAT_MIXED
+
 COMMANDS = ("demo", "fit", "arrange", "label", "compare", "plot")
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -76,6 +78,8 @@ def test_demo_writes_every_promised_file(tmp_path):
     assert 0 <= summary["labeling"]["accuracy"] <= 100
     stats = summary["diagnostics"]["summary"]
     assert math.isfinite(stats["log_joint"]["rhat"]) and stats["log_joint"]["ess_bulk"] > 0
+    unmixed = any(s["rhat"] is not None and s["rhat"] > RHAT_MIXED for s in stats.values())
+    assert ("the chains have not mixed" in (tmp_path / "report.md").read_text()) == unmixed
     assert set(summary["timings"]) >= {"learn_s", "arrange_s", "label_s", "diagnostics_s",
                                        "total_s"}
     assert "room_type" in result.stdout and "ai2thor" in result.stdout

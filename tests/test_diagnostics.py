@@ -85,10 +85,16 @@ def test_arrangement_traces_and_shapes(factory):
     assert np.isfinite(table["log_joint"]["rhat"]) and table["log_joint"]["ess_bulk"] > 0
 
 
-def test_serial_equals_parallel(factory):
+def test_serial_equals_parallel_and_the_bar_counts_chains(factory, capsys):
     serial = run_chains(factory, num_chains=3, num_sweeps=6, seed=7, workers=1)
-    parallel = run_chains(factory, num_chains=3, num_sweeps=6, seed=7, workers=2)
+    assert capsys.readouterr().err == ""  # no bar unless asked
+    parallel = run_chains(factory, num_chains=3, num_sweeps=6, seed=7, workers=2,
+                          progress=True)
     _same(serial, parallel)
+    assert "diagnostic chains" in capsys.readouterr().err
+    _same(serial, run_chains(factory, num_chains=3, num_sweeps=6, seed=7, workers=1,
+                             progress=True))
+    assert "3/3" in capsys.readouterr().err
 
 
 def test_labeling_chains(model):

@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial import cKDTree
+from tqdm.auto import tqdm
 
 from ilcrf_pyro.arrangement.placements import (
     PlacementCandidates,
@@ -91,6 +92,7 @@ class ArrangementTask:
         model: the fitted model (its specification, support model, psi_oo, affordances).
         humans: the candidate set C of the humans, or None: the room's lattice
             (``human_grid_step``, ``num_yaws``).
+        progress: the engine shows a tqdm bar over its sweeps or steps.
     """
 
     scene: Scene
@@ -98,6 +100,13 @@ class ArrangementTask:
     candidates: list[PlacementCandidates]
     model: FittedModel
     humans: HumanCandidates | None = None
+    progress: bool = False
+
+    def bar(self, total: int, unit: str) -> tqdm:
+        """The engine's progress bar over ``total`` iterations (disabled unless
+        ``progress``)."""
+        return tqdm(total=total, unit=unit, desc=f"arrange {self.scene.id}",
+                    disable=not self.progress, leave=False)
 
     @property
     def settings(self) -> ArrangementSettings:
@@ -208,7 +217,8 @@ def neighbourhood_mode(points: np.ndarray, radius: float,
 
 
 def arrange(scene: Scene, categories: Sequence[str], model: FittedModel, *, seed: int = 0,
-            humans: HumanCandidates | None = None, **overrides) -> ArrangementResult:
+            humans: HumanCandidates | None = None, progress: bool = False,
+            **overrides) -> ArrangementResult:
     """Place objects of ``categories`` in ``scene`` (Algorithm 2, module docstring).
 
     Args:
@@ -219,6 +229,8 @@ def arrange(scene: Scene, categories: Sequence[str], model: FittedModel, *, seed
             draws, Pyro's RNG): a result is a function of its arguments.
         humans: the candidate set C of the humans instead of the room's lattice (e.g. the
             true occupants of a synthetic room: an oracle).
+        progress: show a tqdm bar over the engine's sweeps (Gibbs, Human+obj) or steps
+            (SVI, NUTS).
         overrides: settings of this call only: :class:`ArrangementSettings` fields or
             options of the model's engine (``num_crfs``, ``truncation``, ...).
 
@@ -238,7 +250,7 @@ def arrange(scene: Scene, categories: Sequence[str], model: FittedModel, *, seed
     settings = model.spec.arrangement
     candidates = [placement_candidates(scene, cat, model.support, grid_step=settings.grid_step,
                                        num_yaws=settings.num_yaws) for cat in categories]
-    task = ArrangementTask(scene, categories, candidates, model, humans)
+    task = ArrangementTask(scene, categories, candidates, model, humans, progress)
     out = model.spec.engine.run(task, seed)
     chosen = out.chosen if out.chosen is not None else [
         task.mode(cands, density) for cands, density in zip(candidates, out.density,

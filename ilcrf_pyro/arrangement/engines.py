@@ -249,13 +249,16 @@ class Gibbs(Engine):
         density = torch.zeros(len(candidates), problem.placements.valid.shape[1],
                               dtype=torch.float64)
         samples, humans, trace = [], [], []
+        bar = task.bar(settings.num_sweeps, "sweep")
         for step, info in enumerate(chain.run(settings.num_sweeps)):
+            bar.update()
             trace.append(info.log_joint)
             if step in kept:
                 state = chain.state
                 density += info.placement_density.to(torch.float64)
                 samples.append(state.y[movable].clone())
                 humans.append(torch.unique(state.h[state.z]))
+        bar.close()
         samples = torch.stack(samples, 1).numpy()  # (N_new, K)
         has_humans = problem.humans.has_humans
         return EngineOutput(
@@ -365,8 +368,9 @@ class SVI(_Stock):
         check_positive("learning_rate", self.learning_rate)
 
     def run(self, task: ArrangementTask, seed: int) -> EngineOutput:
-        run = run_svi(self.problem(task), num_steps=task.settings.num_sweeps, seed=seed,
-                      learning_rate=self.learning_rate)
+        with task.bar(task.settings.num_sweeps, "step") as bar:
+            run = run_svi(self.problem(task), num_steps=task.settings.num_sweeps, seed=seed,
+                          learning_rate=self.learning_rate, on_step=bar.update)
         out = self.output(task, run["candidates"])
         out.log_joint_trace = [-loss for loss in run["loss"]]
         return out
@@ -380,8 +384,10 @@ class NUTS(_Stock):
 
     def run(self, task: ArrangementTask, seed: int) -> EngineOutput:
         settings = task.settings
-        run = run_nuts(self.problem(task), num_samples=settings.num_sweeps - settings.burn_in,
-                       warmup_steps=settings.burn_in, seed=seed)
+        with task.bar(settings.num_sweeps, "iteration") as bar:
+            run = run_nuts(self.problem(task),
+                           num_samples=settings.num_sweeps - settings.burn_in,
+                           warmup_steps=settings.burn_in, seed=seed, on_step=bar.update)
         return self.output(task, run["candidates"])
 
 

@@ -134,9 +134,11 @@ class FittedModel:
                            self.context if spec.uses_context else None)
 
     def arrange(self, scene: Scene, categories: Sequence[str], *, seed: int = 0,
-                humans: HumanCandidates | None = None, **overrides) -> ArrangementResult:
+                humans: HumanCandidates | None = None, progress: bool = False,
+                **overrides) -> ArrangementResult:
         """:func:`~ilcrf_pyro.arrangement.algorithm.arrange` with this model."""
-        return arrange(scene, categories, self, seed=seed, humans=humans, **overrides)
+        return arrange(scene, categories, self, seed=seed, humans=humans, progress=progress,
+                       **overrides)
 
     def save(self, path: str | os.PathLike, *, data: str = "") -> Path:
         """Write the specification and the fitted parts as plain tensors and dicts,

@@ -63,7 +63,8 @@ def run_arrange(args: argparse.Namespace) -> int:
     settings = _arrange_settings(args)
     start = time.perf_counter()
     with user_errors():
-        result = fitted.arrange(scene, categories, seed=args.seed, **settings)
+        result = fitted.arrange(scene, categories, seed=args.seed, progress=not args.quiet,
+                                **settings)
     seconds = time.perf_counter() - start
     payload = {"model": fitted.name, "scene": scene.id, "seed": args.seed,
                "settings": settings, "seconds": round(seconds, 3),

@@ -45,7 +45,7 @@ scope of the param store of their own, so a notebook's parameters survive a run.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -263,7 +263,8 @@ def _own_state(seed: int) -> Iterator[None]:
 
 
 def run_svi(problem: StockProblem, *, num_steps: int, seed: int = 0,
-            learning_rate: float = 0.02, num_draws: int = 64) -> dict:
+            learning_rate: float = 0.02, num_draws: int = 64,
+            on_step: Callable[[], object] | None = None) -> dict:
     """SVI with ``TraceEnum_ELBO`` (z enumerated) and an ``AutoNormal`` guide for the rest
     (``Trace_ELBO`` where the human prior has no z: per-object humans or none).
 
@@ -271,17 +272,18 @@ def run_svi(problem: StockProblem, *, num_steps: int, seed: int = 0,
         num_steps: Adam steps; learning_rate: Adam's initial step size, decayed
             geometrically to a tenth of it at the last step (``ClippedAdam``).
         num_draws: guide draws of y for the answer's density.
+        on_step: called after each step (e.g. a progress bar's ``update``).
 
     Returns:
         ``{"draws": (num_draws, N_new, 4) guide draws of y, "candidates": (num_draws,
         N_new) long, their snapped candidates, "loss": [negative ELBO per step]}``.
     """
     with _own_state(seed):
-        return _svi(problem, num_steps, seed, learning_rate, num_draws)
+        return _svi(problem, num_steps, seed, learning_rate, num_draws, on_step)
 
 
 def _svi(problem: StockProblem, num_steps: int, seed: int, learning_rate: float,
-         num_draws: int) -> dict:
+         num_draws: int, on_step: Callable[[], object] | None) -> dict:
     generator = torch.Generator().manual_seed(seed)
     init = initial_values(problem, generator)
     guide = AutoNormal(poutine.block(stock_model, hide=["z"]),
@@ -292,14 +294,17 @@ def _svi(problem: StockProblem, num_steps: int, seed: int, learning_rate: float,
     losses = []
     for _ in range(num_steps):
         losses.append(float(svi.step(problem)))
+        if on_step is not None:
+            on_step()
     with torch.no_grad(), pyro.plate("draws", num_draws, dim=-2):
         draws = guide(problem)["y"].reshape(num_draws, -1, 4)
     return {"draws": draws, "candidates": snap(problem, draws), "loss": losses}
 
 
 def run_nuts(problem: StockProblem, *, num_samples: int, warmup_steps: int, seed: int = 0,
-             max_tree_depth: int = 6) -> dict:
-    """NUTS on the continuous sites, z enumerated out by Pyro.
+             max_tree_depth: int = 6, on_step: Callable[[], object] | None = None) -> dict:
+    """NUTS on the continuous sites, z enumerated out by Pyro; ``on_step`` is called after
+    each warm-up and sampling iteration (e.g. a progress bar's ``update``).
 
     Returns:
         ``{"draws": (num_samples, N_new, 4) samples of y, "candidates": (num_samples,
@@ -307,11 +312,11 @@ def run_nuts(problem: StockProblem, *, num_samples: int, warmup_steps: int, seed
         (the last two from the NUTS kernel's diagnostics).
     """
     with _own_state(seed):
-        return _nuts(problem, num_samples, warmup_steps, seed, max_tree_depth)
+        return _nuts(problem, num_samples, warmup_steps, seed, max_tree_depth, on_step)
 
 
 def _nuts(problem: StockProblem, num_samples: int, warmup_steps: int, seed: int,
-          max_tree_depth: int) -> dict:
+          max_tree_depth: int, on_step: Callable[[], object] | None) -> dict:
     generator = torch.Generator().manual_seed(seed)
     kernel = NUTS(stock_model, max_plate_nesting=1, max_tree_depth=max_tree_depth,
                   init_strategy=init_to_value(values=initial_values(problem, generator)))
@@ -320,6 +325,8 @@ def _nuts(problem: StockProblem, num_samples: int, warmup_steps: int, seed: int,
     def keep_diagnostics(kernel, _samples, stage, _i) -> None:  # MCMC's own needs >= 4 samples
         if stage == "Sample":
             diagnostics.update(kernel.diagnostics())
+        if on_step is not None:
+            on_step()
 
     mcmc = MCMC(kernel, num_samples=num_samples, warmup_steps=warmup_steps,
                 disable_progbar=True, hook_fn=keep_diagnostics)
