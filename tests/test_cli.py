@@ -12,7 +12,7 @@ import pytest
 
 from ilcrf_pyro.cli.demo import RHAT_MIXED
 
-COMMANDS = ("demo", "fit", "arrange", "label", "compare", "plot")
+COMMANDS = ("demo", "fit", "arrange", "label", "compare", "data", "plot")
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
@@ -103,7 +103,8 @@ def test_demo_is_deterministic_in_seed(tmp_path):
 @pytest.mark.parametrize("command", COMMANDS)
 def test_help_for_every_command(command):
     result = run_cli(command, "--help")
-    assert result.returncode == 0 and "--out" in result.stdout
+    assert result.returncode == 0
+    assert ("--json" if command == "data" else "--out") in result.stdout
     assert command in run_cli("--help").stdout
 
 

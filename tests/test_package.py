@@ -39,5 +39,6 @@ def test_the_wheel_lists_every_package_and_ships_the_models_folder():
                for path in (repo / "ilcrf_pyro").rglob("__init__.py")}
     assert sorted(setuptools["packages"]) == sorted(folders | {"ilcrf_pyro.models"})
     assert setuptools["package-dir"] == {"ilcrf_pyro.models": "models"}
-    assert setuptools["package-data"] == {"ilcrf_pyro.models": ["*.toml"]}
+    assert setuptools["package-data"] == {"ilcrf_pyro.models": ["*.toml"],
+                                          "ilcrf_pyro.data": ["*.json"]}
     assert Path(MODELS_DIR).resolve() == (repo / "models").resolve()  # editable: the folder

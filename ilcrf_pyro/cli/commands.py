@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -230,6 +231,31 @@ def _compare_markdown(result: dict, names: list[str]) -> str:
 
 def _pm(mean, std) -> str:
     return "n/a" if mean is None else f"{mean:.3f} ± {std:.3f}"
+
+
+# ------------------------------------------------------------------------------ data
+def run_data(args: argparse.Namespace) -> int:
+    from ilcrf_pyro.data.sources import add_cornell, data_sources
+
+    if args.action == "add":
+        if args.source is None or args.path is None:
+            raise UserError("data add: give the data set and its folder, e.g. 'ilcrf data "
+                            "add cornell ~/downloads/cornell_rgbd'")
+        with user_errors():
+            target = add_cornell(args.path)
+        print(f"verified {args.path} and copied it to {target}; load_cornell reads it from "
+              f"there")
+        return 0
+    if args.source is not None or args.path is not None:
+        raise UserError("data list takes no further arguments")
+    rows = data_sources()
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    for row in rows:
+        where = f" at {row['path']} ({row['source']})" if row["path"] else ""
+        print(f"{row['name']}{where}: {row['status']}")
+    return 0
 
 
 # ------------------------------------------------------------------------------ plot

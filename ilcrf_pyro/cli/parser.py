@@ -6,7 +6,14 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from ilcrf_pyro.cli.commands import run_arrange, run_compare, run_fit, run_label, run_plot
+from ilcrf_pyro.cli.commands import (
+    run_arrange,
+    run_compare,
+    run_data,
+    run_fit,
+    run_label,
+    run_plot,
+)
 from ilcrf_pyro.cli.common import PLOT_KINDS, UserError
 from ilcrf_pyro.cli.demo import DEMO_SIZES, run_demo
 
@@ -140,6 +147,23 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--iterations", type=_positive_int, help=hidden)
     common(cmp_)
     cmp_.set_defaults(run=run_compare)
+
+    data = commands.add_parser(
+        "data", help="where each data set is and whether it is complete; add a Cornell copy",
+        description="Without arguments: every data source (Cornell RGB-D features, AI2-THOR "
+        "scenes, synthetic rooms), where it is read from and whether it is complete (the "
+        "Cornell files against their published sha256 checksums). 'add cornell PATH' "
+        "verifies a copy of the Cornell features and puts it into the per-user data folder "
+        "(or $ILCRF_DATA_DIR), where load_cornell finds it.")
+    data.add_argument("action", nargs="?", choices=("list", "add"), default="list",
+                      help="list (default) or add")
+    data.add_argument("source", nargs="?", choices=("cornell",),
+                      help="add: the data set (cornell)")
+    data.add_argument("path", nargs="?", help="add: the folder holding labels.txt, home/, "
+                      "office/")
+    data.add_argument("--json", action="store_true", help="list: print JSON")
+    common(data, seed=False)
+    data.set_defaults(run=run_data)
 
     plot = commands.add_parser(
         "plot", help="figures from a model / affordances file or an experiment JSON",

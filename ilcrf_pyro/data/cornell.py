@@ -244,25 +244,25 @@ def load_cornell(room: str, root: str | os.PathLike | None = None) -> CornellDat
 
 
 def resolve_root(root: str | os.PathLike | None = None) -> Path:
-    """The data folder: ``root`` if given, else ``$ILCRF_CORNELL_ROOT``, else the default.
+    """The data folder: ``root`` if given, else ``$ILCRF_CORNELL_ROOT`` if set, else the
+    first that exists of the per-user data folder (where ``ilcrf data add cornell PATH``
+    puts a verified copy, :func:`~ilcrf_pyro.data.sources.user_data_dir`) and the default
+    location beside the checkout (:func:`default_root`).
 
-    The default is ``<repo>/../shared/data/cornell_rgbd``, ``<repo>`` being the folder
-    that holds the ``ilcrf_pyro`` package. Raises ``FileNotFoundError`` saying where it
-    looked when the chosen folder does not exist.
+    Raises ``FileNotFoundError`` saying where it looked when there is no such folder.
     """
-    if root is not None:
-        candidate, source = Path(root), "the root argument"
-    elif os.environ.get(ROOT_ENV_VAR):
-        candidate, source = Path(os.environ[ROOT_ENV_VAR]), f"${ROOT_ENV_VAR}"
-    else:
-        candidate, source = default_root(), "the default location"
-    if not candidate.is_dir():
-        raise FileNotFoundError(
-            f"Cornell RGB-D data folder not found: {candidate} (from {source}). Pass "
-            f"load_cornell(room, root=...) or set {ROOT_ENV_VAR} to the folder that holds "
-            f"labels.txt, home/ and office/."
-        )
-    return candidate
+    from ilcrf_pyro.data.sources import cornell_candidates
+
+    looked = [("the root argument", Path(root))] if root is not None else cornell_candidates()
+    for _, candidate in looked:
+        if candidate.is_dir():
+            return candidate
+    where = ", ".join(f"{path} (from {source})" for source, path in looked)
+    raise FileNotFoundError(
+        f"Cornell RGB-D data folder not found: {where}. Pass load_cornell(room, root=...), "
+        f"set {ROOT_ENV_VAR} to the folder that holds labels.txt, home/ and office/, or "
+        f"add a copy with 'ilcrf data add cornell PATH'."
+    )
 
 
 def default_root() -> Path:
