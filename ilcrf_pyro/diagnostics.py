@@ -254,6 +254,19 @@ def _posterior(idata):
     return post.to_dataset() if hasattr(post, "to_dataset") else post
 
 
+#: R-hat above this: the chains have not mixed (:func:`unmixed`). Vehtari et al. (2021)
+#: recommend 1.01 for final results; the demo's and notebooks' short chains use 1.05.
+RHAT_MIXED = 1.05
+
+
+def unmixed(table: dict[str, dict[str, float]], threshold: float = RHAT_MIXED) -> list[str]:
+    """The keys of a :func:`summary` table whose R-hat exceeds ``threshold`` (undefined
+    R-hats, e.g. of a constant, are left out)."""
+    return [key for key, row in table.items()
+            if row.get("rhat") is not None and np.isfinite(row["rhat"])
+            and row["rhat"] > threshold]
+
+
 def summary(idata, var_names: Sequence[str] | None = None) -> dict[str, dict[str, float]]:
     """R-hat and ESS per scalar of the posterior: ``{key: {"mean", "sd", "rhat",
     "ess_bulk", "ess_tail"}}``.
@@ -447,6 +460,7 @@ def labeling_diagnostics(scene: Scene, affordances, *, num_chains: int = 4,
 
 
 __all__ = [
+    "RHAT_MIXED",
     "ArrangementChains",
     "ChainDiagnostics",
     "Chains",
@@ -459,4 +473,5 @@ __all__ = [
     "run_chains",
     "summary",
     "to_inference_data",
+    "unmixed",
 ]

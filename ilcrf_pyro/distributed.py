@@ -30,10 +30,10 @@ import argparse
 import contextlib
 import hashlib
 import json
+import logging
 import os
 import re
 import shutil
-import sys
 import time
 import traceback
 import uuid
@@ -45,6 +45,8 @@ from typing import Any
 from tqdm import tqdm
 
 from ilcrf_pyro.io import atomic_write_text
+
+logger = logging.getLogger(__name__)
 
 SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
 _ADDRESS = re.compile(r"^(tcp|tls|ws|wss|ucx|inproc)://\S+$")
@@ -219,13 +221,14 @@ def add_task_options(parser: argparse.ArgumentParser) -> None:
 
 
 def report_failures(failures: list[dict]) -> int:
-    """Print one line per failed task to stderr, ``task failed: fold=2 model=ilcrf seed=0:
-    Type: message`` (``failures``: the task's key with ``"error"``, as the experiments
-    store them); return the exit status: 1 if any failed, else 0."""
+    """Log one error per failed task on the ``ilcrf_pyro.distributed`` logger, ``task
+    failed: fold=2 model=ilcrf seed=0: Type: message`` (``failures``: the task's key with
+    ``"error"``, as the experiments store them; with no logging set up, Python prints it
+    to stderr); return the exit status: 1 if any failed, else 0."""
     for failure in failures:
         key = " ".join(f"{k}={v}" for k, v in failure.items() if k != "error")
         error = " ".join(str(failure["error"]).split())
-        print(f"task failed: {key}: {error}", file=sys.stderr)
+        logger.error("task failed: %s: %s", key, error)
     return 1 if failures else 0
 
 

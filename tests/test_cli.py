@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from ilcrf_pyro.cli.demo import RHAT_MIXED
+from ilcrf_pyro.diagnostics import unmixed
 
 COMMANDS = ("demo", "fit", "arrange", "label", "compare", "data", "plot")
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -78,8 +78,8 @@ def test_demo_writes_every_promised_file(tmp_path):
     assert 0 <= summary["labeling"]["accuracy"] <= 100
     stats = summary["diagnostics"]["summary"]
     assert math.isfinite(stats["log_joint"]["rhat"]) and stats["log_joint"]["ess_bulk"] > 0
-    unmixed = any(s["rhat"] is not None and s["rhat"] > RHAT_MIXED for s in stats.values())
-    assert ("the chains have not mixed" in (tmp_path / "report.md").read_text()) == unmixed
+    warned = "the chains have not mixed" in (tmp_path / "report.md").read_text()
+    assert warned == bool(unmixed(stats))
     assert set(summary["timings"]) >= {"learn_s", "arrange_s", "label_s", "diagnostics_s",
                                        "total_s"}
     assert "room_type" in result.stdout and "ai2thor" in result.stdout

@@ -174,3 +174,12 @@ def test_chains_read_the_model_settings(model, room):
     assert coarse.traces[0]["log_joint"].shape == (3,)
     with pytest.raises(ValueError, match="unknown setting 'grid'"):
         arrangement_diagnostics(room, ["laptop"], model, grid=0.2)
+
+
+def test_unmixed_names_the_quantities_above_the_threshold():
+    from ilcrf_pyro.diagnostics import RHAT_MIXED, unmixed
+
+    table = {"log_joint": {"rhat": 1.2}, "num_humans": {"rhat": 1.0},
+             "num_types": {"rhat": float("nan")}, "position[a,x]": {"rhat": RHAT_MIXED}}
+    assert unmixed(table) == ["log_joint"]
+    assert unmixed(table, threshold=0.5) == ["log_joint", "num_humans", "position[a,x]"]

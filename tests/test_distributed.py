@@ -165,7 +165,8 @@ def test_results_folder_clears_or_checks_settings(tmp_path):
     assert not (folder / "stale.json").exists()
 
 
-def test_table3_script_reports_failures_and_resumes(table3, tmp_path, monkeypatch, capsys):
+def test_table3_script_reports_failures_and_resumes(table3, tmp_path, monkeypatch, capsys,
+                                                     caplog):
     calls = []
     original = evaluation.evaluate_fold
 
@@ -179,8 +180,8 @@ def test_table3_script_reports_failures_and_resumes(table3, tmp_path, monkeypatc
     argv = [*QUICK_ARGS, "--models", "chance,obj", "--out", str(tmp_path), "--serial"]
     broken = True
     assert table3.main(argv) == 1
-    err = capsys.readouterr().err
-    assert "task failed: fold=0 model=obj seed=0: RuntimeError: disk on fire" in err
+    assert "task failed: fold=0 model=obj seed=0: RuntimeError: disk on fire" in [
+        r.getMessage() for r in caplog.records if r.name == "ilcrf_pyro.distributed"]
     summary = json.loads((tmp_path / "table3.json").read_text())
     assert [f["model"] for f in summary["failures"]] == ["obj", "obj"]
     assert summary["partially_filled"]["obj"]["location_m"] is None
@@ -221,3 +222,17 @@ def test_cross_validate_runs_seeds_as_tasks():
         one["predictions"]["chance"]
     with pytest.raises(ValueError, match="seeds"):
         evaluation.cross_validate([chance], rooms, num_folds=2, seeds=[1, 1], progress=False)
+
+
+def test_failures_reach_stderr_without_logging_set_up():
+    """A script that sets up no logging still shows the failure lines (Python's last-resort
+    handler prints warnings and errors to stderr)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from ilcrf_pyro.distributed import report_failures; "
+            "sys.exit(report_failures([{'fold': 0, 'model': 'obj', 'error': 'E: x\\n y'}]))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 1
+    assert done.stderr == "task failed: fold=0 model=obj: E: x y\n"

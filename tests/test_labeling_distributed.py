@@ -105,7 +105,7 @@ def test_home_context_and_thor_folds_give_the_same_numbers_on_a_cluster(cluster,
 
 
 @pytest.mark.cornell
-def test_a_failed_cornell_task_is_printed_listed_and_left_out(tmp_path, monkeypatch, capsys):
+def test_a_failed_cornell_task_is_printed_listed_and_left_out(tmp_path, monkeypatch, caplog):
     script = _labeling_script()
     real = cornell_evaluation.evaluate_fold_row
     fold_1 = load_cornell("office").split(1)[1][0].scene  # fold 1's first test scene
@@ -120,7 +120,8 @@ def test_a_failed_cornell_task_is_printed_listed_and_left_out(tmp_path, monkeypa
                           "--out", str(tmp_path)])
     assert status == 1
     assert ("task failed: room=office fold=1 model=node_only seed=0: RuntimeError: boom "
-            "second line") in capsys.readouterr().err
+            "second line") in [r.getMessage() for r in caplog.records
+                               if r.name == "ilcrf_pyro.distributed"]
     table = json.loads((tmp_path / "table2.json").read_text())["office"]
     assert [f["fold"] for f in table["failures"]] == [1]
     details = json.loads((tmp_path / "cornell_office.json").read_text())

@@ -39,6 +39,21 @@ def test_the_wheel_lists_every_package_and_ships_the_models_folder():
                for path in (repo / "ilcrf_pyro").rglob("__init__.py")}
     assert sorted(setuptools["packages"]) == sorted(folders | {"ilcrf_pyro.models"})
     assert setuptools["package-dir"] == {"ilcrf_pyro.models": "models"}
-    assert setuptools["package-data"] == {"ilcrf_pyro.models": ["*.toml"],
+    assert setuptools["package-data"] == {"ilcrf_pyro": ["py.typed"],
+                                          "ilcrf_pyro.models": ["*.toml"],
                                           "ilcrf_pyro.data": ["*.json"]}
     assert Path(MODELS_DIR).resolve() == (repo / "models").resolve()  # editable: the folder
+
+
+def test_one_version_everywhere():
+    """The version is written once (ilcrf_pyro.__version__): the installed metadata and
+    CITATION.cff carry the same."""
+    import re
+    from importlib.metadata import version
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    assert version("ilcrf-pyro") == ilcrf_pyro.__version__
+    citation = (repo / "CITATION.cff").read_text()
+    assert re.search(r"^version: (\S+)$", citation, re.M).group(1) == ilcrf_pyro.__version__
+    assert "Modeling 3D Environments through Hidden Human Context" in citation

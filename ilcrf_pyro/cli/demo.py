@@ -19,9 +19,6 @@ DEMO_LEARNING = {"num_iterations": 12, "sweeps_per_iteration": 2, "grid_step": 0
                  "num_yaws": 8}
 DEMO_ARRANGEMENT = {"num_sweeps": 40, "burn_in": 10, "grid_step": 0.1, "num_yaws": 8,
                     "human_grid_step": 0.3}
-#: R-hat above this: the report warns that the diagnostic chains have not mixed (the
-#: usual threshold of Vehtari et al. 2021 is 1.01; for three short chains, 1.1).
-RHAT_MIXED = 1.1
 #: The sizes of the demo's steps (command-line options) and ``--quick``'s: a check that
 #: every step runs (about a minute), not a result to read.
 DEMO_SIZES = {"synthetic": 24, "label_rooms": 12, "diag_sweeps": 24, "epochs": 20,
@@ -263,14 +260,14 @@ def _report(summary: dict) -> str:
               f"{lab['num_scored']} segments correct.", "",
               f"![confusion]({fig['confusion']})", "",
               "## Diagnostics (3 chains)", "", "| quantity | R-hat | ESS bulk |", "|---|---|---|"]
-    stats_by_name = summary["diagnostics"]["summary"]
-    for name, stats in stats_by_name.items():
+    from ilcrf_pyro.diagnostics import RHAT_MIXED, unmixed
+
+    table = summary["diagnostics"]["summary"]
+    for name, stats in table.items():
         lines.append(f"| {name} | {_num(stats.get('rhat'))} | {_num(stats.get('ess_bulk'))} |")
-    unmixed = [name for name, stats in stats_by_name.items()
-               if stats.get("rhat") is not None and stats["rhat"] > RHAT_MIXED]
-    if unmixed:
+    if unmixed(table):
         lines += ["", f"**Warning: the chains have not mixed** (R-hat above {RHAT_MIXED} for "
-                  f"{', '.join(unmixed)}): these short chains disagree, so read the "
+                  f"{', '.join(unmixed(table))}): these short chains disagree, so read the "
                   f"arrangement above as one sample, not the posterior; run longer chains "
                   f"(`arrangement_diagnostics(..., num_sweeps=...)`) before trusting it."]
     return "\n".join(lines) + "\n"
