@@ -62,6 +62,8 @@ def test_folds_partition_the_rooms():
         folds(rooms, 1)
     with pytest.raises(ValueError, match="num_folds"):
         folds(rooms, 8)
+    with pytest.raises(ValueError, match=r"needs at least 2 rooms .*got 1"):
+        folds(rooms[:1], 2)
 
 
 def test_scenarios_remove_what_they_arrange():

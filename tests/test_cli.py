@@ -226,6 +226,12 @@ def test_plot_analysis(tmp_path):
     (["fit", "--data", "/nonexistent/rooms"], None, "/nonexistent/rooms"),
     (["compare", "--models", "ilcrf", "no_such_model", "--quick"], None, "unknown model"),
     (["label", "--scene", "no_such_room", "--train", "2"], None, "no_such_room"),
+    (["fit", "--seed", "-1"], None, "--seed: must lie in [0, 2**63), got -1"),
+    (["arrange", "--model", "m.pt", "--scene", "s.json", "--objects", "laptop", "--seed", "-1"],
+     None, "--seed: must lie in [0, 2**63), got -1"),
+    (["arrange", "--model", "m.pt", "--scene", "s.json", "--objects", "laptop", "--seed",
+      str(2 ** 64)], None, "must lie in [0, 2**63)"),
+    (["demo", "--seed", "x"], None, "--seed: must be an integer, got x"),
 ])
 def test_user_errors_are_one_line_without_traceback(tmp_path, args, env, fragment):
     result = run_cli(*args, "--out", str(tmp_path / "out"), env=env)
@@ -271,3 +277,63 @@ def test_plot_unknown_class(fitted, tmp_path):
                      "--out", str(tmp_path / "x.png"))
     assert result.returncode == 2 and "unicorn" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def _tree(folder) -> dict:
+    """Every file under ``folder`` with its bytes (to see that nothing was written)."""
+    return {p.relative_to(folder): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file()}
+
+
+@pytest.mark.parametrize("case, fragment", [
+    ("out_is_the_model", "--out {model}: is the same file as --model"),
+    ("out_is_the_scene", "--out {scene}: is the same file as --scene"),
+    ("scene_out_is_out", "--scene-out {work}/r.json: is the same file as --out"),
+    ("out_is_a_folder", "--out {work}/folder: is a folder"),
+    ("out_in_a_missing_folder", "folder {work}/missing does not exist"),
+    ("out_is_empty", "--out: give a file name"),
+    ("glb_suffix", "--glb {work}/room.obj: the suffix must be one of .glb, .ply"),
+    ("png_suffix", "--png {work}/room.jpg: the suffix must be one of .png"),
+])
+def test_arrange_refuses_bad_outputs_before_any_work(fitted, tmp_path, case, fragment):
+    """Exit 2, one line naming the user's path, and no file created or changed, before the
+    model is even read."""
+    import shutil
+
+    work = tmp_path / "work"
+    work.mkdir()
+    model, scene = work / "model.pt", work / "scene.json"
+    shutil.copyfile(fitted / "model.pt", model)
+    shutil.copyfile(fitted / "scene.json", scene)
+    (work / "folder").mkdir()
+    out = {"out_is_the_model": [str(model)], "out_is_the_scene": [str(scene)],
+           "scene_out_is_out": [str(work / "r.json"), "--scene-out", str(work / "r.json")],
+           "out_is_a_folder": [str(work / "folder")],
+           "out_in_a_missing_folder": [str(work / "missing" / "r.json")],
+           "out_is_empty": [""],
+           "glb_suffix": [str(work / "r.json"), "--glb", str(work / "room.obj")],
+           "png_suffix": [str(work / "r.json"), "--png", str(work / "room.jpg")]}[case]
+    before = _tree(work)
+    result = run_cli("arrange", "--model", str(model), "--scene", str(scene), "--objects",
+                     "laptop", "--quiet", "--out", *out)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    expected = fragment.format(model=model, scene=scene, work=work)
+    assert len(lines) == 1 and expected in lines[0], result.stderr
+    assert _tree(work) == before
+
+
+@pytest.mark.parametrize("command", ["fit", "label", "plot"])
+def test_other_commands_refuse_an_output_that_is_an_input(tmp_path, command):
+    scene_file = tmp_path / "rooms.json"
+    from ilcrf_pyro.data import make_synthetic
+
+    make_synthetic(1, seed=2)[0].save(scene_file)
+    before = scene_file.read_bytes()
+    args = {"fit": ["fit", "--data", str(scene_file)],
+            "label": ["label", "--scene", str(scene_file)],
+            "plot": ["plot", "confusion", str(scene_file)]}[command]
+    result = run_cli(*args, "--out", str(scene_file), "--quiet")
+    assert result.returncode == 2
+    assert "is the same file as" in result.stderr and result.stderr.count("\n") == 1
+    assert scene_file.read_bytes() == before

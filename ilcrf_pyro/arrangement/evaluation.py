@@ -167,6 +167,9 @@ class Tuned:
 
 def folds(rooms: Sequence[Scene], num_folds: int, seed: int = 0) -> list[list[int]]:
     """Room indices of each test fold: a seeded permutation cut into ``num_folds`` parts."""
+    if len(rooms) < 2:
+        raise ValueError(f"cross-validation needs at least 2 rooms (one per fold at least), "
+                         f"got {len(rooms)}")
     if isinstance(num_folds, bool) or not isinstance(num_folds, int) or \
             not 2 <= num_folds <= len(rooms):
         raise ValueError(f"num_folds must be an integer in [2, {len(rooms)}] (the number of "

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from ilcrf_pyro.cli.common import (
     UserError,
+    check_outputs,
     load_affordances,
     load_fitted,
     load_scenes,
@@ -23,6 +24,7 @@ from ilcrf_pyro.cli.common import (
 
 # ------------------------------------------------------------------------------ fit
 def run_fit(args: argparse.Namespace) -> int:
+    check_outputs({"--out": args.out}, {"--data": args.data, "--model": args.model})
     variant = _variant(args.model, args)
     scenes = load_scenes(args.data, rooms=args.rooms, seed=args.seed)
     print(f"fitting {variant.name} on {len(scenes)} rooms ({args.data})", file=sys.stderr)
@@ -51,7 +53,14 @@ def _variant(name: str, args: argparse.Namespace):
 # ------------------------------------------------------------------------------ arrange
 def run_arrange(args: argparse.Namespace) -> int:
     from ilcrf_pyro.arrangement import placements_to_scene
+    from ilcrf_pyro.export import SUFFIXES
 
+    check_outputs({"--out": args.out, "--glb": args.glb, "--png": args.png,
+                   "--scene-out": args.scene_out},
+                  {"--model": args.model, "--scene": args.scene})
+    for option, text, allowed in (("--glb", args.glb, SUFFIXES), ("--png", args.png, (".png",))):
+        if text is not None and Path(text).suffix.lower() not in allowed:
+            raise UserError(f"{option} {text}: the suffix must be one of {', '.join(allowed)}")
     fitted = load_fitted(args.model)
     scene = read_scene(Path(args.scene))
     categories = [c.strip() for c in args.objects.split(",") if c.strip()]
@@ -148,6 +157,7 @@ def arrangement_png(path: Path, scene, result, title: str) -> Path:
 
 # ------------------------------------------------------------------------------ label
 def run_label(args: argparse.Namespace) -> int:
+    check_outputs({"--out": args.out}, {"--data": args.data, "--scene": args.scene})
     scenes = load_scenes(args.data, seed=args.seed)
     by_id = {s.id: s for s in scenes}
     if args.scene in by_id:
@@ -260,6 +270,7 @@ def run_data(args: argparse.Namespace) -> int:
 
 # ------------------------------------------------------------------------------ plot
 def run_plot(args: argparse.Namespace) -> int:
+    check_outputs({"--out": args.out}, {f"input {k + 1}": p for k, p in enumerate(args.input)})
     with user_errors():
         path = _plot(args, Path(args.out))
     print(f"wrote {path}")

@@ -111,6 +111,40 @@ def load_affordances(path: str | os.PathLike):
         return LearnedAffordances.from_dict(record, repr(str(path)))
 
 
+def check_outputs(outputs: dict[str, str | None], inputs: dict[str, str | None]) -> None:
+    """Refuse, before any work, output paths that would fail or destroy something: an
+    empty name, an existing folder, a folder that does not exist or cannot be written,
+    the same file as an input or as another output. ``outputs`` / ``inputs`` map option
+    names (``"--out"``) to the user's paths (None: not given); a :class:`UserError`
+    names the option and the path as the user typed it."""
+    resolved: dict[str, Path] = {}
+    for option, text in outputs.items():
+        if text is None:
+            continue
+        if not str(text).strip():
+            raise UserError(f"{option}: give a file name (got an empty path)")
+        path = Path(text)
+        if path.is_dir():
+            raise UserError(f"{option} {text}: is a folder; give a file name")
+        folder = path.parent if str(path.parent) else Path(".")
+        if not folder.is_dir():
+            raise UserError(f"{option} {text}: folder {folder} does not exist")
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise UserError(f"{option} {text}: folder {folder} is not writable")
+        for other, given in {**inputs, **{k: str(v) for k, v in resolved.items()}}.items():
+            if given is not None and _same_file(path, Path(given)):
+                role = "an input" if other in inputs else "another output"
+                raise UserError(f"{option} {text}: is the same file as {other} {given} "
+                                f"({role}); choose another name")
+        resolved[option] = path
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    if a.exists() and b.exists():
+        return os.path.samefile(a, b)
+    return a.resolve() == b.resolve()
+
+
 def write_json(path: Path, payload) -> None:
     """``payload`` as indented JSON, written atomically."""
     write_text(path, json.dumps(payload, indent=1, default=_json_default))

@@ -33,8 +33,8 @@ def build_parser() -> argparse.ArgumentParser:
                          help="show tracebacks of errors")
         sub.add_argument("--quiet", action="store_true", help="no progress bars")
         if seed:
-            sub.add_argument("--seed", type=int, default=0,
-                             help="random seed (default: %(default)s)")
+            sub.add_argument("--seed", type=_seed, default=0,
+                             help="random seed, 0 <= SEED < 2**63 (default: %(default)s)")
 
     demo = commands.add_parser(
         "demo", help="the main job on the embedded default data",
@@ -190,6 +190,18 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}") from None
     if value <= 0:
         raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return value
+
+
+def _seed(text: str) -> int:
+    """A seed every command takes the same way: an integer in [0, 2**63) (a torch
+    generator's range)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text}") from None
+    if not 0 <= value < 2 ** 63:
+        raise argparse.ArgumentTypeError(f"must lie in [0, 2**63), got {text}")
     return value
 
 
