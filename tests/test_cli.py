@@ -290,7 +290,7 @@ def _tree(folder) -> dict:
     ("out_is_the_scene", "--out {scene}: is the same file as --scene"),
     ("scene_out_is_out", "--scene-out {work}/r.json: is the same file as --out"),
     ("out_is_a_folder", "--out {work}/folder: is a folder"),
-    ("out_in_a_missing_folder", "folder {work}/missing does not exist"),
+    ("out_below_a_file", "--out {work}/scene.json/r.json: {work}/scene.json is a file"),
     ("out_is_empty", "--out: give a file name"),
     ("glb_suffix", "--glb {work}/room.obj: the suffix must be one of .glb, .ply"),
     ("png_suffix", "--png {work}/room.jpg: the suffix must be one of .png"),
@@ -309,7 +309,7 @@ def test_arrange_refuses_bad_outputs_before_any_work(fitted, tmp_path, case, fra
     out = {"out_is_the_model": [str(model)], "out_is_the_scene": [str(scene)],
            "scene_out_is_out": [str(work / "r.json"), "--scene-out", str(work / "r.json")],
            "out_is_a_folder": [str(work / "folder")],
-           "out_in_a_missing_folder": [str(work / "missing" / "r.json")],
+           "out_below_a_file": [str(scene / "r.json")],
            "out_is_empty": [""],
            "glb_suffix": [str(work / "r.json"), "--glb", str(work / "room.obj")],
            "png_suffix": [str(work / "r.json"), "--png", str(work / "room.jpg")]}[case]
@@ -337,3 +337,25 @@ def test_other_commands_refuse_an_output_that_is_an_input(tmp_path, command):
     assert result.returncode == 2
     assert "is the same file as" in result.stderr and result.stderr.count("\n") == 1
     assert scene_file.read_bytes() == before
+
+
+@pytest.mark.parametrize("signum, status, word", [(2, 130, "interrupted"),
+                                                  (15, 143, "terminated")])
+def test_an_interrupted_fit_prints_one_line_and_leaves_no_file(tmp_path, signum, status, word):
+    """Ctrl-C (SIGINT) or SIGTERM while fitting: exit 130 / 143, one line, and neither the
+    model file nor a temporary file left behind."""
+    import time
+
+    out = tmp_path / "out"
+    out.mkdir()
+    process = subprocess.Popen(
+        [sys.executable, "-m", "ilcrf_pyro", "fit", "--data", "synthetic", "--rooms", "24",
+         "--iterations", "50", "--quiet", "--out", str(out / "model.pt")],
+        stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=os.environ.copy())
+    assert process.stderr.readline().startswith("fitting")  # the work has begun
+    time.sleep(1.0)
+    process.send_signal(signum)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == status, err
+    assert err == f"ilcrf fit: {word}\n"
+    assert list(out.iterdir()) == []

@@ -113,10 +113,10 @@ def load_affordances(path: str | os.PathLike):
 
 def check_outputs(outputs: dict[str, str | None], inputs: dict[str, str | None]) -> None:
     """Refuse, before any work, output paths that would fail or destroy something: an
-    empty name, an existing folder, a folder that does not exist or cannot be written,
-    the same file as an input or as another output. ``outputs`` / ``inputs`` map option
-    names (``"--out"``) to the user's paths (None: not given); a :class:`UserError`
-    names the option and the path as the user typed it."""
+    empty name, an existing folder, a folder that cannot be written or created (missing
+    folders are created by the writers), the same file as an input or as another output.
+    ``outputs`` / ``inputs`` map option names (``"--out"``) to the user's paths (None:
+    not given); a :class:`UserError` names the option and the path as the user typed it."""
     resolved: dict[str, Path] = {}
     for option, text in outputs.items():
         if text is None:
@@ -126,9 +126,11 @@ def check_outputs(outputs: dict[str, str | None], inputs: dict[str, str | None])
         path = Path(text)
         if path.is_dir():
             raise UserError(f"{option} {text}: is a folder; give a file name")
-        folder = path.parent if str(path.parent) else Path(".")
+        folder = path.absolute().parent
+        while not folder.exists():  # the writers create missing folders below this one
+            folder = folder.parent
         if not folder.is_dir():
-            raise UserError(f"{option} {text}: folder {folder} does not exist")
+            raise UserError(f"{option} {text}: {folder} is a file, not a folder")
         if not os.access(folder, os.W_OK | os.X_OK):
             raise UserError(f"{option} {text}: folder {folder} is not writable")
         for other, given in {**inputs, **{k: str(v) for k, v in resolved.items()}}.items():

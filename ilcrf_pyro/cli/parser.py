@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -205,9 +206,21 @@ def _seed(text: str) -> int:
     return value
 
 
+class _Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that the writers' temporary files are removed
+    on the way out (as for Ctrl-C)."""
+
+
+def _terminate(signum, frame) -> None:
+    raise _Terminated
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``ilcrf``; returns the exit status."""
+    """Entry point of ``ilcrf``; returns the exit status: 0, 2 for a user error, 130 after
+    Ctrl-C and 143 after SIGTERM (one line on stderr; the outputs are written atomically,
+    so an interrupted command leaves no partial or temporary file)."""
     args = build_parser().parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return args.run(args)
     except UserError as err:
@@ -216,6 +229,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         message = str(err).splitlines()[0] if str(err) else type(err).__name__
         print(f"ilcrf {args.command}: error: {message}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print(f"ilcrf {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except _Terminated:
+        print(f"ilcrf {args.command}: terminated", file=sys.stderr)
+        return 143
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":
