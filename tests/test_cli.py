@@ -232,6 +232,7 @@ def test_plot_analysis(tmp_path):
     (["arrange", "--model", "m.pt", "--scene", "s.json", "--objects", "laptop", "--seed",
       str(2 ** 64)], None, "must lie in [0, 2**63)"),
     (["demo", "--seed", "x"], None, "--seed: must be an integer, got x"),
+    (["plot", "affordances", "m.pt", "--resolution", "1e-6"], None, "--resolution"),
 ])
 def test_user_errors_are_one_line_without_traceback(tmp_path, args, env, fragment):
     result = run_cli(*args, "--out", str(tmp_path / "out"), env=env)

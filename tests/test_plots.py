@@ -109,6 +109,15 @@ def test_affordance_heatmap_normalised(learned, view, pose):
     assert abs(initial.sum() - 1.0) < 1e-6 and not np.allclose(initial, density)
 
 
+def test_box_grid_refuses_a_resolution_over_the_memory_budget():
+    xy, z = plots.box_grid(0.05)
+    assert len(xy) ** 2 * len(z) <= plots.affordances.MAX_BOX_CELLS
+    for tiny in (0.02, 0.001, 1e-6):
+        with pytest.raises(ValueError, match=r"over the budget of 2,000,000; use a "
+                                             r"resolution of at least 0\.034 m"):
+            plots.box_grid(tiny)
+
+
 def test_affordance_heatmap_follows_the_density(learned):
     """Top view = the density summed over heights at the cell centres, from the torso."""
     density, _ = plots.affordance_heatmap(learned, "book", "top", 0.5, "sitting")

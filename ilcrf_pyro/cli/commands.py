@@ -271,6 +271,13 @@ def run_data(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------------ plot
 def run_plot(args: argparse.Namespace) -> int:
     check_outputs({"--out": args.out}, {f"input {k + 1}": p for k, p in enumerate(args.input)})
+    if args.kind in ("affordances", "relations"):  # the grid's size, before any work
+        from ilcrf_pyro.plots.affordances import box_grid
+
+        try:
+            box_grid(args.resolution)
+        except ValueError as error:
+            raise UserError(f"--resolution: {error}") from None
     with user_errors():
         path = _plot(args, Path(args.out))
     print(f"wrote {path}")

@@ -134,15 +134,27 @@ def _check_view(view: str) -> str:
 
 
 # --------------------------------------------------------------------------- grids
+#: The most cells a heatmap's box may have (the relation heatmaps hold a few tensors of
+#: about 4 times as many entries per yaw).
+MAX_BOX_CELLS = 2_000_000
+
+
 def box_grid(resolution: float) -> tuple[torch.Tensor, torch.Tensor]:
     """Cell centres of the box: ``(xy (n,), z (nz,))`` float64, n odd (0 is a centre).
 
-    xy cells have size 5 / n ~ ``resolution``, z cells 3 / nz ~ ``resolution``.
+    xy cells have size 5 / n ~ ``resolution``, z cells 3 / nz ~ ``resolution``. A
+    resolution whose box would exceed :data:`MAX_BOX_CELLS` cells is refused up front
+    (``ValueError`` with the finest resolution allowed), before any memory is taken.
     """
     resolution = check_resolution(resolution)
     n = max(1, round(BOX_SIZE[0] / resolution))
     n += 1 - n % 2
     nz = max(1, round(BOX_SIZE[2] / resolution))
+    if n * n * nz > MAX_BOX_CELLS:
+        finest = (BOX_SIZE[0] * BOX_SIZE[1] * BOX_SIZE[2] / MAX_BOX_CELLS) ** (1 / 3)
+        raise ValueError(f"resolution {resolution:g} m gives a {n} x {n} x {nz} grid "
+                         f"({n * n * nz:.3g} cells), over the budget of {MAX_BOX_CELLS:,}; "
+                         f"use a resolution of at least {math.ceil(finest * 1000) / 1000:g} m")
     xy = BOX_SIZE[0] / n * (torch.arange(n, dtype=_DTYPE) + 0.5) - BOX_SIZE[0] / 2
     z = BOX_SIZE[2] / nz * (torch.arange(nz, dtype=_DTYPE) + 0.5)
     return xy, z
