@@ -15,6 +15,11 @@ Scenes are immutable values: ``Scene.from_json(scene.to_json()) == scene``
 exactly, and :meth:`Scene.validate` (run by every constructor path that reads
 user data) rejects bad input with a ``ValueError`` naming the scene, the object
 and the field.
+
+The JSON grammar: an object ``{"id", "room_type", "extent", "furniture", "objects"}``
+(:meth:`Scene.to_dict`), every number finite and within +-:data:`MAX_MAGNITUDE`,
+at most :data:`MAX_JSON_BYTES` of text; text that is neither JSON nor an existing file,
+JSON nested too deeply, a 400-digit number, all give one ``SceneError`` line.
 """
 
 from __future__ import annotations
@@ -37,6 +42,12 @@ Vec3 = tuple[float, float, float]
 #: :meth:`Scene.validate` rejects it; AI2-THOR wall-mounted items sit just past
 #: the floor polygon.
 EXTENT_TOLERANCE = 0.5
+#: The largest magnitude a scene number may have (coordinates and sizes in metres, yaws
+#: in radians): a room is metres to tens of metres across, and larger values only
+#: overflow the geometry (an area of 1e308 m squared is inf).
+MAX_MAGNITUDE = 1e4
+#: The largest scene JSON (bytes of a file, characters of a string) read.
+MAX_JSON_BYTES = 64 * 2 ** 20
 
 SHAPES = ("box", "cylinder")
 
@@ -237,16 +248,32 @@ class Scene:
         """
         if isinstance(text_or_path, os.PathLike) or not str(text_or_path).lstrip().startswith("{"):
             path = Path(text_or_path)
-            if not path.is_file():
-                raise FileNotFoundError(f"scene file not found: {path}")
+            try:
+                found = path.is_file()
+            except (OSError, ValueError):  # a name too long for the system, a NUL byte
+                found = False
+            if not found:
+                if not isinstance(text_or_path, os.PathLike) and (
+                        "\n" in str(text_or_path) or len(str(text_or_path)) > 1024):
+                    raise SceneError(f"scene: neither JSON text (it does not start with "
+                                     f"'{{') nor an existing file: {_short(str(text_or_path))}")
+                raise FileNotFoundError(f"scene file not found: {_short(str(path), 200)}")
+            if path.stat().st_size > MAX_JSON_BYTES:
+                raise SceneError(f"{path}: {path.stat().st_size:,} bytes, over the limit of "
+                                 f"{MAX_JSON_BYTES:,} for a scene file")
             text, where = path.read_text(encoding="utf-8"), str(path)
         else:
             text, where = str(text_or_path), "<json text>"
+            if len(text) > MAX_JSON_BYTES:
+                raise SceneError(f"{where}: {len(text):,} characters, over the limit of "
+                                 f"{MAX_JSON_BYTES:,} for a scene")
         try:
             data = json.loads(text)
         except json.JSONDecodeError as err:
             raise SceneError(f"{where}: malformed JSON at line {err.lineno} column {err.colno}: "
                              f"{err.msg}") from None
+        except RecursionError:
+            raise SceneError(f"{where}: JSON nested too deeply for a scene") from None
         return cls.from_dict(data, validate=validate)
 
     # -- validation --------------------------------------------------------------
@@ -361,8 +388,21 @@ def _is_required(f) -> bool:
 
 def _number(value: Any, where: str, name: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _fail(where, name, f"must be a number, got {value!r}")
-    return float(value)
+        raise _fail(where, name, f"must be a number, got {_short(value)}")
+    try:
+        number = float(value)
+    except OverflowError:
+        number = math.inf
+    if not math.isfinite(number) or abs(number) > MAX_MAGNITUDE:
+        raise _fail(where, name, f"must be a finite number within +-{MAX_MAGNITUDE:g} "
+                                 f"(metres, radians), got {_short(value)}")
+    return number
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    """``repr(value)``, cut to ``limit`` characters (a 400-digit number stays readable)."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
 def _string(value: Any, where: str, name: str, optional: bool = False) -> str | None:

@@ -14,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ilcrf_pyro import Scene, SceneError, SceneObject, Surface
+from ilcrf_pyro.scene import MAX_MAGNITUDE
 
 
 def _square(cx: float, cy: float, half: float) -> list[list[float]]:
@@ -91,7 +92,8 @@ def test_to_trimesh_places_boxes_and_cylinders():
 
 
 # -- property test: any valid scene survives the JSON round trip exactly ------------------
-finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infinity=False)
+finite = st.floats(min_value=-MAX_MAGNITUDE, max_value=MAX_MAGNITUDE, allow_nan=False,
+                   allow_infinity=False)  # the grammar's range
 positive = st.floats(min_value=1e-6, max_value=1e3, allow_nan=False, allow_infinity=False)
 names = st.text(min_size=1, max_size=12).filter(lambda s: s.strip() != "")
 vec2 = st.tuples(finite, finite)
@@ -222,6 +224,63 @@ def test_bad_input_names_scene_object_and_field(case):
 def test_malformed_json_is_a_value_error(text, fragment):
     with pytest.raises(ValueError, match=fragment):
         Scene.from_json(text) if text.startswith("{") else Scene.from_dict(json.loads(text))
+
+
+def _with(path: tuple, value) -> str:
+    data = good_scene_dict()
+    target = data
+    for key in path[:-1]:
+        target = target[key]
+    target[path[-1]] = value
+    return json.dumps(data)
+
+
+@pytest.mark.parametrize("text, fragment", [
+    (_with(("furniture", 0, "position", 0), 1e308), r"'position' must be a finite number "
+                                                    r"within \+-10000"),
+    (_with(("objects", 0, "yaw"), 1e300), r"'yaw' must be a finite number"),
+    (_with(("objects", 0, "size", 1), float("nan")), r"'size' must be a finite number"),
+    (_with(("extent", 1, 0), float("inf")), r"'extent' must be a finite number"),
+    (_with(("furniture", 0, "support_surfaces", 0, "height"), -2e4),
+     r"'height' must be a finite number"),
+    (_with(("objects", 0, "position", 2), int("9" * 400)), r"got 9999.*\(400 characters\)"),
+    ('{"a": ' + "[" * 5000 + "]" * 5000 + "}", "nested too deeply"),
+    ("not json at all\n" * 100, "neither JSON text"),
+    ("x" * 5000, "neither JSON text"),
+])
+def test_scene_json_grammar_limits_are_one_error(text, fragment):
+    """Numbers beyond the documented range, overflowing integers, deep nesting and text
+    that is neither JSON nor a file: one SceneError (a ValueError) each, no traceback from
+    deep inside (OverflowError, RecursionError, OSError 'File name too long')."""
+    with pytest.raises(SceneError, match=fragment):
+        Scene.from_json(text)
+
+
+JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner,
+                                                               max_size=4), max_leaves=20)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.sampled_from([("id",), ("room_type",), ("extent",), ("extent", 0), ("furniture",),
+                        ("furniture", 0), ("furniture", 0, "position"),
+                        ("furniture", 0, "size", 2), ("furniture", 0, "support_surfaces"),
+                        ("furniture", 0, "seats"), ("objects", 0), ("objects", 0, "yaw"),
+                        ("objects", 0, "support"), ("objects", 0, "shape"),
+                        ("objects", 0, "mesh")]), JSON_VALUES)
+def test_any_json_value_anywhere_is_a_scene_or_one_scene_error(path, value):
+    """Fuzz: a good scene with any JSON value put at one of its fields either loads (and
+    validates) or raises SceneError; never another exception."""
+    try:
+        text = _with(path, value)
+    except (TypeError, IndexError, KeyError):  # the path runs through a replaced value
+        return
+    try:
+        scene = Scene.from_json(text)
+    except SceneError:
+        return
+    assert scene.validate() is scene
 
 
 def test_missing_file_is_a_clear_error(tmp_path):
