@@ -273,6 +273,21 @@ def test_loading_a_non_model_file_names_it(tmp_path):
         FittedModel.load(tmp_path / "other.pt")
 
 
+@pytest.mark.parametrize("part, corrupt", [
+    ("context", lambda r: r["context"]["edges"].__setitem__(0, r["context"]["edges"][0][:3])),
+    ("support", lambda r: r.__setitem__("support", {"nonsense": 1})),
+    ("affordances", lambda r: r["affordances"].pop("theta")),
+])
+def test_a_corrupt_part_of_a_model_file_is_named(fitted, tmp_path, part, corrupt):
+    """'not enough values to unpack' and the like come with the file and the field."""
+    path = fitted["ilcrf"].save(tmp_path / "m.pt")
+    record = torch.load(path, weights_only=True)
+    corrupt(record)
+    torch.save(record, tmp_path / "bad.pt")
+    with pytest.raises(ValueError, match=rf"bad\.pt': corrupt model file: field '{part}' \("):
+        FittedModel.load(tmp_path / "bad.pt")
+
+
 def test_model_files_check_their_version_and_read_version_1(fitted, task, tmp_path):
     """A newer format is a clear error; a version 1 file (engine options under
     [arrangement], alpha_h and mix_weight for every model, affordances learned under the

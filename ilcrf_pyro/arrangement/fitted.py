@@ -172,18 +172,23 @@ class FittedModel:
         if version not in (1, MODEL_VERSION):
             raise ValueError(f"{where}: model file version {version!r}; this ilcrf-pyro reads "
                              f"versions 1 to {MODEL_VERSION}")
-        try:
-            variant = record["variant"] if version == MODEL_VERSION else _from_version_1(
-                record["variant"])
-            spec = ModelSpec.from_dict(variant, source=str(path))
-            affordances = (None if record["affordances"] is None else
+        def part(name: str, build):
+            try:
+                return build()
+            except (KeyError, TypeError, AttributeError, IndexError, ValueError,
+                    RuntimeError) as error:
+                raise ValueError(f"{where}: corrupt model file: field {name!r} "
+                                 f"({type(error).__name__}: {error})") from error
+
+        variant = part("variant", lambda: record["variant"] if version == MODEL_VERSION
+                       else _from_version_1(record["variant"]))
+        spec = ModelSpec.from_dict(variant, source=str(path))  # names the file and key
+        affordances = part("affordances", lambda: None if record["affordances"] is None else
                            LearnedAffordances.from_dict(record["affordances"], where))
-            context = (None if record["context"] is None
+        context = part("context", lambda: None if record["context"] is None
                        else ObjectContext.from_dict(record["context"]))
-            return cls(spec, SupportModel.from_dict(record["support"]), affordances, context)
-        except (KeyError, TypeError, AttributeError) as error:
-            raise ValueError(f"{where}: corrupt model file ({type(error).__name__}: "
-                             f"{error})") from error
+        support = part("support", lambda: SupportModel.from_dict(record["support"]))
+        return cls(spec, support, affordances, context)
 
 
 def _from_version_1(variant: dict) -> dict:
