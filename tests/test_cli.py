@@ -132,9 +132,8 @@ def test_fit_then_arrange_round_trip(fitted, tmp_path):
                     str(fitted / "scene.json"), "--objects", "laptop,book", "--out",
                     str(tmp_path / "again.json"), "--sweeps", "6")
     assert again.returncode == 0, again.stderr
-    first = json.loads(out.read_text())
-    second = json.loads((tmp_path / "again.json").read_text())
-    assert first["placements"] == second["placements"]
+    assert out.read_bytes() == (tmp_path / "again.json").read_bytes()  # byte-reproducible
+    assert "arranged in" in again.stdout  # the time is printed, not stored
 
 
 def test_fit_from_a_json_list_and_a_folder(tmp_path):

@@ -77,7 +77,7 @@ def run_arrange(args: argparse.Namespace) -> int:
                                 **settings)
     seconds = time.perf_counter() - start
     payload = {"model": fitted.name, "scene": scene.id, "seed": args.seed,
-               "settings": settings, "seconds": round(seconds, 3),
+               "settings": settings,
                "placements": placements_json(result)}
     write_json(Path(args.out), payload)
     written = [args.out]
@@ -95,7 +95,7 @@ def run_arrange(args: argparse.Namespace) -> int:
         print(f"{placed['category']:>16s} at ({x:6.2f}, {y:6.2f}, {z:5.2f}) on "
               f"{placed['support'] or 'floor'}  (density mass near it "
               f"{placed['density']['mass_within_0.25m']:.2f})")
-    print(f"wrote {', '.join(written)}")
+    print(f"wrote {', '.join(written)} (arranged in {seconds:.1f} s)")
     return 0
 
 
