@@ -359,3 +359,29 @@ def test_an_interrupted_fit_prints_one_line_and_leaves_no_file(tmp_path, signum,
     assert process.returncode == status, err
     assert err == f"ilcrf fit: {word}\n"
     assert list(out.iterdir()) == []
+
+
+def test_an_interrupted_demo_leaves_the_old_folder_as_it_was(tmp_path):
+    """The demo writes into a staging folder beside --out and moves its files in only at
+    the end: interrupted after model.pt is written, the old folder is untouched and no new
+    or temporary file is left."""
+    import time
+
+    out = tmp_path / "demo"
+    out.mkdir()
+    (out / "summary.json").write_text("old")
+    (out / "report.md").write_text("old report")
+    before = _tree(out)
+    process = subprocess.Popen([sys.executable, "-m", "ilcrf_pyro", "demo", "--quick",
+                                "--quiet", "--out", str(out)], stderr=subprocess.PIPE,
+                               stdout=subprocess.PIPE, text=True, env=os.environ.copy())
+    deadline = time.monotonic() + 240
+    while not list(tmp_path.glob(".demo.staged.*/model.pt")):
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.2)
+    process.send_signal(2)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 130 and err.endswith("ilcrf demo: interrupted\n"), err
+    assert _tree(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["demo"]

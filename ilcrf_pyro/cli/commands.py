@@ -16,6 +16,7 @@ from ilcrf_pyro.cli.common import (
     load_scenes,
     read_json,
     read_scene,
+    staged_files,
     user_errors,
     write_json,
     write_text,
@@ -79,17 +80,16 @@ def run_arrange(args: argparse.Namespace) -> int:
     payload = {"model": fitted.name, "scene": scene.id, "seed": args.seed,
                "settings": settings,
                "placements": placements_json(result)}
-    write_json(Path(args.out), payload)
-    written = [args.out]
-    with user_errors():
+    targets = [Path(p) for p in (args.out, args.glb, args.png, args.scene_out) if p]
+    with user_errors(), staged_files(targets) as staged:  # all the files or none
+        write_json(staged[Path(args.out)], payload)
         if args.glb:
-            written.append(str(export_glb(Path(args.glb), scene, result)))
+            export_glb(staged[Path(args.glb)], scene, result)
         if args.png:
-            written.append(str(arrangement_png(Path(args.png), scene, result,
-                                                f"{fitted.name}: {scene.id}")))
+            arrangement_png(staged[Path(args.png)], scene, result, f"{fitted.name}: {scene.id}")
         if args.scene_out:
-            placements_to_scene(scene, result).save(args.scene_out)
-            written.append(args.scene_out)
+            placements_to_scene(scene, result).save(staged[Path(args.scene_out)])
+    written = [str(p) for p in targets]
     for placed in payload["placements"]:
         x, y, z = placed["position"]
         print(f"{placed['category']:>16s} at ({x:6.2f}, {y:6.2f}, {z:5.2f}) on "

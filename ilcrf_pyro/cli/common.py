@@ -5,6 +5,8 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -145,6 +147,47 @@ def _same_file(a: Path, b: Path) -> bool:
     if a.exists() and b.exists():
         return os.path.samefile(a, b)
     return a.resolve() == b.resolve()
+
+
+@contextlib.contextmanager
+def staged_folder(target: Path) -> Iterator[Path]:
+    """A temporary folder beside ``target`` for a command's files: on success each is
+    moved into ``target`` (created if needed; same-named files replaced), on any error or
+    interrupt the folder is removed and ``target`` is as it was (no new file beside old
+    ones)."""
+    parent = target.absolute().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.staged.", dir=parent))
+    try:
+        yield staging
+        target.mkdir(parents=True, exist_ok=True)
+        for path in sorted(p for p in staging.rglob("*") if p.is_file()):
+            destination = target / path.relative_to(staging)
+            destination.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(path, destination)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def staged_files(targets: list[Path]) -> Iterator[dict[Path, Path]]:
+    """``{target: temporary path beside it (same suffix)}`` to write the files of one
+    command into; all are renamed onto their targets once every one is written, and on
+    any error or interrupt none is (the temporary files are removed)."""
+    staged = {}
+    try:
+        for target in targets:
+            target.absolute().parent.mkdir(parents=True, exist_ok=True)
+            fd, name = tempfile.mkstemp(dir=target.absolute().parent,
+                                        prefix=f".{target.stem}.staged.", suffix=target.suffix)
+            os.close(fd)
+            staged[target] = Path(name)
+        yield staged
+        for target, path in staged.items():
+            os.replace(path, target)
+    finally:
+        for path in staged.values():
+            path.unlink(missing_ok=True)
 
 
 def write_json(path: Path, payload) -> None:

@@ -11,7 +11,7 @@ from pathlib import Path
 from tqdm.auto import tqdm
 
 from ilcrf_pyro.cli.commands import arrangement_png, export_glb, placements_json
-from ilcrf_pyro.cli.common import UserError, user_errors, write_json, write_text
+from ilcrf_pyro.cli.common import UserError, staged_folder, user_errors, write_json, write_text
 
 #: The demo's small settings (chosen so that the whole demo runs in well under 3 minutes
 #: on two CPU cores).
@@ -35,9 +35,12 @@ def run_demo(args: argparse.Namespace) -> int:
         if getattr(args, key) is None:
             setattr(args, key, value)
     out = Path(args.out)
-    with user_errors():
-        out.mkdir(parents=True, exist_ok=True)
-        return _demo(args, out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {args.out}: is a file; give a folder")
+    with user_errors(), staged_folder(out) as staging:  # all the files or none
+        status = _demo(args, staging)
+    print(f"wrote {out / 'summary.json'}, {out / 'report.md'}, the figures and arranged.glb")
+    return status
 
 
 def _demo(args: argparse.Namespace, out: Path) -> int:
@@ -199,8 +202,7 @@ def _demo(args: argparse.Namespace, out: Path) -> int:
                                                for n, e in errors.items()))
     print(f"labeling {labeled['scene']}: {labeled['accuracy']:.1f} % of "
           f"{labeled['num_scored']} segments")
-    print(f"\nwrote {out / 'summary.json'}, {out / 'report.md'}, {len(figures)} figures and "
-          f"{glb.name} in {timings['total_s']:.0f} s")
+    print(f"\n{len(figures)} figures and {glb.name} in {timings['total_s']:.0f} s")
     return 0
 
 
