@@ -146,11 +146,23 @@ class SceneObject:
         return box_footprint(self.position[:2], self.size[:2], self.yaw)
 
     def to_trimesh(self):
-        """World-placed ``trimesh.Trimesh``: the mesh file if given, else the primitive."""
+        """World-placed ``trimesh.Trimesh``: the mesh file if given (OBJ, GLB or PLY, read
+        by :func:`ilcrf_pyro.pointcloud.read_mesh`: a GLB is y-up), else the primitive.
+
+        Raises:
+            SceneError: the mesh file is missing, of another type or holds no mesh (naming
+                the object and the file).
+        """
         import trimesh
 
         if self.mesh is not None:
-            mesh = trimesh.load(self.mesh, force="mesh")
+            from ilcrf_pyro.pointcloud import read_mesh
+
+            try:
+                mesh = read_mesh(self.mesh)
+            except (ValueError, OSError) as error:
+                raise SceneError(f"object {self.id!r}: field 'mesh' {self.mesh!r}: "
+                                 f"{error}") from None
         elif self.shape == "cylinder":
             radius = 0.5 * min(self.size[0], self.size[1])
             mesh = trimesh.creation.cylinder(radius=radius, height=self.size[2], sections=24)

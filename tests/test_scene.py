@@ -82,6 +82,27 @@ def test_without_objects_drops_category_and_dangling_supports():
     assert scene.without_objects().objects == ()
 
 
+def test_mesh_files_are_read_upright_or_refused_with_the_object_named(tmp_path):
+    import dataclasses
+
+    import trimesh
+
+    from ilcrf_pyro.pointcloud import write_mesh
+
+    lamp = trimesh.creation.box(extents=(0.2, 0.2, 1.0))
+    lamp.apply_translation((0.0, 0.0, 0.5))  # a 1 m tall box standing on z = 0
+    path = write_mesh(tmp_path / "lamp.glb", lamp)  # stored y-up, as glTF specifies
+    obj = SceneObject("lamp_1", "floor_light", (1.0, 2.0, 0.5), 0.0, (0.2, 0.2, 1.0),
+                      mesh=str(path))
+    np.testing.assert_allclose(obj.to_trimesh().bounds, [[0.9, 1.9, 0.5], [1.1, 2.1, 1.5]],
+                               atol=1e-9)  # read back z-up, then placed
+    (tmp_path / "lamp.stl").write_bytes(b"solid x\nendsolid x\n")
+    for mesh, fragment in ((tmp_path / "lamp.stl", r"unknown mesh suffix '\.stl'"),
+                           (tmp_path / "gone.obj", "mesh file not found")):
+        with pytest.raises(SceneError, match=rf"object 'lamp_1': field 'mesh' .*{fragment}"):
+            dataclasses.replace(obj, mesh=str(mesh)).to_trimesh()
+
+
 def test_to_trimesh_places_boxes_and_cylinders():
     scene = Scene.from_dict(good_scene_dict())
     desk = scene.get("desk_1").to_trimesh()
