@@ -285,58 +285,96 @@ def _tree(folder) -> dict:
             if p.is_file()}
 
 
-@pytest.mark.parametrize("case, fragment", [
-    ("out_is_the_model", "--out {model}: is the same file as --model"),
-    ("out_is_the_scene", "--out {scene}: is the same file as --scene"),
-    ("scene_out_is_out", "--scene-out {work}/r.json: is the same file as --out"),
-    ("out_is_a_folder", "--out {work}/folder: is a folder"),
-    ("out_below_a_file", "--out {work}/scene.json/r.json: {work}/scene.json is a file"),
-    ("out_is_empty", "--out: give a file name"),
-    ("glb_suffix", "--glb {work}/room.obj: the suffix must be one of .glb, .ply"),
-    ("png_suffix", "--png {work}/room.jpg: the suffix must be one of .png"),
-])
-def test_arrange_refuses_bad_outputs_before_any_work(fitted, tmp_path, case, fragment):
-    """Exit 2, one line naming the user's path, and no file created or changed, before the
-    model is even read."""
+def _probe_files(work, fitted) -> dict:
+    """The files a probe may name, in ``work``: copies of the model and scene, bad scenes
+    and a corrupt model (issue 15's list)."""
     import shutil
 
-    work = tmp_path / "work"
-    work.mkdir()
+    import torch
+
     model, scene = work / "model.pt", work / "scene.json"
     shutil.copyfile(fitted / "model.pt", model)
     shutil.copyfile(fitted / "scene.json", scene)
     (work / "folder").mkdir()
-    out = {"out_is_the_model": [str(model)], "out_is_the_scene": [str(scene)],
-           "scene_out_is_out": [str(work / "r.json"), "--scene-out", str(work / "r.json")],
-           "out_is_a_folder": [str(work / "folder")],
-           "out_below_a_file": [str(scene / "r.json")],
-           "out_is_empty": [""],
-           "glb_suffix": [str(work / "r.json"), "--glb", str(work / "room.obj")],
-           "png_suffix": [str(work / "r.json"), "--png", str(work / "room.jpg")]}[case]
+    good = json.loads(scene.read_text())
+    for name, edit in (("huge", lambda d: d["furniture"][0]["position"].__setitem__(0, 1e308)),
+                       ("digits", lambda d: d["objects"][0]["position"].__setitem__(
+                           0, int("9" * 400))),
+                       ("stl_mesh", lambda d: d["furniture"][0].__setitem__("mesh", "x.stl"))):
+        data = json.loads(json.dumps(good))
+        edit(data)
+        (work / f"{name}.json").write_text(json.dumps(data))
+    (work / "nested.json").write_text('{"a": ' + "[" * 5000 + "]" * 5000 + "}")
+    record = torch.load(model, weights_only=True)
+    record["context"]["edges"][0] = record["context"]["edges"][0][:3]
+    torch.save(record, work / "corrupt.pt")
+    return {"model": model, "scene": scene, "work": work}
+
+
+def _arrange(model="{work}/model.pt", scene="{work}/scene.json", *extra, out="{work}/r.json"):
+    return ["arrange", "--model", model, "--scene", scene, "--objects", "laptop", "--out", out,
+            *extra]
+
+
+#: Issue 15's probes: each is exit 2, one line on stderr (holding the fragment), and no
+#: file created or changed.
+PROBES = {
+    "out_is_the_model": (_arrange(out="{work}/model.pt"),
+                         "--out {work}/model.pt: is the same file as --model"),
+    "out_is_the_scene": (_arrange(out="{work}/scene.json"),
+                         "--out {work}/scene.json: is the same file as --scene"),
+    "scene_out_is_out": (_arrange("{work}/model.pt", "{work}/scene.json", "--scene-out",
+                                  "{work}/r.json"),
+                         "--scene-out {work}/r.json: is the same file as --out"),
+    "out_is_a_folder": (_arrange(out="{work}/folder"), "--out {work}/folder: is a folder"),
+    "out_below_a_file": (_arrange(out="{work}/scene.json/r.json"),
+                         "--out {work}/scene.json/r.json: {work}/scene.json is a file"),
+    "out_is_empty": (_arrange(out=""), "--out: give a file name"),
+    "glb_suffix": (_arrange("{work}/model.pt", "{work}/scene.json", "--glb", "{work}/r.obj"),
+                   "--glb {work}/r.obj: the suffix must be one of .glb, .ply"),
+    "png_suffix": (_arrange("{work}/model.pt", "{work}/scene.json", "--png", "{work}/r.jpg"),
+                   "--png {work}/r.jpg: the suffix must be one of .png"),
+    "coordinate_1e308": (_arrange(scene="{work}/huge.json"),
+                         "'position' must be a finite number within +-10000"),
+    "integer_400_digits": (_arrange(scene="{work}/digits.json"), "(400 characters)"),
+    "nested_json": (_arrange(scene="{work}/nested.json"), "JSON nested too deeply"),
+    "unsupported_mesh_with_glb": (_arrange("{work}/model.pt", "{work}/stl_mesh.json", "--glb",
+                                           "{work}/r.glb"), "field 'mesh' 'x.stl'"),
+    "corrupt_model_context": (_arrange(model="{work}/corrupt.pt"),
+                              "corrupt model file: field 'context'"),
+    "negative_seed": (_arrange("{work}/model.pt", "{work}/scene.json", "--seed", "-1"),
+                      "--seed: must lie in [0, 2**63), got -1"),
+    "seed_2_to_64": (_arrange("{work}/model.pt", "{work}/scene.json", "--seed",
+                              str(2 ** 64)), "--seed: must lie in [0, 2**63)"),
+    "fit_out_is_the_data": (["fit", "--data", "{work}/scene.json", "--out", "{work}/scene.json"],
+                            "--out {work}/scene.json: is the same file as --data"),
+    "label_out_is_the_scene": (["label", "--scene", "{work}/scene.json", "--out",
+                                "{work}/scene.json"], "is the same file as --scene"),
+    "plot_out_is_the_input": (["plot", "affordances", "{work}/model.pt", "--out",
+                               "{work}/model.pt"], "is the same file as input 1"),
+    "plot_resolution_1e-6": (["plot", "affordances", "{work}/model.pt", "--out", "{work}/a.png",
+                              "--resolution", "1e-6"], "--resolution: resolution 1e-06 m"),
+    "plot_resolution_0.001": (["plot", "affordances", "{work}/model.pt", "--out",
+                               "{work}/a.png", "--resolution", "0.001"],
+                              "use a resolution of at least 0.034 m"),
+    "compare_one_room": (["compare", "--data", "{work}/scene.json", "--models", "obj",
+                          "--out", "{work}/cmp"], "1 room(s) cannot make 5 folds"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(PROBES))
+def test_a_careless_user_gets_one_line_and_loses_nothing(fitted, tmp_path, case):
+    work = tmp_path / "work"
+    work.mkdir()
+    names = _probe_files(work, fitted)
+    args, fragment = PROBES[case]
     before = _tree(work)
-    result = run_cli("arrange", "--model", str(model), "--scene", str(scene), "--objects",
-                     "laptop", "--quiet", "--out", *out)
+    result = run_cli(*[a.format(**names) for a in args], "--quiet")
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()
-    expected = fragment.format(model=model, scene=scene, work=work)
-    assert len(lines) == 1 and expected in lines[0], result.stderr
-    assert _tree(work) == before
-
-
-@pytest.mark.parametrize("command", ["fit", "label", "plot"])
-def test_other_commands_refuse_an_output_that_is_an_input(tmp_path, command):
-    scene_file = tmp_path / "rooms.json"
-    from ilcrf_pyro.data import make_synthetic
-
-    make_synthetic(1, seed=2)[0].save(scene_file)
-    before = scene_file.read_bytes()
-    args = {"fit": ["fit", "--data", str(scene_file)],
-            "label": ["label", "--scene", str(scene_file)],
-            "plot": ["plot", "confusion", str(scene_file)]}[command]
-    result = run_cli(*args, "--out", str(scene_file), "--quiet")
-    assert result.returncode == 2
-    assert "is the same file as" in result.stderr and result.stderr.count("\n") == 1
-    assert scene_file.read_bytes() == before
+    assert len(lines) == 1 and fragment.format(**names) in lines[0], result.stderr
+    assert "Traceback" not in result.stderr
+    assert _tree(work) == before  # nothing created or changed
 
 
 @pytest.mark.parametrize("signum, status, word", [(2, 130, "interrupted"),

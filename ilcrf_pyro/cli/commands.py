@@ -208,7 +208,8 @@ def run_compare(args: argparse.Namespace) -> int:
     scenes = load_scenes(args.data, rooms=rooms, seed=args.seed)
     folds = args.folds or (2 if args.quick else 5)
     if len(scenes) < folds:
-        raise UserError(f"{len(scenes)} rooms cannot make {folds} folds")
+        raise UserError(f"--data {args.data}: {len(scenes)} room(s) cannot make {folds} "
+                        f"folds (cross-validation needs at least one room per fold; --folds)")
     scenarios = ("partially_filled",) if args.quick else ("partially_filled", "empty")
     start = time.perf_counter()
     with user_errors():

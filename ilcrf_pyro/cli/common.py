@@ -75,6 +75,8 @@ def read_json(path: Path):
         return json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
         raise UserError(f"{str(path)!r} is not valid JSON ({error})") from error
+    except RecursionError:
+        raise UserError(f"{str(path)!r}: JSON nested too deeply") from None
 
 
 def read_scene(path: Path):

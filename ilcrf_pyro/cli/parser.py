@@ -20,10 +20,18 @@ from ilcrf_pyro.cli.demo import DEMO_SIZES, run_demo
 
 
 # ------------------------------------------------------------------------------ parser
+class _Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors are one line on stderr (exit status 2),
+    pointing at ``--help`` instead of printing the usage block."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``ilcrf`` (one sub-command per job)."""
     hidden = argparse.SUPPRESS
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="ilcrf", description="ilcrf-pyro: 3D indoor scenes modelled through hidden human "
         "context (Infinite Latent CRFs).")
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
