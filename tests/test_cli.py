@@ -357,6 +357,11 @@ PROBES = {
     "plot_resolution_0.001": (["plot", "affordances", "{work}/model.pt", "--out",
                                "{work}/a.png", "--resolution", "0.001"],
                               "use a resolution of at least 0.034 m"),
+    "compare_out_is_a_file": (["compare", "--data", "synthetic", "--quick", "--models", "obj",
+                               "--out", "{work}/scene.json"],
+                              "--out {work}/scene.json: is a file; give a folder"),
+    "demo_out_is_a_file": (["demo", "--quick", "--out", "{work}/scene.json"],
+                           "--out {work}/scene.json: is a file; give a folder"),
     "compare_one_room": (["compare", "--data", "{work}/scene.json", "--models", "obj",
                           "--out", "{work}/cmp"], "1 room(s) cannot make 5 folds"),
 }

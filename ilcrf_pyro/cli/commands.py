@@ -10,6 +10,7 @@ from pathlib import Path
 
 from ilcrf_pyro.cli.common import (
     UserError,
+    check_output_folder,
     check_outputs,
     load_affordances,
     load_fitted,
@@ -17,6 +18,7 @@ from ilcrf_pyro.cli.common import (
     read_json,
     read_scene,
     staged_files,
+    staged_folder,
     user_errors,
     write_json,
     write_text,
@@ -196,6 +198,7 @@ COMPARE_QUICK_ARRANGEMENT = {"num_sweeps": 12, "burn_in": 4, "grid_step": 0.2, "
 def run_compare(args: argparse.Namespace) -> int:
     from ilcrf_pyro.arrangement.evaluation import cross_validate
 
+    check_output_folder("--out", args.out)
     learning = dict(COMPARE_QUICK_LEARNING) if args.quick else {}
     if args.iterations:
         learning["num_iterations"] = args.iterations
@@ -218,9 +221,10 @@ def run_compare(args: argparse.Namespace) -> int:
     result["seconds"] = round(time.perf_counter() - start, 2)
     result["data"], result["quick"] = args.data, bool(args.quick)
     out = Path(args.out)
-    write_json(out / "compare.json", result)
     table = _compare_markdown(result, [v.name for v in variants])
-    write_text(out / "compare.md", table)
+    with user_errors(), staged_folder(out) as staging:  # both files or neither
+        write_json(staging / "compare.json", result)
+        write_text(staging / "compare.md", table)
     print(table)
     print(f"wrote {out / 'compare.json'} and {out / 'compare.md'}")
     return 0

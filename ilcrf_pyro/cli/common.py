@@ -130,19 +130,35 @@ def check_outputs(outputs: dict[str, str | None], inputs: dict[str, str | None])
         path = Path(text)
         if path.is_dir():
             raise UserError(f"{option} {text}: is a folder; give a file name")
-        folder = path.absolute().parent
-        while not folder.exists():  # the writers create missing folders below this one
-            folder = folder.parent
-        if not folder.is_dir():
-            raise UserError(f"{option} {text}: {folder} is a file, not a folder")
-        if not os.access(folder, os.W_OK | os.X_OK):
-            raise UserError(f"{option} {text}: folder {folder} is not writable")
+        _check_creatable(option, text, path.absolute().parent)
         for other, given in {**inputs, **{k: str(v) for k, v in resolved.items()}}.items():
             if given is not None and _same_file(path, Path(given)):
                 role = "an input" if other in inputs else "another output"
                 raise UserError(f"{option} {text}: is the same file as {other} {given} "
                                 f"({role}); choose another name")
         resolved[option] = path
+
+
+def check_output_folder(option: str, text: str) -> None:
+    """Refuse, before any work, an output folder that is a file or cannot be created or
+    written (a :class:`UserError` naming the option and the path)."""
+    if not str(text).strip():
+        raise UserError(f"{option}: give a folder name (got an empty path)")
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise UserError(f"{option} {text}: is a file; give a folder")
+    _check_creatable(option, text, path.absolute())
+
+
+def _check_creatable(option: str, text: str, folder: Path) -> None:
+    """``folder`` exists and is writable, or can be created (the writers create missing
+    folders): its nearest existing ancestor is a writable folder."""
+    while not folder.exists():
+        folder = folder.parent
+    if not folder.is_dir():
+        raise UserError(f"{option} {text}: {folder} is a file, not a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UserError(f"{option} {text}: folder {folder} is not writable")
 
 
 def _same_file(a: Path, b: Path) -> bool:

@@ -11,7 +11,14 @@ from pathlib import Path
 from tqdm.auto import tqdm
 
 from ilcrf_pyro.cli.commands import arrangement_png, export_glb, placements_json
-from ilcrf_pyro.cli.common import UserError, staged_folder, user_errors, write_json, write_text
+from ilcrf_pyro.cli.common import (
+    UserError,
+    check_output_folder,
+    staged_folder,
+    user_errors,
+    write_json,
+    write_text,
+)
 
 #: The demo's small settings (chosen so that the whole demo runs in well under 3 minutes
 #: on two CPU cores).
@@ -34,9 +41,8 @@ def run_demo(args: argparse.Namespace) -> int:
     for key, value in sizes.items():  # an option given on the command line wins
         if getattr(args, key) is None:
             setattr(args, key, value)
+    check_output_folder("--out", args.out)
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {args.out}: is a file; give a folder")
     with user_errors(), staged_folder(out) as staging:  # all the files or none
         status = _demo(args, staging)
     print(f"wrote {out / 'summary.json'}, {out / 'report.md'}, the figures and arranged.glb")
