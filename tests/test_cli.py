@@ -279,6 +279,15 @@ def test_plot_unknown_class(fitted, tmp_path):
     assert "Traceback" not in result.stderr
 
 
+def _interruptible() -> None:
+    """Popen's ``preexec_fn``: SIGINT back to its default in the child. A test run from a
+    background job inherits SIGINT ignored, and Python then leaves it ignored (as it
+    should for a user's ``ilcrf fit &``)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _tree(folder) -> dict:
     """Every file under ``folder`` with its bytes (to see that nothing was written)."""
     return {p.relative_to(folder): p.read_bytes() for p in sorted(folder.rglob("*"))
@@ -394,7 +403,8 @@ def test_an_interrupted_fit_prints_one_line_and_leaves_no_file(tmp_path, signum,
     process = subprocess.Popen(
         [sys.executable, "-m", "ilcrf_pyro", "fit", "--data", "synthetic", "--rooms", "24",
          "--iterations", "50", "--quiet", "--out", str(out / "model.pt")],
-        stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=os.environ.copy())
+        stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=os.environ.copy(),
+        preexec_fn=_interruptible)
     assert process.stderr.readline().startswith("fitting")  # the work has begun
     time.sleep(1.0)
     process.send_signal(signum)
@@ -417,7 +427,8 @@ def test_an_interrupted_demo_leaves_the_old_folder_as_it_was(tmp_path):
     before = _tree(out)
     process = subprocess.Popen([sys.executable, "-m", "ilcrf_pyro", "demo", "--quick",
                                 "--quiet", "--out", str(out)], stderr=subprocess.PIPE,
-                               stdout=subprocess.PIPE, text=True, env=os.environ.copy())
+                               stdout=subprocess.PIPE, text=True, env=os.environ.copy(),
+                               preexec_fn=_interruptible)
     deadline = time.monotonic() + 240
     while not list(tmp_path.glob(".demo.staged.*/model.pt")):
         assert process.poll() is None, process.communicate()
