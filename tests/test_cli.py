@@ -439,3 +439,15 @@ def test_an_interrupted_demo_leaves_the_old_folder_as_it_was(tmp_path):
     assert process.returncode == 130 and err.endswith("ilcrf demo: interrupted\n"), err
     assert _tree(out) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["demo"]
+
+
+def test_an_input_that_is_no_file_is_not_an_output_clash(tmp_path, monkeypatch):
+    """``--data thor --out thor`` names a data set and a new file, not one file twice;
+    an existing input file is still protected."""
+    from ilcrf_pyro.cli.common import UserError, check_outputs
+
+    monkeypatch.chdir(tmp_path)
+    check_outputs({"--out": "thor"}, {"--data": "thor"})
+    (tmp_path / "rooms.json").write_text("[]")
+    with pytest.raises(UserError, match=r"is the same file as --data rooms\.json"):
+        check_outputs({"--out": "rooms.json"}, {"--data": "rooms.json"})

@@ -131,8 +131,10 @@ def check_outputs(outputs: dict[str, str | None], inputs: dict[str, str | None])
         if path.is_dir():
             raise UserError(f"{option} {text}: is a folder; give a file name")
         _check_creatable(option, text, path.absolute().parent)
-        for other, given in {**inputs, **{k: str(v) for k, v in resolved.items()}}.items():
-            if given is not None and _same_file(path, Path(given)):
+        # an input that is no file (``--data thor``, a scene id) cannot be overwritten
+        existing = {k: v for k, v in inputs.items() if v is not None and Path(v).is_file()}
+        for other, given in {**existing, **{k: str(v) for k, v in resolved.items()}}.items():
+            if _same_file(path, Path(given)):
                 role = "an input" if other in inputs else "another output"
                 raise UserError(f"{option} {text}: is the same file as {other} {given} "
                                 f"({role}); choose another name")

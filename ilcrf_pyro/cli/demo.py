@@ -273,9 +273,10 @@ def _report(summary: dict) -> str:
     table = summary["diagnostics"]["summary"]
     for name, stats in table.items():
         lines.append(f"| {name} | {_num(stats.get('rhat'))} | {_num(stats.get('ess_bulk'))} |")
-    if unmixed(table):
+    not_mixed = unmixed(table)
+    if not_mixed:
         lines += ["", f"**Warning: the chains have not mixed** (R-hat above {RHAT_MIXED} for "
-                  f"{', '.join(unmixed(table))}): these short chains disagree, so read the "
+                  f"{', '.join(not_mixed)}): these short chains disagree, so read the "
                   f"arrangement above as one sample, not the posterior; run longer chains "
                   f"(`arrangement_diagnostics(..., num_sweeps=...)`) before trusting it."]
     return "\n".join(lines) + "\n"
