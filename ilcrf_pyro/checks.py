@@ -8,6 +8,11 @@ from __future__ import annotations
 
 import math
 
+import torch
+
+#: The default device of every chain.
+CPU = torch.device("cpu")
+
 
 def _prefix(where: str) -> str:
     return f"{where}: " if where else ""
@@ -43,3 +48,33 @@ def check_bool(name: str, value, where: str = "") -> bool:
 
 
 __all__ = ["check_bool", "check_fraction", "check_int", "check_positive"]
+
+
+def check_device(value, where: str = "") -> torch.device:
+    """``value`` (a ``torch.device`` or a name such as ``"cpu"``, ``"cuda"``, ``"cuda:1"``)
+    as a ``torch.device`` that this machine has; ``"cuda"`` means the current CUDA device.
+
+    Raises:
+        ValueError: not a device name, or a device that torch does not see here (CUDA
+            without a CUDA device, an index past ``torch.cuda.device_count()``, MPS
+            without MPS).
+    """
+    try:
+        device = torch.device(value)
+    except (RuntimeError, TypeError) as error:
+        raise ValueError(f"{_prefix(where)}device must be a torch device such as 'cpu' or "
+                         f"'cuda', got {value!r}") from error
+    if device.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise ValueError(f"{_prefix(where)}device {str(device)!r}: torch sees no CUDA "
+                             f"device on this machine (torch {torch.__version__})")
+        if device.index is not None and device.index >= count:
+            raise ValueError(f"{_prefix(where)}device {str(device)!r}: this machine has "
+                             f"{count} CUDA device(s), 0 to {count - 1}")
+    elif device.type == "mps" and not torch.backends.mps.is_available():
+        raise ValueError(f"{_prefix(where)}device 'mps': torch sees no MPS device here")
+    elif device.type not in ("cpu", "cuda", "mps"):
+        raise ValueError(f"{_prefix(where)}device {str(device)!r}: ilcrf-pyro runs on 'cpu', "
+                         "'cuda' or 'mps'")
+    return device

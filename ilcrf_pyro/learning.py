@@ -405,7 +405,7 @@ def _start(scenes: list[Scene], settings: dict, device: torch.device,
     """The chains, the learned class names and their counts, fresh or resumed."""
     learned, counts = _select_classes(scenes, settings["classes"], settings["min_count"])
     dtype = getattr(torch, settings["dtype"])
-    prior = _prior_from_settings(settings, dtype)
+    prior = _prior_from_settings(settings, dtype).to(device, dtype)
     humans = settings_humans(settings)
     index = {name: m for m, name in enumerate(learned)}
     if resume is None:

@@ -57,10 +57,12 @@ from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import torch
+
 from ilcrf_pyro.affordances import DEFAULT_DENSITY, check_density
 from ilcrf_pyro.arrangement.algorithm import ArrangementSettings
 from ilcrf_pyro.arrangement.engines import ENGINES, Engine, Gibbs, engine_options
-from ilcrf_pyro.checks import check_bool
+from ilcrf_pyro.checks import CPU, check_bool, check_device
 from ilcrf_pyro.human_priors import HUMAN_PRIORS, DirichletProcess, HumanPrior, human_prior
 from ilcrf_pyro.learning import LearningSettings
 from ilcrf_pyro.scene import Scene
@@ -108,6 +110,10 @@ class ModelSpec:
         learning: the training phase's settings.
         arrangement: :func:`~ilcrf_pyro.arrangement.algorithm.arrange`'s settings.
         source: the file it was read from ("" if none); not part of equality.
+        device: where fitting and arrangement run their chains by default (a
+            ``torch.device``; any name :func:`~ilcrf_pyro.checks.check_device` accepts);
+            a property of this run, not of the model: not in the file form, not part of
+            equality.
     """
 
     name: str
@@ -121,9 +127,11 @@ class ModelSpec:
     learning: LearningSettings = field(default_factory=LearningSettings)
     arrangement: ArrangementSettings = field(default_factory=ArrangementSettings)
     source: str = field(default="", compare=False)
+    device: torch.device = field(default=CPU, compare=False)
 
     def __post_init__(self) -> None:
         where = self.where
+        object.__setattr__(self, "device", check_device(self.device, where))
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"{where}: name must be a non-empty string, got {self.name!r}")
         if not isinstance(self.description, str):
@@ -171,8 +179,10 @@ class ModelSpec:
                 "arrangement": dataclasses.asdict(self.arrangement)}
 
     @classmethod
-    def from_dict(cls, data: dict, *, source: str = "") -> ModelSpec:
-        """Parse a ``models/`` file's content (module docstring).
+    def from_dict(cls, data: dict, *, source: str = "",
+                  device: torch.device | str = "cpu") -> ModelSpec:
+        """Parse a ``models/`` file's content (module docstring); ``device`` as the
+        attribute.
 
         Raises:
             ValueError: unknown keys, keys of another prior or engine, bad values (the
@@ -220,7 +230,8 @@ class ModelSpec:
                 affordance_density=data.get("affordance_density", DEFAULT_DENSITY),
                 engine=ENGINES[engine_name](**given),
                 learning=LearningSettings(**tables["learning"]),
-                arrangement=ArrangementSettings(**tables["arrangement"]), source=source)
+                arrangement=ArrangementSettings(**tables["arrangement"]), source=source,
+                device=device)
         except ValueError as error:
             if str(error).startswith(where):
                 raise
@@ -259,7 +270,11 @@ class ModelSpec:
                 data["learning"][key] = value
             else:
                 raise ValueError(f"{self.where}: unknown setting {key!r}")
-        return ModelSpec.from_dict(data, source=self.source)
+        return ModelSpec.from_dict(data, source=self.source, device=self.device)
+
+    def to(self, device: torch.device | str) -> ModelSpec:
+        """The same specification with chains run on ``device`` by default."""
+        return dataclasses.replace(self, device=device)
 
     def with_arrangement(self, **overrides) -> ModelSpec:
         """A copy with arrangement settings or engine options changed, the changes a fitted
@@ -282,13 +297,16 @@ class ModelSpec:
                                      if key not in _fields(ArrangementSettings)})
 
     def fit(self, train_scenes: Sequence[Scene], *, progress: bool = False,
-            human_sets: Mapping | None = None) -> FittedModel:
+            human_sets: Mapping | None = None,
+            device: torch.device | str | None = None) -> FittedModel:
         """Fit on ``train_scenes``: :meth:`FittedModel.fit
         <ilcrf_pyro.arrangement.fitted.FittedModel.fit>` (support model, psi_oo and
-        affordances as the model needs; ``human_sets``: an oracle's humans)."""
+        affordances as the model needs; ``human_sets``: an oracle's humans; ``device``:
+        where the learning chains run, default :attr:`device`)."""
         from ilcrf_pyro.arrangement.fitted import FittedModel  # it imports this module
 
-        return FittedModel.fit(self, train_scenes, progress=progress, human_sets=human_sets)
+        return FittedModel.fit(self, train_scenes, progress=progress, human_sets=human_sets,
+                               device=device)
 
 
 # ------------------------------------------------------------------------------ files
@@ -302,13 +320,15 @@ def available_models(directory: str | os.PathLike | None = None) -> list[str]:
     return sorted(names)
 
 
-def load_model(name_or_path: str | os.PathLike, **overrides) -> ModelSpec:
+def load_model(name_or_path: str | os.PathLike, *, device: torch.device | str = "cpu",
+               **overrides) -> ModelSpec:
     """Read a variant file (a path, or a name looked up on the search path) with overrides
-    (:meth:`ModelSpec.with_settings`).
+    (:meth:`ModelSpec.with_settings`); ``device``: where its fitting and arrangement run
+    (:attr:`ModelSpec.device`).
 
     Raises:
         ValueError: no such file (listing the known names), malformed TOML, unknown keys
-            or bad values (naming the file and the key).
+            or bad values (naming the file and the key), a device this machine lacks.
     """
     path = _resolve(name_or_path)
     try:
@@ -316,7 +336,7 @@ def load_model(name_or_path: str | os.PathLike, **overrides) -> ModelSpec:
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
         raise ValueError(f"{str(path)!r}: cannot read model file ({error})") from error
     spec = ModelSpec.from_dict({"name": path.name.removesuffix(".toml"), **data},
-                               source=str(path))
+                               source=str(path), device=device)
     return spec.with_settings(**overrides) if overrides else spec
 
 

@@ -116,7 +116,7 @@ def test_fit_then_arrange_round_trip(fitted, tmp_path):
                      "--scene-out", str(tmp_path / "arranged.json"), "--sweeps", "6")
     assert result.returncode == 0, result.stderr
     payload = json.loads(out.read_text())
-    assert payload["model"] == "ilcrf"
+    assert payload["model"] == "ilcrf" and payload["device"] == "cpu"
     assert [p["category"] for p in payload["placements"]] == ["laptop", "book"]
     for placed in payload["placements"]:
         assert len(placed["position"]) == 3 and all(map(math.isfinite, placed["position"]))
@@ -130,9 +130,10 @@ def test_fit_then_arrange_round_trip(fitted, tmp_path):
     assert sum(o.id.startswith("arranged_") for o in arranged.objects) == 2
     again = run_cli("arrange", "--model", str(fitted / "model.pt"), "--scene",
                     str(fitted / "scene.json"), "--objects", "laptop,book", "--out",
-                    str(tmp_path / "again.json"), "--sweeps", "6")
+                    str(tmp_path / "again.json"), "--sweeps", "6", "--device", "cpu")
     assert again.returncode == 0, again.stderr
-    assert out.read_bytes() == (tmp_path / "again.json").read_bytes()  # byte-reproducible
+    # byte-reproducible, and --device cpu is the default
+    assert out.read_bytes() == (tmp_path / "again.json").read_bytes()
     assert "arranged in" in again.stdout  # the time is printed, not stored
 
 
@@ -355,6 +356,12 @@ PROBES = {
                       "--seed: must lie in [0, 2**63), got -1"),
     "seed_2_to_64": (_arrange("{work}/model.pt", "{work}/scene.json", "--seed",
                               str(2 ** 64)), "--seed: must lie in [0, 2**63)"),
+    "device_gpu": (_arrange("{work}/model.pt", "{work}/scene.json", "--device", "gpu"),
+                   "--device: device must be a torch device such as 'cpu' or 'cuda'"),
+    "device_cuda_99": (_arrange("{work}/model.pt", "{work}/scene.json", "--device", "cuda:99"),
+                       "--device: device 'cuda:99'"),
+    "fit_device_meta": (["fit", "--data", "synthetic", "--device", "meta"],
+                        "--device: device 'meta': ilcrf-pyro runs on 'cpu', 'cuda' or 'mps'"),
     "fit_out_is_the_data": (["fit", "--data", "{work}/scene.json", "--out", "{work}/scene.json"],
                             "--out {work}/scene.json: is the same file as --data"),
     "label_out_is_the_scene": (["label", "--scene", "{work}/scene.json", "--out",

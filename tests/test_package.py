@@ -57,3 +57,10 @@ def test_one_version_everywhere():
     citation = (repo / "CITATION.cff").read_text()
     assert re.search(r"^version: (\S+)$", citation, re.M).group(1) == ilcrf_pyro.__version__
     assert "Modeling 3D Environments through Hidden Human Context" in citation
+
+
+def test_the_metadata_names_the_papers_page():
+    from importlib.metadata import metadata
+
+    urls = metadata("ilcrf-pyro").get_all("Project-URL")
+    assert "Paper project page, http://pr.cs.cornell.edu/hallucinatinghumans" in urls

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+import torch
 from scipy.spatial import cKDTree
 from tqdm.auto import tqdm
 
@@ -40,7 +41,7 @@ from ilcrf_pyro.arrangement.placements import (
     SupportModel,
     placement_candidates,
 )
-from ilcrf_pyro.checks import check_int, check_positive
+from ilcrf_pyro.checks import CPU, check_int, check_positive
 from ilcrf_pyro.humans import HumanCandidates
 from ilcrf_pyro.scene import Scene, SceneObject
 
@@ -93,6 +94,8 @@ class ArrangementTask:
         humans: the candidate set C of the humans, or None: the room's lattice
             (``human_grid_step``, ``num_yaws``).
         progress: the engine shows a tqdm bar over its sweeps or steps.
+        device: where the engine's chain runs (the baselines Chance and Obj run on the
+            CPU whatever it says).
     """
 
     scene: Scene
@@ -101,6 +104,7 @@ class ArrangementTask:
     model: FittedModel
     humans: HumanCandidates | None = None
     progress: bool = False
+    device: torch.device = CPU
 
     def bar(self, total: int, unit: str) -> tqdm:
         """The engine's progress bar over ``total`` iterations (disabled unless
@@ -218,6 +222,7 @@ def neighbourhood_mode(points: np.ndarray, radius: float,
 
 def arrange(scene: Scene, categories: Sequence[str], model: FittedModel, *, seed: int = 0,
             humans: HumanCandidates | None = None, progress: bool = False,
+            device: torch.device | str | None = None,
             **overrides) -> ArrangementResult:
     """Place objects of ``categories`` in ``scene`` (Algorithm 2, module docstring).
 
@@ -231,15 +236,22 @@ def arrange(scene: Scene, categories: Sequence[str], model: FittedModel, *, seed
             true occupants of a synthetic room: an oracle).
         progress: show a tqdm bar over the engine's sweeps (Gibbs, Human+obj) or steps
             (SVI, NUTS).
+        device: where the chain runs (default ``model.device``: CPU unless the model
+            was loaded or fitted for another). The result is on the CPU either way; the
+            random streams of CPU and CUDA generators differ, so the same seed gives
+            another (equally valid) chain on another device.
         overrides: settings of this call only: :class:`ArrangementSettings` fields or
             options of the model's engine (``num_crfs``, ``truncation``, ...).
 
     Raises:
         ValueError: an unknown category (listing the known ones), a scene with no usable
-            support surface for a category, or a bad or unknown setting.
+            support surface for a category, a bad or unknown setting, or a device this
+            machine lacks.
     """
     if overrides:
         model = model.with_settings(**overrides)
+    if device is not None:
+        model = model.to(device)
     categories = list(categories)
     unknown = sorted(set(categories) - set(model.categories))
     if unknown:
@@ -250,7 +262,8 @@ def arrange(scene: Scene, categories: Sequence[str], model: FittedModel, *, seed
     settings = model.spec.arrangement
     candidates = [placement_candidates(scene, cat, model.support, grid_step=settings.grid_step,
                                        num_yaws=settings.num_yaws) for cat in categories]
-    task = ArrangementTask(scene, categories, candidates, model, humans, progress)
+    task = ArrangementTask(scene, categories, candidates, model, humans, progress,
+                           model.device)
     out = model.spec.engine.run(task, seed)
     chosen = out.chosen if out.chosen is not None else [
         task.mode(cands, density) for cands, density in zip(candidates, out.density,

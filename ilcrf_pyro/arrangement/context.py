@@ -155,14 +155,14 @@ class ObjectContext:
         if key not in self.distributions_:
             raise ValueError(f"({cat_a!r}, {cat_b!r}) is not an edge of E_Y; edges: "
                              f"{self.pairs_}")
-        dist, dtype = self.distributions_[key], torch.as_tensor(pos_a).dtype
+        dist, like = self.distributions_[key], torch.as_tensor(pos_a)
         if key != (cat_a, cat_b):
             pos_a, yaw_a, pos_b, yaw_b = pos_b, yaw_b, pos_a, yaw_a
         forward = dist.log_prob(relative_pose(*_f64(pos_a, yaw_a, pos_b, yaw_b)))
         if cat_a == cat_b:
             backward = dist.log_prob(relative_pose(*_f64(pos_b, yaw_b, pos_a, yaw_a)))
             forward = 0.5 * (forward + backward)
-        return forward.to(dtype)
+        return forward.to(like)
 
     def variance(self, cat_a: str, cat_b: str) -> float:
         """Spread of the edge's location: trace of the (dx, dy, dz) covariance block (m^2).
@@ -209,10 +209,11 @@ class ObjectContext:
                 p, q = (positions[None], yaws[None]), (obj_position[j][:, None],
                                                        obj_yaw[j][:, None])
                 pose = relative_pose(*p, *q) if as_reference else relative_pose(*q, *p)
-                dtype = pose.dtype  # (J, P, 5), whitened by one batched matmul
-                white = torch.bmm(pose - mean.to(dtype)[:, None], whiten.to(dtype))
+                # (J, P, 5), whitened by one batched matmul; the Gaussians' tensors are
+                # moved to the dtype and device of the poses
+                white = torch.bmm(pose - mean.to(pose)[:, None], whiten.to(pose))
                 quad = (white * white).sum(-1)  # (J, P)
-                total = total + (w.to(dtype) @ (log_norm.to(dtype)[:, None] - 0.5 * quad))
+                total = total + (w.to(pose) @ (log_norm.to(pose)[:, None] - 0.5 * quad))
             return total
 
         return pair_log_potential
@@ -276,7 +277,7 @@ class ObjectContext:
                                            b, obj_position[ib][None], obj_yaw[ib][None])
                 out[ia[:, None], ib[None]] = block
                 out[ib[:, None], ia[None]] = block.T
-            return (out * weight.to(out.dtype)).fill_diagonal_(0.0)
+            return (out * weight.to(out)).fill_diagonal_(0.0)
 
         return object_potentials
 
@@ -287,7 +288,9 @@ def _key(cat_a: str, cat_b: str) -> tuple[str, str]:
 
 
 def _f64(*tensors) -> list[Tensor]:
-    return [torch.as_tensor(t, dtype=torch.float64) for t in tensors]
+    """The tensors as CPU float64, where the fitted Gaussians are (autograd flows through
+    the move)."""
+    return [torch.as_tensor(t).to("cpu", torch.float64) for t in tensors]
 
 
 def _groups(scene: Scene) -> dict[str, tuple[Tensor, Tensor]]:

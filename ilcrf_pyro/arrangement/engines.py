@@ -99,31 +99,30 @@ def chain_nodes(task: ArrangementTask, context: ObjectContext | None) -> ChainNo
     learned = set(classes)
     fixed = [obj for obj in scene.objects if label(obj.category) in learned]
     node_categories = [obj.category for obj in fixed] + categories
-    dtype = theta.dtype
+    dtype, device = theta.dtype, task.device
     position, yaw, omega = object_tensors(
         [dataclasses.replace(obj, category=label(obj.category)) for obj in fixed], classes,
-        dtype=dtype)
+        dtype=dtype, device=device)
     # the movable objects' positions are set by init_state from their placements
     index = {name: m for m, name in enumerate(classes)}
     position = torch.cat([position, position.new_zeros(len(categories), 3)])
     yaw = torch.cat([yaw, yaw.new_zeros(len(categories))])
     omega = torch.cat([omega, torch.tensor([index[label(cat)] for cat in categories],
-                                           dtype=torch.long)])
+                                           dtype=torch.long, device=device)])
     pair = None if context is None else context.pair_log_potential_fn(node_categories)
     log_priors = [model.support.log_prior(cat, cands) if model.spec.support_prior else None
                   for cat, cands in zip(categories, task.candidates, strict=True)]
     placements = to_placements([None] * len(fixed) + task.candidates,
                                [False] * len(fixed) + [True] * len(categories),
                                pair_log_potential=pair, log_priors=[None] * len(fixed)
-                               + log_priors, dtype=dtype)
+                               + log_priors, dtype=dtype, device=device)
     humans_set = (human_candidates(scene, settings.human_grid_step, settings.num_yaws,
-                                   dtype=dtype)
-                  if task.humans is None else task.humans.to(dtype=dtype))
-    problem = GibbsProblem(humans_set,
-                           prior=prior, humans=humans, alpha_psi=1.0, omega_mode="fixed",
-                           placements=placements,
+                                   dtype=dtype, device=device)
+                  if task.humans is None else task.humans.to(device, dtype))
+    problem = GibbsProblem(humans_set, prior=prior.to(device, dtype), humans=humans,
+                           alpha_psi=1.0, omega_mode="fixed", placements=placements,
                            affordance_density=model.spec.affordance_density)
-    return ChainNodes(problem, position, yaw, omega, theta, node_categories)
+    return ChainNodes(problem, position, yaw, omega, theta.to(device), node_categories)
 
 
 def kept_sweeps(num_sweeps: int, burn_in: int, num_crfs: int | None) -> range | list[int]:
@@ -241,7 +240,7 @@ class Gibbs(Engine):
         settings, candidates = task.settings, task.candidates
         nodes = self.chain_nodes(task)
         problem = nodes.problem
-        generator = torch.Generator().manual_seed(seed)
+        generator = torch.Generator(device=problem.device).manual_seed(seed)
         chain = Chain(init_state(problem, nodes.position, nodes.yaw, nodes.theta, nodes.omega,
                                  generator), generator, UPDATES)
         movable = torch.nonzero(problem.placements.movable).squeeze(1)
@@ -255,9 +254,9 @@ class Gibbs(Engine):
             trace.append(info.log_joint)
             if step in kept:
                 state = chain.state
-                density += info.placement_density.to(torch.float64)
-                samples.append(state.y[movable].clone())
-                humans.append(torch.unique(state.h[state.z]))
+                density += info.placement_density.to("cpu", torch.float64)
+                samples.append(state.y[movable].cpu())
+                humans.append(torch.unique(state.h[state.z]).cpu())
         bar.close()
         samples = torch.stack(samples, 1).numpy()  # (N_new, K)
         has_humans = problem.humans.has_humans
@@ -269,7 +268,7 @@ class Gibbs(Engine):
             sampled_humans=_counts(torch.cat(humans).numpy(), "candidate") if has_humans
             else {},
             log_joint_trace=trace,
-            human_candidates=problem.candidates if has_humans else None)
+            human_candidates=problem.candidates.to("cpu") if has_humans else None)
 
 
 @dataclass(frozen=True)
@@ -344,7 +343,7 @@ class _Stock(Engine):
 
     def output(self, task: ArrangementTask, draws: torch.Tensor) -> EngineOutput:
         """The densities of the snapped draws ``(S, N_new)``."""
-        rows = draws.T.numpy()  # (N_new, S)
+        rows = draws.T.cpu().numpy()  # (N_new, S)
         return EngineOutput(
             [np.bincount(row, minlength=len(cands)) / len(row)
              for row, cands in zip(rows, task.candidates, strict=True)],

@@ -77,10 +77,15 @@ class FittedModel:
 
     @classmethod
     def fit(cls, spec: ModelSpec, train_scenes: Sequence[Scene], *, progress: bool = False,
-            human_sets: Mapping[str, HumanCandidates] | None = None) -> FittedModel:
+            human_sets: Mapping[str, HumanCandidates] | None = None,
+            device: torch.device | str | None = None) -> FittedModel:
         """Fit the support model, the object context (if used) and the affordances (if the
         model has humans) on ``train_scenes``; ``human_sets`` as in
-        :func:`~ilcrf_pyro.learning.fit_affordances` (an oracle's humans)."""
+        :func:`~ilcrf_pyro.learning.fit_affordances` (an oracle's humans). The learning
+        chains run on ``device`` (default ``spec.device``), which the fitted model keeps
+        as its default for :meth:`arrange`; what it learns is stored on the CPU."""
+        if device is not None:
+            spec = spec.to(device)
         train_scenes = list(train_scenes)
         if not train_scenes:
             raise ValueError(f"model {spec.name!r}: no training scenes")
@@ -91,7 +96,8 @@ class FittedModel:
             affordances = fit_affordances(scenes, **dataclasses.asdict(spec.learning),
                                           humans=spec.humans,
                                           affordance_density=spec.affordance_density,
-                                          human_sets=human_sets, progress=progress)
+                                          human_sets=human_sets, progress=progress,
+                                          device=spec.device)
         return cls(spec, SupportModel().fit(train_scenes), affordances,
                    ObjectContext().fit(train_scenes) if spec.uses_context else None)
 
@@ -110,6 +116,15 @@ class FittedModel:
         if self.spec.uses_humans and not self.spec.shared_affordance:
             known &= set(self.affordances.classes)
         return sorted(known)
+
+    @property
+    def device(self) -> torch.device:
+        """Where :meth:`arrange` runs its chains by default (``spec.device``)."""
+        return self.spec.device
+
+    def to(self, device: torch.device | str) -> FittedModel:
+        """The same model with its chains run on ``device`` by default."""
+        return dataclasses.replace(self, spec=self.spec.to(device))
 
     def with_settings(self, **overrides) -> FittedModel:
         """The same fitted parts under other arrangement settings or engine options
@@ -135,10 +150,11 @@ class FittedModel:
 
     def arrange(self, scene: Scene, categories: Sequence[str], *, seed: int = 0,
                 humans: HumanCandidates | None = None, progress: bool = False,
+                device: torch.device | str | None = None,
                 **overrides) -> ArrangementResult:
         """:func:`~ilcrf_pyro.arrangement.algorithm.arrange` with this model."""
         return arrange(scene, categories, self, seed=seed, humans=humans, progress=progress,
-                       **overrides)
+                       device=device, **overrides)
 
     def save(self, path: str | os.PathLike, *, data: str = "") -> Path:
         """Write the specification and the fitted parts as plain tensors and dicts,
@@ -155,8 +171,10 @@ class FittedModel:
         return Path(path)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> FittedModel:
-        """Read a file written by :meth:`save` (``ilcrf fit``).
+    def load(cls, path: str | os.PathLike, *,
+             device: torch.device | str = "cpu") -> FittedModel:
+        """Read a file written by :meth:`save` (``ilcrf fit``); ``device``: where its
+        chains run (:attr:`device`; the file does not record one).
 
         Raises:
             FileNotFoundError: no file at ``path``.
@@ -182,7 +200,8 @@ class FittedModel:
 
         variant = part("variant", lambda: record["variant"] if version == MODEL_VERSION
                        else _from_version_1(record["variant"]))
-        spec = ModelSpec.from_dict(variant, source=str(path))  # names the file and key
+        spec = ModelSpec.from_dict(variant, source=str(path),  # names the file and key
+                                   device=device)
         affordances = part("affordances", lambda: None if record["affordances"] is None else
                            LearnedAffordances.from_dict(record["affordances"], where))
         context = part("context", lambda: None if record["context"] is None

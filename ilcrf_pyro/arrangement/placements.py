@@ -232,8 +232,10 @@ def placement_candidates(scene: Scene, category: str, support_model: SupportMode
 def to_placements(candidate_lists: Sequence[PlacementCandidates | None], movable, *,
                   pair_log_potential: PairLogPotential | None = None,
                   log_priors: Sequence[np.ndarray | None] | None = None,
-                  dtype: torch.dtype = torch.float64) -> Placements:
-    """Pad per-object candidate sets into :class:`~ilcrf_pyro.inference.problem.Placements`.
+                  dtype: torch.dtype = torch.float64,
+                  device: torch.device | str | None = None) -> Placements:
+    """Pad per-object candidate sets into :class:`~ilcrf_pyro.inference.problem.Placements`
+    on ``device`` (default CPU).
 
     Args:
         candidate_lists: length N, the candidates of each object (None: none, fixed).
@@ -263,7 +265,9 @@ def to_placements(candidate_lists: Sequence[PlacementCandidates | None], movable
         for i, values in enumerate(log_priors):
             if values is not None:
                 log_prior[i, :len(values)] = torch.as_tensor(values, dtype=dtype)
-    return Placements(position, yaw, valid, movable, pair_log_potential, log_prior)
+    return Placements(position.to(device), yaw.to(device), valid.to(device),
+                      movable.to(device), pair_log_potential,
+                      None if log_prior is None else log_prior.to(device))
 
 
 # ------------------------------------------------------------------------------ helpers

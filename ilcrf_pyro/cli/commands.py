@@ -33,7 +33,7 @@ def run_fit(args: argparse.Namespace) -> int:
     print(f"fitting {variant.name} on {len(scenes)} rooms ({args.data})", file=sys.stderr)
     start = time.perf_counter()
     with user_errors():
-        fitted = variant.fit(scenes, progress=not args.quiet)
+        fitted = variant.fit(scenes, progress=not args.quiet, device=args.device)
         path = fitted.save(args.out, data=args.data)
     print(f"wrote {path} ({variant.name}, {len(fitted.categories)} placeable categories, "
           f"{time.perf_counter() - start:.1f} s)")
@@ -77,10 +77,10 @@ def run_arrange(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     with user_errors():
         result = fitted.arrange(scene, categories, seed=args.seed, progress=not args.quiet,
-                                **settings)
+                                device=args.device, **settings)
     seconds = time.perf_counter() - start
     payload = {"model": fitted.name, "scene": scene.id, "seed": args.seed,
-               "settings": settings,
+               "device": args.device, "settings": settings,
                "placements": placements_json(result)}
     targets = [Path(p) for p in (args.out, args.glb, args.png, args.scene_out) if p]
     with user_errors(), staged_files(targets) as staged:  # all the files or none

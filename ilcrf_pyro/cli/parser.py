@@ -87,6 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--iterations", type=_positive_int,
                      help="learning iterations (default: the variant's)")
     fit.add_argument("--learn-grid", type=float, help=hidden)
+    _device_option(fit, "the learning chains")
     common(fit)
     fit.set_defaults(run=run_fit)
 
@@ -109,6 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     arr.add_argument("--sweeps", type=_positive_int,
                      help="Gibbs sweeps (default: the variant's)")
     arr.add_argument("--burn-in", type=int, help=hidden)
+    _device_option(arr, "the arrangement chain")
     common(arr)
     arr.set_defaults(run=run_arrange)
 
@@ -200,6 +202,22 @@ def _positive_int(text: str) -> int:
     if value <= 0:
         raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
     return value
+
+
+def _device_option(sub: argparse.ArgumentParser, what: str) -> None:
+    sub.add_argument("--device", type=_device, default="cpu",
+                     help=f"torch device of {what}: cpu, cuda, cuda:N or mps (default: "
+                     "%(default)s)")
+
+
+def _device(text: str) -> str:
+    """A torch device this machine has (:func:`~ilcrf_pyro.checks.check_device`)."""
+    from ilcrf_pyro.checks import check_device  # imports torch: not for every --help
+
+    try:
+        return str(check_device(text))
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def _seed(text: str) -> int:
