@@ -24,3 +24,8 @@ def logged_square(x: int, log: str) -> dict:
 
 def process_id() -> int:
     return os.getpid()
+
+
+def environment(name: str) -> str | None:
+    """The worker process's value of the environment variable ``name``."""
+    return os.environ.get(name)

@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from _distributed_tasks import logged_square, process_id, square
+from _distributed_tasks import environment, logged_square, process_id, square
 
 from ilcrf_pyro.arrangement import evaluation
 from ilcrf_pyro.distributed import SCHEDULER_ENV, Task, results_folder, run_tasks
@@ -75,6 +75,17 @@ def test_quick_table3_is_identical_serially_and_on_two_workers(table3, tmp_path)
     # and the oracle rows
     variants = len(PAPER_VARIANTS) + len(table3.ORACLE_MODES) * len(table3.ORACLE_MODELS)
     assert len(list((tmp_path / "dask" / "tasks").glob("fold-*.json"))) == 2 * variants
+
+
+def test_the_local_workers_keep_glibcs_adaptive_malloc(monkeypatch):
+    """Dask's nanny would set MALLOC_TRIM_THRESHOLD_ (a page fault storm for few-MB
+    tensors); the clusters run_tasks starts leave it unset, and Dask's other worker
+    settings (one BLAS thread) stay."""
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+    tasks = [Task({"name": name}, (name,)) for name in ("MALLOC_TRIM_THRESHOLD_",
+                                                        "OMP_NUM_THREADS")]
+    report = run_tasks(tasks, environment, workers=2, progress=False)
+    assert report.results == [None, "1"]
 
 
 def test_a_failing_task_is_reported_and_the_others_complete(tmp_path):
