@@ -60,6 +60,7 @@ from ilcrf_pyro.labeling.metrics import MEASURES
 from ilcrf_pyro.plots import save_confusion
 
 QUICK_CORNELL_FOLDS = (0, 1)
+QUICK = cornell_evaluation.QUICK_GRIDS
 
 
 def run_cornell(rooms: list[str], args: argparse.Namespace) -> dict:
@@ -71,17 +72,32 @@ def run_cornell(rooms: list[str], args: argparse.Namespace) -> dict:
         dataset = load_cornell(room, args.cornell_root)
         epochs = cornell_evaluation.QUICK_EPOCHS if args.quick else None
         folds = QUICK_CORNELL_FOLDS if args.quick else None
+        grids = ({"C_grid": QUICK["C"], "edge_C_grid": QUICK["edge_C"],
+                  "inner_folds": QUICK["inner_folds"]} if args.quick else {})
         tasks = results_folder(out / "tasks" / f"cornell_{room}",
                                {"room": room, "quick": args.quick, "seed": args.seed,
-                                "epochs": epochs, "folds": folds}, resume=args.resume)
+                                "epochs": epochs, "folds": folds, **grids},
+                               resume=args.resume)
         result = cornell_evaluation.cornell_cv(
             dataset, seed=args.seed, progress=not args.quick, epochs=epochs, folds=folds,
-            threads=args.threads, **_task_options(args, tasks))
+            threads=args.threads, **grids, **_task_options(args, tasks))
         result["quick"] = args.quick
         atomic_write_text(out / f"cornell_{room}.json", json.dumps(result, indent=1) + "\n")
         entry = {}
         for row, values in result["rows"].items():
-            entry[row] = None if values is None else {m: round(values[m], 2) for m in MEASURES}
+            entry[row] = None if values is None else {
+                **{m: round(values[m], 2) for m in MEASURES},
+                "fold_se": {m: None if se is None else round(se, 2)
+                            for m, se in values["fold_se"].items()},
+                "selection": values["selection"]}
+        entry["paired"] = {name: {"difference": {m: round(v, 2) for m, v in
+                                                 test["difference"].items()},
+                                  "p_mcnemar": test["mcnemar"]["p"],
+                                  "p_bootstrap": {m: b["p"]
+                                                  for m, b in test["bootstrap"].items()}}
+                           for name, test in result["paired"].items()}
+        entry["settings"] = {key: result["settings"][key]
+                             for key in ("C_grid", "edge_C_grid", "inner_folds", "selected_by")}
         for row, reason in result.get("rows_reason", {}).items():
             entry[f"{row}_reason"] = reason
         entry["seconds"] = round(sum(v["seconds"] for v in result["rows"].values() if v), 1)
@@ -115,7 +131,8 @@ def cornell_markdown(table: dict) -> str:
         cells = []
         for room in rooms:
             values = table[room].get(row)
-            cells += [f"{values[m]:.2f}" for m in MEASURES] if values else ["n/a"] * 3
+            cells += [_with_se(values[m], values["fold_se"][m]) for m in MEASURES] \
+                if values else ["n/a"] * 3
         lines.append(f"| ours: {row} | " + " | ".join(cells) + " |")
     for row, label in (("majority", "majority class"), ("node_only", "SVM node only"),
                        ("context", "SVM MRF parsimonious (Koppula et al.)"),
@@ -124,6 +141,24 @@ def cornell_markdown(table: dict) -> str:
         for room in rooms:
             cells += [f"{v:.2f}" for v in cornell_evaluation.published(room, row)]
         lines.append(f"| published: {label} | " + " | ".join(cells) + " |")
+    lines += ["", "Ours: pooled over the test folds, +- the standard error over the folds. "
+              "Settings chosen per fold by nested cross-validation on the training scenes "
+              "(micro on the inner validation folds):"]
+    for room in rooms:
+        for row in cornell_evaluation.ROWS:
+            folds = (table[room].get(row) or {}).get("selection", [])
+            for name in ("C", "edge_C"):
+                picks = [fold[name] for fold in folds if fold and name in fold]
+                if picks:
+                    lines.append(f"- {room} {row}: {name} per fold "
+                                 f"{[pick['chosen'] for pick in picks]} from {picks[0]['grid']}")
+    for room in rooms:
+        for name, test in table[room].get("paired", {}).items():
+            diff, boot = test["difference"], test["p_bootstrap"]
+            lines.append(f"- {room} {name.replace('_vs_', ' vs ')}: "
+                         + ", ".join(f"{m} {diff[m]:+.2f} (bootstrap p {boot[m]:.3f})"
+                                     for m in MEASURES)
+                         + f"; McNemar p {test['p_mcnemar']:.2g}")
     for room in rooms:
         reason = table[room].get("context_reason")
         if reason:
@@ -132,6 +167,10 @@ def cornell_markdown(table: dict) -> str:
             lines += ["", f"{room}: incomplete, {len(table[room]['failures'])} task(s) failed "
                           "and are left out (see \"failures\")."]
     return "\n".join(lines) + "\n"
+
+
+def _with_se(value: float, se: float | None) -> str:
+    return f"{value:.2f}" if se is None else f"{value:.2f} +- {se:.2f}"
 
 
 def run_thor(args: argparse.Namespace) -> dict:

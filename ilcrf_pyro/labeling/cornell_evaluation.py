@@ -17,15 +17,27 @@ Rows (the published ones that these features allow):
   that reason.
 
 Measures are pooled over the test segments of the four folds (each scene is tested
-once; :func:`~ilcrf_pyro.labeling.metrics.labeling_metrics`), and given per fold too.
-One setting of the labeler for every row and room: ``C`` = :data:`DEFAULT_C`, chosen on
-home node-only among C = 1, 10, 30, 100, and for the context row ``edge_C`` =
-:data:`DEFAULT_EDGE_C`, chosen on home context among 0.1, 0.3, 1, 3, 10 (micro 59.3,
-61.6, 63.0, 62.8, 59.3), both looking at these same folds (28 scenes leave no separate
-validation set), so those rows are optimistic by that choice.
+once; :func:`~ilcrf_pyro.labeling.metrics.labeling_metrics`), and given per fold too,
+with their mean and standard error over the folds.
 
-Each (fold, row) is an independent task (:func:`evaluate_fold_row`), run in this process,
-on a Dask ``LocalCluster`` or on an existing cluster by
+**Settings are chosen by nested cross-validation**: in each outer fold the training
+scenes are split again into :data:`INNER_FOLDS` inner folds (by scene, round robin in
+scene order); every value of a grid is fitted on the other inner folds (with
+:data:`INNER_EPOCHS` passes) and scored on the held-out one, the value with the best
+pooled validation micro accuracy is kept (ties: the first in the grid), and the row is
+refitted on all the training scenes with it. The
+test fold never chooses anything. The node rows choose ``C`` from :data:`C_GRID` (each
+on its own features); the context row takes the ``C`` that node-only chooses on the
+same fold (the same node features) and chooses ``edge_C`` from :data:`EDGE_C_GRID`. Each
+fold's grid, validation scores and choice are in the result (``"selection"``).
+
+**Paired comparisons** (:data:`COMPARISONS`, a row against the row below it): on the
+same test segments, McNemar's exact test on per-segment correctness, and a paired
+bootstrap over test scenes for the differences of micro, macro P and macro R
+(:func:`~ilcrf_pyro.labeling.metrics.paired_comparison`).
+
+Each (fold, row) is an independent task (:func:`evaluate_fold_row`, its inner fits
+included), run in this process, on a Dask ``LocalCluster`` or on an existing cluster by
 :func:`~ilcrf_pyro.distributed.run_tasks`, optionally written to and resumed from a
 results folder; the numbers do not depend on where they ran.
 """
@@ -39,23 +51,48 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from ilcrf_pyro.checks import check_int, check_positive
 from ilcrf_pyro.data.cornell import NUM_CLASSES, NUM_FOLDS, CornellDataset, CornellScene
 from ilcrf_pyro.distributed import Task, run_tasks
 from ilcrf_pyro.labeling.binning import QuantileStumps
 from ilcrf_pyro.labeling.crf import CRFLabeler
 from ilcrf_pyro.labeling.graphs import SegmentGraph
-from ilcrf_pyro.labeling.metrics import PAPER_TABLE2, labeling_metrics, summary
+from ilcrf_pyro.labeling.metrics import (
+    PAPER_TABLE2,
+    fold_statistics,
+    labeling_metrics,
+    paired_comparison,
+    summary,
+)
 
 ROWS = ("majority", "node_only", "node_only_raw", "context")
-DEFAULT_C = 10.0
-#: ``edge_C`` of the context row: the edge weights (K^2 per edge feature, 124k on home)
-#: are regularised 10 times more than the node weights.
-DEFAULT_EDGE_C = 1.0
+#: The grids that nested cross-validation chooses from (module docstring): ``C`` of the
+#: node rows, ``edge_C`` of the context row (the edge weights, K^2 per edge feature, 124k
+#: on home, against the node weights' C).
+C_GRID = (1.0, 3.0, 10.0, 30.0, 100.0)
+EDGE_C_GRID = (0.3, 1.0, 3.0)
+INNER_FOLDS = 3
+#: The labelers train in float64: in float32 the loss-augmented decoding's near-ties
+#: flipped with the order of a reduction (thread count, CPU), moving a row by up to 4
+#: points between machines; float64 makes that rarer (not impossible) and costs no
+#: measurable time at these sizes.
+DTYPE = "float64"
+#: Quick runs: small grids, two inner folds.
+QUICK_GRIDS = {"C": (1.0, 10.0), "edge_C": (1.0,), "inner_folds": 2}
+#: (row, the row below it): the paired comparisons of a room's table.
+COMPARISONS = (("context", "node_only"), ("node_only", "node_only_raw"),
+               ("node_only", "majority"))
 #: Labeler passes (block-coordinate Frank-Wolfe) per fit.
 DEFAULT_EPOCHS = {"none": 100, "parsimonious": 60}
+#: Passes of the inner (selection) fits: the context model's are a third of the final
+#: fit's, which keeps the full Cornell run within its budget (a context fit is ~50 times
+#: a node-only one).
+INNER_EPOCHS = {"none": 100, "parsimonious": 20}
 QUICK_EPOCHS = {"none": 10, "parsimonious": 3}
 NO_CONTEXT_REASON = ("the office features carry no segment position and the data has no "
-                     "office edge graph, so no object-object context can be built")
+                     "office edge graph, so no object-object context can be built "
+                     "(experiments/office_context.py measures what node features alone "
+                     "give instead)")
 
 #: Our row -> the paper's Table 2 row it stands beside (:data:`PAPER_TABLE2`).
 PAPER_ROWS = {"majority": "max_class", "node_only": "appearance",
@@ -87,39 +124,53 @@ def scene_graph(scene: CornellScene, room: str, features: str) -> SegmentGraph:
                         scene.segment_ids)
 
 
-def cornell_cv(dataset: CornellDataset, *, rows: Sequence[str] = ROWS, C: float = DEFAULT_C,
-               edge_C: float = DEFAULT_EDGE_C, epochs: dict[str, int] | None = None,
-               seed: int = 0, folds: Sequence[int] | None = None, threads: int = 1,
+def cornell_cv(dataset: CornellDataset, *, rows: Sequence[str] = ROWS,
+               C_grid: Sequence[float] = C_GRID, edge_C_grid: Sequence[float] = EDGE_C_GRID,
+               inner_folds: int = INNER_FOLDS, epochs: dict[str, int] | None = None,
+               inner_epochs: dict[str, int] | None = None, seed: int = 0,
+               folds: Sequence[int] | None = None, threads: int = 1,
                workers: int | None = 1, scheduler: str | None = None,
                results_dir: str | os.PathLike | None = None, resume: bool = False,
                progress: bool = True) -> dict:
     """Cross-validate the ``rows`` on one room; returns a JSON-ready dict.
 
     Every (fold, row) is one task, keyed ``{"room", "fold", "model": row, "seed"}``
-    (:func:`evaluate_fold_row`: the row's features and labeler fitted on the fold's
-    training scenes, its predictions on the test scenes); they run through
-    :func:`~ilcrf_pyro.distributed.run_tasks` with ``workers``, ``scheduler``,
-    ``results_dir``, ``resume`` and ``progress`` (1 worker: in this process), each with
-    ``threads`` torch threads. A task's randomness comes from ``seed`` only, so the dict
-    is the same wherever they ran (``seconds`` aside).
+    (:func:`evaluate_fold_row`: the row's settings chosen on ``inner_folds`` inner folds
+    of the fold's training scenes from ``C_grid`` / ``edge_C_grid`` with ``inner_epochs``
+    passes (default :data:`INNER_EPOCHS`, at most ``epochs``), its features and
+    labeler fitted on all the training scenes, its predictions on the test scenes); they
+    run through :func:`~ilcrf_pyro.distributed.run_tasks` with ``workers``,
+    ``scheduler``, ``results_dir``, ``resume`` and ``progress`` (1 worker: in this
+    process), each with ``threads`` torch threads. A task's randomness comes from
+    ``seed`` only, so the dict is the same wherever they ran (``seconds`` aside). A grid
+    of one value is used as it is, without inner folds.
 
-    Keys: ``"rows"`` (row -> ``{"micro", "macro_precision", "macro_recall", "confusion",
-    "precision", "recall", "support", "per_fold", "seconds"}``, or ``None`` with a
-    ``"rows_reason"`` entry: context on office), ``"class_names"``, ``"num_scenes"``,
-    ``"num_evaluated"``, ``"settings"``, ``"failures"`` (``[{"room", "fold", "model",
-    "seed", "error"}]``). ``folds`` restricts the run to some of the 4 splits (quick
-    runs); measures then pool those folds' test scenes. A failed task's fold is left out
-    of its row (``per_fold`` None there; the row is None if no fold is left);
-    ``seconds`` is the sum of the row's tasks' run times.
+    Keys: ``"rows"`` (row -> ``{"micro", "macro_precision", "macro_recall", "fold_mean",
+    "fold_se", "confusion", "precision", "recall", "support", "per_fold", "selection",
+    "seconds"}``, or ``None`` with a ``"rows_reason"`` entry: context on office),
+    ``"paired"`` (``"<row>_vs_<row below>"`` -> :func:`~ilcrf_pyro.labeling.metrics.
+    paired_comparison`, for the :data:`COMPARISONS` whose rows both ran on every fold),
+    ``"class_names"``, ``"num_scenes"``, ``"num_evaluated"``, ``"settings"``,
+    ``"failures"`` (``[{"room", "fold", "model", "seed", "error"}]``). ``folds``
+    restricts the run to some of the 4 splits (quick runs); measures then pool those
+    folds' test scenes. A failed task's fold is left out of its row (``per_fold`` None
+    there; the row is None if no fold is left); ``seconds`` is the sum of the row's
+    tasks' run times. ``selection[f]`` is fold f's ``{"C": {"grid", "validation_micro",
+    "chosen"}, "edge_C": ...}`` (the context row has both; majority none).
     """
     unknown = sorted(set(rows) - set(ROWS))
     if unknown:
         raise ValueError(f"cornell_cv: unknown rows {unknown}; choose from {ROWS}")
+    grids = {"C_grid": _grid("C_grid", C_grid), "edge_C_grid": _grid("edge_C_grid", edge_C_grid),
+             "inner_folds": check_int("inner_folds", inner_folds, 2)}
     epochs = {**DEFAULT_EPOCHS, **(epochs or {})}
+    inner_epochs = {key: min(value, epochs[key]) for key, value in
+                    {**INNER_EPOCHS, **(inner_epochs or {})}.items()}
     folds = list(range(NUM_FOLDS)) if folds is None else list(folds)
     result = {"room": dataset.room, "class_names": list(dataset.class_names),
               "num_scenes": len(dataset), "num_evaluated": dataset.num_evaluated,
-              "settings": {"C": C, "edge_C": edge_C, "epochs": epochs, "seed": seed,
+              "settings": {**grids, "selected_by": "micro on the inner validation folds",
+                           "epochs": epochs, "inner_epochs": inner_epochs, "seed": seed,
                            "folds": folds},
               "rows": {}}
     computed = []
@@ -130,13 +181,15 @@ def cornell_cv(dataset: CornellDataset, *, rows: Sequence[str] = ROWS, C: float 
         else:
             computed.append(row)
     jobs = []
-    for fold in folds:
-        train, test = dataset.split(fold)
-        jobs += [Task({"room": dataset.room, "fold": fold, "model": row, "seed": seed},
-                      (row, dataset.room, train, test, dataset.same_object),
-                      {"C": C, "edge_C": edge_C, "epochs": epochs, "seed": seed,
-                       "threads": threads})
-                 for row in computed]
+    # the context tasks first: each costs ~50 node-only ones, so the workers start them
+    # at once and fill the rest in beside them (longest first)
+    for row in sorted(computed, key=lambda r: r != "context"):
+        for fold in folds:
+            train, test = dataset.split(fold)
+            jobs.append(Task({"room": dataset.room, "fold": fold, "model": row, "seed": seed},
+                             (row, dataset.room, train, test, dataset.same_object),
+                             {**grids, "epochs": epochs, "inner_epochs": inner_epochs,
+                              "seed": seed, "threads": threads}))
     report = run_tasks(jobs, evaluate_fold_row, scheduler=scheduler, workers=workers,
                        results_dir=results_dir, resume=resume, progress=progress,
                        description=f"{dataset.room} folds x rows")
@@ -154,36 +207,110 @@ def cornell_cv(dataset: CornellDataset, *, rows: Sequence[str] = ROWS, C: float 
                     summary(labeling_metrics(outputs[fold, row]["truth"],
                                              outputs[fold, row]["predicted"], NUM_CLASSES))
                     for fold in folds]
-        result["rows"][row] = {**summary(metrics), "confusion": metrics["confusion"],
+        result["rows"][row] = {**summary(metrics),
+                               **fold_statistics([f for f in per_fold if f is not None]),
+                               "confusion": metrics["confusion"],
                                "precision": metrics["precision"], "recall": metrics["recall"],
                                "support": metrics["support"], "per_fold": per_fold,
+                               "selection": [None if outputs[fold, row] is None
+                                             else outputs[fold, row]["selection"]
+                                             for fold in folds],
                                "seconds": sum(o["seconds"] for o in done)}
+    result["paired"] = {}
+    for row, below in COMPARISONS:
+        if all(outputs.get((fold, r)) is not None for fold in folds for r in (row, below)):
+            pooled = {r: [outputs[fold, r] for fold in folds] for r in (row, below)}
+            if any(a["truth"] != b["truth"] for a, b in zip(*pooled.values(), strict=True)):
+                raise RuntimeError(f"cornell_cv: rows {row} and {below} scored other segments")
+            result["paired"][f"{row}_vs_{below}"] = paired_comparison(
+                np.concatenate([o["truth"] for o in pooled[row]]),
+                np.concatenate([o["predicted"] for o in pooled[row]]),
+                np.concatenate([o["predicted"] for o in pooled[below]]),
+                np.concatenate([o["scene"] for o in pooled[row]]), NUM_CLASSES, seed=seed)
     result["failures"] = [{**failure.key, "error": failure.error}
                           for failure in report.failures]
     return result
 
 
 def evaluate_fold_row(row: str, room: str, train: list[CornellScene], test: list[CornellScene],
-                      same_object: np.ndarray, *, C: float, edge_C: float,
-                      epochs: dict[str, int], seed: int, threads: int = 1) -> dict:
-    """One task of :func:`cornell_cv`: ``row`` fitted on ``train``, scored on ``test``,
-    with ``threads`` torch threads (set here; :func:`~ilcrf_pyro.distributed.run_tasks`
-    restores them after an in-process task).
+                      same_object: np.ndarray, *, C_grid: Sequence[float],
+                      edge_C_grid: Sequence[float], inner_folds: int,
+                      epochs: dict[str, int], inner_epochs: dict[str, int] | None = None,
+                      seed: int, threads: int = 1) -> dict:
+    """One task of :func:`cornell_cv`: ``row``'s settings chosen on inner folds of
+    ``train`` (module docstring), the row fitted on ``train`` with them and scored on
+    ``test``, with ``threads`` torch threads (set here; ``inner_epochs``: the passes of
+    the selection's fits, default ``epochs``;
+    :func:`~ilcrf_pyro.distributed.run_tasks` restores them after an in-process task).
 
-    Returns JSON values: ``{"truth", "predicted"}`` (class indices of the evaluated test
-    segments, scene after scene) and ``"seconds"``.
+    Returns JSON values: ``{"truth", "predicted", "scene"}`` (class indices and scene
+    numbers of the evaluated test segments, scene after scene), ``"selection"`` and
+    ``"seconds"``.
     """
     start = time.perf_counter()
     torch.set_num_threads(threads)
+    inner_epochs = epochs if inner_epochs is None else inner_epochs
+    selection = {}
+    C = edge_C = None
+    if row != "majority":
+        node_row = "node_only" if row == "context" else row
+        C, selection["C"] = _choose(
+            C_grid, inner_folds,
+            lambda c, fit, val: _run_row(node_row, room, fit, val, same_object, c, None,
+                                         inner_epochs, seed), train)
+    if row == "context":
+        edge_C, selection["edge_C"] = _choose(
+            edge_C_grid, inner_folds,
+            lambda e, fit, val: _run_row(row, room, fit, val, same_object, C, e,
+                                         inner_epochs, seed), train)
     truth, predicted = _run_row(row, room, train, test, same_object, C, edge_C, epochs, seed)
-    return {"truth": truth.tolist(), "predicted": predicted.tolist(),
-            "seconds": time.perf_counter() - start}
+    scene = np.concatenate([np.full(int(s.evaluated.sum()), s.scene) for s in test])
+    return {"truth": truth.tolist(), "predicted": predicted.tolist(), "scene": scene.tolist(),
+            "selection": selection, "seconds": time.perf_counter() - start}
+
+
+def inner_splits(train: Sequence[CornellScene], num_folds: int
+                 ) -> list[tuple[list[CornellScene], list[CornellScene]]]:
+    """``num_folds`` (fit, validation) splits of training scenes: scenes in ascending scene
+    number dealt round robin into the validation folds."""
+    ordered = sorted(train, key=lambda s: s.scene)
+    if len(ordered) < num_folds:
+        raise ValueError(f"inner_folds = {num_folds} needs at least as many training "
+                         f"scenes, got {len(ordered)}")
+    return [([s for k, s in enumerate(ordered) if k % num_folds != j], ordered[j::num_folds])
+            for j in range(num_folds)]
+
+
+def _choose(grid: Sequence[float], num_folds: int, run, train: list[CornellScene]
+            ) -> tuple[float, dict]:
+    """The value of ``grid`` with the best pooled validation micro over the inner folds
+    of ``train``; ``run(value, fit scenes, validation scenes) -> (truth, predicted)``."""
+    grid = list(grid)
+    if len(grid) == 1:
+        return grid[0], {"grid": grid, "validation_micro": None, "chosen": grid[0]}
+    splits = inner_splits(train, num_folds)
+    scores = []
+    for value in grid:
+        pairs = [run(value, fit, val) for fit, val in splits]
+        truth = np.concatenate([t for t, _ in pairs])
+        predicted = np.concatenate([p for _, p in pairs])
+        scores.append(100.0 * float((truth == predicted).mean()))
+    chosen = grid[int(np.argmax(scores))]  # the first of ties
+    return chosen, {"grid": grid, "validation_micro": scores, "chosen": chosen}
+
+
+def _grid(name: str, values: Sequence[float]) -> list[float]:
+    values = [check_positive(name, value) for value in values]
+    if not values:
+        raise ValueError(f"{name} must hold at least one value")
+    return values
 
 
 def _run_row(row: str, room: str, train: list[CornellScene], test: list[CornellScene],
-             same_object: np.ndarray, C: float, edge_C: float, epochs: dict[str, int],
-             seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """(truth, prediction) over the evaluated test segments of one fold."""
+             same_object: np.ndarray, C: float | None, edge_C: float | None,
+             epochs: dict[str, int], seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(truth, prediction) over the evaluated test segments of one fold (``C`` and
+    ``edge_C`` unused by the majority row, ``edge_C`` by the node rows)."""
     truth = np.concatenate([s.labels[s.evaluated] for s in test])
     if row == "majority":
         counts = np.bincount(np.concatenate([s.labels[s.evaluated] for s in train]),
@@ -192,8 +319,8 @@ def _run_row(row: str, room: str, train: list[CornellScene], test: list[CornellS
     train_graphs, test_graphs = _features(row, room, train, test)
     context = "parsimonious" if row == "context" else "none"
     labeler = CRFLabeler(context, num_classes=NUM_CLASSES, C=C, edge_C=edge_C,
-                         max_epochs=epochs[context],
-                         seed=seed, same_object=same_object,
+                         max_epochs=epochs[context], seed=seed, dtype=DTYPE,
+                         same_object=same_object,
                          num_assoc=train[0].num_assoc or 0)
     predicted = labeler.fit(train_graphs).predict(test_graphs)
     return truth, np.concatenate([p[s.evaluated] for p, s in zip(predicted, test, strict=True)])

@@ -12,7 +12,6 @@ Cornell, hence 100 / 17 = 5.88 for a constant predictor). Unlabeled segments
 from __future__ import annotations
 
 import numpy as np
-from sklearn.metrics import confusion_matrix
 
 from ilcrf_pyro.labeling.graphs import UNLABELED
 
@@ -54,19 +53,13 @@ def labeling_metrics(truth, predicted, num_classes: int) -> dict:
         if values.min() < 0 or values.max() >= num_classes:
             raise ValueError(f"labeling_metrics: {name} holds classes outside "
                              f"0..{num_classes - 1}: {sorted(set(values.tolist()))[:5]}")
-    confusion = confusion_matrix(truth, predicted, labels=np.arange(num_classes))
-    correct = np.diag(confusion).astype(float)
-    predicted_count, true_count = confusion.sum(0), confusion.sum(1)
-    precision = np.where(predicted_count > 0, correct / np.maximum(predicted_count, 1), np.nan)
-    recall = np.where(true_count > 0, correct / np.maximum(true_count, 1), np.nan)
+    confusion, precision, recall = _confusion_rates(truth, predicted, num_classes)
     return {
-        "micro": 100.0 * float(correct.sum() / len(truth)),
-        "macro_precision": 100.0 * float(np.nanmean(precision)),
-        "macro_recall": 100.0 * float(np.nanmean(recall)),
+        **_percentages(confusion, precision, recall),
         "confusion": confusion.tolist(),
         "precision": [None if np.isnan(p) else 100.0 * float(p) for p in precision],
         "recall": [None if np.isnan(r) else 100.0 * float(r) for r in recall],
-        "support": true_count.tolist(),
+        "support": confusion.sum(1).tolist(),
         "num_segments": len(truth),
     }
 
@@ -85,3 +78,84 @@ def most_confused(confusion, class_names, top: int = 5) -> list[dict]:
     rows, cols = np.unravel_index(order, off.shape)
     return [{"truth": class_names[r], "predicted": class_names[c], "count": int(off[r, c])}
             for r, c in zip(rows, cols, strict=True) if off[r, c] > 0]
+
+
+def fold_statistics(per_fold: list[dict]) -> dict:
+    """``{"fold_mean": {measure: ..}, "fold_se": {measure: ..}}`` over the folds' measures
+    (standard error = sample std / sqrt(folds); None with one fold)."""
+    values = {m: np.array([fold[m] for fold in per_fold], dtype=float) for m in MEASURES}
+    return {"fold_mean": {m: float(v.mean()) for m, v in values.items()},
+            "fold_se": {m: float(v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else None
+                        for m, v in values.items()}}
+
+
+def paired_comparison(truth, predicted_a, predicted_b, groups, num_classes: int, *,
+                      num_resamples: int = 2000, seed: int = 0) -> dict:
+    """Labeler A against labeler B on the same segments (``(S,)`` each; ``groups`` ``(S,)``
+    the scene of each segment).
+
+    Returns ``{"difference": {measure: A - B}`` (percentage points, pooled),
+    ``"mcnemar": {"a_only", "b_only", "p"}`` (segments only A / only B gets right, and
+    McNemar's exact two-sided p: the binomial test of ``a_only`` among the discordant
+    segments), ``"bootstrap": {measure: {"p", "ci95"}}`` (the scenes resampled with
+    replacement ``num_resamples`` times, seeded: the two-sided percentile p of the
+    difference, never below 2 / (num_resamples + 1), and its 95 % interval),
+    ``"num_segments"``, ``"num_scenes"``}``.
+    """
+    from scipy.stats import binomtest
+
+    truth, a, b = (np.asarray(x) for x in (truth, predicted_a, predicted_b))
+    groups = np.asarray(groups)
+    if not (truth.shape == a.shape == b.shape == groups.shape) or truth.ndim != 1:
+        raise ValueError(f"paired_comparison: truth, both predictions and groups must be (S,) "
+                         f"arrays of one shape, got {truth.shape}, {a.shape}, {b.shape}, "
+                         f"{groups.shape}")
+    right_a, right_b = a == truth, b == truth
+    a_only, b_only = int((right_a & ~right_b).sum()), int((~right_a & right_b).sum())
+    discordant = a_only + b_only
+    p_mcnemar = 1.0 if discordant == 0 else float(binomtest(a_only, discordant).pvalue)
+    difference = {m: _measures(truth, a, num_classes)[m] - _measures(truth, b, num_classes)[m]
+                  for m in MEASURES}
+    scenes = np.unique(groups)
+    members = [np.flatnonzero(groups == scene) for scene in scenes]
+    rng = np.random.default_rng(seed)
+    draws = {m: np.empty(num_resamples) for m in MEASURES}
+    for r in range(num_resamples):
+        index = np.concatenate([members[k] for k in rng.integers(len(scenes), size=len(scenes))])
+        mine, theirs = (_measures(truth[index], x[index], num_classes) for x in (a, b))
+        for m in MEASURES:
+            draws[m][r] = mine[m] - theirs[m]
+    bootstrap = {}
+    for m, values in draws.items():
+        tail = min((values <= 0).sum(), (values >= 0).sum())  # the smaller tail, with
+        bootstrap[m] = {"p": float(min(1.0, 2.0 * (tail + 1) / (num_resamples + 1))),  # +1
+                        "ci95": [float(np.percentile(values, 2.5)),
+                                 float(np.percentile(values, 97.5))]}
+    return {"difference": difference,
+            "mcnemar": {"a_only": a_only, "b_only": b_only, "p": p_mcnemar},
+            "bootstrap": bootstrap, "num_segments": len(truth),
+            "num_scenes": len(scenes)}
+
+
+def _measures(truth: np.ndarray, predicted: np.ndarray, num_classes: int) -> dict:
+    """:data:`MEASURES` (percent) alone: the bootstrap's inner loop."""
+    return _percentages(*_confusion_rates(truth, predicted, num_classes))
+
+
+def _confusion_rates(truth: np.ndarray, predicted: np.ndarray, num_classes: int
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ``(K, K)`` confusion counts (one ``bincount``) and the per-class precision and
+    recall fractions (NaN where undefined)."""
+    confusion = np.bincount(truth * num_classes + predicted,
+                            minlength=num_classes * num_classes).reshape(num_classes, num_classes)
+    correct = np.diag(confusion).astype(float)
+    predicted_count, true_count = confusion.sum(0), confusion.sum(1)
+    precision = np.where(predicted_count > 0, correct / np.maximum(predicted_count, 1), np.nan)
+    recall = np.where(true_count > 0, correct / np.maximum(true_count, 1), np.nan)
+    return confusion, precision, recall
+
+
+def _percentages(confusion: np.ndarray, precision: np.ndarray, recall: np.ndarray) -> dict:
+    return {"micro": 100.0 * float(np.trace(confusion) / confusion.sum()),
+            "macro_precision": 100.0 * float(np.nanmean(precision)),
+            "macro_recall": 100.0 * float(np.nanmean(recall))}
