@@ -78,7 +78,19 @@ def test_cornell_quick_run_writes_table2(tmp_path):
         assert len(details["rows"]["node_only"]["per_fold"]) == 2
     assert all(0.0 <= table["home"]["context"][m] <= 100.0 for m in MEASURES)
     assert table["office"]["context"] is None and table["office"]["context_reason"]
+    # every choice and its validation scores are in table2.json (nested CV)
+    for fold in table["home"]["context"]["selection"]:
+        assert fold["C"]["chosen"] in fold["C"]["grid"] == [1.0, 10.0]
+        assert len(fold["C"]["validation_micro"]) == 2 and fold["edge_C"]["chosen"] == 1.0
+    assert table["home"]["settings"]["selected_by"] == "micro on the inner validation folds"
+    assert set(table["home"]["paired"]) == {"context_vs_node_only", "node_only_vs_node_only_raw",
+                                            "node_only_vs_majority"}
+    assert set(table["office"]["paired"]) == {"node_only_vs_node_only_raw",
+                                              "node_only_vs_majority"}
+    assert 0 < table["home"]["paired"]["context_vs_node_only"]["p_mcnemar"] <= 1
+    assert table["home"]["node_only"]["fold_se"]["micro"] >= 0
     markdown = (tmp_path / "table2.md").read_text()
+    assert "home context: C per fold" in markdown and "McNemar p" in markdown
     assert "published: SVM node only" in markdown and "77.97" in markdown
     assert not list(tmp_path.glob(".*"))  # no temp files left behind
     assert len(list((tmp_path / "tasks" / "cornell_home").glob("room-home_*.json"))) == 8
@@ -110,3 +122,22 @@ def test_confusion_figure_is_drawn_and_checks_its_input(tmp_path):
     assert path.stat().st_size > 5_000
     with pytest.raises(ValueError, match="confusion must be"):
         save_confusion([[1, 2]], ["wall"], tmp_path / "bad.png")
+
+
+@pytest.mark.cornell
+def test_office_context_check_measures_what_node_features_give(tmp_path):
+    done = subprocess.run([sys.executable, str(EXPERIMENTS / "office_context.py"), "--quick",
+                           "--out", str(tmp_path)], capture_output=True, text=True,
+                          cwd=tmp_path, timeout=600)
+    assert done.returncode == 0, done.stderr
+    result = json.loads((tmp_path / "office_context.json").read_text())
+    proximity = result["proximity"]
+    assert 0 < proximity["edge_rate"] < proximity["precision_at_edge_count"] < 1
+    assert 0.5 < proximity["auc"] <= 1  # better than chance, from node features alone
+    for row in (result["home"]["true_edges"], result["home"]["predicted_edges"],
+                result["office"]["predicted_edges"]):
+        assert all(0 <= row[name][m] <= 100 for name in ("node_only", "context")
+                   for m in MEASURES)
+        assert 0 < row["paired"]["mcnemar"]["p"] <= 1
+    assert result["settings"]["quick"] and result["settings"]["folds"] == [0, 1]
+    assert not list(tmp_path.glob(".*"))  # written atomically
