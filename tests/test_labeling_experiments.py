@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from ilcrf_pyro.data.cornell import load_cornell
-from ilcrf_pyro.labeling.cornell_evaluation import cornell_cv, scene_graph
+from ilcrf_pyro.labeling.cornell_evaluation import cornell_cv, run_row, scene_graph
 from ilcrf_pyro.labeling.metrics import MEASURES
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
@@ -53,6 +53,11 @@ def test_office_context_is_reported_as_impossible_not_faked():
 def test_unknown_rows_are_rejected():
     with pytest.raises(ValueError, match="unknown rows"):
         cornell_cv(load_cornell("office"), rows=["svm"], progress=False)
+    office = load_cornell("office")
+    train, test = office.split(0)
+    for row, message in (("svm", "unknown row 'svm'"), ("context", "no context row on office")):
+        with pytest.raises(ValueError, match=message):
+            run_row(row, "office", train, test, office.same_object, 10.0, 1.0, {}, 0)
 
 
 def _run(*args: str, cwd: Path) -> subprocess.CompletedProcess:

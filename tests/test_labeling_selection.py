@@ -53,7 +53,7 @@ def test_the_test_fold_never_chooses_a_setting(monkeypatch):
         right = best["C"] == C and (edge_C is None or edge_C == best["edge_C"])
         return truth, truth if right else (truth + 1) * (np.arange(len(truth)) % 2)
 
-    monkeypatch.setattr(cornell_evaluation, "_run_row", fake_run_row)
+    monkeypatch.setattr(cornell_evaluation, "run_row", fake_run_row)
     out = evaluate_fold_row("context", "home", train, test, None, C_grid=[1.0, 30.0, 100.0],
                             edge_C_grid=[0.3, 1.0], inner_folds=3, epochs={}, seed=0)
     *selection, final = calls
@@ -73,7 +73,7 @@ def test_ties_go_to_the_first_value_and_one_value_is_no_choice(monkeypatch):
         truth = np.concatenate([s.labels for s in scored])
         return truth, truth
 
-    monkeypatch.setattr(cornell_evaluation, "_run_row", same_everywhere)
+    monkeypatch.setattr(cornell_evaluation, "run_row", same_everywhere)
     out = evaluate_fold_row("node_only", "home", _scenes(range(6)), _scenes([9]), None,
                             C_grid=[3.0, 1.0], edge_C_grid=[1.0], inner_folds=2, epochs={},
                             seed=0)

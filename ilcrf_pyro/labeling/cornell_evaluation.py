@@ -256,14 +256,14 @@ def evaluate_fold_row(row: str, room: str, train: list[CornellScene], test: list
         node_row = "node_only" if row == "context" else row
         C, selection["C"] = _choose(
             C_grid, inner_folds,
-            lambda c, fit, val: _run_row(node_row, room, fit, val, same_object, c, None,
+            lambda c, fit, val: run_row(node_row, room, fit, val, same_object, c, None,
                                          inner_epochs, seed), train)
     if row == "context":
         edge_C, selection["edge_C"] = _choose(
             edge_C_grid, inner_folds,
-            lambda e, fit, val: _run_row(row, room, fit, val, same_object, C, e,
+            lambda e, fit, val: run_row(row, room, fit, val, same_object, C, e,
                                          inner_epochs, seed), train)
-    truth, predicted = _run_row(row, room, train, test, same_object, C, edge_C, epochs, seed)
+    truth, predicted = run_row(row, room, train, test, same_object, C, edge_C, epochs, seed)
     scene = np.concatenate([np.full(int(s.evaluated.sum()), s.scene) for s in test])
     return {"truth": truth.tolist(), "predicted": predicted.tolist(), "scene": scene.tolist(),
             "selection": selection, "seconds": time.perf_counter() - start}
@@ -306,11 +306,23 @@ def _grid(name: str, values: Sequence[float]) -> list[float]:
     return values
 
 
-def _run_row(row: str, room: str, train: list[CornellScene], test: list[CornellScene],
-             same_object: np.ndarray, C: float | None, edge_C: float | None,
-             epochs: dict[str, int], seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """(truth, prediction) over the evaluated test segments of one fold (``C`` and
-    ``edge_C`` unused by the majority row, ``edge_C`` by the node rows)."""
+def run_row(row: str, room: str, train: list[CornellScene], test: list[CornellScene],
+            same_object: np.ndarray, C: float | None, edge_C: float | None,
+            epochs: dict[str, int], seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """One row with fixed settings: fitted on ``train``, ``(truth, predicted)`` ``(S,)``
+    over the evaluated segments of ``test``, scene after scene (``C`` and ``edge_C``
+    unused by the majority row, ``edge_C`` by the node rows; ``epochs`` per context
+    ``"none"`` / ``"parsimonious"``). The selection's inner fits and the final fit of
+    :func:`evaluate_fold_row` are calls of it.
+
+    Raises:
+        ValueError: ``row`` is not one of :data:`ROWS` (``"context"`` on a room without
+            edges included).
+    """
+    if row not in ROWS:
+        raise ValueError(f"run_row: unknown row {row!r}; choose from {ROWS}")
+    if row == "context" and train[0].edges is None:
+        raise ValueError(f"run_row: no context row on {room}: {NO_CONTEXT_REASON}")
     truth = np.concatenate([s.labels[s.evaluated] for s in test])
     if row == "majority":
         counts = np.bincount(np.concatenate([s.labels[s.evaluated] for s in train]),
