@@ -72,8 +72,11 @@ class ProximityModel:
     """The logistic edge predictor of the module docstring, fitted on scenes with edges."""
 
     def __init__(self, scenes: list[CornellScene]):
-        features, labels = zip(*((x, true_pairs(s, p)) for s in scenes
-                                 for p, x in [pair_features(s)]), strict=True)
+        features, labels = [], []
+        for scene in scenes:
+            pairs, values = pair_features(scene)
+            features.append(values)
+            labels.append(true_pairs(scene, pairs))
         features, labels = np.concatenate(features), np.concatenate(labels)
         self.scaler = StandardScaler().fit(features)
         self.model = LogisticRegression(max_iter=3000).fit(self.scaler.transform(features),

@@ -77,7 +77,7 @@ from ilcrf_pyro.affordances import (
     AffordancePrior,
     check_density,
 )
-from ilcrf_pyro.checks import check_int, check_positive
+from ilcrf_pyro.checks import check_device, check_int, check_positive
 from ilcrf_pyro.human_priors import HUMAN_PRIORS, DirichletProcess, HumanPrior, human_prior
 from ilcrf_pyro.humans import HumanCandidates, human_candidates
 from ilcrf_pyro.inference import (
@@ -352,7 +352,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
     if not scenes:
         raise ValueError("fit_affordances: no training scenes")
     settings = _resolve_settings(given, resume)
-    device = torch.device("cpu") if device is None else torch.device(device)
+    device = check_device("cpu" if device is None else device, "fit_affordances")
     generator = torch.Generator(device=device)
     chains, learned, counts = _start(scenes, settings, device, generator, resume,
                                      human_sets or {})

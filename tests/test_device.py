@@ -10,6 +10,7 @@ import torch
 from ilcrf_pyro.arrangement.fitted import FittedModel
 from ilcrf_pyro.checks import check_device
 from ilcrf_pyro.data import make_synthetic
+from ilcrf_pyro.learning import fit_affordances
 from ilcrf_pyro.spec import load_model
 
 NO_CUDA = pytest.mark.skipif(not torch.cuda.is_available(),
@@ -97,6 +98,8 @@ def test_a_bad_device_is_one_value_error_naming_it(rooms, value, fragment):
     assert fragment in str(error.value)
     with pytest.raises(ValueError, match=r"model 'ilcrf' \(.*ilcrf.toml\): .*device"):
         load_model("ilcrf", device=value)
+    with pytest.raises(ValueError, match=r"fit_affordances: .*device"):
+        fit_affordances(train[:2], num_iterations=1, device=value, progress=False)
     fitted = load_model("obj").fit(train[:2])
     with pytest.raises(ValueError, match="device"):
         fitted.arrange(room, ["laptop"], device=value)
