@@ -40,6 +40,16 @@ def check_fraction(name: str, value, where: str = "") -> float:
     return value
 
 
+def check_share(name: str, value, where: str = ""):
+    """``value`` if it is None or a number (not a bool) strictly between 0 and 1 (a
+    probability that leaves mass to the alternative)."""
+    if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
+                              or not 0 < value < 1):
+        raise ValueError(f"{_prefix(where)}{name} must be None or a number in (0, 1), got "
+                         f"{value!r}")
+    return value
+
+
 def check_bool(name: str, value, where: str = "") -> bool:
     """``value`` if it is ``True`` or ``False``."""
     if not isinstance(value, bool):
@@ -47,7 +57,7 @@ def check_bool(name: str, value, where: str = "") -> bool:
     return value
 
 
-__all__ = ["check_bool", "check_fraction", "check_int", "check_positive"]
+__all__ = ["check_bool", "check_fraction", "check_int", "check_positive", "check_share"]
 
 
 def check_device(value, where: str = "") -> torch.device:

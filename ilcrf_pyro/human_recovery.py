@@ -84,7 +84,8 @@ def sample_humans(scene: Scene, affordances: LearnedAffordances, *, num_sweeps: 
         affordances: the learned Theta (fixed) and its B_psi and psi_ho form.
         num_sweeps, burn_in: sweeps in all and the first ones discarded.
         seed: of the chain's generator.
-        grid_step, num_yaws: the candidate set C (default: the learning run's).
+        grid_step, num_yaws: the candidate set C (default: the learning run's; B_h is
+            always the run's, ``affordances.sitting_share``).
         humans: the human prior (default: the learning run's).
 
     Raises:
@@ -101,7 +102,8 @@ def sample_humans(scene: Scene, affordances: LearnedAffordances, *, num_sweeps: 
                          f"{affordances.classes}")
     theta = affordances.theta
     candidates = human_candidates(scene, grid_step or settings["grid_step"],
-                                  num_yaws or settings["num_yaws"], dtype=theta.dtype)
+                                  num_yaws or settings["num_yaws"], dtype=theta.dtype,
+                                  sitting_share=affordances.sitting_share)
     prior = humans or settings_humans(settings)
     problem = GibbsProblem(candidates, prior=affordances.prior, humans=prior,
                            omega_mode="fixed", affordance_density=affordances.density)

@@ -57,9 +57,14 @@ paper's fixed skeletons were not either.
 
 Candidate set C
 ---------------
-B_h is uniform over a finite set C of feasible configurations
+B_h is a distribution over a finite set C of feasible configurations
 (:func:`human_candidates`), so the Gibbs h-update is an exact categorical draw
-over C:
+over C. By default it is uniform over C; with a ``sitting_share`` s it puts mass
+s on the sitting configurations and 1 - s on the standing ones, uniform within
+each (:meth:`HumanCandidates.log_base`). Uniform over C, a room's few seats get a
+few percent of B_h (4.6 % on the synthetic rooms at a 0.3 m grid, whose occupants
+sit 83 % of the time): the prior then says that people use objects standing.
+C is:
 
 * standing: a square lattice (``grid_step``) over the floor polygon, at least
   ``clearance`` (the body radius, :data:`BODY_RADIUS`) from the walls and from
@@ -92,12 +97,13 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
 from matplotlib.path import Path as MplPath
 
+from ilcrf_pyro.checks import check_share
 from ilcrf_pyro.geometry import polygon_edge_distance
 from ilcrf_pyro.scene import Scene, SceneObject
 
@@ -276,29 +282,36 @@ def _pose_tensor(pose, device, kind: str) -> torch.Tensor:
 # -- the candidate set ---------------------------------------------------------------------
 @dataclass(frozen=True, eq=False)
 class HumanCandidates:
-    """The finite set C of feasible human configurations of one scene (B_h uniform over it).
+    """The finite set C of feasible human configurations of one scene and B_h over it.
 
     Attributes:
         xy: ``(C, 2)`` local-frame origin on the floor or seat, metres.
         z: ``(C,)`` origin height: 0 standing, the seat height sitting.
         yaw: ``(C,)`` facing direction, radians in [-pi, pi).
         pose: ``(C,)`` long, prototype ids into :data:`POSE_NAMES`.
+        sitting_share: B_h's mass on the sitting candidates, in (0, 1), the rest on
+            the standing ones, uniform within each (:meth:`log_base`); None: B_h is
+            uniform over C.
 
     ``xy``, ``z`` and ``yaw`` share one floating dtype; all four share a device.
-    Construction validates shapes, finiteness and the pose range (``ValueError``
-    naming the field); :meth:`from_tensors` also converts lists and arrays.
+    Construction validates shapes, finiteness, the pose range and the share
+    (``ValueError`` naming the field); :meth:`from_tensors` also converts lists and
+    arrays.
     """
 
     xy: torch.Tensor
     z: torch.Tensor
     yaw: torch.Tensor
     pose: torch.Tensor
+    sitting_share: float | None = None
 
     def __post_init__(self) -> None:
         _validate_fields(self.xy, self.z, self.yaw, self.pose)
+        check_share("sitting_share", self.sitting_share)
 
     @classmethod
-    def from_tensors(cls, xy, z, yaw, pose, *, device=None, dtype=None) -> HumanCandidates:
+    def from_tensors(cls, xy, z, yaw, pose, *, device=None, dtype=None,
+                     sitting_share: float | None = None) -> HumanCandidates:
         """An explicit candidate set from tensors, arrays or lists (e.g. a hand-built C).
 
         ``dtype`` (default: ``xy``'s floating dtype, else the default dtype)
@@ -310,15 +323,16 @@ class HumanCandidates:
         if dtype is None:
             dtype = xy_t.dtype if xy_t.is_floating_point() else torch.get_default_dtype()
         floats = [torch.as_tensor(v, device=xy_t.device).to(dtype) for v in (xy_t, z, yaw)]
-        return cls(*floats, _pose_tensor(pose, xy_t.device, "field").long())
+        return cls(*floats, _pose_tensor(pose, xy_t.device, "field").long(), sitting_share)
 
     def __len__(self) -> int:
         return self.xy.shape[0]
 
     def __repr__(self) -> str:
         sitting = int(self.is_sitting.sum())
+        share = "" if self.sitting_share is None else f", sitting_share={self.sitting_share}"
         return (f"HumanCandidates(C={len(self)}, standing={len(self) - sitting}, "
-                f"sitting={sitting}, dtype={self.xy.dtype}, device={self.device})")
+                f"sitting={sitting}{share}, dtype={self.xy.dtype}, device={self.device})")
 
     @property
     def device(self) -> torch.device:
@@ -340,17 +354,57 @@ class HumanCandidates:
         return _to_world(local[:, None], self.xy[:, 0], self.xy[:, 1], self.z, self.yaw)[:, 0]
 
     def subset(self, index) -> HumanCandidates:
-        """The candidates selected by ``index`` (integer indices, a bool mask or a slice)."""
+        """The candidates selected by ``index`` (integer indices, a bool mask or a slice),
+        with the same ``sitting_share`` (B_h renormalised over them)."""
         if isinstance(index, torch.Tensor):
             index = index.to(self.device)
         elif not isinstance(index, slice):
             index = torch.as_tensor(index, device=self.device)
-        return HumanCandidates(self.xy[index], self.z[index], self.yaw[index], self.pose[index])
+        return HumanCandidates(self.xy[index], self.z[index], self.yaw[index], self.pose[index],
+                               self.sitting_share)
 
     def to(self, device=None, dtype=None) -> HumanCandidates:
         """A copy on ``device`` with float fields in ``dtype`` (``pose`` stays long)."""
         return HumanCandidates(*(t.to(device=device, dtype=dtype) for t in
-                                 (self.xy, self.z, self.yaw)), self.pose.to(device))
+                                 (self.xy, self.z, self.yaw)), self.pose.to(device),
+                               self.sitting_share)
+
+    def with_sitting_share(self, sitting_share: float | None) -> HumanCandidates:
+        """The same candidates under another B_h (``sitting_share`` as the attribute)."""
+        return replace(self, sitting_share=sitting_share)
+
+    @property
+    def is_uniform(self) -> bool:
+        """B_h is uniform over C: no share, or a set with only one posture."""
+        if self.sitting_share is None:
+            return True
+        sitting = int(self.is_sitting.sum())
+        return sitting in (0, len(self))
+
+    def log_base(self) -> torch.Tensor:
+        """``(C,)`` log B_h of every candidate, in the dtype of ``xy`` (sums to 1 in
+        probability): ``-log C`` each when :attr:`is_uniform`, else ``log(s / C_sit)``
+        on the sitting candidates and ``log((1 - s) / C_stand)`` on the standing ones."""
+        count = len(self)
+        if self.is_uniform:
+            return self.xy.new_full((count,), -math.log(count))
+        sitting = self.is_sitting
+        share = float(self.sitting_share)
+        num_sitting = int(sitting.sum())
+        standing = self.xy.new_full((count,), math.log((1.0 - share) / (count - num_sitting)))
+        return standing.masked_fill(sitting, math.log(share / num_sitting))
+
+    def draw(self, shape: tuple[int, ...], generator: torch.Generator) -> torch.Tensor:
+        """Candidate indices ``shape`` drawn independently from B_h with ``generator``
+        (on this set's device); uniform B_h draws with ``torch.randint``."""
+        if self.is_uniform:
+            return torch.randint(len(self), shape, generator=generator, device=self.device)
+        total = math.prod(shape)
+        if total == 0:
+            return torch.zeros(shape, dtype=torch.long, device=self.device)
+        probs = self.log_base().to(torch.float64).exp()
+        return torch.multinomial(probs, total, replacement=True,
+                                 generator=generator).reshape(shape)
 
 
 def _validate_fields(xy, z, yaw, pose) -> None:
@@ -384,7 +438,8 @@ def _validate_fields(xy, z, yaw, pose) -> None:
 
 def human_candidates(scene: Scene, grid_step: float = 0.15, num_yaws: int = 8,
                      poses: Iterable[int | str] | None = None, clearance: float = BODY_RADIUS,
-                     device=None, dtype: torch.dtype = torch.float32) -> HumanCandidates:
+                     device=None, dtype: torch.dtype = torch.float32,
+                     sitting_share: float | None = None) -> HumanCandidates:
     """The feasible configuration set C of ``scene`` (see the module docstring).
 
     Args:
@@ -394,6 +449,8 @@ def human_candidates(scene: Scene, grid_step: float = 0.15, num_yaws: int = 8,
         poses: pose ids or names to include (default: all six).
         clearance: standing body radius (metres) kept from walls and blocking furniture.
         device, dtype: where and in which floating dtype the tensors are returned.
+        sitting_share: B_h's mass on the sitting candidates (:class:`HumanCandidates`);
+            None: uniform over C.
 
     Returns:
         :class:`HumanCandidates`, deterministic, ordered standing then sitting;
@@ -421,7 +478,8 @@ def human_candidates(scene: Scene, grid_step: float = 0.15, num_yaws: int = 8,
         raise ValueError(f"scene {scene.id!r}: no feasible human configuration (no free floor "
                          f"at clearance {margin} m and grid step {step} m for poses "
                          f"{[POSE_NAMES[p] for p in pose_ids]}, and no usable seat)")
-    return HumanCandidates.from_tensors(xy, z, yaw, pose, device=device, dtype=dtype)
+    return HumanCandidates.from_tensors(xy, z, yaw, pose, device=device, dtype=dtype,
+                                        sitting_share=sitting_share)
 
 
 def _standing_candidates(scene: Scene, step: float, yaws: np.ndarray, poses: np.ndarray,

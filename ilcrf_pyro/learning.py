@@ -77,7 +77,7 @@ from ilcrf_pyro.affordances import (
     AffordancePrior,
     check_density,
 )
-from ilcrf_pyro.checks import check_device, check_int, check_positive
+from ilcrf_pyro.checks import check_device, check_int, check_positive, check_share
 from ilcrf_pyro.human_priors import HUMAN_PRIORS, DirichletProcess, HumanPrior, human_prior
 from ilcrf_pyro.humans import HumanCandidates, human_candidates
 from ilcrf_pyro.inference import (
@@ -160,8 +160,8 @@ class LearnedAffordances:
         counts: training objects per class, ``(M,)`` ints.
         settings: every argument that fixes the run (:data:`RUN_SETTINGS`, ``dtype``,
             the human prior as ``human_prior``, ``num_humans``, ``alpha_h``,
-            ``affordance_density``, ``classes``, ``prior`` as ``{"loc", "scale"}``
-            lists); plain Python values.
+            ``affordance_density``, ``sitting_share``, ``classes``, ``prior`` as
+            ``{"loc", "scale"}`` lists); plain Python values.
         log_joint_trace: per iteration, the log joint summed over scenes.
         num_humans_trace: per iteration, the occupied humans summed over scenes.
         theta_trace: per iteration, Theta after its MAP update: an ``(M, 8)`` CPU tensor
@@ -207,6 +207,12 @@ class LearnedAffordances:
         affordances.DENSITIES`); files written before it was a setting used
         ``"features"``."""
         return self.settings.get("affordance_density", LEGACY_DENSITY)
+
+    @property
+    def sitting_share(self) -> float | None:
+        """B_h's mass on sitting humans in the training chains (None: uniform over C, as
+        in files written before it was a setting)."""
+        return self.settings.get("sitting_share")
 
     @property
     def num_iterations(self) -> int:
@@ -296,6 +302,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
                     theta_step: str | None = None, humans: HumanPrior | None = None,
                     prior: AffordancePrior | None = None,
                     affordance_density: str | None = None,
+                    sitting_share: float | None = None,
                     classes: Sequence[str] | None = None,
                     human_sets: Mapping[str, HumanCandidates] | None = None,
                     progress: bool = True,
@@ -317,6 +324,9 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
         prior: B_psi (default ``AffordancePrior()``).
         affordance_density: the form of psi_ho in the chains (default ``"location"``, a
             density over the object's relative location; ``"features"``: the ablation).
+        sitting_share: B_h's mass on the sitting configurations of each scene's lattice
+            (:class:`~ilcrf_pyro.humans.HumanCandidates`); None: uniform over C. The sets
+            of ``human_sets`` keep their own B_h.
         classes: class names to learn (default: every category with >= ``min_count``
             objects).
         human_sets: ``{scene id: candidate set}``, the humans of those scenes instead of
@@ -346,6 +356,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
              **({} if humans is None else _humans_settings(humans)),
              "affordance_density": (None if affordance_density is None
                                     else check_density(affordance_density)),
+             "sitting_share": check_share("sitting_share", sitting_share),
              "classes": None if classes is None else list(classes),
              "prior": None if prior is None else _prior_settings(prior)}
     scenes = list(scenes)
@@ -424,7 +435,8 @@ def _start(scenes: list[Scene], settings: dict, device: torch.device,
             raise ValueError(f"resume: scene {scene.id!r} has no saved chain")
         candidates = (human_sets[scene.id].to(device, dtype) if scene.id in human_sets else
                       human_candidates(scene, settings["grid_step"], settings["num_yaws"],
-                                       device=device, dtype=dtype))
+                                       device=device, dtype=dtype,
+                                       sitting_share=settings["sitting_share"]))
         problem = GibbsProblem(
             candidates,
             prior=prior, humans=humans, alpha_psi=1.0, num_aux=settings["num_aux"],
@@ -516,16 +528,17 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
     if resume is None:
         defaults = {**dataclasses.asdict(LearningSettings()), "dtype": "float32",
                     **_humans_settings(DirichletProcess()),
-                    "affordance_density": DEFAULT_DENSITY}
+                    "affordance_density": DEFAULT_DENSITY, "sitting_share": None}
         settings = {key: defaults[key] for key in _SETTINGS_ORDER}
         settings |= {"classes": None, "prior": _prior_settings(AffordancePrior())}
         settings.update({key: value for key, value in given.items() if value is not None})
     else:
-        # runs saved before the human prior, the density and the Theta step were settings
-        # had the DP, the density over the features and the sampled step
+        # runs saved before the human prior, the density, the Theta step and B_h's sitting
+        # share were settings had the DP, the density over the features, the sampled step
+        # and a uniform B_h
         settings = {**_humans_settings(DirichletProcess()),
                     "affordance_density": LEGACY_DENSITY, "theta_step": "sampled",
-                    **resume.settings}
+                    "sitting_share": None, **resume.settings}
         for key, value in given.items():
             if value is not None and value != settings.get(key):
                 raise ValueError(f"resume: {key}={value!r} differs from the saved run's "
@@ -540,7 +553,7 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
 #: The order of the keys of :attr:`LearnedAffordances.settings` (then classes, prior).
 _SETTINGS_ORDER = ("sweeps_per_iteration", "grid_step", "num_yaws", "alpha_h", "num_aux", "seed",
                    "min_count", "dtype", "human_prior", "num_humans", "affordance_density",
-                   "theta_step")
+                   "theta_step", "sitting_share")
 #: The form of psi_ho of runs saved before it was a setting.
 LEGACY_DENSITY = "features"
 
@@ -608,7 +621,7 @@ class AffordanceLearner(BaseEstimator):
                  seed: int | None = None, min_count: int | None = None,
                  theta_step: str | None = None, humans: HumanPrior | None = None,
                  prior: AffordancePrior | None = None, affordance_density: str | None = None,
-                 classes: Sequence[str] | None = None,
+                 sitting_share: float | None = None, classes: Sequence[str] | None = None,
                  human_sets: Mapping[str, HumanCandidates] | None = None,
                  progress: bool = True, device: torch.device | str | None = None,
                  dtype: torch.dtype | None = None):
@@ -623,6 +636,7 @@ class AffordanceLearner(BaseEstimator):
         self.humans = humans
         self.prior = prior
         self.affordance_density = affordance_density
+        self.sitting_share = sitting_share
         self.classes = classes
         self.human_sets = human_sets
         self.progress = progress

@@ -12,8 +12,10 @@ Sites in order, with the paper's counterpart:
 
 * ``z`` ``(N,)``: :class:`CRPPartition` (alpha_h, N), the humans' DP(alpha_h, B_h)
   with the weights pi_h integrated out (Eq. 8-10, step 1 of Definition 3).
-* ``h`` ``(N,)``, plate ``humans`` of N slots: Categorical with equal logits over
-  the C candidates, B_h (Eq. 10); ``h[k]`` is the candidate index of human k.
+* ``h`` ``(N,)``, plate ``humans`` of N slots: Categorical over the C candidates with
+  logits log B_h (Eq. 10; equal unless the set has a ``sitting_share``,
+  :meth:`~ilcrf_pyro.humans.HumanCandidates.log_base`); ``h[k]`` is the candidate
+  index of human k.
 * ``omega`` ``(N,)``: :class:`CRPPartition` (alpha_psi, N), the affordance types'
   DP(alpha_psi, B_psi) (Eq. 8-11, step 2); or fixed by ``omega=`` (training).
 * ``theta`` ``(M, 8)``, plate ``types`` of M slots (default M = N):
@@ -441,7 +443,8 @@ def ilcrf_model(obj_position: Tensor, obj_yaw: Tensor, candidates: HumanCandidat
     Args:
         obj_position: ``(N, 3)`` object box centres (world, m), finite, floating.
         obj_yaw: ``(N,)`` object yaws (rad), finite.
-        candidates: the feasible human configurations C; B_h is uniform over them.
+        candidates: the feasible human configurations C and B_h over them (uniform
+            unless the set has a ``sitting_share``).
         alpha_h: concentration of the humans' DP, > 0.
         alpha_psi: concentration of the affordance types' DP, > 0.
         prior: B_psi.
@@ -477,7 +480,7 @@ def ilcrf_model(obj_position: Tensor, obj_yaw: Tensor, candidates: HumanCandidat
                          f"Predictive(..., parallel=True) and vectorised ELBO particles are "
                          f"not supported; use Predictive's default parallel=False")
     with pyro.plate("humans", num_objects):
-        h = pyro.sample("h", dist.Categorical(logits=reference.new_zeros(len(candidates))))
+        h = pyro.sample("h", dist.Categorical(logits=candidates.log_base().to(reference)))
     if omega is None:
         omega = pyro.sample("omega", CRPPartition(inputs.alpha_psi, num_objects)
                             if type_concentration is None else
@@ -538,7 +541,7 @@ def log_joint_direct(state: ILCRFState, obj_position: Tensor, obj_yaw: Tensor,
                      object_potentials: ObjectPotentials | None = None,
                      type_concentration: Tensor | None = None,
                      affordance_density: str = DEFAULT_DENSITY) -> Tensor:
-    """:func:`log_joint` in plain torch: EPPF(z) + EPPF(omega) - N log C + sum log B_psi
+    """:func:`log_joint` in plain torch: EPPF(z) + EPPF(omega) + sum_k log B_h(h_k) + sum log B_psi
     + sum_i log psi_{omega_i}(x_i, h_{z_i}) + psi_oo.
 
     The psi terms come from :func:`~ilcrf_pyro.affordances.log_psi_table` (the
@@ -555,7 +558,7 @@ def log_joint_direct(state: ILCRFState, obj_position: Tensor, obj_yaw: Tensor,
     reference, human_yaw = _candidate_geometry(candidates, obj_position.dtype)
 
     total = log_eppf(torch.bincount(state.z, minlength=num_objects), inputs.alpha_h)
-    total = total - num_objects * math.log(len(candidates))
+    total = total + candidates.log_base().to(reference)[state.h].sum()
     if type_concentration is not None and not omega_fixed:
         total = total + log_dirichlet_categorical(
             torch.bincount(state.omega, minlength=state.theta.num_types), type_concentration)

@@ -20,6 +20,7 @@ A ``models/`` file names settings of the one ILCRF (no model code lives in it)::
     shared_affordance = false       # one affordance for all classes
     support_prior = true            # psi_o: weigh placements by support-type frequency
     affordance_density = "location" # psi_ho over the relative location; "features": ablation
+    sitting_share = 0.8             # B_h's mass on sitting humans (left out: uniform over C)
     engine = "gibbs"                # gibbs | mix | svi | nuts | chance | obj
     num_crfs = 5                    # the engine's options: num_crfs (gibbs, mix),
                                     # mix_weight (mix), truncation (svi, nuts),
@@ -62,7 +63,7 @@ import torch
 from ilcrf_pyro.affordances import DEFAULT_DENSITY, check_density
 from ilcrf_pyro.arrangement.algorithm import ArrangementSettings
 from ilcrf_pyro.arrangement.engines import ENGINES, Engine, Gibbs, engine_options
-from ilcrf_pyro.checks import CPU, check_bool, check_device
+from ilcrf_pyro.checks import CPU, check_bool, check_device, check_share
 from ilcrf_pyro.human_priors import HUMAN_PRIORS, DirichletProcess, HumanPrior, human_prior
 from ilcrf_pyro.learning import LearningSettings
 from ilcrf_pyro.scene import Scene
@@ -83,6 +84,8 @@ ENGINE_VARIANTS = ("ilcrf_svi", "ilcrf_nuts")
 
 _FLAGS = ("object_context", "shared_affordance", "support_prior")
 _HUMAN_KEYS = ("humans", "num_humans", "alpha_h")
+#: Top-level settings of the model's densities (psi_ho's form, B_h's sitting share).
+_MODEL_KEYS = ("affordance_density", "sitting_share")
 _TABLES = {"learning": LearningSettings, "arrangement": ArrangementSettings}
 
 
@@ -106,6 +109,10 @@ class ModelSpec:
             object's relative location, the model) or ``"features"`` (the density over
             (d, r, o, v) without the Jacobian 1/d, an ablation); in learning and at test.
             Models without humans have no psi_ho and ignore it.
+        sitting_share: B_h's mass on the sitting configurations of a room's candidate
+            set, in (0, 1), the rest on the standing ones, uniform within each
+            (:class:`~ilcrf_pyro.humans.HumanCandidates`); None: uniform over C. In
+            learning and at test; models without humans ignore it.
         engine: the arrangement engine with its options.
         learning: the training phase's settings.
         arrangement: :func:`~ilcrf_pyro.arrangement.algorithm.arrange`'s settings.
@@ -123,6 +130,7 @@ class ModelSpec:
     shared_affordance: bool = False
     support_prior: bool = True
     affordance_density: str = DEFAULT_DENSITY
+    sitting_share: float | None = None
     engine: Engine = field(default_factory=Gibbs)
     learning: LearningSettings = field(default_factory=LearningSettings)
     arrangement: ArrangementSettings = field(default_factory=ArrangementSettings)
@@ -147,6 +155,7 @@ class ModelSpec:
             check_bool(key, getattr(self, key), where)
         try:
             check_density(self.affordance_density)
+            check_share("sitting_share", self.sitting_share)
             self.engine.check(self)
         except ValueError as error:
             raise ValueError(f"{where}: {error}") from error
@@ -174,7 +183,8 @@ class ModelSpec:
                    if value is not None}
         return {"name": self.name, "description": self.description, **self.humans.settings(),
                 **{key: getattr(self, key) for key in _FLAGS},
-                "affordance_density": self.affordance_density, "engine": self.engine.name,
+                "affordance_density": self.affordance_density,
+                "sitting_share": self.sitting_share, "engine": self.engine.name,
                 **options, "learning": dataclasses.asdict(self.learning),
                 "arrangement": dataclasses.asdict(self.arrangement)}
 
@@ -193,7 +203,7 @@ class ModelSpec:
         if not isinstance(data, dict):
             raise ValueError(f"{where}: a model is a table of settings, got {data!r}")
         options = engine_options()
-        allowed = {"name", "description", *_HUMAN_KEYS, *_FLAGS, "affordance_density", "engine",
+        allowed = {"name", "description", *_HUMAN_KEYS, *_FLAGS, *_MODEL_KEYS, "engine",
                    *options, *_TABLES}
         unknown = sorted(set(data) - allowed)
         if unknown:
@@ -228,6 +238,7 @@ class ModelSpec:
                                    alpha_h=data.get("alpha_h")),
                 **{key: data[key] for key in _FLAGS if key in data},
                 affordance_density=data.get("affordance_density", DEFAULT_DENSITY),
+                sitting_share=data.get("sitting_share"),
                 engine=ENGINES[engine_name](**given),
                 learning=LearningSettings(**tables["learning"]),
                 arrangement=ArrangementSettings(**tables["arrangement"]), source=source,
@@ -259,7 +270,7 @@ class ModelSpec:
             data.pop("num_humans", None)
             if new_humans in HUMAN_PRIORS and not HUMAN_PRIORS[new_humans].has_concentration:
                 data.pop("alpha_h", None)
-        top = {"name", "description", *_HUMAN_KEYS, *_FLAGS, "affordance_density", "engine",
+        top = {"name", "description", *_HUMAN_KEYS, *_FLAGS, *_MODEL_KEYS, "engine",
                *engine_options()}
         for key, value in overrides.items():
             if key in top:
@@ -280,7 +291,7 @@ class ModelSpec:
         """A copy with arrangement settings or engine options changed, the changes a fitted
         model can take (:meth:`with_settings` for the rest)."""
         allowed = {*_fields(ArrangementSettings), *engine_options()}
-        known = {"name", "description", *_HUMAN_KEYS, *_FLAGS, "affordance_density", "engine",
+        known = {"name", "description", *_HUMAN_KEYS, *_FLAGS, *_MODEL_KEYS, "engine",
                  *_fields(LearningSettings), *_TABLES}
         unknown = sorted(set(overrides) - allowed - known)
         if unknown:

@@ -150,3 +150,24 @@ def test_placements_to_scene(model, living_room):
     assert [o.id for o in added] == ["arranged_tv_0", "arranged_laptop_0", "arranged_laptop_1"]
     assert added[0].support == result.placements[0].support
     np.testing.assert_allclose(added[1].position, result.placements[1].position)
+
+
+def test_sitting_share_reaches_learning_and_the_arrangement_chain(living_room, tmp_path):
+    """B_h's sitting share is one model setting: the learning chains, the learned
+    affordances, the model file and the test-time candidate set all carry it."""
+    spec = ModelSpec("ilcrf_h", object_context=False, sitting_share=0.8,
+                     learning=LearningSettings(num_iterations=2, grid_step=0.4))
+    model = spec.fit(make_synthetic(20, seed=0))
+    assert model.affordances.sitting_share == 0.8
+    result = model.arrange(living_room, ["laptop"], num_sweeps=12, burn_in=4)
+    humans = result.human_candidates
+    assert humans.sitting_share == 0.8 and not humans.is_uniform
+    sampled = humans.is_sitting[result.sampled_humans["candidate"]]
+    assert float(sampled.double().mean()) > 0.3  # ~5 % of C is sitting; B_h puts 80 % there
+    path = tmp_path / "m.pt"
+    model.save(path)
+    assert FittedModel.load(path).spec.sitting_share == 0.8
+    with pytest.raises(ValueError, match=r"learned with sitting_share = 0\.8"):
+        FittedModel(spec.with_settings(sitting_share=0.5), model.support, model.affordances)
+    with pytest.raises(ValueError, match=r"\['sitting_share'\] cannot change once the model"):
+        model.spec.with_arrangement(sitting_share=0.5)

@@ -98,9 +98,9 @@ def trace_log_joint(state_like: ILCRFState, position, yaw, problem, omega_mode):
 
 
 def random_state(seed: int, omega_mode: str, num_objects: int = 5, num_candidates: int = 7,
-                 sweeps: int = 3, density: str = "location"):
+                 sweeps: int = 3, density: str = "location", sitting_share: float | None = None):
     generator = torch.Generator().manual_seed(seed)
-    candidates = make_candidates(num_candidates, seed)
+    candidates = make_candidates(num_candidates, seed).with_sitting_share(sitting_share)
     position, yaw = make_objects(num_objects, seed)
     num_types = num_objects if omega_mode == "dp" else 3
     theta = PRIOR.sample(num_types, generator) if omega_mode == "dp" else sharp_theta(3)
@@ -127,6 +127,27 @@ def test_kernel_log_joint_equals_pyro_trace(omega_mode, seed, density):
     expected = trace_log_joint(model_state, state.obj_position, state.obj_yaw, state.problem,
                                omega_mode)
     assert float(inference.log_joint(state)) == pytest.approx(expected, abs=1e-8)
+
+
+@pytest.mark.parametrize("omega_mode", ["fixed", "types", "dp"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_kernel_log_joint_with_sitting_share_equals_pyro_trace(omega_mode, seed):
+    """B_h with a sitting share: the kernels' log joint is still the Pyro model's."""
+    state, _ = random_state(seed, omega_mode, sitting_share=0.8)
+    assert not state.problem.candidates.is_uniform
+    model_state = ILCRFState(state.z, state.h, state.omega, state.theta)
+    expected = trace_log_joint(model_state, state.obj_position, state.obj_yaw, state.problem,
+                               omega_mode)
+    assert float(inference.log_joint(state)) == pytest.approx(expected, abs=1e-8)
+    uniform, _ = random_state(seed, omega_mode)  # a different chain: compare the B_h terms
+    moved = ILCRFState(uniform.z, uniform.h, uniform.omega, uniform.theta)
+    shared = trace_log_joint(moved, uniform.obj_position, uniform.obj_yaw, state.problem,
+                             omega_mode)
+    flat = trace_log_joint(moved, uniform.obj_position, uniform.obj_yaw, uniform.problem,
+                           omega_mode)
+    base = state.problem.candidates.log_base()
+    assert shared - flat == pytest.approx(float((base[uniform.h] + math.log(7)).sum()),
+                                          abs=1e-8)
 
 
 def _moved(state, i: int, slot: int, h_value: int | None = None) -> ILCRFState:
@@ -165,12 +186,15 @@ def test_z_conditional_is_the_log_joint_difference(omega_mode, seed, density):
         np.testing.assert_allclose(log_w - log_w[0], joint - joint[0], atol=1e-8)
 
 
+@pytest.mark.parametrize("sitting_share", [None, 0.8, 0.1])
 @pytest.mark.parametrize("seed", range(3))
-def test_h_conditional_is_the_log_joint_difference(seed):
-    """Eq. 14: the logits of human k over all C candidates are log joint differences."""
-    state, _ = random_state(seed, "fixed")
+def test_h_conditional_is_the_log_joint_difference(seed, sitting_share):
+    """Eq. 14: the logits of human k over all C candidates, log B_h(c) + the summed psi
+    rows, are log joint differences."""
+    state, _ = random_state(seed, "fixed", sitting_share=sitting_share)
+    base = state.problem.candidates.log_base()
     for k in torch.nonzero(state.human_counts).squeeze(1).tolist():
-        logits = state.log_psi[state.z == k].sum(0)
+        logits = state.log_psi[state.z == k].sum(0) + base
         joint = []
         for c in range(state.problem.num_candidates):
             h = state.h.clone()
@@ -354,17 +378,19 @@ def set_partitions(n: int):
     yield from extend([0], 0)
 
 
-def exact_z_h_posterior(table: np.ndarray, alpha: float):
-    """p(partition, humans of its tables) ∝ EPPF * C^-K * prod psi, by enumeration."""
+def exact_z_h_posterior(table: np.ndarray, alpha: float, log_base: np.ndarray | None = None):
+    """p(partition, humans of its tables) ∝ EPPF * prod_k B_h(h_k) * prod psi, by
+    enumeration (``log_base`` ``(C,)``; default uniform, C^-K)."""
     n, c = table.shape
+    log_base = np.full(c, -math.log(c)) if log_base is None else log_base
     states, log_p = [], []
     for labels in set_partitions(n):
-        k = max(labels) + 1
         counts = torch.bincount(torch.tensor(labels), minlength=n)
-        prior = float(log_eppf(counts, torch.tensor(alpha, dtype=DT))) - k * math.log(c)
-        for humans in itertools.product(range(c), repeat=k):
+        prior = float(log_eppf(counts, torch.tensor(alpha, dtype=DT)))
+        for humans in itertools.product(range(c), repeat=max(labels) + 1):
             states.append((labels, humans))
-            log_p.append(prior + sum(table[i, humans[labels[i]]] for i in range(n)))
+            log_p.append(prior + sum(log_base[list(humans)])
+                         + sum(table[i, humans[labels[i]]] for i in range(n)))
     log_p = np.array(log_p)
     p = np.exp(log_p - log_p.max())
     return dict(zip(states, p / p.sum(), strict=True))
@@ -383,16 +409,20 @@ def marginal(joint: dict, key) -> dict:
     return out
 
 
-@pytest.mark.parametrize("num_aux", [1, 3])
-def test_z_and_h_chain_matches_exact_enumeration(num_aux):
+@pytest.mark.parametrize(("num_aux", "sitting_share"), [(1, None), (3, None), (3, 0.85)])
+def test_z_and_h_chain_matches_exact_enumeration(num_aux, sitting_share):
+    """With B_h uniform, and with most of its mass on the one sitting candidate (the
+    auxiliary humans and the unoccupied slots are then drawn from it too)."""
     n, c = 3, 3
-    candidates = make_candidates(c, seed=7)
+    candidates = make_candidates(c, seed=7).with_sitting_share(sitting_share)
+    assert candidates.is_sitting.tolist() == [True, False, False]
     position, yaw = make_objects(n, seed=7)
     theta, omega = sharp_theta(2), torch.tensor([0, 1, 0])
     problem = GibbsProblem(candidates, prior=PRIOR, humans=DirichletProcess(1.2), num_aux=num_aux)
     generator = torch.Generator().manual_seed(11)
     state = init_state(problem, position, yaw, theta, omega, generator)
-    exact = exact_z_h_posterior(state.log_psi.numpy(), problem.humans.alpha)
+    exact = exact_z_h_posterior(state.log_psi.numpy(), problem.humans.alpha,
+                                candidates.log_base().numpy())
     samples = []
     for step in range(24_000):
         state, _ = update_z(state, generator)

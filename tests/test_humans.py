@@ -289,6 +289,66 @@ def test_bad_arguments_are_named(office, kwargs, name):
         human_candidates(office, **kwargs)
 
 
+# -- B_h over the candidates -------------------------------------------------------------
+def test_base_is_uniform_by_default(candidates):
+    assert candidates.sitting_share is None and candidates.is_uniform
+    base = candidates.log_base()
+    assert base.dtype == candidates.xy.dtype and base.shape == (len(candidates),)
+    torch.testing.assert_close(base, torch.full_like(base, -math.log(len(candidates))))
+
+
+@pytest.mark.parametrize("share", [0.8, 0.05, 0.5])
+def test_sitting_share_puts_that_mass_on_the_seats(office, share):
+    shared = human_candidates(office, sitting_share=share, dtype=torch.float64)
+    sitting = shared.is_sitting
+    assert 0 < int(sitting.sum()) < len(shared) and not shared.is_uniform
+    probs = shared.log_base().exp()
+    assert float(probs.sum()) == pytest.approx(1.0, abs=1e-12)
+    assert float(probs[sitting].sum()) == pytest.approx(share, abs=1e-12)
+    # uniform within each posture, and the candidates themselves unchanged
+    assert torch.unique(probs[sitting]).numel() == 1 and torch.unique(probs[~sitting]).numel() == 1
+    plain = human_candidates(office, dtype=torch.float64)
+    assert torch.equal(shared.xy, plain.xy) and torch.equal(shared.pose, plain.pose)
+    assert shared.with_sitting_share(None).is_uniform
+    assert "sitting_share=" in repr(shared)
+
+
+def test_share_survives_subset_and_to(office):
+    shared = human_candidates(office, sitting_share=0.8)
+    sitting = torch.nonzero(shared.is_sitting).squeeze(1)
+    standing = torch.nonzero(~shared.is_sitting).squeeze(1)
+    part = shared.subset(torch.cat([sitting[:2], standing[:6]]))
+    assert part.sitting_share == 0.8
+    assert float(part.log_base().exp()[:2].sum()) == pytest.approx(0.8, abs=1e-6)
+    assert shared.to(dtype=torch.float64).sitting_share == 0.8
+    # one posture only: the share cannot apply, B_h is uniform over the set
+    only_standing = shared.subset(standing)
+    assert only_standing.is_uniform
+    torch.testing.assert_close(only_standing.log_base().exp().sum(), torch.tensor(1.0))
+
+
+def test_draws_follow_the_base(office):
+    shared = human_candidates(office, sitting_share=0.8)
+    draws = shared.draw((200, 100), torch.Generator().manual_seed(0))
+    assert draws.shape == (200, 100) and draws.dtype == torch.long
+    share = float(shared.is_sitting[draws].double().mean())
+    assert share == pytest.approx(0.8, abs=0.01)  # 20,000 draws: sd 0.003
+    again = shared.draw((200, 100), torch.Generator().manual_seed(0))
+    assert torch.equal(draws, again)
+    plain = human_candidates(office)  # uniform: randint's stream, as before the share existed
+    assert torch.equal(plain.draw((7,), torch.Generator().manual_seed(3)),
+                       torch.randint(len(plain), (7,), generator=torch.Generator().manual_seed(3)))
+    assert shared.draw((0,), torch.Generator()).shape == (0,)
+
+
+@pytest.mark.parametrize("share", [0.0, 1.0, -0.2, 1.5, True, "0.8", float("nan")])
+def test_bad_sitting_share_is_named(office, share):
+    with pytest.raises(ValueError, match="sitting_share"):
+        human_candidates(office, sitting_share=share)
+    with pytest.raises(ValueError, match="sitting_share"):
+        HumanCandidates.from_tensors([[0.0, 0.0]], [0.0], [0.0], [0], sitting_share=share)
+
+
 # -- explicit candidate sets -------------------------------------------------------------
 def test_from_tensors_builds_a_small_set():
     c = HumanCandidates.from_tensors([[0.0, 0.0], [1.0, 1.0]], [0.0, 0.45], [0.0, 1.0], [0, 3])

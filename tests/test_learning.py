@@ -282,6 +282,27 @@ def test_resume_equals_uninterrupted(rooms, tmp_path, theta_step):
     assert resumed.settings["theta_step"] == theta_step
 
 
+def test_sitting_share_is_a_setting_of_the_run(rooms, tmp_path):
+    """B_h with most of its mass on the seats seats the training humans; the share is
+    recorded, saved, resumed exactly, and a resume with another share is refused."""
+    plain = small_fit(rooms, num_iterations=3, seed=2)
+    shared = small_fit(rooms, num_iterations=3, seed=2, sitting_share=0.9)
+    assert plain.sitting_share is None and shared.sitting_share == 0.9
+
+    def sitting(learned):
+        return float(torch.cat([chain["sitting"] for chain in learned.chains]).double().mean())
+
+    assert sitting(shared) > sitting(plain) + 0.1  # 0.67 against 0.50 here
+    half = small_fit(rooms, num_iterations=2, seed=2, sitting_share=0.9)
+    loaded = LearnedAffordances.load(half.save(tmp_path / "half.pt"))
+    assert loaded.sitting_share == 0.9
+    assert same(shared, small_fit(rooms, num_iterations=1, resume=loaded))
+    with pytest.raises(ValueError, match=r"resume: sitting_share=0\.5 differs"):
+        small_fit(rooms, num_iterations=1, resume=loaded, sitting_share=0.5)
+    with pytest.raises(ValueError, match="sitting_share must be None or a number in"):
+        small_fit(rooms, num_iterations=1, sitting_share=1)
+
+
 def test_save_load_round_trip(rooms, tmp_path):
     learned = small_fit(rooms, num_iterations=2, min_count=3)
     loaded = LearnedAffordances.load(learned.save(tmp_path / "sub" / "aff.pt"))

@@ -251,6 +251,8 @@ def test_missing_path_is_an_error(tmp_path):
     ('[arrangement]\ntruncation = 10\n', "truncation"),
     ('learning = 3\n', "learning"),
     ('learning_rate = 0.1\n', "learning_rate is an option of engine svi"),
+    ('sitting_share = 1.0\n', "sitting_share must be None or a number in (0, 1)"),
+    ('sitting_share = "most"\n', "sitting_share"),
 ])
 def test_bad_file_names_path_and_key(tmp_path, text, key):
     path = _write(tmp_path, "broken", text)

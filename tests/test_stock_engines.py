@@ -57,8 +57,10 @@ def _humans(name: str) -> HumanPrior:
                        alpha_h=1.5 if name in ("dp", "fixed") else None)
 
 
-def _problem(name: str, *, context: bool = True, slots: int = 3) -> StockProblem:
-    """3 nodes (2 fixed, 1 movable with 3 candidates), 5 human candidates."""
+def _problem(name: str, *, context: bool = True, slots: int = 3,
+             human_log_base: torch.Tensor | None = None) -> StockProblem:
+    """3 nodes (2 fixed, 1 movable with 3 candidates), 5 human candidates (B_h uniform
+    unless ``human_log_base``)."""
     gen = torch.Generator().manual_seed(4)
     humans = torch.cat([torch.rand(5, 2, generator=gen, dtype=DTYPE) * 3,
                         torch.full((5, 1), 1.1, dtype=DTYPE),
@@ -78,7 +80,8 @@ def _problem(name: str, *, context: bool = True, slots: int = 3) -> StockProblem
                              dtype=DTYPE),
         torch.tensor([0.3, -1.0, 0.0], dtype=DTYPE), torch.tensor([0, 1, 0]), _theta(),
         candidates, log_prior, torch.tensor([False, False, True]), _humans(name),
-        3 if name == "per_object" else slots, potentials, (0.25, 0.15))
+        3 if name == "per_object" else slots, potentials, (0.25, 0.15),
+        human_log_base=human_log_base)
 
 
 def _kernel_mixture(point: torch.Tensor, centres: torch.Tensor, weights: torch.Tensor,
@@ -106,9 +109,10 @@ def _log_joint_by_hand(problem: StockProblem, values: dict) -> torch.Tensor:
     if name != "none":
         humans = values["human"]
         count = len(problem.human_points)
+        base = (torch.full((count,), 1.0 / count, dtype=DTYPE)
+                if problem.human_log_base is None else problem.human_log_base.exp())
         for human in humans:
-            total = total + _kernel_mixture(human, problem.human_points,
-                                            torch.full((count,), 1.0 / count, dtype=DTYPE),
+            total = total + _kernel_mixture(human, problem.human_points, base,
                                             problem.bandwidth[0])
         if name == "dp":
             beta = values["beta"]
@@ -138,9 +142,13 @@ def _log_joint_by_hand(problem: StockProblem, values: dict) -> torch.Tensor:
     return total
 
 
+@pytest.mark.parametrize("base", ["uniform", "weighted"])
 @pytest.mark.parametrize("human_prior", ["dp", "fixed", "per_object", "none"])
-def test_stock_model_with_z_enumerated_is_the_log_joint_written_out(human_prior):
-    problem = _problem(human_prior)
+def test_stock_model_with_z_enumerated_is_the_log_joint_written_out(human_prior, base):
+    """The stock model's density, z enumerated out, is the log joint written out by hand,
+    with B_h uniform and with B_h weighted (as a sitting share weights it)."""
+    weights = torch.tensor([0.4, 0.1, 0.1, 0.3, 0.1], dtype=DTYPE)
+    problem = _problem(human_prior, human_log_base=None if base == "uniform" else weights.log())
     values = initial_values(problem, torch.Generator().manual_seed(0))
     values["y"] = values["y"] + 0.05  # off the candidates
     if "human" in values:

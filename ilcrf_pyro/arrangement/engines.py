@@ -117,6 +117,7 @@ def chain_nodes(task: ArrangementTask, context: ObjectContext | None) -> ChainNo
                                pair_log_potential=pair, log_priors=[None] * len(fixed)
                                + log_priors, dtype=dtype, device=device)
     humans_set = (human_candidates(scene, settings.human_grid_step, settings.num_yaws,
+                                   sitting_share=model.spec.sitting_share,
                                    dtype=dtype, device=device)
                   if task.humans is None else task.humans.to(device, dtype))
     problem = GibbsProblem(humans_set, prior=prior.to(device, dtype), humans=humans,
@@ -339,7 +340,7 @@ class _Stock(Engine):
             problem.humans.truncated_slots(len(nodes.categories), self.truncation),
             None if context is None else context.object_potentials_fn(nodes.categories),
             (0.5 * settings.human_grid_step, 0.5 * settings.grid_step),
-            problem.affordance_density)
+            problem.affordance_density, problem.log_base)
 
     def output(self, task: ArrangementTask, draws: torch.Tensor) -> EngineOutput:
         """The densities of the snapped draws ``(S, N_new)``."""

@@ -71,6 +71,10 @@ class FittedModel:
             raise ValueError(f"model {spec.name!r}: its affordances were learned with "
                              f"affordance_density = {self.affordances.density!r}, the model says "
                              f"{spec.affordance_density!r}")
+        if self.affordances is not None and self.affordances.sitting_share != spec.sitting_share:
+            raise ValueError(f"model {spec.name!r}: its affordances were learned with "
+                             f"sitting_share = {self.affordances.sitting_share!r}, the model "
+                             f"says {spec.sitting_share!r}")
         if spec.uses_context and self.context is None:
             raise ValueError(f"model {spec.name!r}: engine {spec.engine.name!r} with "
                              f"object_context = {spec.object_context} needs an ObjectContext")
@@ -96,6 +100,7 @@ class FittedModel:
             affordances = fit_affordances(scenes, **dataclasses.asdict(spec.learning),
                                           humans=spec.humans,
                                           affordance_density=spec.affordance_density,
+                                          sitting_share=spec.sitting_share,
                                           human_sets=human_sets, progress=progress,
                                           device=spec.device)
         return cls(spec, SupportModel().fit(train_scenes), affordances,
@@ -139,7 +144,8 @@ class FittedModel:
             ValueError: ``spec`` fits differently (learning settings, human prior,
                 affordance sharing) or needs a part this model lacks.
         """
-        fitted = ("learning", "humans", "shared_affordance", "affordance_density")
+        fitted = ("learning", "humans", "shared_affordance", "affordance_density",
+                  "sitting_share")
         if self.spec.uses_humans and spec.uses_humans:
             changed = [key for key in fitted if getattr(spec, key) != getattr(self.spec, key)]
             if changed:

@@ -20,6 +20,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
@@ -91,7 +92,7 @@ def init_state(problem: GibbsProblem, obj_position: Tensor, obj_yaw: Tensor, the
     slots = humans.num_slots(n)
     z = humans.initial_assignment(n, generator, device) if z is None else z.to(device)
     humans.check_assignment(z, n)
-    h = torch.randint(problem.num_candidates, (slots,), generator=generator, device=device)
+    h = problem.candidates.draw((slots,), generator)
     placements = problem.placements
     if placements is not None:
         if y is None:
@@ -131,7 +132,8 @@ def log_joint(state: GibbsState) -> Tensor:
     """The Pyro model's log joint of the state, from the statistics.
 
     The human prior's log p(z) + sum log B_h(h_k) (:meth:`~ilcrf_pyro.human_priors.
-    HumanPrior.log_prior`; for the DP, EPPF(z) - N log C) + [omega prior] + sum log
+    HumanPrior.log_prior`; for the DP, EPPF(z) - N log C, with the log weights of a
+    non-uniform B_h in place of -log C) + [omega prior] + sum log
     B_psi(Theta) + sum_i log psi[i, h_{z_i}]; the omega prior is the EPPF (``"dp"``),
     the Dirichlet-categorical (``"types"``) or absent (``"fixed"``). Without humans there
     is no psi term. psi_oo factors (arrangement) are not included.
@@ -141,6 +143,10 @@ def log_joint(state: GibbsState) -> Tensor:
     humans = problem.humans
     total = humans.log_prior(state.human_counts, state.num_objects, problem.num_candidates,
                              dtype)
+    if humans.has_humans and problem.log_base is not None:
+        # the prior counts log B_h = -log C per human slot; this B_h is not uniform
+        total = total + (problem.log_base[state.h].to(dtype)
+                         + math.log(problem.num_candidates)).sum()
     if problem.omega_mode == "dp":
         total = total + log_eppf(state.type_counts, torch.as_tensor(
             problem.alpha_psi, dtype=dtype, device=problem.device))

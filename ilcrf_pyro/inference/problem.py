@@ -90,7 +90,8 @@ class GibbsProblem:
     """What stays fixed while a chain runs: the scene, the candidates and the settings.
 
     Attributes:
-        candidates: the candidate set C of B_h.
+        candidates: the candidate set C and B_h over it
+            (:meth:`~ilcrf_pyro.humans.HumanCandidates.log_base`).
         prior: B_psi.
         humans: the human prior (:mod:`ilcrf_pyro.human_priors`; default the ILCRF's DP
             with alpha_h = 1).
@@ -116,6 +117,7 @@ class GibbsProblem:
     affordance_density: str = DEFAULT_DENSITY
     reference: Tensor = field(init=False, repr=False)
     human_yaw: Tensor = field(init=False, repr=False)
+    log_base: Tensor | None = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         value = self.alpha_psi
@@ -131,6 +133,10 @@ class GibbsProblem:
         check_density(self.affordance_density)
         object.__setattr__(self, "reference", self.candidates.reference_points())
         object.__setattr__(self, "human_yaw", self.candidates.yaw)
+        # ``(C,)`` log B_h where it is not uniform; None: uniform (it cancels in every
+        # conditional, and the log joint counts -log C per human slot)
+        object.__setattr__(self, "log_base", None if self.candidates.is_uniform
+                           else self.candidates.log_base())
 
     @property
     def num_candidates(self) -> int:

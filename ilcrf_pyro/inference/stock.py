@@ -98,6 +98,8 @@ class StockProblem:
             upper triangle used), or None.
         bandwidth: ``(human, placement)`` kernel standard deviations, metres.
         affordance_density: the form of psi_ho (:mod:`ilcrf_pyro.affordances`).
+        human_log_base: ``(C,)`` log B_h of the human candidates
+            (:meth:`~ilcrf_pyro.humans.HumanCandidates.log_base`); None: uniform.
     """
 
     human_points: Tensor
@@ -113,6 +115,15 @@ class StockProblem:
     object_potentials: ObjectPotentials | None
     bandwidth: tuple[float, float]
     affordance_density: str = DEFAULT_DENSITY
+    human_log_base: Tensor | None = None
+
+    @property
+    def base_log_weights(self) -> Tensor:
+        """``(C,)`` log B_h of the candidates (uniform where :attr:`human_log_base` is None)."""
+        if self.human_log_base is None:
+            count = len(self.human_points)
+            return self.human_points.new_full((count,), -math.log(count))
+        return self.human_log_base.to(self.human_points)
 
     @property
     def has_humans(self) -> bool:
@@ -196,10 +207,9 @@ def _humans_and_z(problem: StockProblem, position: Tensor, yaw: Tensor) -> None:
     with pyro.plate("humans", slots):
         human = pyro.sample("human", dist.ImproperUniform(constraints.real_vector, (slots,),
                                                           (4,)))
-        log_weights = problem.human_points.new_full((len(problem.human_points),),
-                                                    -math.log(len(problem.human_points)))
         pyro.factor("B_h", smoothed_log_prior(human[..., None, :], problem.human_points,
-                                              log_weights, problem.bandwidth[0])[..., 0])
+                                              problem.base_log_weights,
+                                              problem.bandwidth[0])[..., 0])
     features = relative_features(position[:, None], yaw[:, None], human[None, :, :3],
                                  human[None, :, 3])
     table = affordance_log_density(features, problem.theta, types=problem.omega[:, None],
@@ -214,7 +224,7 @@ def _humans_and_z(problem: StockProblem, position: Tensor, yaw: Tensor) -> None:
 
 
 def initial_values(problem: StockProblem, generator: torch.Generator) -> dict[str, Tensor]:
-    """A starting point like the Gibbs chain's: humans at uniform random candidates,
+    """A starting point like the Gibbs chain's: humans at random candidates drawn from B_h,
     objects at random valid candidates (by psi_o), equal stick weights.
 
     ``generator`` is a CPU ``torch.Generator``; the values are on the problem's device.
@@ -226,8 +236,13 @@ def initial_values(problem: StockProblem, generator: torch.Generator) -> dict[st
     chosen = torch.multinomial(weights, 1, generator=generator).squeeze(1).to(device)
     values = {"y": problem.candidates[index, chosen]}
     if problem.has_humans:
-        humans = torch.randint(len(problem.human_points), (problem.num_slots,),
-                               generator=generator).to(device)
+        if problem.human_log_base is None:
+            humans = torch.randint(len(problem.human_points), (problem.num_slots,),
+                                   generator=generator)
+        else:
+            humans = torch.multinomial(problem.human_log_base.to("cpu", torch.float64).exp(),
+                                       problem.num_slots, replacement=True, generator=generator)
+        humans = humans.to(device)
         values["human"] = problem.human_points[humans]
         slots = problem.num_slots
         if problem.humans.opens_slots:  # equal weights: beta_k = 1 / (K - k)

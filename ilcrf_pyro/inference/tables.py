@@ -140,7 +140,9 @@ def psi_at_humans(state: GibbsState) -> Tensor:
 def human_row_sums(state: GibbsState, human: Tensor, num_humans: int, start: int = 0,
                     stop: int | None = None) -> Tensor:
     """``(K, W)``: sum of the table rows of each human's objects (``human`` ``(N,)`` in
-    [0, K)) over the candidates ``start:stop`` (default all, W = C - start).
+    [0, K)) over the candidates ``start:stop`` (default all, W = C - start), plus log B_h
+    of each candidate where B_h is not uniform (``problem.log_base``): the log of the
+    h-update's unnormalised conditional, B_h(h) prod_{i: z_i = k} psi(x_i, h).
 
     One pass over the rows: ``index_add_`` over the table, or, from the type tables, a
     sparse (K, S N) selection matrix times the flattened tables, which reads only the N
@@ -148,6 +150,14 @@ def human_row_sums(state: GibbsState, human: Tensor, num_humans: int, start: int
     recomputed first.
     """
     stop = state.problem.num_candidates if stop is None else stop
+    sums = _row_sums(state, human, num_humans, start, stop)
+    log_base = state.problem.log_base
+    return sums if log_base is None else sums + log_base[start:stop].to(sums)
+
+
+def _row_sums(state: GibbsState, human: Tensor, num_humans: int, start: int,
+              stop: int) -> Tensor:
+    """:func:`human_row_sums` without the B_h term."""
     table = state.log_psi
     if has_no_table(state):
         table = recomputed_rows(state, torch.arange(state.num_objects, device=human.device),
@@ -172,10 +182,13 @@ def human_row_sums(state: GibbsState, human: Tensor, num_humans: int, start: int
 
 def human_sums_at(state: GibbsState, human: Tensor, columns: Tensor) -> Tensor:
     """``(K, T)``: the sums of :func:`human_row_sums` at a few entries only, row k at the
-    candidates ``columns[k]`` (``columns`` ``(K, T)``; ``human`` ``(N,)`` in [0, K))."""
+    candidates ``columns[k]`` (``columns`` ``(K, T)``; ``human`` ``(N,)`` in [0, K)), B_h
+    included as there."""
     values = object_entries(state, columns[human])
-    return torch.zeros(columns.shape, dtype=values.dtype,
+    sums = torch.zeros(columns.shape, dtype=values.dtype,
                        device=values.device).index_add_(0, human, values)
+    log_base = state.problem.log_base
+    return sums if log_base is None else sums + log_base[columns].to(sums)
 
 
 def sums_chunk(rows: int, width: int, entry: int) -> int | None:

@@ -103,8 +103,7 @@ def update_z(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState,
             np.full(k, humans.slot_concentration), uniforms.cpu().numpy())
         new = state.replace(z=_long(z, problem), human_counts=_long(counts, problem))
         return new, StepInfo(num_humans=new.num_humans)
-    aux = torch.randint(problem.num_candidates, (n, m), generator=generator,
-                        device=problem.device)
+    aux = problem.candidates.draw((n, m), generator)
     uniforms = torch.rand(n, generator=generator, device=problem.device, dtype=torch.float64)
     # The pass reads columns of the table: the current humans (0..N-1), then the auxiliaries
     # (N + i m + j). Only the entries it can read are gathered, O(N (K + m)), not the whole
@@ -184,8 +183,7 @@ def update_h(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState,
     chunk = sums_chunk(max(num_humans, state.num_objects), problem.num_candidates, entry)
     if chunk is None:  # one pass over the table: (K, C) sums of the rows of each human
         summed = human_row_sums(state, human, num_humans)
-    h = torch.randint(problem.num_candidates, state.h.shape, generator=generator,
-                      device=problem.device)
+    h = problem.candidates.draw(tuple(state.h.shape), generator)
     if chunk is None:
         h[occupied] = sample_rows(summed, generator)
     else:
@@ -450,8 +448,7 @@ def human_options(problem: GibbsProblem, z: Tensor, h: Tensor, counts: Tensor, i
     options' candidate indices ``(Q,)`` and their log prior weights ``(Q,)``.
     """
     m, dtype, humans = problem.num_aux, problem.reference.dtype, problem.humans
-    aux = torch.randint(problem.num_candidates, (m,), generator=generator,
-                        device=problem.device)
+    aux = problem.candidates.draw((m,), generator)
     if not humans.resamples_assignments:
         aux[0] = h[z[i]]
         return [int(z[i])] * m, aux, torch.zeros(m, dtype=dtype, device=problem.device)
