@@ -2,7 +2,7 @@
 held-out synthetic rooms, under each psi_ho form.
 
     python experiments/humans_vs_truth.py --out DIR [--rooms 40] [--folds 4]
-        [--densities location,features] [--seed S] [--quick]
+        [--densities location,features] [--sitting-share S] [--seed S] [--quick]
 
 The synthetic rooms are arranged by personas around imagined people
 (:func:`~ilcrf_pyro.data.synthetic.make_synthetic_rooms`: the occupants, and the occupant
@@ -15,7 +15,9 @@ fixed, omega the class) and scored against its occupants
 most-sampled human is within 0.5 m of their user with the user's posture
 (``object_share``), the share of occupants with a human within 0.5 m (``occupant_share``,
 the mean over kept sweeps), and the share of humans within 0.5 m of some occupant
-(``human_precision``).
+(``human_precision``). ``--sitting-share S`` gives B_h mass S on the sitting
+configurations in learning and in the sampling (``ModelSpec.sitting_share``; default:
+uniform over the candidates).
 
 Outputs (atomic): ``DIR/humans.json`` with ``{density: {"object_share", "occupant_share",
 "human_precision", counts, "per_category": {category: {"object_share", "num_objects"}}}}``,
@@ -44,6 +46,7 @@ import torch
 from ilcrf_pyro import plots
 from ilcrf_pyro.affordances import DENSITIES
 from ilcrf_pyro.arrangement.evaluation import folds
+from ilcrf_pyro.checks import check_share
 from ilcrf_pyro.data.synthetic import make_synthetic_rooms
 from ilcrf_pyro.human_recovery import (
     RADIUS,
@@ -77,7 +80,8 @@ def run(args: argparse.Namespace) -> dict:
         for f, test_index in enumerate(parts):
             train = [room.scene for i, room in enumerate(rooms) if i not in set(test_index)]
             learned = fit_affordances(train, **dataclasses.asdict(learning),
-                                      affordance_density=density, progress=False)
+                                      affordance_density=density,
+                                      sitting_share=args.sitting_share, progress=False)
             for i in test_index:
                 room = rooms[i]
                 if not any(o.category in learned.classes for o in room.scene.objects):
@@ -98,6 +102,7 @@ def run(args: argparse.Namespace) -> dict:
                             "quick": args.quick, "radius_m": RADIUS,
                             "num_sweeps": config["num_sweeps"], "burn_in": config["burn_in"],
                             "learning": dataclasses.asdict(learning),
+                            "sitting_share": args.sitting_share,
                             "densities": list(args.densities)}}
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out / "humans.json", json.dumps(summary, indent=2) + "\n")
@@ -129,9 +134,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--folds", type=int, default=None, help="folds (default 4)")
     parser.add_argument("--densities", default=",".join(DENSITIES),
                         help="psi_ho forms, comma-separated (default: %(default)s)")
+    parser.add_argument("--sitting-share", type=float, default=None,
+                        help="B_h's mass on sitting humans, in (0, 1) (default: uniform)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="8 rooms, 2 folds, short runs")
     args = parser.parse_args(argv)
+    try:
+        check_share("--sitting-share", args.sitting_share)
+    except ValueError as error:
+        parser.error(str(error))
     args.densities = tuple(d.strip() for d in args.densities.split(",") if d.strip())
     if not args.densities or any(d not in DENSITIES for d in args.densities):
         parser.error(f"--densities: use names from {DENSITIES}")

@@ -3,7 +3,7 @@ under the density over location and, beside it, the old density over the feature
 the EM Theta step.
 
     python experiments/learn_affordances.py --dataset thor|synthetic --out DIR
-        [--runs location,features,location-expected] [--quick] [--seed S]
+        [--runs location,features,location-expected,location@0.8] [--quick] [--seed S]
         [--iterations K] [--sweeps S]
 
 Runs :func:`ilcrf_pyro.learning.fit_affordances` (omega = class, sweeps over z and h
@@ -12,7 +12,10 @@ a few rooms, a few iterations, under a minute), once per run of ``--runs``: a ps
 form (``location``, the model; ``features``, the ablation that drifted) with the Theta
 step of Eq. 16 from each object's sampled human, or ``DENSITY-expected`` with the EM
 step (each object's features weighted by its human's posterior over the candidates,
-``LearningSettings.theta_step``). Default: all three. It writes, atomically:
+``LearningSettings.theta_step``); a suffix ``@S`` gives B_h mass S on the sitting
+configurations (``ModelSpec.sitting_share``; without it B_h is uniform over the
+candidates, where a room's seats are a few percent). Default: the four runs above. It
+writes, atomically:
 
 * ``DIR/affordances.json``: per run (its ``density`` and ``theta_step``), per class the
   constrained Theta (mu_d, sigma_d, mu_r, kappa_r, mu_o, kappa_o, mu_v, sigma_v), the
@@ -59,8 +62,9 @@ from ilcrf_pyro.scene import Scene
 SYNTHETIC_ROOMS, QUICK_SYNTHETIC_ROOMS = 24, 4
 QUICK_THOR_ROOMS_PER_TYPE = 2
 ITERATIONS, QUICK_ITERATIONS = 20, 3
-#: The runs of the default ``--runs``: (density, Theta step).
-RUNS = (("location", "sampled"), ("features", "sampled"), ("location", "expected"))
+#: The runs of the default ``--runs``: (density, Theta step, B_h's sitting share).
+RUNS = (("location", "sampled", None), ("features", "sampled", None),
+        ("location", "expected", None), ("location", "sampled", 0.8))
 #: The checks' thresholds (module docstring).
 LAPTOP_MAX_DISTANCE, LAPTOP_MIN_SITTING = 1.0, 0.4
 TV_MARGIN, FACING_DEGREES = 0.8, 45.0
@@ -144,22 +148,30 @@ def plausibility(table: dict[str, dict]) -> dict[str, dict]:
     return checks
 
 
-def run_name(density: str, theta_step: str) -> str:
-    """A run's name: the density, with ``-<step>`` unless the step is Eq. 16's sampled one."""
-    return density if theta_step == "sampled" else f"{density}-{theta_step}"
+def run_name(density: str, theta_step: str, sitting_share: float | None = None) -> str:
+    """A run's name: the density, with ``-<step>`` unless the step is Eq. 16's sampled one,
+    and ``@<share>`` where B_h has a sitting share."""
+    name = density if theta_step == "sampled" else f"{density}-{theta_step}"
+    return name if sitting_share is None else f"{name}@{sitting_share:g}"
 
 
-def parse_runs(text: str) -> tuple[tuple[str, str], ...]:
-    """``--runs``: comma-separated ``DENSITY`` or ``DENSITY-STEP`` -> (density, step)."""
+def parse_runs(text: str) -> tuple[tuple[str, str, float | None], ...]:
+    """``--runs``: comma-separated ``DENSITY[-STEP][@SHARE]`` -> (density, step, share)."""
     runs = []
     for name in (part.strip() for part in text.split(",")):
         if not name:
             continue
-        density, _, step = name.partition("-")
-        if density not in DENSITIES or (step or "sampled") not in THETA_STEPS:
-            raise ValueError(f"--runs: {name!r} is not DENSITY or DENSITY-STEP with DENSITY "
-                             f"in {DENSITIES} and STEP in {THETA_STEPS}")
-        runs.append((density, step or "sampled"))
+        head, at, share_text = name.partition("@")
+        density, _, step = head.partition("-")
+        try:
+            share = float(share_text) if at else None
+        except ValueError:
+            share = math.nan  # refused below
+        if density not in DENSITIES or (step or "sampled") not in THETA_STEPS \
+                or (share is not None and not 0.0 < share < 1.0):
+            raise ValueError(f"--runs: {name!r} is not DENSITY[-STEP][@SHARE] with DENSITY "
+                             f"in {DENSITIES}, STEP in {THETA_STEPS} and SHARE in (0, 1)")
+        runs.append((density, step or "sampled", share))
     if not runs:
         raise ValueError(f"--runs: no run in {text!r}")
     return tuple(dict.fromkeys(runs))
@@ -169,8 +181,10 @@ def report_markdown(summary: dict) -> str:
     """The report: per run its facts and the class table, then the checks side by side."""
     lines = [f"# Learned affordances: {summary['dataset']}", ""]
     for name, run in summary["runs"].items():
+        base = ("uniform B_h" if run.get("sitting_share") is None
+                else f"B_h {run['sitting_share']:.0%} sitting")
         lines += [f"## {name}: psi_ho over the {run['density']}, {run['theta_step']} "
-                  "Theta step", "",
+                  f"Theta step, {base}", "",
                   f"{run['num_rooms']} rooms, {run['num_objects']} objects, "
                   f"{run['num_iterations']} iterations x {run['sweeps_per_iteration']} "
                   f"sweeps, learning took {run['learning_seconds']:.1f} s; final log joint "
@@ -202,17 +216,17 @@ def report_markdown(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def learn(rooms: list[Scene], density: str, theta_step: str, iterations: int,
-          sweeps: int | None, seed: int) -> tuple[LearnedAffordances, dict]:
+def learn(rooms: list[Scene], density: str, theta_step: str, sitting_share: float | None,
+          iterations: int, sweeps: int | None, seed: int) -> tuple[LearnedAffordances, dict]:
     """One run and its summary."""
     start = time.perf_counter()
     learned = fit_affordances(rooms, num_iterations=iterations, sweeps_per_iteration=sweeps,
                               seed=seed, affordance_density=density, theta_step=theta_step,
-                              progress=sys.stderr.isatty())
+                              sitting_share=sitting_share, progress=sys.stderr.isatty())
     seconds = time.perf_counter() - start
     table = class_table(learned, rooms)
     return learned, {
-        "density": density, "theta_step": theta_step,
+        "density": density, "theta_step": theta_step, "sitting_share": sitting_share,
         "num_rooms": len(learned.chains), "num_objects": sum(learned.counts),
         "num_iterations": learned.num_iterations,
         "sweeps_per_iteration": learned.settings["sweeps_per_iteration"],
@@ -224,16 +238,16 @@ def learn(rooms: list[Scene], density: str, theta_step: str, iterations: int,
 
 
 def run(dataset: str, out: Path, quick: bool, seed: int, iterations: int | None,
-        sweeps: int | None, runs: tuple[tuple[str, str], ...] = RUNS) -> dict:
-    """Learn in each (density, Theta step) run, write the files, return the summary written
-    to the JSON."""
+        sweeps: int | None, runs: tuple[tuple[str, str, float | None], ...] = RUNS) -> dict:
+    """Learn in each (density, Theta step, sitting share) run, write the files, return the
+    summary written to the JSON."""
     rooms = load_rooms(dataset, quick, seed)
     iterations = (QUICK_ITERATIONS if quick else ITERATIONS) if iterations is None else iterations
     learned, summaries = {}, {}
-    for density, theta_step in runs:
-        name = run_name(density, theta_step)
-        learned[name], summaries[name] = learn(rooms, density, theta_step, iterations, sweeps,
-                                               seed)
+    for density, theta_step, share in runs:
+        name = run_name(density, theta_step, share)
+        learned[name], summaries[name] = learn(rooms, density, theta_step, share, iterations,
+                                               sweeps, seed)
     summary = {"dataset": dataset, "quick": quick, "seed": seed, "fields": list(FIELDS),
                "runs": summaries}
     out.mkdir(parents=True, exist_ok=True)
@@ -270,8 +284,9 @@ def main(argv: list[str] | None = None) -> int:
                         help=f"default {ITERATIONS} ({QUICK_ITERATIONS} with --quick)")
     parser.add_argument("--sweeps", type=int, default=None, help="z/h sweeps per iteration")
     parser.add_argument("--runs", default=",".join(run_name(*r) for r in RUNS),
-                        help="DENSITY or DENSITY-STEP (Theta step, default sampled), "
-                             "comma-separated (default: %(default)s)")
+                        help="DENSITY[-STEP][@SHARE] (Theta step, default sampled; B_h's "
+                             "sitting share, default uniform), comma-separated "
+                             "(default: %(default)s)")
     args = parser.parse_args(argv)
     try:
         runs = parse_runs(args.runs)

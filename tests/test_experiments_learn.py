@@ -24,11 +24,15 @@ def test_quick_run_writes_complete_finite_results(dataset, tmp_path):
     assert done.returncode == 0, done.stderr
     summary = json.loads((out / "affordances.json").read_text())
     assert summary["dataset"] == dataset and summary["quick"] and summary["seed"] == 1
-    assert list(summary["runs"]) == ["location", "features", "location-expected"]
+    assert list(summary["runs"]) == ["location", "features", "location-expected",
+                                     "location@0.8"]
     report = (out / "report.md").read_text()
     for label, run in summary["runs"].items():
-        density, step = label.partition("-")[0], label.partition("-")[2] or "sampled"
-        assert (run["density"], run["theta_step"]) == (density, step)
+        head, _, share = label.partition("@")
+        density, step = head.partition("-")[0], head.partition("-")[2] or "sampled"
+        share = float(share) if share else None
+        assert (run["density"], run["theta_step"], run["sitting_share"]) == (density, step,
+                                                                               share)
         assert run["classes"]
         for name, row in run["classes"].items():
             for key in (*FIELDS, "median_distance", "num_objects", "sitting_fraction"):
@@ -44,15 +48,17 @@ def test_quick_run_writes_complete_finite_results(dataset, tmp_path):
             assert all(math.isfinite(v) for k, v in check.items() if k != "passed")
         learned = LearnedAffordances.load(out / f"affordances_{label}.pt")
         assert learned.density == density and learned.settings["theta_step"] == step
+        assert learned.sitting_share == share
         assert learned.classes == list(run["classes"])
         assert learned.log_joint_trace == run["log_joint_trace"]
-        assert f"## {label}: psi_ho over the {density}, {step} Theta step" in report
+        base = "uniform B_h" if share is None else "B_h 80% sitting"
+        assert f"## {label}: psi_ho over the {density}, {step} Theta step, {base}" in report
         assert all(c in report for c in learned.classes)
     assert "## Checks" in report
-    assert "| check | location | features | location-expected |" in report
+    assert "| check | location | features | location-expected | location@0.8 |" in report
     assert sorted(p.name for p in out.iterdir()) == [
         "affordances.json", "affordances_features.pt", "affordances_location-expected.pt",
-        "affordances_location.pt", "report.md"]
+        "affordances_location.pt", "affordances_location@0.8.pt", "report.md"]
 
 
 def test_one_run_and_bad_names(tmp_path):
@@ -62,7 +68,7 @@ def test_one_run_and_bad_names(tmp_path):
     assert done.returncode == 0, done.stderr
     summary = json.loads((tmp_path / "affordances.json").read_text())
     assert list(summary["runs"]) == ["features-expected"]
-    for bad_runs in ("volume", "location-mean", ","):
+    for bad_runs in ("volume", "location-mean", ",", "location@1", "location@half"):
         bad = subprocess.run([sys.executable, str(SCRIPT), "--dataset", "synthetic", "--out",
                               str(tmp_path / "x"), "--quick", "--runs", bad_runs],
                              capture_output=True, text=True, timeout=60)

@@ -132,8 +132,8 @@ def test_sample_humans_shapes_determinism_and_errors(rooms, learned):
 
 
 def test_quick_script_writes_both_densities(tmp_path):
-    done = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path)],
-                          capture_output=True, text=True, timeout=300)
+    done = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path),
+                           "--sitting-share", "0.8"], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     result = json.loads((tmp_path / "humans.json").read_text())
     for density in ("location", "features"):
@@ -143,8 +143,13 @@ def test_quick_script_writes_both_densities(tmp_path):
         assert row["num_objects"] > 10 and row["num_occupants"] > 3
         assert sum(c["num_objects"] for c in row["per_category"].values()) == row["num_objects"]
     assert result["settings"]["quick"] and result["settings"]["radius_m"] == 0.5
+    assert result["settings"]["sitting_share"] == 0.8
     assert (tmp_path / "humans.png").stat().st_size > 20_000
     assert "object share" in done.stdout
+    bad = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path / "x"),
+                          "--sitting-share", "1.5"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--sitting-share must be None or a number in (0, 1)" \
+        in bad.stderr and not (tmp_path / "x").exists()
 
 
 def test_occupant_candidates_are_the_occupants_in_their_postures(rooms):
