@@ -98,6 +98,7 @@ import math
 import numbers
 from collections.abc import Iterable
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 import torch
@@ -373,7 +374,7 @@ class HumanCandidates:
         """The same candidates under another B_h (``sitting_share`` as the attribute)."""
         return replace(self, sitting_share=sitting_share)
 
-    @property
+    @cached_property
     def is_uniform(self) -> bool:
         """B_h is uniform over C: no share, or a set with only one posture."""
         if self.sitting_share is None:
@@ -385,6 +386,10 @@ class HumanCandidates:
         """``(C,)`` log B_h of every candidate, in the dtype of ``xy`` (sums to 1 in
         probability): ``-log C`` each when :attr:`is_uniform`, else ``log(s / C_sit)``
         on the sitting candidates and ``log((1 - s) / C_stand)`` on the standing ones."""
+        return self._log_base.clone()
+
+    @cached_property
+    def _log_base(self) -> torch.Tensor:
         count = len(self)
         if self.is_uniform:
             return self.xy.new_full((count,), -math.log(count))
@@ -394,6 +399,10 @@ class HumanCandidates:
         standing = self.xy.new_full((count,), math.log((1.0 - share) / (count - num_sitting)))
         return standing.masked_fill(sitting, math.log(share / num_sitting))
 
+    @cached_property
+    def _base_probs(self) -> torch.Tensor:
+        return self._log_base.to(torch.float64).exp()
+
     def draw(self, shape: tuple[int, ...], generator: torch.Generator) -> torch.Tensor:
         """Candidate indices ``shape`` drawn independently from B_h with ``generator``
         (on this set's device); uniform B_h draws with ``torch.randint``."""
@@ -402,8 +411,7 @@ class HumanCandidates:
         total = math.prod(shape)
         if total == 0:
             return torch.zeros(shape, dtype=torch.long, device=self.device)
-        probs = self.log_base().to(torch.float64).exp()
-        return torch.multinomial(probs, total, replacement=True,
+        return torch.multinomial(self._base_probs, total, replacement=True,
                                  generator=generator).reshape(shape)
 
 
