@@ -106,18 +106,19 @@ def run(args: argparse.Namespace) -> dict:
                             "densities": list(args.densities)}}
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out / "humans.json", json.dumps(summary, indent=2) + "\n")
-    plots.save_figure(figure(shown, results), args.out / "humans.png")
+    plots.save_figure(figure(shown, results, args.sitting_share), args.out / "humans.png")
     return summary
 
 
-def figure(shown: dict, results: dict):
+def figure(shown: dict, results: dict, sitting_share: float | None = None):
     """One held-out room per density: furniture, occupants and the sampled humans."""
+    base = "" if sitting_share is None else f", B_h {sitting_share:.0%} sitting"
     fig, axes = plt.subplots(1, len(shown), figsize=(6.5 * len(shown), 6.5), squeeze=False)
     for ax, (density, (room, samples)) in zip(axes[0], shown.items(), strict=True):
         humans = np.concatenate(samples.occupied)
         plots.plot_scene_top(room.scene, ax, legend=False, label_furniture=False,
-                             title=f"{density}: {room.scene.id} ({room.persona}); object "
-                                   f"share {results[density]['object_share']:.2f}")
+                             title=f"{density}{base}: {room.scene.id} ({room.persona}); "
+                                   f"object share {results[density]['object_share']:.2f}")
         plots.plot_sampled_humans(samples.candidates, humans, None, ax, top_k=4, legend=False)
         for occupant in room.occupants:
             ax.scatter(*occupant.position[:2], s=160, facecolors="none", edgecolors="black",
