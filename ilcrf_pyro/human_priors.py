@@ -19,7 +19,9 @@ type                      name      z, the human of each object
 What a prior owns: its settings (``alpha``, ``num_humans``), the number of human slots
 of a scene of N objects (:meth:`HumanPrior.num_slots`), the starting assignment, the
 log prior of an assignment with its humans (:meth:`HumanPrior.log_prior`: log p(z) plus
-log B_h of every slot, B_h uniform over the C candidates), the slots of a truncated
+log B_h of every slot as if B_h were uniform over the C candidates; the chain's log joint
+puts a candidate set's own B_h, :meth:`~ilcrf_pyro.humans.HumanCandidates.log_base`, in
+its place where it has a sitting share), the slots of a truncated
 stock-engine model (:meth:`HumanPrior.truncated_slots`), and two facts that decide how
 the kernels update z (:mod:`ilcrf_pyro.inference.updates`): whether z is resampled at
 all, and whether an object can open a new human (Neal's Algorithm 8, the DP) or moves
