@@ -16,7 +16,7 @@ from ilcrf_pyro.data import make_synthetic
 from ilcrf_pyro.humans import human_candidates
 from ilcrf_pyro.learning import LearningSettings
 from ilcrf_pyro.scene import Scene
-from ilcrf_pyro.spec import ModelSpec
+from ilcrf_pyro.spec import ModelSpec, load_model
 
 SETTINGS = {"num_sweeps": 30, "burn_in": 10}
 
@@ -171,3 +171,18 @@ def test_sitting_share_reaches_learning_and_the_arrangement_chain(living_room, t
         FittedModel(spec.with_settings(sitting_share=0.5), model.support, model.affordances)
     with pytest.raises(ValueError, match=r"\['sitting_share'\] cannot change once the model"):
         model.spec.with_arrangement(sitting_share=0.5)
+
+
+def test_a_model_without_humans_ignores_the_sitting_share():
+    """CRF has no psi_ho: the share changes nothing, not even the chain's random stream
+    (B_h's weighted draws take other random numbers than uniform ones)."""
+    rooms = make_synthetic(20, seed=0)
+    plain = load_model("crf").fit(rooms[1:])
+    shared = load_model("crf", sitting_share=0.8).fit(rooms[1:])
+    empty = rooms[0].without_objects()
+    categories = [obj.category for obj in rooms[0].objects]
+    first, second = (m.arrange(empty, categories, num_sweeps=6, burn_in=2, seed=1)
+                     for m in (plain, shared))
+    for a, b in zip(first.sample_density, second.sample_density, strict=True):
+        assert np.array_equal(a["position"], b["position"])
+        assert np.array_equal(a["count"], b["count"])

@@ -116,8 +116,10 @@ def chain_nodes(task: ArrangementTask, context: ObjectContext | None) -> ChainNo
                                [False] * len(fixed) + [True] * len(categories),
                                pair_log_potential=pair, log_priors=[None] * len(fixed)
                                + log_priors, dtype=dtype, device=device)
+    # a model without humans ignores B_h, its draws (and so its random stream) included
+    share = model.spec.sitting_share if humans.has_humans else None
     humans_set = (human_candidates(scene, settings.human_grid_step, settings.num_yaws,
-                                   sitting_share=model.spec.sitting_share,
+                                   sitting_share=share,
                                    dtype=dtype, device=device)
                   if task.humans is None else task.humans.to(device, dtype))
     problem = GibbsProblem(humans_set, prior=prior.to(device, dtype), humans=humans,
