@@ -18,10 +18,9 @@ type                      name      z, the human of each object
 
 What a prior owns: its settings (``alpha``, ``num_humans``), the number of human slots
 of a scene of N objects (:meth:`HumanPrior.num_slots`), the starting assignment, the
-log prior of an assignment with its humans (:meth:`HumanPrior.log_prior`: log p(z) plus
-log B_h of every slot as if B_h were uniform over the C candidates; the chain's log joint
-puts a candidate set's own B_h, :meth:`~ilcrf_pyro.humans.HumanCandidates.log_base`, in
-its place where it has a sitting share), the slots of a truncated
+log prior of an assignment (:meth:`HumanPrior.log_prior`: log p(z); the humans' own
+term, log B_h of every slot's candidate, belongs to the candidate set,
+:meth:`~ilcrf_pyro.humans.HumanCandidates.log_base`), the slots of a truncated
 stock-engine model (:meth:`HumanPrior.truncated_slots`), and two facts that decide how
 the kernels update z (:mod:`ilcrf_pyro.inference.updates`): whether z is resampled at
 all, and whether an object can open a new human (Neal's Algorithm 8, the DP) or moves
@@ -84,10 +83,10 @@ class HumanPrior:
         if int(z.min()) < 0 or int(z.max()) >= slots:
             raise ValueError(f"init_state: z must lie in [0, {slots})")
 
-    def log_prior(self, counts: Tensor, num_objects: int, num_candidates: int,
-                  dtype: torch.dtype) -> Tensor:
-        """log p(z) + sum over the slots of log B_h(h_k), a scalar in ``dtype`` on the
-        device of ``counts`` (``(slots,)``, objects per slot)."""
+    def log_prior(self, counts: Tensor, num_objects: int, dtype: torch.dtype) -> Tensor:
+        """log p(z), a scalar in ``dtype`` on the device of ``counts`` (``(slots,)``,
+        objects per slot). Every slot also holds a human drawn from B_h; that term is the
+        chain's (:func:`~ilcrf_pyro.inference.chain.log_joint`)."""
         raise NotImplementedError
 
     def settings(self) -> dict:
@@ -119,11 +118,10 @@ class DirichletProcess(HumanPrior):
         """log(alpha / m): the Algorithm 8 weight of each of m auxiliary humans."""
         return math.log(self.alpha / num_aux)
 
-    def log_prior(self, counts: Tensor, num_objects: int, num_candidates: int,
-                  dtype: torch.dtype) -> Tensor:
-        """The EPPF of z and N log(1 / C)."""
+    def log_prior(self, counts: Tensor, num_objects: int, dtype: torch.dtype) -> Tensor:
+        """The EPPF of z."""
         alpha = torch.as_tensor(self.alpha, dtype=dtype, device=counts.device)
-        return log_eppf(counts, alpha) + num_objects * -math.log(num_candidates)
+        return log_eppf(counts, alpha)
 
     def settings(self) -> dict:
         return {"humans": self.name, "alpha_h": self.alpha}
@@ -162,13 +160,11 @@ class FixedHumans(HumanPrior):
         return torch.randint(self.num_humans, (num_objects,), generator=generator,
                              device=device)
 
-    def log_prior(self, counts: Tensor, num_objects: int, num_candidates: int,
-                  dtype: torch.dtype) -> Tensor:
-        """The Dirichlet-categorical of z and K log(1 / C)."""
+    def log_prior(self, counts: Tensor, num_objects: int, dtype: torch.dtype) -> Tensor:
+        """The Dirichlet-categorical of z."""
         alpha = torch.as_tensor(self.alpha, dtype=dtype, device=counts.device)
         k = self.num_humans
-        return log_dirichlet_categorical(counts, alpha.expand(k) / k) \
-            + k * -math.log(num_candidates)
+        return log_dirichlet_categorical(counts, alpha.expand(k) / k)
 
     def settings(self) -> dict:
         return {"humans": self.name, "num_humans": self.num_humans, "alpha_h": self.alpha}
@@ -186,11 +182,9 @@ class PerObjectHumans(HumanPrior):
             raise ValueError("init_state: human_prior='per_object' needs z = 0..N-1 (each "
                              "object its own human)")
 
-    def log_prior(self, counts: Tensor, num_objects: int, num_candidates: int,
-                  dtype: torch.dtype) -> Tensor:
-        """N log(1 / C): z is fixed."""
-        return torch.tensor(num_objects * -math.log(num_candidates), dtype=dtype,
-                            device=counts.device)
+    def log_prior(self, counts: Tensor, num_objects: int, dtype: torch.dtype) -> Tensor:
+        """0: z is fixed."""
+        return torch.zeros((), dtype=dtype, device=counts.device)
 
 
 @dataclass(frozen=True)
@@ -204,8 +198,7 @@ class NoHumans(HumanPrior):
     def truncated_slots(self, num_objects: int, truncation: int) -> int:
         return 0
 
-    def log_prior(self, counts: Tensor, num_objects: int, num_candidates: int,
-                  dtype: torch.dtype) -> Tensor:
+    def log_prior(self, counts: Tensor, num_objects: int, dtype: torch.dtype) -> Tensor:
         return torch.zeros((), dtype=dtype, device=counts.device)
 
 

@@ -260,23 +260,23 @@ PRIORS = [DirichletProcess(0.7), FixedHumans(3, alpha=2.5), PerObjectHumans(), N
 
 @pytest.mark.parametrize("prior", PRIORS, ids=lambda p: p.name)
 def test_log_prior_is_the_formula_written_out(prior):
-    """log p(z) + sum_k log B_h(h_k), B_h uniform over C candidates, for every prior."""
-    num_objects, num_candidates = 5, 17
+    """log p(z) for every prior (the humans' B_h term is the chain's: the kernels' log
+    joint against the Pyro model in test_gibbs checks it)."""
+    num_objects = 5
     z = torch.tensor([0, 2, 0, 1, 2]) if prior.resamples_assignments else torch.arange(5)
     counts = torch.bincount(z, minlength=prior.num_slots(num_objects))
-    value = float(prior.log_prior(counts, num_objects, num_candidates, DT))
-    log_b = -math.log(num_candidates)
+    value = float(prior.log_prior(counts, num_objects, DT))
     if isinstance(prior, DirichletProcess):  # K = 3 tables of sizes 2, 1, 2
         expected = (3 * math.log(0.7) + math.lgamma(0.7) - math.lgamma(5.7)
-                    + math.lgamma(2) + math.lgamma(1) + math.lgamma(2) + 5 * log_b)
-        assert value == pytest.approx(float(log_eppf(counts, torch.tensor(0.7, dtype=DT)))
-                                      + 5 * log_b, abs=1e-12)
+                    + math.lgamma(2) + math.lgamma(1) + math.lgamma(2))
+        assert value == pytest.approx(float(log_eppf(counts, torch.tensor(0.7, dtype=DT))),
+                                      abs=1e-12)
     elif isinstance(prior, FixedHumans):  # Dirichlet(a, a, a), a = 2.5 / 3, counts 2, 1, 2
         a = 2.5 / 3
         expected = (math.lgamma(2.5) - math.lgamma(2.5 + 5)
-                    + sum(math.lgamma(n + a) - math.lgamma(a) for n in (2, 1, 2)) + 3 * log_b)
+                    + sum(math.lgamma(n + a) - math.lgamma(a) for n in (2, 1, 2)))
     elif isinstance(prior, PerObjectHumans):
-        expected = 5 * log_b
+        expected = 0.0
     else:
         expected = 0.0
     assert value == pytest.approx(expected, abs=1e-10)

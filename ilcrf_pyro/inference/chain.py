@@ -131,9 +131,9 @@ def sweep(state: GibbsState, generator: torch.Generator,
 def log_joint(state: GibbsState) -> Tensor:
     """The Pyro model's log joint of the state, from the statistics.
 
-    The human prior's log p(z) + sum log B_h(h_k) (:meth:`~ilcrf_pyro.human_priors.
-    HumanPrior.log_prior`; for the DP, EPPF(z) - N log C, with the log weights of a
-    non-uniform B_h in place of -log C) + [omega prior] + sum log
+    The human prior's log p(z) (:meth:`~ilcrf_pyro.human_priors.HumanPrior.log_prior`;
+    the EPPF for the DP) + sum over the human slots of log B_h(h_k) (-log C each for a
+    uniform B_h) + [omega prior] + sum log
     B_psi(Theta) + sum_i log psi[i, h_{z_i}]; the omega prior is the EPPF (``"dp"``),
     the Dirichlet-categorical (``"types"``) or absent (``"fixed"``). Without humans there
     is no psi term. psi_oo factors (arrangement) are not included.
@@ -141,12 +141,11 @@ def log_joint(state: GibbsState) -> Tensor:
     problem = state.problem
     dtype = state.theta.dtype
     humans = problem.humans
-    total = humans.log_prior(state.human_counts, state.num_objects, problem.num_candidates,
-                             dtype)
-    if humans.has_humans and problem.log_base is not None:
-        # the prior counts log B_h = -log C per human slot; this B_h is not uniform
-        total = total + (problem.log_base[state.h].to(dtype)
-                         + math.log(problem.num_candidates)).sum()
+    total = humans.log_prior(state.human_counts, state.num_objects, dtype)
+    if humans.has_humans:
+        total = total + (state.h.numel() * -math.log(problem.num_candidates)
+                         if problem.log_base is None
+                         else problem.log_base[state.h].to(dtype).sum())
     if problem.omega_mode == "dp":
         total = total + log_eppf(state.type_counts, torch.as_tensor(
             problem.alpha_psi, dtype=dtype, device=problem.device))

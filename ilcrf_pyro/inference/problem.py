@@ -134,7 +134,7 @@ class GibbsProblem:
         object.__setattr__(self, "reference", self.candidates.reference_points())
         object.__setattr__(self, "human_yaw", self.candidates.yaw)
         # ``(C,)`` log B_h where it is not uniform; None: uniform (it cancels in every
-        # conditional, and the log joint counts -log C per human slot)
+        # conditional, and the log joint adds -log C per human slot)
         object.__setattr__(self, "log_base", None if self.candidates.is_uniform
                            else self.candidates.log_base())
 
