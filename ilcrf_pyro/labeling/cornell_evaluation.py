@@ -328,14 +328,33 @@ def run_row(row: str, room: str, train: list[CornellScene], test: list[CornellSc
         counts = np.bincount(np.concatenate([s.labels[s.evaluated] for s in train]),
                              minlength=NUM_CLASSES)
         return truth, np.full(len(truth), int(np.argmax(counts)))
+    labeler, test_graphs = fit_row(row, room, train, test, same_object, C, edge_C, epochs,
+                                   seed)
+    return truth, evaluated_predictions(labeler, test_graphs, test)
+
+
+def fit_row(row: str, room: str, train: list[CornellScene], test: list[CornellScene],
+            same_object: np.ndarray, C: float, edge_C: float | None, epochs: dict[str, int],
+            seed: int, inference: str = "approximate"
+            ) -> tuple[CRFLabeler, list[SegmentGraph]]:
+    """A labeler row (not majority) fitted on ``train`` with ``inference`` in its
+    loss-augmented decoding (:class:`~ilcrf_pyro.labeling.crf.CRFLabeler`), and the
+    ``test`` scenes as graphs of the row's features."""
     train_graphs, test_graphs = _features(row, room, train, test)
     context = "parsimonious" if row == "context" else "none"
     labeler = CRFLabeler(context, num_classes=NUM_CLASSES, C=C, edge_C=edge_C,
                          max_epochs=epochs[context], seed=seed, dtype=DTYPE,
-                         same_object=same_object,
-                         num_assoc=train[0].num_assoc or 0)
-    predicted = labeler.fit(train_graphs).predict(test_graphs)
-    return truth, np.concatenate([p[s.evaluated] for p, s in zip(predicted, test, strict=True)])
+                         same_object=same_object, num_assoc=train[0].num_assoc or 0,
+                         inference=inference)
+    return labeler.fit(train_graphs), test_graphs
+
+
+def evaluated_predictions(labeler: CRFLabeler, graphs: list[SegmentGraph],
+                          scenes: list[CornellScene]) -> np.ndarray:
+    """``(S,)`` the labeler's classes of the evaluated segments of ``scenes`` (their
+    ``graphs``), scene after scene."""
+    predicted = labeler.predict(graphs)
+    return np.concatenate([p[s.evaluated] for p, s in zip(predicted, scenes, strict=True)])
 
 
 def _features(row: str, room: str, train: list[CornellScene],

@@ -34,7 +34,11 @@ distance to the optimum (the run stops when it is below ``tolerance`` times the
 objective, or after ``max_epochs`` passes). The loss-augmented argmax is exact for
 ``context="none"`` and :func:`~ilcrf_pyro.labeling.inference.approximate_map` otherwise
 (started from the true labels too, so the hinge is never below its value there;
-``inference="exact"`` enumerates, for tiny graphs and the tests). Unlabeled segments
+``inference="exact"`` enumerates, for tiny graphs and the tests). ``inference="lp"``
+trains on the relaxed hinge instead: the loss-augmented maximum over the local polytope
+(:mod:`~ilcrf_pyro.labeling.relaxation`, Finley & Joachims 2008), whose fractional
+marginals enter the joint features and the loss; it predicts by rounding the LP.
+Unlabeled segments
 (label ``UNLABELED``) are removed from the training graphs with their edges; they are
 still labelled by :meth:`CRFLabeler.predict`.
 
@@ -65,10 +69,11 @@ from ilcrf_pyro.labeling.inference import (
     graph_scores,
     greedy_colouring,
 )
+from ilcrf_pyro.labeling.relaxation import local_polytope_lp, lp_map
 
 CONTEXTS = ("none", "full", "parsimonious")
 LOSSES = ("micro", "macro")
-INFERENCES = ("approximate", "exact")
+INFERENCES = ("approximate", "exact", "lp")
 _FORMAT = "ilcrf_pyro.CRFLabeler"
 _VERSION = 1
 
@@ -154,11 +159,16 @@ def loss_augmented_argmax(unary: Tensor, pairwise: Tensor, edges: Tensor, labels
     The approximate search starts from the true ``labels`` too, so the hinge is never
     below its value there.
     """
-    augmented = unary + loss_weights[:, None] * (
-        1.0 - torch.nn.functional.one_hot(labels, unary.shape[1]).to(unary.dtype))
+    augmented = hamming_augmented(unary, labels, loss_weights)
     worst = _argmax(augmented, pairwise, edges, inference, colours, node_graph, num_graphs,
                     seed, restarts=0, extra_starts=(labels,))
     return worst, (loss_weights * (worst != labels).to(loss_weights.dtype)).sum()
+
+
+def hamming_augmented(unary: Tensor, labels: Tensor, loss_weights: Tensor) -> Tensor:
+    """``(N, K)`` unary potentials plus the Hamming loss: ``unary[i, k] + w_i [k != y_i]``."""
+    return unary + loss_weights[:, None] * (
+        1.0 - torch.nn.functional.one_hot(labels, unary.shape[1]).to(unary.dtype))
 
 
 def _argmax(unary: Tensor, pairwise: Tensor, edges: Tensor, inference: str,
@@ -171,6 +181,8 @@ def _argmax(unary: Tensor, pairwise: Tensor, edges: Tensor, inference: str,
     if colours is None:
         colours = torch.as_tensor(greedy_colouring(len(unary), edges.cpu().numpy()),
                                   device=unary.device)
+    if inference == "lp":
+        return lp_map(unary, pairwise, edges, colours, node_graph, num_graphs)
     return approximate_map(unary, pairwise, edges, colours, node_graph, num_graphs, seed=seed,
                            **approximate)
 
@@ -193,7 +205,8 @@ class CRFLabeler(BaseEstimator):
         loss: ``"micro"`` or ``"macro"`` Hamming loss weights.
         max_epochs: passes over the training graphs (each decodes every graph once).
         tolerance: stop when the duality gap is below ``tolerance`` times the objective.
-        inference: ``"approximate"`` (BP + ICM) or ``"exact"`` (enumeration; tiny graphs).
+        inference: ``"approximate"`` (BP + ICM), ``"exact"`` (enumeration; tiny graphs) or
+            ``"lp"`` (the LP relaxation in training, the rounded LP in prediction).
         seed: seeds the ICM restarts.
         progress: show a tqdm bar over epochs.
         dtype: ``"float32"`` or ``"float64"``; device: where tensors live (default CPU).
@@ -300,9 +313,9 @@ class CRFLabeler(BaseEstimator):
             hinge_sum, gap = 0.0, 0.0
             for g in rng.permutation(n):
                 self.weights_ = unflatten(w)
-                truth, worst, loss = self._loss_augmented(batches[g], loss_weights[g])
-                psi = (self._joint_features(batches[g], truth)
-                       - self._joint_features(batches[g], worst))
+                *worst, loss = self._loss_augmented(batches[g], loss_weights[g])
+                psi = (self._joint_features(batches[g], *self._indicators(batches[g]))
+                       - self._joint_features(batches[g], *worst))
                 w_s, loss_s = psi / (lam * n), loss / n
                 hinge_sum += float(loss - psi @ w)
                 difference = w_g[g] - w_s
@@ -324,21 +337,38 @@ class CRFLabeler(BaseEstimator):
 
     def _loss_augmented(self, batch: GraphBatch,
                         weights: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """(truth, loss-augmented argmax, its Hamming loss) of one graph."""
+        """One graph's loss-augmented optimum as marginals, node ``(N, K)`` and pair
+        ``(E, K K)``, and its Hamming loss (0-d): the indicators of the argmax, or with
+        ``inference="lp"`` the relaxation's optimum (its loss sum_i w_i (1 - mu_i(y_i)))."""
         unary, pairwise = self._potentials(batch)
-        worst, loss = loss_augmented_argmax(unary, pairwise, batch.edges, batch.labels, weights,
-                                            inference=self.inference, colours=batch.colours,
-                                            seed=self.seed)
-        return batch.labels, worst, loss
+        if self.inference != "lp" or not len(batch.edges):
+            worst, loss = loss_augmented_argmax(unary, pairwise, batch.edges, batch.labels,
+                                                weights, inference=self.inference,
+                                                colours=batch.colours, seed=self.seed)
+            return *self._indicators(batch, worst), loss
+        relaxed = local_polytope_lp(hamming_augmented(unary, batch.labels, weights), pairwise,
+                                    batch.edges)
+        right = relaxed.nodes.gather(1, batch.labels[:, None]).squeeze(1)
+        return relaxed.nodes, relaxed.edges.reshape(len(batch.edges), -1), (
+            weights * (1.0 - right)).sum()
 
-    def _joint_features(self, batch: GraphBatch, labels: Tensor) -> Tensor:
-        """Psi(x, y) ``(P,)``, flat like the weights: score(y) = <w, Psi(x, y)>."""
+    def _indicators(self, batch: GraphBatch, labels: Tensor | None = None
+                    ) -> tuple[Tensor, Tensor]:
+        """One-hot node ``(N, K)`` and pair ``(E, K K)`` marginals of ``labels`` (default:
+        the batch's true labels)."""
         k = len(self.classes_)
+        labels = batch.labels if labels is None else labels
         dtype = batch.nodes.dtype
-        parts = [batch.nodes.T @ torch.nn.functional.one_hot(labels, k).to(dtype)]
+        pairs = labels[batch.edges[:, 0]] * k + labels[batch.edges[:, 1]]
+        return (torch.nn.functional.one_hot(labels, k).to(dtype),
+                torch.nn.functional.one_hot(pairs, k * k).to(dtype))
+
+    def _joint_features(self, batch: GraphBatch, nodes: Tensor, pair: Tensor) -> Tensor:
+        """Psi(x, mu) ``(P,)``, flat like the weights, of node marginals ``nodes``
+        ``(N, K)`` and pair marginals ``pair`` ``(E, K K)``: score = <w, Psi(x, mu)>."""
+        dtype = batch.nodes.dtype
+        parts = [batch.nodes.T @ nodes]
         if self.context != "none":
-            pair = torch.nn.functional.one_hot(labels[batch.edges[:, 0]] * k
-                                               + labels[batch.edges[:, 1]], k * k).to(dtype)
             a = self._assoc_columns()
             parts.append(batch.edge_features[:, a:].T @ pair)
             if a:

@@ -31,7 +31,7 @@ names each node's graph so that the best start is chosen per graph.
 from __future__ import annotations
 
 import itertools
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 import torch
@@ -106,14 +106,20 @@ def exact_map_graphs(unary: Tensor, pairwise: Tensor, edges: Tensor,
     graph (``node_graph`` ``(N,)`` non-decreasing; default one graph)."""
     if node_graph is None or num_graphs == 1:
         return exact_map(unary, pairwise, edges)
-    starts = torch.searchsorted(node_graph, torch.arange(num_graphs + 1, device=unary.device))
+    return torch.cat([exact_map(unary[lo:hi], pairwise[mine], edges[mine] - lo)
+                      for lo, hi, mine in graph_slices(edges, node_graph, num_graphs)])
+
+
+def graph_slices(edges: Tensor, node_graph: Tensor, num_graphs: int
+                 ) -> Iterator[tuple[int, int, Tensor]]:
+    """Per graph of a disjoint union whose nodes are contiguous by graph (``node_graph``
+    ``(N,)`` non-decreasing): its nodes ``lo:hi`` and the ``(E,)`` bool mask of its
+    edges."""
+    starts = torch.searchsorted(node_graph, torch.arange(num_graphs + 1,
+                                                         device=node_graph.device))
     edge_graph = node_graph[edges[:, 0]]
-    parts = []
     for g in range(num_graphs):
-        lo, hi = int(starts[g]), int(starts[g + 1])
-        mine = edge_graph == g
-        parts.append(exact_map(unary[lo:hi], pairwise[mine], edges[mine] - lo))
-    return torch.cat(parts)
+        yield int(starts[g]), int(starts[g + 1]), edge_graph == g
 
 
 def max_product_bp(unary: Tensor, pairwise: Tensor, edges: Tensor, *, num_iterations: int = 30,

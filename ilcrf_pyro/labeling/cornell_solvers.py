@@ -1,0 +1,171 @@
+"""The Cornell home context row trained and decoded with BP + ICM or the LP relaxation.
+
+Koppula et al. (NIPS 2011) trained the context model with a relaxed inference; Finley &
+Joachims (ICML 2008) found relaxed training to generalise better on non-submodular
+models. This measures it on the original home folds: in each fold the parsimonious
+context labeler is fitted with each training solver of :data:`SOLVERS`
+(``"approximate"``: BP + ICM; ``"lp"``: the local-polytope LP,
+:mod:`~ilcrf_pyro.labeling.relaxation`), and every fit decodes the test scenes with each
+solver (the LP rounded by argmax and ICM), four (training, decoding) pairs in all.
+
+The pair is a setting, so it is **chosen on inner folds of the training scenes**
+(:func:`~ilcrf_pyro.labeling.cornell_evaluation.inner_splits`): every training solver
+is fitted on the inner fit scenes and scored, with both decoders, on the held-out ones;
+the pair with the best pooled validation micro (ties: the first, BP + ICM for both) is
+the fold's ``"chosen"`` row. The test folds only report.
+
+C and edge_C are fixed (arguments, recorded), not chosen here: the comparison is of the
+solvers at one setting, and every fit, inner and final, gets the same passes, because
+an LP pass costs ten to twenty BP + ICM passes.
+
+Each (fold, training solver) is a task of :func:`~ilcrf_pyro.distributed.run_tasks`.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+from ilcrf_pyro.data.cornell import NUM_CLASSES, NUM_FOLDS, CornellDataset, CornellScene
+from ilcrf_pyro.distributed import Task, run_tasks
+from ilcrf_pyro.labeling.cornell_evaluation import (
+    evaluated_predictions,
+    fit_row,
+    inner_splits,
+)
+from ilcrf_pyro.labeling.metrics import (
+    fold_statistics,
+    labeling_metrics,
+    paired_comparison,
+    summary,
+)
+
+SOLVERS = ("approximate", "lp")
+#: The (training, decoding) pairs, the reference first (it wins ties).
+PAIRS = tuple((train, decode) for train in SOLVERS for decode in SOLVERS)
+#: C (the nested-CV choice of node-only on 3 of the 4 home folds) and edge_C (the middle
+#: of the main run's grid), and the passes of every fit.
+DEFAULTS = {"C": 30.0, "edge_C": 1.0, "epochs": 20, "inner_folds": 3}
+
+
+def pair_name(training: str, decoding: str) -> str:
+    """``"train_<training>/decode_<decoding>"``, a row's key."""
+    return f"train_{training}/decode_{decoding}"
+
+
+def solver_fold(training: str, train: list[CornellScene], test: list[CornellScene],
+                same_object: np.ndarray, *, C: float, edge_C: float, epochs: int,
+                inner_folds: int, seed: int, threads: int = 1) -> dict:
+    """One task: the context labeler trained with ``training`` on each inner split of
+    ``train`` and on all of it, each fit decoded with every solver.
+
+    Returns JSON values: ``"validation"`` (decoder -> ``{"truth", "predicted"}`` pooled
+    over the inner validation folds), ``"test"`` (decoder -> predicted classes of the
+    evaluated test segments), ``"truth"``, ``"scene"``, ``"objective"`` (the final
+    fit's last relaxed or approximate training objective) and ``"seconds"``.
+    """
+    start = time.perf_counter()
+    torch.set_num_threads(threads)
+    passes = {"none": epochs, "parsimonious": epochs}
+    validation = {decode: {"truth": [], "predicted": []} for decode in SOLVERS}
+    for fit_scenes, held_out in inner_splits(train, inner_folds):
+        labeler, graphs = fit_row("context", "home", fit_scenes, held_out, same_object, C,
+                                  edge_C, passes, seed, inference=training)
+        truth = np.concatenate([s.labels[s.evaluated] for s in held_out])
+        for decode in SOLVERS:
+            labeler.set_params(inference=decode)
+            validation[decode]["truth"] += truth.tolist()
+            validation[decode]["predicted"] += evaluated_predictions(
+                labeler, graphs, held_out).tolist()
+    labeler, graphs = fit_row("context", "home", train, test, same_object, C, edge_C,
+                              passes, seed, inference=training)
+    objective = labeler.objective_trace_[-1]
+    predicted = {}
+    for decode in SOLVERS:
+        labeler.set_params(inference=decode)
+        predicted[decode] = evaluated_predictions(labeler, graphs, test).tolist()
+    return {"validation": validation, "test": predicted,
+            "truth": np.concatenate([s.labels[s.evaluated] for s in test]).tolist(),
+            "scene": np.concatenate([np.full(s.num_evaluated, s.scene) for s in test]).tolist(),
+            "objective": objective, "seconds": time.perf_counter() - start}
+
+
+def solver_comparison(dataset: CornellDataset, *, C: float = DEFAULTS["C"],
+                      edge_C: float = DEFAULTS["edge_C"], epochs: int = DEFAULTS["epochs"],
+                      inner_folds: int = DEFAULTS["inner_folds"], seed: int = 0,
+                      folds: Sequence[int] | None = None, threads: int = 1,
+                      workers: int | None = 1, scheduler: str | None = None,
+                      results_dir: str | os.PathLike | None = None, resume: bool = False,
+                      progress: bool = True) -> dict:
+    """The four (training, decoding) pairs and the chosen one on the home ``folds``
+    (default all 4); a JSON-ready dict.
+
+    Keys: ``"rows"`` (:func:`pair_name` and ``"chosen"`` -> ``{"micro",
+    "macro_precision", "macro_recall", "fold_mean", "fold_se", "per_fold"}``),
+    ``"selection"`` (per fold ``{"validation_micro": {pair: ..}, "chosen": pair}``),
+    ``"paired"`` (every other row against BP + ICM for both:
+    :func:`~ilcrf_pyro.labeling.metrics.paired_comparison`), ``"objective"`` and
+    ``"seconds"`` (training solver -> per fold), ``"settings"``, ``"failures"``.
+
+    Raises:
+        ValueError: the dataset has no svm-struct edges (office).
+    """
+    if dataset.scenes[0].edges is None:
+        raise ValueError(f"solver_comparison: room {dataset.room!r} has no edge graph; the "
+                         "context row needs the home svm-struct files")
+    folds = list(range(NUM_FOLDS)) if folds is None else list(folds)
+    settings = {"C": C, "edge_C": edge_C, "epochs": epochs, "inner_folds": inner_folds,
+                "seed": seed, "folds": folds,
+                "selected_by": "micro on the inner validation folds"}
+    jobs = [Task({"fold": fold, "training": training, "seed": seed},
+                 (training, *dataset.split(fold), dataset.same_object),
+                 {"C": C, "edge_C": edge_C, "epochs": epochs, "inner_folds": inner_folds,
+                  "seed": seed, "threads": threads})
+            for training in reversed(SOLVERS) for fold in folds]  # the slow LP tasks first
+    report = run_tasks(jobs, solver_fold, scheduler=scheduler, workers=workers,
+                       results_dir=results_dir, resume=resume, progress=progress,
+                       description="home folds x training solvers")
+    out = {(job.key["fold"], job.key["training"]): result
+           for job, result in zip(jobs, report.results, strict=True)}
+    complete = [f for f in folds if all(out[f, t] is not None for t in SOLVERS)]
+    result = {"room": dataset.room, "settings": settings, "rows": {}, "selection": [],
+              "paired": {}, "failures": [{**f.key, "error": f.error} for f in report.failures],
+              "objective": {t: [None if out[f, t] is None else out[f, t]["objective"]
+                                for f in folds] for t in SOLVERS},
+              "seconds": {t: [None if out[f, t] is None else round(out[f, t]["seconds"], 1)
+                              for f in folds] for t in SOLVERS}}
+    if not complete:
+        return result
+    predictions = {pair_name(*pair): [out[f, pair[0]]["test"][pair[1]] for f in complete]
+                   for pair in PAIRS}
+    chosen = []
+    for f in complete:
+        scores = {pair_name(*pair): _micro(out[f, pair[0]]["validation"][pair[1]])
+                  for pair in PAIRS}
+        best = max(scores, key=lambda name: (scores[name], -list(scores).index(name)))
+        result["selection"].append({"fold": f, "validation_micro": scores, "chosen": best})
+        chosen.append(predictions[best][len(chosen)])
+    predictions["chosen"] = chosen
+    truth = [out[f, SOLVERS[0]]["truth"] for f in complete]
+    scene = np.concatenate([out[f, SOLVERS[0]]["scene"] for f in complete])
+    for name, per_fold in predictions.items():
+        pooled = labeling_metrics(np.concatenate(truth), np.concatenate(per_fold), NUM_CLASSES)
+        fold_measures = [summary(labeling_metrics(t, p, NUM_CLASSES))
+                         for t, p in zip(truth, per_fold, strict=True)]
+        result["rows"][name] = {**summary(pooled), **fold_statistics(fold_measures),
+                                "per_fold": fold_measures}
+    reference = pair_name(*PAIRS[0])
+    for name in predictions:
+        if name != reference:
+            result["paired"][f"{name}_vs_{reference}"] = paired_comparison(
+                np.concatenate(truth), np.concatenate(predictions[name]),
+                np.concatenate(predictions[reference]), scene, NUM_CLASSES, seed=seed)
+    return result
+
+
+def _micro(pooled: dict) -> float:
+    return 100.0 * float(np.mean(np.asarray(pooled["truth"]) == np.asarray(pooled["predicted"])))
