@@ -1,12 +1,14 @@
-"""The Cornell home context row with BP + ICM or the LP relaxation, in training and decoding.
+"""The Cornell home context row trained with BP + ICM or a relaxation (QPBO's roof dual, the
+local-polytope LP), decoded with BP + ICM or the rounded LP.
 
-    python experiments/labeling_solvers.py --out DIR [--C 30] [--edge-C 1] [--epochs 20]
+    python experiments/labeling_solvers.py --out DIR [--training approximate,qpbo[,lp]]
+        [--C 30] [--edge-C 1] [--epochs 60]
         [--workers N | --serial | --scheduler tcp://HOST:PORT] [--resume] [--quick]
 
 (:mod:`ilcrf_pyro.labeling.cornell_solvers`.) Writes, atomically, ``DIR/solvers.json``
 (the dict of :func:`~ilcrf_pyro.labeling.cornell_solvers.solver_comparison`, per-fold
 validation scores and the chosen pair included) and ``DIR/solvers.md`` (the rows, the
-choices, the paired tests against BP + ICM). Each finished (fold, training solver) task
+choices, the paired tests against the first pair). Each finished (fold, training solver) task
 is written to ``DIR/tasks/`` (``--resume`` reruns only the missing ones). ``--quick``: one
 fold, two inner folds, 1 pass.
 """
@@ -23,7 +25,7 @@ import torch
 from ilcrf_pyro.data.cornell import load_cornell
 from ilcrf_pyro.distributed import add_task_options, report_failures, results_folder
 from ilcrf_pyro.io import atomic_write_text
-from ilcrf_pyro.labeling.cornell_solvers import DEFAULTS, solver_comparison
+from ilcrf_pyro.labeling.cornell_solvers import DEFAULTS, TRAINING, solver_comparison
 from ilcrf_pyro.labeling.metrics import MEASURES
 
 QUICK = {"folds": [0], "inner_folds": 2, "epochs": 1}
@@ -33,7 +35,7 @@ def markdown(result: dict) -> str:
     """The rows (micro / macro P / macro R, +- the standard error over folds), the
     choices and the paired tests."""
     s = result["settings"]
-    lines = ["# Cornell home context: BP + ICM against the LP relaxation", "",
+    lines = ["# Cornell home context: training and decoding solvers", "",
              f"C = {s['C']}, edge_C = {s['edge_C']}, {s['epochs']} passes per fit, "
              f"folds {s['folds']}; the pair is chosen per fold on {s['inner_folds']} inner "
              "folds of the training scenes.", "",
@@ -63,6 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--cornell-root", type=Path, default=None,
                         help="Cornell data folder (default: $ILCRF_CORNELL_ROOT or ../shared)")
+    parser.add_argument("--training", default=",".join(DEFAULTS["training"]),
+                        help=f"training solvers, comma-separated, from {','.join(TRAINING)}")
     parser.add_argument("--C", type=float, default=DEFAULTS["C"])
     parser.add_argument("--edge-C", type=float, default=DEFAULTS["edge_C"])
     parser.add_argument("--epochs", type=int, default=DEFAULTS["epochs"],
@@ -80,7 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(max(1, args.threads))
     args.out.mkdir(parents=True, exist_ok=True)
     settings = {"C": args.C, "edge_C": args.edge_C, "epochs": args.epochs,
-                "inner_folds": DEFAULTS["inner_folds"], "folds": None}
+                "inner_folds": DEFAULTS["inner_folds"], "folds": None,
+                "training": [t for t in args.training.split(",") if t]}
     if args.quick:
         settings.update(QUICK)
     try:

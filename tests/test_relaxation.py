@@ -12,7 +12,7 @@ import torch
 from ilcrf_pyro.labeling.crf import CRFLabeler
 from ilcrf_pyro.labeling.graphs import SegmentGraph
 from ilcrf_pyro.labeling.inference import exact_map, greedy_colouring, labeling_score
-from ilcrf_pyro.labeling.relaxation import local_polytope_lp, lp_map
+from ilcrf_pyro.labeling.relaxation import local_polytope_lp, lp_map, roof_dual
 
 
 def _potentials(seed, n, k, edges):
@@ -130,3 +130,73 @@ def test_relaxed_training_on_loopy_graphs_is_deterministic_and_predicts_every_se
     predicted = first.predict(graphs)
     assert [len(p) for p in predicted] == [7] * 4
     assert all(((p >= 0) & (p < 3)).all() for p in predicted)
+
+
+def _linearised_lp(unary, pairwise, edges):
+    """max sum c_a y_a + sum c_ab z_ab over y in [0, 1], max(0, y_a + y_b - 1) <= z_ab <=
+    min(y_a, y_b), by HiGHS: the relaxation the roof dual solves, stated directly."""
+    from scipy.optimize import linprog
+
+    from ilcrf_pyro.labeling.inference import merge_parallel_edges
+
+    n, k = unary.shape
+    merged, pairs = merge_parallel_edges(pairwise, edges)
+    terms = [(int(s) * k + i, int(t) * k + j, float(merged[p, i, j]))
+             for p, (s, t) in enumerate(pairs.tolist()) for i in range(k) for j in range(k)]
+    num, rows = n * k, []
+    for z, (a, b, _) in enumerate(terms):
+        for coefficients, bound in (({num + z: 1, a: -1}, 0.0), ({num + z: 1, b: -1}, 0.0),
+                                    ({a: 1, b: 1, num + z: -1}, 1.0)):
+            row = np.zeros(num + len(terms))
+            for column, value in coefficients.items():
+                row[column] = value
+            rows.append((row, bound))
+    cost = -np.concatenate([unary.numpy().ravel(), [c for _, _, c in terms]])
+    solution = linprog(cost, A_ub=np.array([r for r, _ in rows]),
+                       b_ub=np.array([b for _, b in rows]), bounds=(0, 1), method="highs")
+    return -solution.fun
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_the_roof_dual_is_the_linearised_lp_and_half_integral(seed):
+    edges = _loopy(50 + seed, n=5)
+    unary, pairwise = _potentials(50 + seed, 5, 3, edges)
+    relaxed = roof_dual(unary, pairwise, edges)
+    assert relaxed.value == pytest.approx(_linearised_lp(unary, pairwise, edges), rel=1e-9,
+                                          abs=1e-9)
+    assert set(np.unique(2 * relaxed.nodes.numpy())) <= {0.0, 1.0, 2.0}
+    nodes, pair = relaxed.nodes, relaxed.edges
+    objective = float((unary * nodes).sum() + (pairwise * pair).sum())
+    assert relaxed.value == pytest.approx(objective, abs=1e-9)
+    low = (nodes[edges[:, 0]][:, :, None] + nodes[edges[:, 1]][:, None, :] - 1).clamp(min=0)
+    high = torch.minimum(nodes[edges[:, 0]][:, :, None], nodes[edges[:, 1]][:, None, :])
+    assert (pair >= low - 1e-12).all() and (pair <= high + 1e-12).all()
+    # without the one-class constraint the relaxation is looser than the local polytope
+    assert relaxed.value >= local_polytope_lp(unary, pairwise, edges).value - 1e-7
+
+
+def test_the_roof_dual_is_exact_on_attractive_potentials():
+    # all pairwise terms >= 0 (submodular as a minimisation): the cut is the optimum
+    edges = _loopy(9, n=5)
+    unary, pairwise = _potentials(9, 5, 2, edges)
+    pairwise = pairwise.abs()
+    relaxed = roof_dual(unary, pairwise, edges)
+    best = max(float((unary.reshape(-1) * y).sum()
+                     + sum(float(pairwise[e].reshape(-1) @ torch.outer(
+                         y.reshape(5, 2)[s], y.reshape(5, 2)[t]).reshape(-1))
+                           for e, (s, t) in enumerate(edges.tolist())))
+               for y in torch.cartesian_prod(*[torch.tensor([0.0, 1.0],
+                                                            dtype=torch.float64)] * 10))
+    assert relaxed.value == pytest.approx(best, abs=1e-9)
+    assert set(np.unique(relaxed.nodes.numpy())) <= {0.0, 1.0}
+
+
+def test_qpbo_training_is_deterministic_and_no_better_than_its_truth():
+    graphs = _random_chains(3, num_graphs=4)
+    first, second = (CRFLabeler("full", num_classes=2, C=10.0, max_epochs=6, inference="qpbo",
+                                dtype="float64").fit(graphs) for _ in range(2))
+    for name, weights in first.weights_.items():
+        assert torch.equal(weights, second.weights_[name])
+    # the relaxed hinge is >= 0 (the truth is feasible), so the objective is >= 0
+    assert all(value >= -1e-9 for value in first.objective_trace_)
+    assert [len(p) for p in first.predict(graphs)] == [6] * 4

@@ -1,22 +1,23 @@
-"""The Cornell home context row trained and decoded with BP + ICM or the LP relaxation.
+"""The Cornell home context row trained with BP + ICM or a relaxation, decoded with BP +
+ICM or the rounded LP.
 
-Koppula et al. (NIPS 2011) trained the context model with a relaxed inference; Finley &
-Joachims (ICML 2008) found relaxed training to generalise better on non-submodular
-models. This measures it on the original home folds: in each fold the parsimonious
-context labeler is fitted with each training solver of :data:`SOLVERS`
-(``"approximate"``: BP + ICM; ``"lp"``: the local-polytope LP,
-:mod:`~ilcrf_pyro.labeling.relaxation`), and every fit decodes the test scenes with each
-solver (the LP rounded by argmax and ICM), four (training, decoding) pairs in all.
+Koppula et al. (NIPS 2011) trained the context model with a relaxed inference (QPBO's
+roof dual, without the one-class-per-segment constraint); Finley & Joachims (ICML 2008)
+found relaxed training to generalise better on non-submodular models. This measures it
+on the original home folds: in each fold the parsimonious context labeler is fitted
+with each training solver asked for (:data:`TRAINING`: ``"approximate"``, BP + ICM;
+``"qpbo"``, the roof dual; ``"lp"``, the local-polytope LP; see
+:mod:`~ilcrf_pyro.labeling.relaxation`), and every fit decodes the validation and test
+scenes with each of :data:`DECODERS` (BP + ICM; the LP rounded by argmax and ICM).
 
-The pair is a setting, so it is **chosen on inner folds of the training scenes**
-(:func:`~ilcrf_pyro.labeling.cornell_evaluation.inner_splits`): every training solver
-is fitted on the inner fit scenes and scored, with both decoders, on the held-out ones;
-the pair with the best pooled validation micro (ties: the first, BP + ICM for both) is
-the fold's ``"chosen"`` row. The test folds only report.
+The (training, decoding) pair is a setting, so it is **chosen on inner folds of the
+training scenes** (:func:`~ilcrf_pyro.labeling.cornell_evaluation.inner_splits`): every
+training solver is fitted on the inner fit scenes and scored, with each decoder, on the
+held-out ones; the pair with the best pooled validation micro (ties: the first, BP +
+ICM for both) is the fold's ``"chosen"`` row. The test folds only report.
 
 C and edge_C are fixed (arguments, recorded), not chosen here: the comparison is of the
-solvers at one setting, and every fit, inner and final, gets the same passes, because
-an LP pass costs ten to twenty BP + ICM passes.
+solvers at one setting, and every fit, inner and final, gets the same passes.
 
 Each (fold, training solver) is a task of :func:`~ilcrf_pyro.distributed.run_tasks`.
 """
@@ -44,12 +45,15 @@ from ilcrf_pyro.labeling.metrics import (
     summary,
 )
 
-SOLVERS = ("approximate", "lp")
-#: The (training, decoding) pairs, the reference first (it wins ties).
-PAIRS = tuple((train, decode) for train in SOLVERS for decode in SOLVERS)
-#: C (the nested-CV choice of node-only on 3 of the 4 home folds) and edge_C (the middle
-#: of the main run's grid), and the passes of every fit.
-DEFAULTS = {"C": 30.0, "edge_C": 1.0, "epochs": 20, "inner_folds": 3}
+#: Training solvers (the ``CRFLabeler`` inference of the fit) and decoders (of
+#: prediction), the reference first in each.
+TRAINING = ("approximate", "qpbo", "lp")
+DECODERS = ("approximate", "lp")
+#: C (the nested-CV choice of node-only on 3 of the 4 home folds), edge_C (the middle of
+#: the main run's grid), the passes of every fit (the main run's final context fit) and
+#: the training solvers of a default run (an LP pass costs ten to twenty BP + ICM ones).
+DEFAULTS = {"C": 30.0, "edge_C": 1.0, "epochs": 60, "inner_folds": 3,
+            "training": ("approximate", "qpbo")}
 
 
 def pair_name(training: str, decoding: str) -> str:
@@ -71,12 +75,12 @@ def solver_fold(training: str, train: list[CornellScene], test: list[CornellScen
     start = time.perf_counter()
     torch.set_num_threads(threads)
     passes = {"none": epochs, "parsimonious": epochs}
-    validation = {decode: {"truth": [], "predicted": []} for decode in SOLVERS}
+    validation = {decode: {"truth": [], "predicted": []} for decode in DECODERS}
     for fit_scenes, held_out in inner_splits(train, inner_folds):
         labeler, graphs = fit_row("context", "home", fit_scenes, held_out, same_object, C,
                                   edge_C, passes, seed, inference=training)
         truth = np.concatenate([s.labels[s.evaluated] for s in held_out])
-        for decode in SOLVERS:
+        for decode in DECODERS:
             labeler.set_params(inference=decode)
             validation[decode]["truth"] += truth.tolist()
             validation[decode]["predicted"] += evaluated_predictions(
@@ -85,7 +89,7 @@ def solver_fold(training: str, train: list[CornellScene], test: list[CornellScen
                               passes, seed, inference=training)
     objective = labeler.objective_trace_[-1]
     predicted = {}
-    for decode in SOLVERS:
+    for decode in DECODERS:
         labeler.set_params(inference=decode)
         predicted[decode] = evaluated_predictions(labeler, graphs, test).tolist()
     return {"validation": validation, "test": predicted,
@@ -96,69 +100,78 @@ def solver_fold(training: str, train: list[CornellScene], test: list[CornellScen
 
 def solver_comparison(dataset: CornellDataset, *, C: float = DEFAULTS["C"],
                       edge_C: float = DEFAULTS["edge_C"], epochs: int = DEFAULTS["epochs"],
-                      inner_folds: int = DEFAULTS["inner_folds"], seed: int = 0,
+                      inner_folds: int = DEFAULTS["inner_folds"],
+                      training: Sequence[str] = DEFAULTS["training"], seed: int = 0,
                       folds: Sequence[int] | None = None, threads: int = 1,
                       workers: int | None = 1, scheduler: str | None = None,
                       results_dir: str | os.PathLike | None = None, resume: bool = False,
                       progress: bool = True) -> dict:
-    """The four (training, decoding) pairs and the chosen one on the home ``folds``
-    (default all 4); a JSON-ready dict.
+    """Every (training solver of ``training``, decoder) pair and the chosen one on the
+    home ``folds`` (default all 4); a JSON-ready dict.
 
     Keys: ``"rows"`` (:func:`pair_name` and ``"chosen"`` -> ``{"micro",
     "macro_precision", "macro_recall", "fold_mean", "fold_se", "per_fold"}``),
     ``"selection"`` (per fold ``{"validation_micro": {pair: ..}, "chosen": pair}``),
-    ``"paired"`` (every other row against BP + ICM for both:
+    ``"paired"`` (every other row against the first pair, BP + ICM for both by default:
     :func:`~ilcrf_pyro.labeling.metrics.paired_comparison`), ``"objective"`` and
     ``"seconds"`` (training solver -> per fold), ``"settings"``, ``"failures"``.
 
     Raises:
-        ValueError: the dataset has no svm-struct edges (office).
+        ValueError: the dataset has no svm-struct edges (office), or ``training`` names
+            a solver not in :data:`TRAINING`.
     """
+    training = list(training)
+    unknown = sorted(set(training) - set(TRAINING)) or ([] if training else ["(none)"])
+    if unknown:
+        raise ValueError(f"solver_comparison: unknown training solvers {unknown}; choose "
+                         f"from {TRAINING}")
+    pairs = [(train, decode) for train in training for decode in DECODERS]
     if dataset.scenes[0].edges is None:
         raise ValueError(f"solver_comparison: room {dataset.room!r} has no edge graph; the "
                          "context row needs the home svm-struct files")
     folds = list(range(NUM_FOLDS)) if folds is None else list(folds)
     settings = {"C": C, "edge_C": edge_C, "epochs": epochs, "inner_folds": inner_folds,
-                "seed": seed, "folds": folds,
+                "training": training, "decoders": list(DECODERS), "seed": seed, "folds": folds,
                 "selected_by": "micro on the inner validation folds"}
-    jobs = [Task({"fold": fold, "training": training, "seed": seed},
-                 (training, *dataset.split(fold), dataset.same_object),
+    jobs = [Task({"fold": fold, "training": solver, "seed": seed},
+                 (solver, *dataset.split(fold), dataset.same_object),
                  {"C": C, "edge_C": edge_C, "epochs": epochs, "inner_folds": inner_folds,
                   "seed": seed, "threads": threads})
-            for training in reversed(SOLVERS) for fold in folds]  # the slow LP tasks first
+            for solver in sorted(training, key=lambda t: t != "lp") for fold in folds]
+    # (the slow LP tasks first)
     report = run_tasks(jobs, solver_fold, scheduler=scheduler, workers=workers,
                        results_dir=results_dir, resume=resume, progress=progress,
                        description="home folds x training solvers")
     out = {(job.key["fold"], job.key["training"]): result
            for job, result in zip(jobs, report.results, strict=True)}
-    complete = [f for f in folds if all(out[f, t] is not None for t in SOLVERS)]
+    complete = [f for f in folds if all(out[f, t] is not None for t in training)]
     result = {"room": dataset.room, "settings": settings, "rows": {}, "selection": [],
               "paired": {}, "failures": [{**f.key, "error": f.error} for f in report.failures],
               "objective": {t: [None if out[f, t] is None else out[f, t]["objective"]
-                                for f in folds] for t in SOLVERS},
+                                for f in folds] for t in training},
               "seconds": {t: [None if out[f, t] is None else round(out[f, t]["seconds"], 1)
-                              for f in folds] for t in SOLVERS}}
+                              for f in folds] for t in training}}
     if not complete:
         return result
     predictions = {pair_name(*pair): [out[f, pair[0]]["test"][pair[1]] for f in complete]
-                   for pair in PAIRS}
+                   for pair in pairs}
     chosen = []
     for f in complete:
         scores = {pair_name(*pair): _micro(out[f, pair[0]]["validation"][pair[1]])
-                  for pair in PAIRS}
+                  for pair in pairs}
         best = max(scores, key=lambda name: (scores[name], -list(scores).index(name)))
         result["selection"].append({"fold": f, "validation_micro": scores, "chosen": best})
         chosen.append(predictions[best][len(chosen)])
     predictions["chosen"] = chosen
-    truth = [out[f, SOLVERS[0]]["truth"] for f in complete]
-    scene = np.concatenate([out[f, SOLVERS[0]]["scene"] for f in complete])
+    truth = [out[f, training[0]]["truth"] for f in complete]
+    scene = np.concatenate([out[f, training[0]]["scene"] for f in complete])
     for name, per_fold in predictions.items():
         pooled = labeling_metrics(np.concatenate(truth), np.concatenate(per_fold), NUM_CLASSES)
         fold_measures = [summary(labeling_metrics(t, p, NUM_CLASSES))
                          for t, p in zip(truth, per_fold, strict=True)]
         result["rows"][name] = {**summary(pooled), **fold_statistics(fold_measures),
                                 "per_fold": fold_measures}
-    reference = pair_name(*PAIRS[0])
+    reference = pair_name(*pairs[0])
     for name in predictions:
         if name != reference:
             result["paired"][f"{name}_vs_{reference}"] = paired_comparison(

@@ -38,6 +38,10 @@ objective, or after ``max_epochs`` passes). The loss-augmented argmax is exact f
 trains on the relaxed hinge instead: the loss-augmented maximum over the local polytope
 (:mod:`~ilcrf_pyro.labeling.relaxation`, Finley & Joachims 2008), whose fractional
 marginals enter the joint features and the loss; it predicts by rounding the LP.
+``inference="qpbo"`` trains on Koppula et al.'s relaxation (the roof dual, no
+one-class-per-segment constraint) with their loss, half the L1 distance between the
+class indicators (the Hamming loss on one-hot labelings); it gives no labeling, so
+prediction uses BP + ICM.
 Unlabeled segments
 (label ``UNLABELED``) are removed from the training graphs with their edges; they are
 still labelled by :meth:`CRFLabeler.predict`.
@@ -69,11 +73,11 @@ from ilcrf_pyro.labeling.inference import (
     graph_scores,
     greedy_colouring,
 )
-from ilcrf_pyro.labeling.relaxation import local_polytope_lp, lp_map
+from ilcrf_pyro.labeling.relaxation import local_polytope_lp, lp_map, roof_dual
 
 CONTEXTS = ("none", "full", "parsimonious")
 LOSSES = ("micro", "macro")
-INFERENCES = ("approximate", "exact", "lp")
+INFERENCES = ("approximate", "exact", "lp", "qpbo")
 _FORMAT = "ilcrf_pyro.CRFLabeler"
 _VERSION = 1
 
@@ -205,8 +209,9 @@ class CRFLabeler(BaseEstimator):
         loss: ``"micro"`` or ``"macro"`` Hamming loss weights.
         max_epochs: passes over the training graphs (each decodes every graph once).
         tolerance: stop when the duality gap is below ``tolerance`` times the objective.
-        inference: ``"approximate"`` (BP + ICM), ``"exact"`` (enumeration; tiny graphs) or
-            ``"lp"`` (the LP relaxation in training, the rounded LP in prediction).
+        inference: ``"approximate"`` (BP + ICM), ``"exact"`` (enumeration; tiny graphs),
+            ``"lp"`` (the LP relaxation in training, the rounded LP in prediction) or
+            ``"qpbo"`` (the roof dual in training, BP + ICM in prediction).
         seed: seeds the ICM restarts.
         progress: show a tqdm bar over epochs.
         dtype: ``"float32"`` or ``"float64"``; device: where tensors live (default CPU).
@@ -338,19 +343,26 @@ class CRFLabeler(BaseEstimator):
     def _loss_augmented(self, batch: GraphBatch,
                         weights: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """One graph's loss-augmented optimum as marginals, node ``(N, K)`` and pair
-        ``(E, K K)``, and its Hamming loss (0-d): the indicators of the argmax, or with
-        ``inference="lp"`` the relaxation's optimum (its loss sum_i w_i (1 - mu_i(y_i)))."""
+        ``(E, K K)``, and its Hamming loss (0-d): the indicators of the argmax, or the
+        relaxation's optimum with ``inference="lp"`` (loss sum_i w_i (1 - mu_i(y_i))) or
+        ``"qpbo"`` (loss sum_i w_i / 2 sum_k |mu_i(k) - [k = y_i]|)."""
         unary, pairwise = self._potentials(batch)
-        if self.inference != "lp" or not len(batch.edges):
+        if self.inference not in ("lp", "qpbo") or not len(batch.edges):
             worst, loss = loss_augmented_argmax(unary, pairwise, batch.edges, batch.labels,
                                                 weights, inference=self.inference,
                                                 colours=batch.colours, seed=self.seed)
             return *self._indicators(batch, worst), loss
-        relaxed = local_polytope_lp(hamming_augmented(unary, batch.labels, weights), pairwise,
-                                    batch.edges)
-        right = relaxed.nodes.gather(1, batch.labels[:, None]).squeeze(1)
-        return relaxed.nodes, relaxed.edges.reshape(len(batch.edges), -1), (
-            weights * (1.0 - right)).sum()
+        if self.inference == "lp":
+            relaxed = local_polytope_lp(hamming_augmented(unary, batch.labels, weights),
+                                        pairwise, batch.edges)
+            right = relaxed.nodes.gather(1, batch.labels[:, None]).squeeze(1)
+            loss = (weights * (1.0 - right)).sum()
+        else:
+            truth = torch.nn.functional.one_hot(batch.labels, unary.shape[1]).to(unary.dtype)
+            relaxed = roof_dual(unary + 0.5 * weights[:, None] * (1.0 - 2.0 * truth),
+                                pairwise, batch.edges)
+            loss = (0.5 * weights * (relaxed.nodes - truth).abs().sum(1)).sum()
+        return relaxed.nodes, relaxed.edges.reshape(len(batch.edges), -1), loss
 
     def _indicators(self, batch: GraphBatch, labels: Tensor | None = None
                     ) -> tuple[Tensor, Tensor]:

@@ -1,4 +1,4 @@
-"""The LP relaxation of the labeler's MAP problem over the local polytope.
+"""Relaxations of the labeler's MAP problem: the local polytope's LP, and the roof dual.
 
 MAP in the pairwise CRF of :mod:`~ilcrf_pyro.labeling.inference`,
 
@@ -19,6 +19,14 @@ uses it with ``inference="lp"``: training on the fractional optimum, prediction 
 :func:`lp_map` (the LP's node marginals rounded by their argmax, then polished by ICM,
 so that no single-segment change improves the labeling).
 
+:func:`roof_dual` is the relaxation that Koppula et al. trained with (QPBO): every
+(segment, class) indicator is a binary variable of its own, without the constraint that
+a segment takes exactly one class, and ``y_a y_b`` is linearised (``max(0, y_a + y_b -
+1) <= z_ab <= min(y_a, y_b)``). Its optimum is half-integral and is a minimum s-t cut
+of the QPBO graph (Hammer, Hansen & Simeone 1984; Kolmogorov & Rother 2007), computed by
+OR-Tools' max-flow on capacities scaled to int64 (their total 2^52, so the rounding is
+~1e-16 of it; scipy's ``maximum_flow`` casts to int32, too coarse for this).
+
 The LP is solved by HiGHS (``scipy.optimize.linprog``), one graph at a time; parallel
 edges are merged first (:func:`~ilcrf_pyro.labeling.inference.merge_parallel_edges`),
 so each unordered pair carries one ``(K, K)`` marginal, given back per directed edge.
@@ -33,10 +41,14 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 import torch
+from ortools.graph.python import max_flow
 from scipy.optimize import linprog
 from torch import Tensor
 
 from ilcrf_pyro.labeling.inference import graph_slices, icm, merge_parallel_edges
+
+#: The roof dual's capacities are scaled so that their total is this (int64 max-flow).
+_FLOW_SCALE = float(2 ** 52)
 
 
 @dataclass(frozen=True)
@@ -79,13 +91,74 @@ def local_polytope_lp(unary: Tensor, pairwise: Tensor, edges: Tensor) -> Relaxed
     if solution.status != 0:
         raise RuntimeError(f"local_polytope_lp: HiGHS found no optimum ({solution.message})")
     x = torch.as_tensor(solution.x, dtype=unary.dtype, device=unary.device).clamp(0, 1)
-    pair_marginals = x[n * k:].reshape(p, k, k)
+    return Relaxed(x[:n * k].reshape(n, k), _per_edge(x[n * k:].reshape(p, k, k), edges),
+                   -float(solution.fun))
+
+
+def roof_dual(unary: Tensor, pairwise: Tensor, edges: Tensor) -> Relaxed:
+    """The optimum of Koppula et al.'s relaxation (module docstring) for one graph.
+
+    ``unary`` ``(N, K)``, ``pairwise`` ``(E, K, K)``, ``edges`` ``(E, 2)``. The result's
+    ``nodes`` ``(N, K)`` hold indicators in {0, 1/2, 1} whose rows need not sum to 1,
+    ``edges`` the linearised products, ``value`` the relaxed objective, an upper bound
+    on the MAP score.
+    """
+    n, k = unary.shape
+    num = n * k
+    merged, pairs = merge_parallel_edges(pairwise, edges)
+    c_unary = unary.detach().cpu().double().numpy().ravel().copy()
+    c_pair = merged.detach().cpu().double().numpy().reshape(-1)
+    classes = np.arange(k)
+    pr = pairs.cpu().numpy()
+    a = np.broadcast_to((pr[:, 0, None] * k + classes)[:, :, None], (len(pr), k, k)).ravel()
+    b = np.broadcast_to((pr[:, 1, None] * k + classes)[:, None, :], (len(pr), k, k)).ravel()
+    attract = c_pair > 0
+    # c y_a y_b with c > 0 is c y_a - c [y_a = 1, y_b = 0]: its unary part joins y_a's
+    np.add.at(c_unary, a[attract], c_pair[attract])
+    # nodes 0..num-1 are the literals y_a, num..2num-1 their complements, then s and t;
+    # a cut edge u -> v (u with s, v with t) pays its capacity; each term enters twice,
+    # halved, once on the literals and once on their complements (QPBO's symmetric graph)
+    source, sink = 2 * num, 2 * num + 1
+    lit, neg = np.arange(num), num + np.arange(num)
+    gain, loss = np.clip(c_unary, 0, None), np.clip(-c_unary, 0, None)
+    repel = c_pair < 0
+    tails = [np.full(num, source), neg, lit, np.full(num, source),
+             b[attract], num + a[attract], num + b[repel], num + a[repel]]
+    heads = [lit, np.full(num, sink), np.full(num, sink), neg,
+             a[attract], num + b[attract], a[repel], b[repel]]
+    caps = [loss, loss, gain, gain, c_pair[attract], c_pair[attract], -c_pair[repel],
+            -c_pair[repel]]
+    # [y_a = 1] costs -c_a < 0 when c_a > 0: written as -c_a + c_a [y_a = 0]
+    capacity = 0.5 * np.concatenate(caps)
+    scale = _FLOW_SCALE / max(float(capacity.sum()), 1e-300)
+    flow = max_flow.SimpleMaxFlow()
+    flow.add_arcs_with_capacity(np.concatenate(tails).astype(np.int64),
+                                np.concatenate(heads).astype(np.int64),
+                                np.round(capacity * scale).astype(np.int64))
+    status = flow.solve(source, sink)
+    if status != flow.OPTIMAL:
+        raise RuntimeError(f"roof_dual: the max-flow solver returned status {status}")
+    source_side = np.zeros(2 * num + 2, dtype=bool)
+    source_side[flow.get_source_side_min_cut()] = True
+    # y_a = 1 when its literal is cut off from s and its complement is not; 1/2 if both
+    # or neither
+    y = 0.5 * ((~source_side[lit]).astype(float) + source_side[neg].astype(float))
+    ya, yb = y[a], y[b]
+    z = np.where(attract, np.minimum(ya, yb), np.maximum(0.0, ya + yb - 1.0))
+    value = float(unary.detach().cpu().double().numpy().ravel() @ y + c_pair @ z)
+    nodes = torch.as_tensor(y.reshape(n, k), dtype=unary.dtype, device=unary.device)
+    pair = torch.as_tensor(z.reshape(-1, k, k), dtype=unary.dtype, device=unary.device)
+    return Relaxed(nodes, _per_edge(pair, edges), value)
+
+
+def _per_edge(pair: Tensor, edges: Tensor) -> Tensor:
+    """``(E, K, K)`` the merged pairs' ``(P, K, K)`` values on each directed edge
+    (transposed where the edge runs from the higher node to the lower)."""
     low, high = edges.min(1).values, edges.max(1).values
     index = torch.unique(torch.stack([low, high], 1), dim=0, return_inverse=True)[1]
-    per_edge = pair_marginals[index]
-    per_edge = torch.where((edges[:, 0] > edges[:, 1])[:, None, None],
-                           per_edge.transpose(1, 2), per_edge)
-    return Relaxed(x[:n * k].reshape(n, k), per_edge, -float(solution.fun))
+    per_edge = pair[index]
+    return torch.where((edges[:, 0] > edges[:, 1])[:, None, None], per_edge.transpose(1, 2),
+                       per_edge)
 
 
 def _constraints(n: int, k: int, pairs: np.ndarray) -> sp.csr_matrix:

@@ -1,0 +1,74 @@
+"""The home context row with BP + ICM against the LP relaxation: the script, the choice
+made on inner folds only, and its errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ilcrf_pyro.data.cornell import load_cornell
+from ilcrf_pyro.labeling import cornell_solvers
+from ilcrf_pyro.labeling.metrics import MEASURES
+
+SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "labeling_solvers.py"
+
+
+@pytest.mark.cornell
+def test_quick_run_writes_every_pair_and_chooses_on_validation(tmp_path):
+    done = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--serial", "--out",
+                           str(tmp_path)], capture_output=True, text=True, cwd=tmp_path,
+                          timeout=600)
+    assert done.returncode == 0, done.stderr
+    result = json.loads((tmp_path / "solvers.json").read_text())
+    names = [cornell_solvers.pair_name(train, decode) for train in ("approximate", "qpbo")
+             for decode in cornell_solvers.DECODERS]
+    assert list(result["rows"]) == [*names, "chosen"]
+    for row in result["rows"].values():
+        assert all(0.0 <= row[m] <= 100.0 for m in MEASURES)
+    (pick,) = result["selection"]
+    scores = pick["validation_micro"]
+    assert pick["chosen"] == max(names, key=lambda n: (scores[n], -names.index(n)))
+    assert result["rows"]["chosen"]["per_fold"] == result["rows"][pick["chosen"]]["per_fold"]
+    assert set(result["paired"]) == {f"{n}_vs_{names[0]}" for n in [*names[1:], "chosen"]}
+    assert result["settings"] == {"C": 30.0, "edge_C": 1.0, "epochs": 1, "inner_folds": 2,
+                                  "training": ["approximate", "qpbo"],
+                                  "decoders": ["approximate", "lp"], "seed": 0, "folds": [0],
+                                  "selected_by": "micro on the inner validation folds"}
+    assert "chose" in (tmp_path / "solvers.md").read_text()
+
+
+@pytest.mark.cornell
+def test_every_fit_sees_training_scenes_only(monkeypatch):
+    home = load_cornell("home")
+    train, test = home.split(1)
+    fitted, decoded = [], []
+    real = cornell_solvers.fit_row
+
+    def recording(row, room, fit_scenes, held_out, *args, **kwargs):
+        fitted.append({s.scene for s in fit_scenes})
+        decoded.append({s.scene for s in held_out})
+        return real(row, room, fit_scenes, held_out, *args, **kwargs)
+
+    monkeypatch.setattr(cornell_solvers, "fit_row", recording)
+    result = cornell_solvers.solver_fold("approximate", train, test, home.same_object, C=30.0,
+                                         edge_C=1.0, epochs=1, inner_folds=2, seed=0)
+    test_scenes = {s.scene for s in test}
+    assert len(fitted) == 3  # two inner fits and the final one
+    assert all(not scenes & test_scenes for scenes in fitted)
+    assert all(not (f & d) for f, d in zip(fitted[:2], decoded[:2], strict=True))
+    assert decoded[2] == test_scenes
+    assert set(result["test"]) == set(cornell_solvers.DECODERS)
+    assert len(result["validation"]["lp"]["truth"]) == sum(s.num_evaluated for s in train)
+
+
+@pytest.mark.cornell
+def test_office_has_no_context_row_to_compare_and_solvers_are_checked():
+    with pytest.raises(ValueError, match="no edge graph"):
+        cornell_solvers.solver_comparison(load_cornell("office"), progress=False)
+    with pytest.raises(ValueError, match=r"unknown training solvers \['bp'\]"):
+        cornell_solvers.solver_comparison(load_cornell("home"), training=["bp"],
+                                          progress=False)
