@@ -51,7 +51,7 @@ TRAINING = ("approximate", "qpbo", "lp")
 DECODERS = ("approximate", "lp")
 #: C (the nested-CV choice of node-only on 3 of the 4 home folds), edge_C (the middle of
 #: the main run's grid), the passes of every fit (the main run's final context fit) and
-#: the training solvers of a default run (an LP pass costs ten to twenty BP + ICM ones).
+#: the training solvers of a default run (an LP pass costs about twenty BP + ICM ones).
 DEFAULTS = {"C": 30.0, "edge_C": 1.0, "epochs": 60, "inner_folds": 3,
             "training": ("approximate", "qpbo")}
 

@@ -30,8 +30,9 @@ OR-Tools' max-flow on capacities scaled to int64 (their total 2^52, so the round
 The LP is solved by HiGHS (``scipy.optimize.linprog``), one graph at a time; parallel
 edges are merged first (:func:`~ilcrf_pyro.labeling.inference.merge_parallel_edges`),
 so each unordered pair carries one ``(K, K)`` marginal, given back per directed edge.
-On the Cornell home graphs (up to 58 labeled segments, 17 classes) a loss-augmented LP
-takes 0.02-7 s, ten to twenty times BP + ICM.
+On the Cornell home graphs (17 classes) an LP training pass costs about twenty BP + ICM
+passes (``experiments/labeling_solvers.py`` at 20 passes: 1,237-1,916 s per fold task
+against 68-86 s).
 """
 
 from __future__ import annotations
