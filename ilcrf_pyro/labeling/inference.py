@@ -91,13 +91,26 @@ def merge_parallel_edges(pairwise: Tensor, edges: Tensor) -> tuple[Tensor, Tenso
     The factors of i -> j and j -> i (transposed) are summed, so that BP does not pass
     messages around the two-cycle they would form.
     """
-    low, high = edges.min(1).values, edges.max(1).values
-    pairs, index = torch.unique(torch.stack([low, high], 1), dim=0, return_inverse=True)
-    flipped = edges[:, 0] > edges[:, 1]
+    pairs, index, flipped = unordered_pairs(edges)
     oriented = torch.where(flipped[:, None, None], pairwise.transpose(1, 2), pairwise)
     merged = pairwise.new_zeros(len(pairs), *pairwise.shape[1:])
     merged.index_add_(0, index, oriented)
     return merged, pairs
+
+
+def unordered_pairs(edges: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """The ``(P, 2)`` unordered pairs (s < t) of directed ``edges`` ``(E, 2)``, the
+    ``(E,)`` pair of each edge and the ``(E,)`` bool: the edge runs from t to s."""
+    low, high = edges.min(1).values, edges.max(1).values
+    pairs, index = torch.unique(torch.stack([low, high], 1), dim=0, return_inverse=True)
+    return pairs, index, edges[:, 0] > edges[:, 1]
+
+
+def per_directed_edge(values: Tensor, edges: Tensor) -> Tensor:
+    """``(E, K, K)``: the ``(P, K, K)`` values of :func:`merge_parallel_edges`'s pairs
+    on each directed edge, transposed where the edge runs from t to s."""
+    _, index, flipped = unordered_pairs(edges)
+    return torch.where(flipped[:, None, None], values[index].transpose(1, 2), values[index])
 
 
 def exact_map_graphs(unary: Tensor, pairwise: Tensor, edges: Tensor,

@@ -46,7 +46,12 @@ from ortools.graph.python import max_flow
 from scipy.optimize import linprog
 from torch import Tensor
 
-from ilcrf_pyro.labeling.inference import graph_slices, icm, merge_parallel_edges
+from ilcrf_pyro.labeling.inference import (
+    graph_slices,
+    icm,
+    merge_parallel_edges,
+    per_directed_edge,
+)
 
 #: The roof dual's capacities are scaled so that their total is this (int64 max-flow).
 _FLOW_SCALE = float(2 ** 52)
@@ -54,10 +59,11 @@ _FLOW_SCALE = float(2 ** 52)
 
 @dataclass(frozen=True)
 class Relaxed:
-    """A point of the local polytope and its objective.
+    """An optimum of a relaxation and its objective.
 
     Attributes:
-        nodes: ``(N, K)`` node marginals (rows sum to 1).
+        nodes: ``(N, K)`` node marginals (rows sum to 1 in the local polytope; the roof
+            dual's indicators need not).
         edges: ``(E, K, K)`` pair marginals per directed edge (``[e, k, l]``: source
             in k, target in l); their row sums are the source's marginal, their column
             sums the target's.
@@ -92,7 +98,7 @@ def local_polytope_lp(unary: Tensor, pairwise: Tensor, edges: Tensor) -> Relaxed
     if solution.status != 0:
         raise RuntimeError(f"local_polytope_lp: HiGHS found no optimum ({solution.message})")
     x = torch.as_tensor(solution.x, dtype=unary.dtype, device=unary.device).clamp(0, 1)
-    return Relaxed(x[:n * k].reshape(n, k), _per_edge(x[n * k:].reshape(p, k, k), edges),
+    return Relaxed(x[:n * k].reshape(n, k), per_directed_edge(x[n * k:].reshape(p, k, k), edges),
                    -float(solution.fun))
 
 
@@ -107,7 +113,8 @@ def roof_dual(unary: Tensor, pairwise: Tensor, edges: Tensor) -> Relaxed:
     n, k = unary.shape
     num = n * k
     merged, pairs = merge_parallel_edges(pairwise, edges)
-    c_unary = unary.detach().cpu().double().numpy().ravel().copy()
+    theta = unary.detach().cpu().double().numpy().ravel()
+    c_unary = theta.copy()
     c_pair = merged.detach().cpu().double().numpy().reshape(-1)
     classes = np.arange(k)
     pr = pairs.cpu().numpy()
@@ -121,6 +128,8 @@ def roof_dual(unary: Tensor, pairwise: Tensor, edges: Tensor) -> Relaxed:
     # halved, once on the literals and once on their complements (QPBO's symmetric graph)
     source, sink = 2 * num, 2 * num + 1
     lit, neg = np.arange(num), num + np.arange(num)
+    # -c_a y_a costs loss = -c_a on [y_a = 1] when c_a < 0; when c_a > 0 it is -c_a plus
+    # gain = c_a on [y_a = 0]
     gain, loss = np.clip(c_unary, 0, None), np.clip(-c_unary, 0, None)
     repel = c_pair < 0
     tails = [np.full(num, source), neg, lit, np.full(num, source),
@@ -129,7 +138,6 @@ def roof_dual(unary: Tensor, pairwise: Tensor, edges: Tensor) -> Relaxed:
              a[attract], num + b[attract], a[repel], b[repel]]
     caps = [loss, loss, gain, gain, c_pair[attract], c_pair[attract], -c_pair[repel],
             -c_pair[repel]]
-    # [y_a = 1] costs -c_a < 0 when c_a > 0: written as -c_a + c_a [y_a = 0]
     capacity = 0.5 * np.concatenate(caps)
     scale = _FLOW_SCALE / max(float(capacity.sum()), 1e-300)
     flow = max_flow.SimpleMaxFlow()
@@ -146,20 +154,11 @@ def roof_dual(unary: Tensor, pairwise: Tensor, edges: Tensor) -> Relaxed:
     y = 0.5 * ((~source_side[lit]).astype(float) + source_side[neg].astype(float))
     ya, yb = y[a], y[b]
     z = np.where(attract, np.minimum(ya, yb), np.maximum(0.0, ya + yb - 1.0))
-    value = float(unary.detach().cpu().double().numpy().ravel() @ y + c_pair @ z)
+    value = float(theta @ y + c_pair @ z)
     nodes = torch.as_tensor(y.reshape(n, k), dtype=unary.dtype, device=unary.device)
     pair = torch.as_tensor(z.reshape(-1, k, k), dtype=unary.dtype, device=unary.device)
-    return Relaxed(nodes, _per_edge(pair, edges), value)
+    return Relaxed(nodes, per_directed_edge(pair, edges), value)
 
-
-def _per_edge(pair: Tensor, edges: Tensor) -> Tensor:
-    """``(E, K, K)`` the merged pairs' ``(P, K, K)`` values on each directed edge
-    (transposed where the edge runs from the higher node to the lower)."""
-    low, high = edges.min(1).values, edges.max(1).values
-    index = torch.unique(torch.stack([low, high], 1), dim=0, return_inverse=True)[1]
-    per_edge = pair[index]
-    return torch.where((edges[:, 0] > edges[:, 1])[:, None, None], per_edge.transpose(1, 2),
-                       per_edge)
 
 
 def _constraints(n: int, k: int, pairs: np.ndarray) -> sp.csr_matrix:
