@@ -496,7 +496,7 @@ def ilcrf_model(obj_position: Tensor, obj_yaw: Tensor, candidates: HumanCandidat
         pyro.factor("psi_ho", affordance_log_density(features, params, types=omega,
                                                      density=affordance_density))
     if object_potentials is not None:
-        pyro.factor("psi_oo", _object_log_potential(object_potentials, obj_position, obj_yaw))
+        pyro.factor("psi_oo", object_log_potential(object_potentials, obj_position, obj_yaw))
     return ILCRFState(z, h, omega, params)
 
 
@@ -570,7 +570,7 @@ def log_joint_direct(state: ILCRFState, obj_position: Tensor, obj_yaw: Tensor,
                           state.theta, types=state.omega, density=affordance_density)
     total = total + slots.gather(1, state.z[:, None]).sum()
     if object_potentials is not None:
-        total = total + _object_log_potential(object_potentials, obj_position, obj_yaw)
+        total = total + object_log_potential(object_potentials, obj_position, obj_yaw)
     return total
 
 
@@ -677,9 +677,10 @@ def _candidate_geometry(candidates: HumanCandidates, dtype: torch.dtype) -> tupl
     return candidates.reference_points().to(dtype), candidates.yaw.to(dtype)
 
 
-def _object_log_potential(object_potentials: ObjectPotentials, obj_position: Tensor,
-                          obj_yaw: Tensor) -> Tensor:
-    """The hook's scalar log potential (the strict upper triangle of an ``(N, N)`` result)."""
+def object_log_potential(object_potentials: ObjectPotentials, obj_position: Tensor,
+                         obj_yaw: Tensor) -> Tensor:
+    """The hook's scalar log potential: its scalar result, or the strict upper triangle
+    of an ``(N, N)`` one (``ValueError`` for any other shape)."""
     value = torch.as_tensor(object_potentials(obj_position, obj_yaw))
     num_objects = obj_position.shape[0]
     if value.dim() == 2 and tuple(value.shape) == (num_objects, num_objects):

@@ -21,6 +21,8 @@ A ``models/`` file names settings of the one ILCRF (no model code lives in it)::
     support_prior = true            # psi_o: weigh placements by support-type frequency
     affordance_density = "location" # psi_ho over the relative location; "features": ablation
     sitting_share = 0.8             # B_h's mass on sitting humans (left out: uniform over C)
+    context_form = "nearest"        # psi_oo per partner type: "nearest" instance or "pairwise"
+    context_prior = 10.0            # psi_oo covariances' pseudo-samples of the pooled one
     engine = "gibbs"                # gibbs | mix | svi | nuts | chance | obj
     num_crfs = 5                    # the engine's options: num_crfs (gibbs, mix),
                                     # mix_weight (mix), truncation (svi, nuts),
@@ -62,6 +64,12 @@ import torch
 
 from ilcrf_pyro.affordances import DEFAULT_DENSITY, check_density
 from ilcrf_pyro.arrangement.algorithm import ArrangementSettings
+from ilcrf_pyro.arrangement.context import (
+    FORMS,
+    PRIOR_STRENGTH,
+    check_form,
+    check_prior_strength,
+)
 from ilcrf_pyro.arrangement.engines import ENGINES, Engine, Gibbs, engine_options
 from ilcrf_pyro.checks import CPU, check_bool, check_device, check_share
 from ilcrf_pyro.human_priors import HUMAN_PRIORS, DirichletProcess, HumanPrior, human_prior
@@ -84,8 +92,9 @@ ENGINE_VARIANTS = ("ilcrf_svi", "ilcrf_nuts")
 
 _FLAGS = ("object_context", "shared_affordance", "support_prior")
 _HUMAN_KEYS = ("humans", "num_humans", "alpha_h")
-#: Top-level settings of the model's densities (psi_ho's form, B_h's sitting share).
-_MODEL_KEYS = ("affordance_density", "sitting_share")
+#: Top-level settings of the model's densities (psi_ho's form, B_h's sitting share,
+#: psi_oo's form and covariance prior).
+_MODEL_KEYS = ("affordance_density", "sitting_share", "context_form", "context_prior")
 _TABLES = {"learning": LearningSettings, "arrangement": ArrangementSettings}
 
 
@@ -113,6 +122,14 @@ class ModelSpec:
             set, in (0, 1), the rest on the standing ones, uniform within each
             (:class:`~ilcrf_pyro.humans.HumanCandidates`); None: uniform over C. In
             learning and at test; models without humans ignore it.
+        context_form: how psi_oo scores a room (:data:`~ilcrf_pyro.arrangement.context.
+            FORMS`): ``"nearest"``, per partner category the mixture over its instances
+            (a soft nearest instance, what each Gaussian is fitted to), or
+            ``"pairwise"``, the weighted product over all instance pairs (Eq. 1, an
+            ablation). Models without object context ignore it.
+        context_prior: pseudo-samples of the pooled covariance in each psi_oo Gaussian's
+            covariance (>= 0; 0: maximum likelihood, which leaves edges fitted on a few
+            samples a few centimetres wide).
         engine: the arrangement engine with its options.
         learning: the training phase's settings.
         arrangement: :func:`~ilcrf_pyro.arrangement.algorithm.arrange`'s settings.
@@ -131,6 +148,8 @@ class ModelSpec:
     support_prior: bool = True
     affordance_density: str = DEFAULT_DENSITY
     sitting_share: float | None = None
+    context_form: str = FORMS[0]
+    context_prior: float = PRIOR_STRENGTH
     engine: Engine = field(default_factory=Gibbs)
     learning: LearningSettings = field(default_factory=LearningSettings)
     arrangement: ArrangementSettings = field(default_factory=ArrangementSettings)
@@ -156,6 +175,8 @@ class ModelSpec:
         try:
             check_density(self.affordance_density)
             check_share("sitting_share", self.sitting_share)
+            check_form(self.context_form)
+            object.__setattr__(self, "context_prior", check_prior_strength(self.context_prior))
             self.engine.check(self)
         except ValueError as error:
             raise ValueError(f"{where}: {error}") from error
@@ -184,7 +205,8 @@ class ModelSpec:
         return {"name": self.name, "description": self.description, **self.humans.settings(),
                 **{key: getattr(self, key) for key in _FLAGS},
                 "affordance_density": self.affordance_density,
-                "sitting_share": self.sitting_share, "engine": self.engine.name,
+                "sitting_share": self.sitting_share, "context_form": self.context_form,
+                "context_prior": self.context_prior, "engine": self.engine.name,
                 **options, "learning": dataclasses.asdict(self.learning),
                 "arrangement": dataclasses.asdict(self.arrangement)}
 
@@ -239,6 +261,8 @@ class ModelSpec:
                 **{key: data[key] for key in _FLAGS if key in data},
                 affordance_density=data.get("affordance_density", DEFAULT_DENSITY),
                 sitting_share=data.get("sitting_share"),
+                context_form=data.get("context_form", FORMS[0]),
+                context_prior=data.get("context_prior", PRIOR_STRENGTH),
                 engine=ENGINES[engine_name](**given),
                 learning=LearningSettings(**tables["learning"]),
                 arrangement=ArrangementSettings(**tables["arrangement"]), source=source,

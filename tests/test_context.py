@@ -11,7 +11,7 @@ import torch
 
 from ilcrf_pyro.affordances import AffordanceParams, AffordancePrior
 from ilcrf_pyro.arrangement import ObjectContext, SupportModel, placement_candidates, to_placements
-from ilcrf_pyro.arrangement.context import relative_pose
+from ilcrf_pyro.arrangement.context import FORMS, relative_pose
 from ilcrf_pyro.data import make_synthetic
 from ilcrf_pyro.human_priors import DirichletProcess
 from ilcrf_pyro.humans import HumanCandidates
@@ -49,7 +49,7 @@ def planted_scene(seed: int, with_vase: bool = False) -> Scene:
 
 def test_planted_relation_is_recovered():
     scenes = [planted_scene(seed, with_vase=seed < 8) for seed in range(20)]
-    context = ObjectContext(min_cooccurrence=2, ridge=1e-3).fit(scenes)
+    context = ObjectContext(min_cooccurrence=2, ridge=1e-3, prior_strength=0).fit(scenes)
     assert context.has_edge("mouse", "keyboard") and context.has_edge("keyboard", "mouse")
     mean = context.mean_["keyboard", "mouse"]
     np.testing.assert_allclose(mean.numpy(), [0.0, -0.3, 0.01, 1.0, 0.0], atol=1e-9)
@@ -107,9 +107,11 @@ def test_relative_pose_frame():
     torch.testing.assert_close(pose, torch.tensor([1.0, 0.0, 0.5, 0.0, 1.0]))
 
 
-def test_update_y_weights_equal_model_log_joint_differences(context, train_scenes):
+@pytest.mark.parametrize("form", FORMS)
+def test_update_y_weights_equal_model_log_joint_differences(form, train_scenes):
     """Eq. 17: update_y's log weights over one object's candidates (psi_ho + the closure)
-    differ by the same amounts as the Pyro model's log joint with the hook."""
+    differ by the same amounts as the Pyro model's log joint with the hook, in each form."""
+    context = ObjectContext(form=form).fit(train_scenes)
     scene = next(s for s in make_synthetic(6, seed=1) if s.room_type == "office")
     objects = list(scene.objects)
     categories = [o.category for o in objects]
@@ -163,7 +165,8 @@ def test_update_y_weights_equal_model_log_joint_differences(context, train_scene
     assert torch.equal(moved.obj_position[~movable], state.obj_position[~movable])
 
 
-def test_hook_matrix(context):
+def test_hook_matrix(train_scenes):
+    context = ObjectContext(form="pairwise").fit(train_scenes)
     categories = ["keyboard", "mouse", "vase", "mouse"]
     hook = context.object_potentials_fn(categories)
     gen = torch.Generator().manual_seed(1)
@@ -182,3 +185,119 @@ def test_hook_matrix(context):
     torch.testing.assert_close(weight, weight.T)
     assert context.has_edge("mouse", "mouse") == bool(matrix[1, 3] != 0)
     assert context.has_edge("keyboard", "vase") == bool(matrix[0, 2] != 0)
+
+
+# ------------------------------------------------------------------ the covariance prior
+def test_covariances_shrink_towards_the_pooled_one(train_scenes):
+    """Each edge's covariance is (S + n0 Sigma_pool) / (n + n0) + ridge I: n0 = 0 is the
+    maximum-likelihood fit, and the fewer its samples, the closer an edge is to the pooled
+    covariance."""
+    ml = ObjectContext(prior_strength=0).fit(train_scenes)
+    shrunk = ObjectContext(prior_strength=10).fit(train_scenes)
+    assert ml.pairs_ == shrunk.pairs_ and shrunk.prior_strength == 10.0
+    eye = 1e-3 * torch.eye(5, dtype=DT)
+    # the pooled covariance from the ML fits: the samples' scatter about each edge's mean
+    scatter = {p: (ml.covariance_[p] - eye) * ml.num_samples_[p] for p in ml.pairs_}
+    total = sum(ml.num_samples_[p] for p in ml.pairs_)
+    pooled = sum(scatter.values()) / total
+    for pair in ml.pairs_:
+        n = ml.num_samples_[pair]
+        expected = (scatter[pair] + 10 * pooled) / (n + 10) + eye
+        torch.testing.assert_close(shrunk.covariance_[pair], expected, rtol=1e-9, atol=1e-12)
+        torch.testing.assert_close(shrunk.mean_[pair], ml.mean_[pair])
+    # a three-sample edge is no longer a rigid few-centimetre Gaussian
+    few = min(ml.pairs_, key=lambda p: ml.num_samples_[p])
+    assert ml.num_samples_[few] < 10
+    assert torch.linalg.eigvalsh(shrunk.covariance_[few][:3, :3]).min() > \
+        0.5 * torch.linalg.eigvalsh(pooled[:3, :3]).min()
+    restored = ObjectContext.from_dict(shrunk.to_dict())
+    assert (restored.prior_strength, restored.form) == (10.0, "nearest")
+    torch.testing.assert_close(restored.covariance_[few], shrunk.covariance_[few])
+
+
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), "10", True])
+def test_bad_prior_strength_and_form_are_refused(bad):
+    with pytest.raises(ValueError, match="context_prior must be a finite number >= 0"):
+        ObjectContext(prior_strength=bad)
+    with pytest.raises(ValueError, match=r"context_form must be one of \('nearest', "
+                                         r"'pairwise'\), got 'closest'"):
+        ObjectContext(form="closest")
+
+
+def test_a_context_saved_before_the_forms_reads_as_pairwise_maximum_likelihood(context):
+    old = {k: v for k, v in context.to_dict().items() if k not in ("form", "prior_strength")}
+    restored = ObjectContext.from_dict(old)
+    assert (restored.form, restored.prior_strength) == ("pairwise", 0.0)
+
+
+# ------------------------------------------------------------------ the "nearest" form
+def _scene_tensors(n: int, seed: int):
+    gen = torch.Generator().manual_seed(seed)
+    return (3 * torch.rand(n, 3, generator=gen, dtype=DT),
+            6 * torch.rand(n, generator=gen, dtype=DT))
+
+
+def test_nearest_hook_is_the_mixture_over_partner_instances(context):
+    """sum_i phi_i by hand: per partner category the log of the mean psi_oo over its
+    instances, averaged over the object's partner categories."""
+    categories = ["keyboard", "mouse", "mouse", "book", "book", "book", "vase"]
+    position, yaw = _scene_tensors(len(categories), 3)
+    expected = torch.zeros((), dtype=DT)
+    for i, cat in enumerate(categories):
+        groups: dict[str, list] = {}
+        for j, other in enumerate(categories):
+            if j != i and context.has_edge(cat, other):
+                groups.setdefault(other, []).append(context.log_potential(
+                    cat, position[i], yaw[i], other, position[j], yaw[j]))
+        if groups:
+            expected += sum(torch.logsumexp(torch.stack(v), 0) - math.log(len(v))
+                            for v in groups.values()) / len(groups)
+    assert context.form == "nearest"
+    value = context.object_potentials_fn(categories)(position, yaw)
+    assert value.shape == ()
+    torch.testing.assert_close(value, expected, rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_closure_differences_equal_hook_differences(form, train_scenes):
+    """Moving one object: the closure's values over its poses differ as the scene's log
+    psi_oo does (partners of several categories, repeated instances, objects with no
+    partner), for every object."""
+    context = ObjectContext(form=form).fit(train_scenes)
+    categories = ["book", "book", "book", "mouse", "keyboard", "mouse", "laptop", "pen",
+                  "decoration", "book"]
+    position, yaw = _scene_tensors(len(categories), 1)
+    closure = context.pair_log_potential_fn(categories)
+    hook = context.object_potentials_fn(categories)
+    poses, poses_yaw = _scene_tensors(6, 2)
+    spread = 0.0
+    for i in range(len(categories)):
+        weights = closure(i, poses, poses_yaw, position, yaw)
+        totals = []
+        for k in range(len(poses)):
+            moved, moved_yaw = position.clone(), yaw.clone()
+            moved[i], moved_yaw[i] = poses[k], poses_yaw[k]
+            value = hook(moved, moved_yaw)
+            totals.append(value.triu(1).sum() if value.dim() == 2 else value)
+        totals = torch.stack(totals)
+        torch.testing.assert_close(weights - weights[0], totals - totals[0], rtol=0, atol=1e-9)
+        spread = max(spread, float(weights.std()))
+    assert spread > 1.0  # the comparison is not vacuous
+
+
+def test_nearest_prefers_one_instance_pairwise_their_centroid():
+    """Two keyboards 1.6 m apart, a mouse already 0.3 m to the right of the second (the
+    planted relation), and a new mouse: "nearest" puts it beside the first keyboard,
+    "pairwise" between the two (the centroid of its two Gaussians' product)."""
+    scenes = [planted_scene(seed) for seed in range(20)]
+    positions = torch.tensor([[0.5, 0.0, 0.76], [2.1, 0.0, 0.76], [2.1, -0.3, 0.77],
+                              [0.0, 0.0, 0.77]], dtype=DT)
+    yaw = torch.zeros(4, dtype=DT)
+    categories = ["keyboard", "keyboard", "mouse", "mouse"]
+    beside, between = [0.5, -0.3, 0.77], [1.3, -0.3, 0.77]
+    poses = torch.tensor([beside, between], dtype=DT)
+    for form, best in (("nearest", 0), ("pairwise", 1)):
+        context = ObjectContext(ridge=1e-2, prior_strength=0, form=form).fit(scenes)
+        values = context.pair_log_potential_fn(categories)(3, poses, torch.zeros(2, dtype=DT),
+                                                          positions, yaw)
+        assert int(values.argmax()) == best, (form, values)

@@ -97,6 +97,8 @@ def test_the_defaults_are_the_full_ilcrf():
     assert spec.learning == LearningSettings() and spec.arrangement == ArrangementSettings()
     assert spec.affordance_density == "location"
     assert load_model("ilcrf", affordance_density="features").affordance_density == "features"
+    assert (spec.context_form, spec.context_prior) == ("nearest", 10.0)
+    assert load_model("crf", context_form="pairwise", context_prior=0).context_prior == 0.0
     assert (spec.learning.num_iterations, spec.arrangement.num_sweeps,
             spec.arrangement.burn_in) == (10, 40, 10)
     assert spec.uses_humans and spec.uses_context
@@ -198,6 +200,8 @@ def test_unknown_override_is_named():
     (dict(seed=1.5), "seed must be an integer"),
     (dict(object_context="yes"), "object_context must be true or false"),
     (dict(affordance_density="volume"), "affordance_density must be one of"),
+    (dict(context_form="closest"), "context_form must be one of"),
+    (dict(context_prior=-1.0), "context_prior must be a finite number >= 0"),
     (dict(humans="none"), None),  # the full ILCRF without humans is the CRF: valid
     (dict(humans="none", object_context=False), "a chain with no humans and no object "
                                                 "context scores nothing"),
@@ -253,6 +257,8 @@ def test_missing_path_is_an_error(tmp_path):
     ('learning_rate = 0.1\n', "learning_rate is an option of engine svi"),
     ('sitting_share = 1.0\n', "sitting_share must be None or a number in (0, 1)"),
     ('sitting_share = "most"\n', "sitting_share"),
+    ('context_form = 3\n', "context_form must be one of"),
+    ('context_prior = "strong"\n', "context_prior"),
 ])
 def test_bad_file_names_path_and_key(tmp_path, text, key):
     path = _write(tmp_path, "broken", text)

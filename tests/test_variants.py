@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -155,7 +156,8 @@ def _argmax(_cands, density) -> int:
 @pytest.fixture(scope="module")
 def obj_setup():
     train = make_synthetic(12, seed=0)
-    return SupportModel().fit(train), ObjectContext().fit(train)
+    # maximum-likelihood covariances: tight Gaussians that make the peak test sharp
+    return SupportModel().fit(train), ObjectContext(prior_strength=0).fit(train)
 
 
 def _obj_cases(support, context, max_variance=0.5):
@@ -309,14 +311,19 @@ def test_model_files_check_their_version_and_read_version_1(fitted, task, tmp_pa
     old_settings = {k: v for k, v in record["affordances"]["settings"].items()
                     if k != "affordance_density"}
     old_affordances = {**record["affordances"], "settings": old_settings}
+    # psi_oo then had neither a form nor a covariance prior: pairwise, maximum likelihood
+    old_context = {k: v for k, v in record["context"].items()
+                   if k not in ("form", "prior_strength")}
 
     def load_v1(variant: dict) -> FittedModel:
         torch.save({**record, "version": 1, "variant": variant,
-                    "affordances": old_affordances}, tmp_path / "v1.pt")
+                    "affordances": old_affordances, "context": old_context}, tmp_path / "v1.pt")
         return FittedModel.load(tmp_path / "v1.pt")
 
     loaded = load_v1(v1)
-    assert loaded.spec == dataclasses.replace(spec, affordance_density="features")
+    assert loaded.spec == dataclasses.replace(spec, affordance_density="features",
+                                              context_form="pairwise", context_prior=0.0)
+    assert (loaded.context.form, loaded.context.prior_strength) == ("pairwise", 0.0)
     assert loaded.affordances.density == "features"
     scene, categories = task
     assert len(loaded.arrange(scene, categories, seed=2).placements) == len(categories)
@@ -337,3 +344,13 @@ def test_affordances_and_spec_agree_on_the_density(fitted):
                     ilcrf.support, ilcrf.affordances, ilcrf.context)
     with pytest.raises(ValueError, match=r"fits \['affordance_density'\] differently"):
         ilcrf.with_spec(ilcrf.spec.with_settings(affordance_density="features"))
+
+
+def test_context_and_spec_agree_on_the_form_and_prior(fitted):
+    ilcrf = fitted["ilcrf"]
+    assert (ilcrf.context.form, ilcrf.context.prior_strength) == ("nearest", 10.0)
+    with pytest.raises(ValueError, match=re.escape(
+            "its object context has context_form = 'nearest', context_prior = 10.0; the "
+            "model says 'pairwise', 10.0")):
+        FittedModel(dataclasses.replace(ilcrf.spec, context_form="pairwise"), ilcrf.support,
+                    ilcrf.affordances, ilcrf.context)

@@ -15,19 +15,34 @@ types that co-occur in training scenes. Choices:
   (horizontal distance) instance of b, other than itself. For a == b the potential
   is symmetrised, the mean of the log densities of both directions, so that it does
   not depend on which instance comes first.
-* Fit: sample mean and maximum-likelihood covariance plus ``ridge`` times the
-  identity (default 1e-3: at least ~3 cm standard deviation on the location
-  coordinates), so the covariance is positive definite even for a rigid relation.
-  Pairs with fewer than ``min_samples`` samples are dropped from E_Y.
-* In a scene, every pair of instances (i, j) whose categories form an edge contributes
-  ``w_ij log psi_oo`` (Eq. 1) with the edge weight w_ij = (1/n_i + 1/n_j) / 2, n_i the
-  number of object i's partners: each object's context counts as one averaged
-  Gaussian, however many instances of its partner types the room holds. With plain
-  weights (w = 1) a kitchen with twenty partners multiplies twenty Gaussians, each
-  fitted to the *nearest* pair only, and the product pins an object to the centroid
-  of all of them; on AI2-THOR rooms that made CRF and ILCRF worse than one Gaussian
-  from one reference (the Obj baseline). The weights depend on the categories only,
-  so the potential stays pairwise and the hooks below agree.
+* Fit: the sample mean, and the covariance shrunk towards the pooled one,
+  ``(S + n0 Sigma_pool) / (n + n0) + ridge I``: S the edge's scatter matrix about its
+  mean, n its samples, Sigma_pool the covariance of every edge's samples about their own
+  edge's mean, n0 = ``prior_strength`` pseudo-samples (the MAP covariance under an
+  inverse-Wishart prior centred on Sigma_pool; 0: the maximum-likelihood covariance).
+  Without it, an edge fitted on a handful of samples (E_Y keeps pairs from
+  ``min_samples`` = 3) is a near-rigid Gaussian a few centimetres wide, which overrides
+  every other term of the object's conditional. ``ridge`` (default 1e-3: ~3 cm) keeps
+  the covariance positive definite even for a rigid relation. Pairs with fewer than
+  ``min_samples`` samples are dropped from E_Y.
+* Scoring (``form``): an object i's context is its partner categories B_i (the
+  categories of the other objects of the scene joined to its own by E_Y).
+
+  - ``"nearest"`` (the default): for each partner category b, the mixture over b's
+    instances j of psi_oo(y_i, y_j), i.e. a soft "nearest instance", which is what the
+    Gaussian was fitted to; the object's factor is the geometric mean over B_i,
+    ``phi_i = (1/|B_i|) sum_b log((1/n_b) sum_{j in b} psi_oo(y_i, y_j))``, and log
+    psi_oo of the scene is ``sum_i phi_i`` (a higher-order factor per object, no longer
+    pairwise).
+  - ``"pairwise"`` (Eq. 1 as written, an ablation): every pair of instances (i, j) whose
+    categories form an edge contributes ``w_ij log psi_oo``, with the edge weight
+    w_ij = (1/n_i + 1/n_j) / 2, n_i the number of object i's partners. The product of a
+    partner type's instances pins an object to their centroid, not to one of them.
+
+  Both count each object's context as one averaged term, however many partners the room
+  holds: with plain weights (w = 1) a kitchen with twenty partners multiplies twenty
+  Gaussians, and on AI2-THOR rooms that made CRF and ILCRF worse than one Gaussian from
+  one reference (the Obj baseline).
 
 :meth:`ObjectContext.object_potentials_fn` (the Pyro model's ``object_potentials``
 hook) and :meth:`ObjectContext.pair_log_potential_fn` (``update_y``'s closure) are
@@ -39,6 +54,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Iterable, Sequence
+from typing import NamedTuple
 
 import torch
 from torch import Tensor
@@ -50,6 +66,27 @@ from ilcrf_pyro.scene import Scene
 
 #: Names of the relative-pose coordinates the Gaussians are over.
 FEATURES = ("dx", "dy", "dz", "cos_dyaw", "sin_dyaw")
+#: The ways psi_oo scores a scene (module docstring); the first is the default.
+FORMS = ("nearest", "pairwise")
+#: The default ``prior_strength`` (pseudo-samples of the pooled covariance).
+PRIOR_STRENGTH = 10.0
+#: The form of a context saved before :data:`FORMS` existed.
+LEGACY_FORM = "pairwise"
+
+
+def check_form(form: str) -> str:
+    """``form`` if it is one of :data:`FORMS`, else a ``ValueError`` listing them."""
+    if not isinstance(form, str) or form not in FORMS:
+        raise ValueError(f"context_form must be one of {FORMS}, got {form!r}")
+    return form
+
+
+def check_prior_strength(value: float) -> float:
+    """``value`` as a float if it is a finite number >= 0, else a ``ValueError``."""
+    if isinstance(value, bool) or not isinstance(value, int | float) \
+            or not math.isfinite(value) or value < 0:
+        raise ValueError(f"context_prior must be a finite number >= 0, got {value!r}")
+    return float(value)
 
 
 def relative_pose(pos_a: Tensor, yaw_a: Tensor, pos_b: Tensor, yaw_b: Tensor) -> Tensor:
@@ -72,19 +109,25 @@ class ObjectContext:
         min_cooccurrence: scenes in which both categories must appear for an edge.
         min_samples: nearest-instance samples a pair needs to be kept.
         ridge: added to the covariance diagonal (module docstring).
+        prior_strength: n0, pseudo-samples of the pooled covariance in each edge's
+            (module docstring); 0: maximum likelihood.
+        form: how a scene is scored, one of :data:`FORMS` (module docstring).
 
     Learned attributes:
         cooccurrence_: ``{(a, b): number of training scenes with both}`` (a <= b).
         pairs_: sorted edges ``(a, b)`` of E_Y.
         num_samples_: ``{(a, b): samples}``; mean_ ``{(a, b): (5,)}``;
-        covariance_ ``{(a, b): (5, 5)}`` (float64 tensors, ridge included);
+        covariance_ ``{(a, b): (5, 5)}`` (float64 tensors, shrinkage and ridge included);
         distributions_: ``{(a, b): MultivariateNormal}``.
     """
 
-    def __init__(self, min_cooccurrence: int = 2, min_samples: int = 3, ridge: float = 1e-3):
+    def __init__(self, min_cooccurrence: int = 2, min_samples: int = 3, ridge: float = 1e-3,
+                 prior_strength: float = PRIOR_STRENGTH, form: str = FORMS[0]):
         self.min_cooccurrence = min_cooccurrence
         self.min_samples = min_samples
         self.ridge = ridge
+        self.prior_strength = check_prior_strength(prior_strength)
+        self.form = check_form(form)
 
     def fit(self, train_scenes: Iterable[Scene]) -> ObjectContext:
         """Find E_Y and fit a Gaussian per edge from ``train_scenes``; return self."""
@@ -102,15 +145,20 @@ class ObjectContext:
                                                                          same=a == b))
         self.cooccurrence_ = dict(sorted(cooccurrence.items()))
         self.num_samples_, self.mean_, self.covariance_, self.distributions_ = {}, {}, {}, {}
-        for pair, count in self.cooccurrence_.items():
-            data = torch.cat(samples[pair])
-            if count < self.min_cooccurrence or len(data) < self.min_samples:
-                continue
-            mean = data.mean(0)
-            centred = data - mean
-            cov = centred.T @ centred / len(data) + self.ridge * torch.eye(len(FEATURES),
-                                                                           dtype=data.dtype)
-            self._add_edge(pair, len(data), mean, cov)
+        kept = {pair: torch.cat(samples[pair]) for pair, count in self.cooccurrence_.items()
+                if count >= self.min_cooccurrence
+                and sum(len(part) for part in samples[pair]) >= self.min_samples}
+        centred = {pair: data - data.mean(0) for pair, data in kept.items()}
+        eye = torch.eye(len(FEATURES), dtype=torch.float64)
+        pooled = torch.zeros_like(eye)
+        if centred:
+            everything = torch.cat(list(centred.values()))
+            pooled = everything.T @ everything / len(everything)
+        for pair, data in kept.items():
+            scatter = centred[pair].T @ centred[pair]
+            cov = ((scatter + self.prior_strength * pooled) / (len(data) + self.prior_strength)
+                   + self.ridge * eye)
+            self._add_edge(pair, len(data), data.mean(0), cov)
         self.pairs_ = sorted(self.distributions_)
         return self
 
@@ -123,15 +171,17 @@ class ObjectContext:
     def to_dict(self) -> dict:
         """The fitted model as plain tensors and lists (loadable with ``weights_only``)."""
         return {"min_cooccurrence": self.min_cooccurrence, "min_samples": self.min_samples,
-                "ridge": self.ridge,
+                "ridge": self.ridge, "prior_strength": self.prior_strength, "form": self.form,
                 "cooccurrence": [[a, b, n] for (a, b), n in self.cooccurrence_.items()],
                 "edges": [[a, b, self.num_samples_[a, b], self.mean_[a, b],
                            self.covariance_[a, b]] for a, b in self.pairs_]}
 
     @classmethod
     def from_dict(cls, data: dict) -> ObjectContext:
-        """The model that :meth:`to_dict` described."""
-        model = cls(data["min_cooccurrence"], data["min_samples"], data["ridge"])
+        """The model that :meth:`to_dict` described (a dict written before the shrinkage and
+        the forms existed is the maximum-likelihood, pairwise context it was)."""
+        model = cls(data["min_cooccurrence"], data["min_samples"], data["ridge"],
+                    data.get("prior_strength", 0.0), data.get("form", LEGACY_FORM))
         model.cooccurrence_ = {(a, b): n for a, b, n in data["cooccurrence"]}
         model.num_samples_, model.mean_, model.covariance_, model.distributions_ = {}, {}, {}, {}
         for a, b, num_samples, mean, cov in data["edges"]:
@@ -188,54 +238,79 @@ class ObjectContext:
     def pair_log_potential_fn(self, categories: Sequence[str]) -> PairLogPotential:
         """``update_y``'s psi_oo closure for a scene whose objects have ``categories`` (N,).
 
-        ``(i, positions (P, 3), yaws (P,), obj_position (N, 3), obj_yaw (N,)) -> (P,)``:
-        sum over the other objects j with {c_i, c_j} in E_Y of w_ij log psi_oo(y, y_j).
-        The same number as :meth:`log_potential` (the tests compare them through the
-        Pyro model's hook), computed in one batch over all of i's partner terms: each
-        term's Gaussian is kept as mean, whitening matrix and log normaliser, so a call
-        is a few ``(P, J, 5)`` tensor operations instead of one distribution per partner
-        category (the hot loop of an empty-room arrangement).
+        ``(i, positions (P, 3), yaws (P,), obj_position (N, 3), obj_yaw (N,)) -> (P,)``: the
+        psi_oo factors that involve object i, with i at each of the P poses and the others
+        where they are (``form``, module docstring): ``"pairwise"``, the sum over i's
+        partners j of w_ij log psi_oo(y, y_j); ``"nearest"``, i's own factor phi_i plus,
+        for each partner k, the term of phi_k that holds i's category (the rest of phi_k
+        does not depend on y_i). Its differences over the P poses equal those of the Pyro
+        model's log joint with :meth:`object_potentials_fn` (the tests compare them). A
+        call is a few ``(J, P, 5)`` tensor operations over i's J partners: each partner's
+        Gaussian is kept as mean, whitening matrix and log normaliser, so nothing loops
+        over candidates or partners (the hot loop of an empty-room arrangement).
         """
         categories = list(categories)
+        partners = [_Partners.of(self, categories, i) for i in range(len(categories))]
+        if self.form == "pairwise":
+            weight = self.edge_weights(categories)
+            pair_weights = [weight[i, part.index] for i, part in enumerate(partners)]
+
+            def pairwise(i: int, positions: Tensor, yaws: Tensor, obj_position: Tensor,
+                         obj_yaw: Tensor) -> Tensor:
+                log_psi = partners[i].log_potentials(positions, yaws, obj_position, obj_yaw)
+                return pair_weights[i].to(log_psi) @ log_psi
+
+            return pairwise
+        factors = _NearestFactors(categories, [part.index for part in partners])
+        reverse = [factors.reverse_terms(i) for i in range(len(categories))]
+
+        def nearest(i: int, positions: Tensor, yaws: Tensor, obj_position: Tensor,
+                    obj_yaw: Tensor) -> Tensor:
+            part, (others, mask, inverse_size, log_count) = partners[i], reverse[i]
+            log_psi = part.log_potentials(positions, yaws, obj_position, obj_yaw)  # (J, P)
+            own = factors.own(i, log_psi)
+            if part.index.numel() == 0:
+                return own
+            # each partner k's mixture over the instances of i's category: the others
+            # where they are (J, M) and i at each of its poses (J, P)
+            fixed = part.log_potentials(obj_position[others], obj_yaw[others], obj_position,
+                                        obj_yaw).masked_fill(mask.to(log_psi.device), -math.inf)
+            rest = torch.logsumexp(fixed, 1, keepdim=True)  # (J, 1); -inf without others
+            mixed = torch.logaddexp(rest, log_psi) - log_count.to(log_psi)[:, None]
+            return own + inverse_size.to(log_psi) @ mixed
+
+        return nearest
+
+    def object_potentials_fn(self, categories: Sequence[str]) -> ObjectPotentials:
+        """The Pyro model's ``object_potentials`` hook for objects of ``categories`` (N,).
+
+        ``(obj_position (N, 3), obj_yaw (N,))`` -> ``"pairwise"``: ``(N, N)``, symmetric,
+        zero diagonal, entry (i, j) = w_ij log psi_oo(y_i, y_j) for edges of E_Y, 0
+        otherwise; ``"nearest"``: the scalar sum_i phi_i (module docstring).
+        """
+        categories = list(categories)
+        index = {c: torch.tensor([k for k, d in enumerate(categories) if d == c])
+                 for c in set(categories)}
+        edges = [(a, b) for a, b in self.pairs_ if a in index and b in index]
         weight = self.edge_weights(categories)
-        terms = [self._terms(categories, i, weight) for i in range(len(categories))]
+        factors = (None if self.form == "pairwise" else _NearestFactors(
+            categories, [torch.nonzero(row).squeeze(1) for row in weight > 0]))
 
-        def pair_log_potential(i: int, positions: Tensor, yaws: Tensor, obj_position: Tensor,
-                               obj_yaw: Tensor) -> Tensor:
-            total = positions.new_zeros(positions.shape[0])
-            for as_reference, (j, mean, whiten, log_norm, w) in terms[i].items():
-                if j.numel() == 0:
-                    continue
-                p, q = (positions[None], yaws[None]), (obj_position[j][:, None],
-                                                       obj_yaw[j][:, None])
-                pose = relative_pose(*p, *q) if as_reference else relative_pose(*q, *p)
-                # (J, P, 5), whitened by one batched matmul; the Gaussians' tensors are
-                # moved to the dtype and device of the poses
-                white = torch.bmm(pose - mean.to(pose)[:, None], whiten.to(pose))
-                quad = (white * white).sum(-1)  # (J, P)
-                total = total + (w.to(pose) @ (log_norm.to(pose)[:, None] - 0.5 * quad))
-            return total
+        def object_potentials(obj_position: Tensor, obj_yaw: Tensor) -> Tensor:
+            n = obj_position.shape[0]
+            out = obj_position.new_zeros(n, n)
+            for a, b in edges:
+                ia, ib = index[a], index[b]
+                block = self.log_potential(a, obj_position[ia][:, None], obj_yaw[ia][:, None],
+                                           b, obj_position[ib][None], obj_yaw[ib][None])
+                out[ia[:, None], ib[None]] = block
+                out[ib[:, None], ia[None]] = block.T
+            if factors is None:
+                return (out * weight.to(out)).fill_diagonal_(0.0)
+            return sum((factors.own(i, out[i, factors.partners[i]][:, None])[0]
+                        for i in range(n)), out.new_zeros(()))
 
-        return pair_log_potential
-
-    def _terms(self, categories: list[str], i: int, weight: Tensor) -> dict[bool, tuple]:
-        """Object i's psi_oo terms, split by whether i is the edge's reference a (the
-        Gaussian is of b relative to a): partner indices ``(J,)``, means ``(J, 5)``,
-        whitening matrices ``(J, 5, 5)``, log normalisers ``(J,)`` and weights ``(J,)``.
-        A same-category pair gives a term in each direction at half weight (the
-        symmetrised potential)."""
-        out: dict[bool, list] = {True: [], False: []}
-        for j, cat in enumerate(categories):
-            if j == i or not self.has_edge(categories[i], cat):
-                continue
-            key = _key(categories[i], cat)
-            w = float(weight[i, j])
-            if categories[i] == cat:
-                out[True].append((j, key, 0.5 * w))
-                out[False].append((j, key, 0.5 * w))
-            else:
-                out[key[0] == categories[i]].append((j, key, w))
-        return {side: self._stack(rows) for side, rows in out.items()}
+        return object_potentials
 
     def _stack(self, rows: list) -> tuple:
         if not rows:
@@ -256,30 +331,98 @@ class ObjectContext:
                           - 0.5 * len(FEATURES) * math.log(2 * math.pi))
         return cache[key]
 
-    def object_potentials_fn(self, categories: Sequence[str]) -> ObjectPotentials:
-        """The Pyro model's ``object_potentials`` hook for objects of ``categories`` (N,).
 
-        ``(obj_position (N, 3), obj_yaw (N,)) -> (N, N)``, symmetric, zero diagonal, entry
-        (i, j) = w_ij log psi_oo(y_i, y_j) for edges of E_Y, 0 otherwise.
-        """
-        categories = list(categories)
-        index = {c: torch.tensor([k for k, d in enumerate(categories) if d == c])
-                 for c in set(categories)}
-        edges = [(a, b) for a, b in self.pairs_ if a in index and b in index]
-        weight = self.edge_weights(categories)
+class _Partners(NamedTuple):
+    """Object i's psi_oo partners in a scene, ready for batched evaluation.
 
-        def object_potentials(obj_position: Tensor, obj_yaw: Tensor) -> Tensor:
-            n = obj_position.shape[0]
-            out = obj_position.new_zeros(n, n)
-            for a, b in edges:
-                ia, ib = index[a], index[b]
-                block = self.log_potential(a, obj_position[ia][:, None], obj_yaw[ia][:, None],
-                                           b, obj_position[ib][None], obj_yaw[ib][None])
-                out[ia[:, None], ib[None]] = block
-                out[ib[:, None], ia[None]] = block.T
-            return (out * weight.to(out)).fill_diagonal_(0.0)
+    ``index`` ``(J,)``: the other objects whose categories form an edge with i's, in
+    order. ``sides``: per orientation (True: i is the edge's reference a, the Gaussian is
+    of the partner relative to i), the rows ``(R,)`` into ``index``, means ``(R, 5)``,
+    whitening matrices ``(R, 5, 5)``, log normalisers ``(R,)`` and scales ``(R,)`` (1, or
+    1/2 for each direction of a same-category pair: the symmetrised potential).
+    """
 
-        return object_potentials
+    index: Tensor
+    sides: dict
+
+    @classmethod
+    def of(cls, context: ObjectContext, categories: list[str], i: int) -> _Partners:
+        index = [j for j, cat in enumerate(categories)
+                 if j != i and context.has_edge(categories[i], cat)]
+        rows: dict[bool, list] = {True: [], False: []}
+        for row, j in enumerate(index):
+            key = _key(categories[i], categories[j])
+            if categories[i] == categories[j]:
+                rows[True].append((row, key, 0.5))
+                rows[False].append((row, key, 0.5))
+            else:
+                rows[key[0] == categories[i]].append((row, key, 1.0))
+        return cls(torch.tensor(index, dtype=torch.long),
+                   {side: context._stack(entries) for side, entries in rows.items() if entries})
+
+    def log_potentials(self, positions: Tensor, yaws: Tensor, obj_position: Tensor,
+                       obj_yaw: Tensor) -> Tensor:
+        """``(J, Q)``: log psi_oo between each partner (where ``obj_position`` puts it) and
+        i at each of the Q poses ``positions (Q, 3)``, ``yaws (Q,)``."""
+        out = positions.new_zeros(self.index.numel(), positions.shape[0])
+        for as_reference, (rows, mean, whiten, log_norm, scale) in self.sides.items():
+            j = self.index[rows]
+            p, q = (positions[None], yaws[None]), (obj_position[j][:, None], obj_yaw[j][:, None])
+            pose = relative_pose(*p, *q) if as_reference else relative_pose(*q, *p)
+            # (R, Q, 5), whitened by one batched matmul; the Gaussians' tensors are moved
+            # to the dtype and device of the poses
+            white = torch.bmm(pose - mean.to(pose)[:, None], whiten.to(pose))
+            log_psi = log_norm.to(pose)[:, None] - 0.5 * (white * white).sum(-1)
+            out = out.index_add(0, rows.to(out.device), scale.to(pose)[:, None] * log_psi)
+        return out
+
+
+class _NearestFactors:
+    """The static part of the ``"nearest"`` form for a scene's ``categories`` (N,): each
+    object's partner categories B_i, their instance counts and its partner rows grouped
+    by category (padded); ``partners[i]`` is i's :attr:`_Partners.index`."""
+
+    def __init__(self, categories: list[str], partners: list[Tensor]):
+        self.categories, self.partners = categories, partners
+        self.groups, self.log_sizes, self.inverse_sizes = [], [], []
+        for index in partners:
+            members: dict[str, list[int]] = {}
+            for row, j in enumerate(index.tolist()):
+                members.setdefault(categories[j], []).append(row)
+            width = max((len(rows) for rows in members.values()), default=0)
+            # padded with row J: the row of -inf that own() appends
+            self.groups.append(torch.tensor([rows + [len(index)] * (width - len(rows))
+                                             for rows in members.values()],
+                                            dtype=torch.long).reshape(len(members), width))
+            self.log_sizes.append(torch.tensor([math.log(len(rows))
+                                                for rows in members.values()],
+                                               dtype=torch.float64))
+            self.inverse_sizes.append(1.0 / max(len(members), 1))
+
+    def own(self, i: int, log_psi: Tensor) -> Tensor:
+        """phi_i ``(Q,)`` from ``log_psi`` ``(J_i, Q)``, the log potentials of i's partners."""
+        groups = self.groups[i]
+        if groups.numel() == 0:
+            return log_psi.new_zeros(log_psi.shape[1])
+        padded = torch.cat([log_psi, log_psi.new_full((1, log_psi.shape[1]), -math.inf)])
+        mixtures = torch.logsumexp(padded[groups.to(padded.device)], 1)  # (G, Q)
+        return self.inverse_sizes[i] * (mixtures
+                                        - self.log_sizes[i].to(mixtures)[:, None]).sum(0)
+
+    def reverse_terms(self, i: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """What the terms of i's partners k that hold i's category need: the other
+        instances of that category ``(M,)``, the mask ``(J, M)`` of each k itself among
+        them, 1/|B_k| ``(J,)`` and the log of the category's instance count in k's
+        context ``(J,)``."""
+        cat, index = self.categories[i], self.partners[i]
+        others = torch.tensor([j for j, c in enumerate(self.categories) if c == cat and j != i],
+                              dtype=torch.long)
+        mask = index[:, None] == others[None]
+        inverse = torch.tensor([self.inverse_sizes[k] for k in index.tolist()],
+                               dtype=torch.float64)
+        count = torch.tensor([math.log(len(others) + 1 - int(self.categories[k] == cat))
+                              for k in index.tolist()], dtype=torch.float64)
+        return others, mask, inverse, count
 
 
 # ------------------------------------------------------------------------------ helpers

@@ -31,7 +31,7 @@ from ilcrf_pyro.arrangement.algorithm import (
     arrange,
     shared_scene,
 )
-from ilcrf_pyro.arrangement.context import ObjectContext
+from ilcrf_pyro.arrangement.context import LEGACY_FORM, ObjectContext
 from ilcrf_pyro.arrangement.engines import engine_options
 from ilcrf_pyro.arrangement.placements import SupportModel
 from ilcrf_pyro.human_priors import HUMAN_PRIORS, DirichletProcess
@@ -78,6 +78,12 @@ class FittedModel:
         if spec.uses_context and self.context is None:
             raise ValueError(f"model {spec.name!r}: engine {spec.engine.name!r} with "
                              f"object_context = {spec.object_context} needs an ObjectContext")
+        if spec.uses_context and (self.context.form, self.context.prior_strength) != (
+                spec.context_form, spec.context_prior):
+            raise ValueError(f"model {spec.name!r}: its object context has context_form = "
+                             f"{self.context.form!r}, context_prior = "
+                             f"{self.context.prior_strength!r}; the model says "
+                             f"{spec.context_form!r}, {spec.context_prior!r}")
 
     @classmethod
     def fit(cls, spec: ModelSpec, train_scenes: Sequence[Scene], *, progress: bool = False,
@@ -104,7 +110,8 @@ class FittedModel:
                                           human_sets=human_sets, progress=progress,
                                           device=spec.device)
         return cls(spec, SupportModel().fit(train_scenes), affordances,
-                   ObjectContext().fit(train_scenes) if spec.uses_context else None)
+                   ObjectContext(prior_strength=spec.context_prior, form=spec.context_form)
+                   .fit(train_scenes) if spec.uses_context else None)
 
     @property
     def name(self) -> str:
@@ -204,8 +211,12 @@ class FittedModel:
                 raise ValueError(f"{where}: corrupt model file: field {name!r} "
                                  f"({type(error).__name__}: {error})") from error
 
-        variant = part("variant", lambda: record["variant"] if version == MODEL_VERSION
-                       else _from_version_1(record["variant"]))
+        # a file written before psi_oo had a form and a covariance prior holds the
+        # pairwise, maximum-likelihood context
+        variant = part("variant", lambda: {
+            "context_form": LEGACY_FORM, "context_prior": 0.0,
+            **(record["variant"] if version == MODEL_VERSION
+               else _from_version_1(record["variant"]))})
         spec = ModelSpec.from_dict(variant, source=str(path),  # names the file and key
                                    device=device)
         affordances = part("affordances", lambda: None if record["affordances"] is None else

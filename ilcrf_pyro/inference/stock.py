@@ -67,7 +67,7 @@ from ilcrf_pyro.affordances import (
     relative_features,
 )
 from ilcrf_pyro.human_priors import HumanPrior
-from ilcrf_pyro.model import ObjectPotentials
+from ilcrf_pyro.model import ObjectPotentials, object_log_potential
 
 #: The stock engines.
 STOCK_ENGINES = ("svi", "nuts")
@@ -94,8 +94,8 @@ class StockProblem:
         humans: the human prior (:mod:`ilcrf_pyro.human_priors`).
         num_slots: K, the human slots (:meth:`~ilcrf_pyro.human_priors.HumanPrior.
             truncated_slots`: the truncation, FLCRF's K, N for one human per object).
-        object_potentials: psi_oo over the nodes, ``(N, 3), (N,) -> (N, N)`` (strict
-            upper triangle used), or None.
+        object_potentials: psi_oo over the nodes, ``(N, 3), (N,) ->`` a scalar or an
+            ``(N, N)`` matrix (its strict upper triangle), the Pyro model's hook; or None.
         bandwidth: ``(human, placement)`` kernel standard deviations, metres.
         affordance_density: the form of psi_ho (:mod:`ilcrf_pyro.affordances`).
         human_log_base: ``(C,)`` log B_h of the human candidates
@@ -190,7 +190,7 @@ def stock_model(problem: StockProblem) -> None:
     if problem.has_humans:
         _humans_and_z(problem, position, yaw)
     if problem.object_potentials is not None:
-        pyro.factor("psi_oo", problem.object_potentials(position, yaw).triu(1).sum())
+        pyro.factor("psi_oo", object_log_potential(problem.object_potentials, position, yaw))
 
 
 def _humans_and_z(problem: StockProblem, position: Tensor, yaw: Tensor) -> None:
