@@ -19,7 +19,8 @@ atomically:
 
 * ``DIR/table3.json``: ``{"partially_filled": {name: {"location_m", "location_std",
   "height_m", "height_std", "per_fold"}}, "empty": {...}, "settings": {...},
-  "folds": [...], "categories": {...}, "ratios": {...}, "seconds": ...}``;
+  "variants": {name: every setting of its model}, "folds": [...], "categories": {...},
+  "ratios": {...}, "seconds": ...}``;
 * ``DIR/table3.md``: the table in the paper's layout, our numbers first and the
   paper's (their synthetic rooms) in a second block;
 * ``DIR/table3.png``: location and height errors per variant and scenario;
@@ -187,6 +188,7 @@ def run(args: argparse.Namespace) -> dict:
     summary = {**table, "ratios": ratios(table), "paired": paired, "seconds": round(seconds, 1),
                "settings": {**experiment, "workers": args.workers,
                             "scheduler": args.scheduler or os.environ.get(SCHEDULER_ENV)},
+               "variants": {v.name: variant_settings(v) for v in variants},
                "folds": result["folds"], "categories": result["categories"],
                "selection": result["selection"], "failures": result["failures"]}
     out = args.out
@@ -196,6 +198,18 @@ def run(args: argparse.Namespace) -> dict:
     atomic_write_text(out / "predictions.json", json.dumps(result["predictions"]) + "\n")
     save_figure(figure(table), out / "table3.png")
     return summary
+
+
+def variant_settings(variant) -> dict:
+    """Every setting of a row's model (:meth:`ModelSpec.to_dict`): for a tuned row the
+    settings before the choice (``selection`` holds what each fold chose), for an oracle
+    row also where the occupants stood in for the humans."""
+    base = variant.variant if isinstance(variant, Tuned) else variant
+    spec = base.spec if isinstance(base, OracleHumans) else base
+    out = spec.to_dict()
+    if isinstance(base, OracleHumans):
+        out["oracle_humans"] = {"in_learning": base.in_learning, "at_test": base.at_test}
+    return out
 
 
 def fixed_settings(options: list[str] | None) -> dict:

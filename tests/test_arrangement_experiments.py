@@ -135,6 +135,12 @@ def test_table3_quick_on_thor_is_complete_and_finite(tmp_path):
     assert summary["settings"]["quick"] and summary["settings"]["folds"] == 2
     assert summary["selection"] == {} and "tune" not in summary["settings"]  # no --tune
     assert "Settings chosen on validation folds" not in (tmp_path / "table3.md").read_text()
+    # every row's model settings, the psi_oo form and prior included
+    assert list(summary["variants"]) == list(PAPER_VARIANTS)
+    assert summary["variants"]["crf"]["humans"] == "none"
+    assert {row["context_form"] for row in summary["variants"].values()} == {"nearest"}
+    assert summary["variants"]["ilcrf"]["arrangement"]["num_sweeps"] == \
+        summary["settings"]["num_sweeps"]
     assert set(summary["ratios"]) == set(SCENARIOS)
     for scenario in SCENARIOS:  # ILCRF against the eight others, task by task
         assert set(summary["paired"][scenario]) == set(PAPER_VARIANTS) - {"ilcrf"}
