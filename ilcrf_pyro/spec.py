@@ -22,7 +22,7 @@ A ``models/`` file names settings of the one ILCRF (no model code lives in it)::
     affordance_density = "location" # psi_ho over the relative location; "features": ablation
     sitting_share = 0.8             # B_h's mass on sitting humans (left out: uniform over C)
     context_form = "nearest"        # psi_oo per partner type: "nearest" instance or "pairwise"
-    context_prior = 10.0            # psi_oo covariances' pseudo-samples of the pooled one
+    context_prior = 30.0            # psi_oo covariances' pseudo-samples of the pooled one
     engine = "gibbs"                # gibbs | mix | svi | nuts | chance | obj
     num_crfs = 5                    # the engine's options: num_crfs (gibbs, mix),
                                     # mix_weight (mix), truncation (svi, nuts),

@@ -97,7 +97,7 @@ def test_the_defaults_are_the_full_ilcrf():
     assert spec.learning == LearningSettings() and spec.arrangement == ArrangementSettings()
     assert spec.affordance_density == "location"
     assert load_model("ilcrf", affordance_density="features").affordance_density == "features"
-    assert (spec.context_form, spec.context_prior) == ("nearest", 10.0)
+    assert (spec.context_form, spec.context_prior) == ("nearest", 30.0)
     assert load_model("crf", context_form="pairwise", context_prior=0).context_prior == 0.0
     assert (spec.learning.num_iterations, spec.arrangement.num_sweeps,
             spec.arrangement.burn_in) == (10, 40, 10)

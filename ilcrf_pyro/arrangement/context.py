@@ -69,7 +69,7 @@ FEATURES = ("dx", "dy", "dz", "cos_dyaw", "sin_dyaw")
 #: The ways psi_oo scores a scene (module docstring); the first is the default.
 FORMS = ("nearest", "pairwise")
 #: The default ``prior_strength`` (pseudo-samples of the pooled covariance).
-PRIOR_STRENGTH = 10.0
+PRIOR_STRENGTH = 30.0
 #: The form of a context saved before :data:`FORMS` existed.
 LEGACY_FORM = "pairwise"
 
