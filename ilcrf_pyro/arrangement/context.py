@@ -267,14 +267,18 @@ class ObjectContext:
         def nearest(i: int, positions: Tensor, yaws: Tensor, obj_position: Tensor,
                     obj_yaw: Tensor) -> Tensor:
             part, (others, mask, inverse_size, log_count) = partners[i], reverse[i]
-            log_psi = part.log_potentials(positions, yaws, obj_position, obj_yaw)  # (J, P)
+            num = positions.shape[0]
+            # i at each of its P poses, then the M other instances of its category where
+            # they are: (J, P + M) in one evaluation
+            both = part.log_potentials(torch.cat([positions, obj_position[others]]),
+                                       torch.cat([yaws, obj_yaw[others]]), obj_position,
+                                       obj_yaw)
+            log_psi = both[:, :num]
             own = factors.own(i, log_psi)
             if part.index.numel() == 0:
                 return own
-            # each partner k's mixture over the instances of i's category: the others
-            # where they are (J, M) and i at each of its poses (J, P)
-            fixed = part.log_potentials(obj_position[others], obj_yaw[others], obj_position,
-                                        obj_yaw).masked_fill(mask.to(log_psi.device), -math.inf)
+            # each partner k's mixture over the instances of i's category
+            fixed = both[:, num:].masked_fill(mask.to(both.device), -math.inf)
             rest = torch.logsumexp(fixed, 1, keepdim=True)  # (J, 1); -inf without others
             mixed = torch.logaddexp(rest, log_psi) - log_count.to(log_psi)[:, None]
             return own + inverse_size.to(log_psi) @ mixed
