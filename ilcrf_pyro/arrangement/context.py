@@ -18,8 +18,9 @@ types that co-occur in training scenes. Choices:
 * Fit: the sample mean, and the covariance shrunk towards the pooled one,
   ``(S + n0 Sigma_pool) / (n + n0) + ridge I``: S the edge's scatter matrix about its
   mean, n its samples, Sigma_pool the covariance of every edge's samples about their own
-  edge's mean, n0 = ``prior_strength`` pseudo-samples (the MAP covariance under an
-  inverse-Wishart prior centred on Sigma_pool; 0: the maximum-likelihood covariance).
+  edge's mean, n0 = ``prior_strength`` pseudo-samples (the posterior mean under an
+  inverse-Wishart prior worth n0 samples of Sigma_pool, degrees of freedom n0 + 6; 0:
+  the maximum-likelihood covariance).
   Without it, an edge fitted on a handful of samples (E_Y keeps pairs from
   ``min_samples`` = 3) is a near-rigid Gaussian a few centimetres wide, which overrides
   every other term of the object's conditional. ``ridge`` (default 1e-3: ~3 cm) keeps
