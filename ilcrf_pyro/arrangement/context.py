@@ -146,9 +146,11 @@ class ObjectContext:
                                                                          same=a == b))
         self.cooccurrence_ = dict(sorted(cooccurrence.items()))
         self.num_samples_, self.mean_, self.covariance_, self.distributions_ = {}, {}, {}, {}
-        kept = {pair: torch.cat(samples[pair]) for pair, count in self.cooccurrence_.items()
-                if count >= self.min_cooccurrence
-                and sum(len(part) for part in samples[pair]) >= self.min_samples}
+        cooccurring = {pair: torch.cat(samples[pair])
+                       for pair, count in self.cooccurrence_.items()
+                       if count >= self.min_cooccurrence}
+        kept = {pair: data for pair, data in cooccurring.items()
+                if len(data) >= self.min_samples}
         centred = {pair: data - data.mean(0) for pair, data in kept.items()}
         eye = torch.eye(len(FEATURES), dtype=torch.float64)
         pooled = torch.zeros_like(eye)
@@ -251,10 +253,11 @@ class ObjectContext:
         over candidates or partners (the hot loop of an empty-room arrangement).
         """
         categories = list(categories)
-        partners = [_Partners.of(self, categories, i) for i in range(len(categories))]
+        weight = self.edge_weights(categories)
+        indices = _partner_indices(weight)
+        partners = [_Partners.of(self, categories, i, index) for i, index in enumerate(indices)]
         if self.form == "pairwise":
-            weight = self.edge_weights(categories)
-            pair_weights = [weight[i, part.index] for i, part in enumerate(partners)]
+            pair_weights = [weight[i, index] for i, index in enumerate(indices)]
 
             def pairwise(i: int, positions: Tensor, yaws: Tensor, obj_position: Tensor,
                          obj_yaw: Tensor) -> Tensor:
@@ -262,27 +265,26 @@ class ObjectContext:
                 return pair_weights[i].to(log_psi) @ log_psi
 
             return pairwise
-        factors = _NearestFactors(categories, [part.index for part in partners])
+        factors = _NearestFactors(categories, indices)
         reverse = [factors.reverse_terms(i) for i in range(len(categories))]
 
         def nearest(i: int, positions: Tensor, yaws: Tensor, obj_position: Tensor,
                     obj_yaw: Tensor) -> Tensor:
             part, (others, mask, inverse_size, log_count) = partners[i], reverse[i]
             num = positions.shape[0]
+            if part.index.numel() == 0:  # no partner: no psi_oo factor involves i
+                return positions.new_zeros(num)
             # i at each of its P poses, then the M other instances of its category where
             # they are: (J, P + M) in one evaluation
             both = part.log_potentials(torch.cat([positions, obj_position[others]]),
                                        torch.cat([yaws, obj_yaw[others]]), obj_position,
                                        obj_yaw)
             log_psi = both[:, :num]
-            own = factors.own(i, log_psi)
-            if part.index.numel() == 0:
-                return own
             # each partner k's mixture over the instances of i's category
             fixed = both[:, num:].masked_fill(mask.to(both.device), -math.inf)
             rest = torch.logsumexp(fixed, 1, keepdim=True)  # (J, 1); -inf without others
             mixed = torch.logaddexp(rest, log_psi) - log_count.to(log_psi)[:, None]
-            return own + inverse_size.to(log_psi) @ mixed
+            return factors.own(i, log_psi) + inverse_size.to(log_psi) @ mixed
 
         return nearest
 
@@ -298,8 +300,8 @@ class ObjectContext:
                  for c in set(categories)}
         edges = [(a, b) for a, b in self.pairs_ if a in index and b in index]
         weight = self.edge_weights(categories)
-        factors = (None if self.form == "pairwise" else _NearestFactors(
-            categories, [torch.nonzero(row).squeeze(1) for row in weight > 0]))
+        factors = (None if self.form == "pairwise" else
+                   _NearestFactors(categories, _partner_indices(weight)))
 
         def object_potentials(obj_position: Tensor, obj_yaw: Tensor) -> Tensor:
             n = obj_position.shape[0]
@@ -318,8 +320,8 @@ class ObjectContext:
         return object_potentials
 
     def _stack(self, rows: list) -> tuple:
-        if not rows:
-            return (torch.zeros(0, dtype=torch.long),) + (None,) * 4
+        """``rows`` of ``(index, edge key, scale)`` (at least one) as stacked tensors: the
+        indices, means, whitening matrices, log normalisers and scales."""
         gaussians = [self._whitened(key) for _, key, _ in rows]
         return (torch.tensor([j for j, _, _ in rows]), *(torch.stack(parts) for parts in
                                                        zip(*gaussians, strict=True)),
@@ -351,18 +353,18 @@ class _Partners(NamedTuple):
     sides: dict
 
     @classmethod
-    def of(cls, context: ObjectContext, categories: list[str], i: int) -> _Partners:
-        index = [j for j, cat in enumerate(categories)
-                 if j != i and context.has_edge(categories[i], cat)]
+    def of(cls, context: ObjectContext, categories: list[str], i: int,
+           index: Tensor) -> _Partners:
+        """Object i's partners ``index`` (:func:`_partner_indices`) with their Gaussians."""
         rows: dict[bool, list] = {True: [], False: []}
-        for row, j in enumerate(index):
+        for row, j in enumerate(index.tolist()):
             key = _key(categories[i], categories[j])
             if categories[i] == categories[j]:
                 rows[True].append((row, key, 0.5))
                 rows[False].append((row, key, 0.5))
             else:
                 rows[key[0] == categories[i]].append((row, key, 1.0))
-        return cls(torch.tensor(index, dtype=torch.long),
+        return cls(index,
                    {side: context._stack(entries) for side, entries in rows.items() if entries})
 
     def log_potentials(self, positions: Tensor, yaws: Tensor, obj_position: Tensor,
@@ -431,6 +433,12 @@ class _NearestFactors:
 
 
 # ------------------------------------------------------------------------------ helpers
+def _partner_indices(weight: Tensor) -> list[Tensor]:
+    """Per object, ``(J_i,)`` the other objects its category shares an edge with, in
+    order: the nonzero entries of its row of :meth:`ObjectContext.edge_weights`."""
+    return [torch.nonzero(row).squeeze(1) for row in weight > 0]
+
+
 def _key(cat_a: str, cat_b: str) -> tuple[str, str]:
     return (cat_a, cat_b) if cat_a <= cat_b else (cat_b, cat_a)
 
