@@ -56,7 +56,8 @@ def pair_log_potential(i, positions, yaws, obj_position, obj_yaw):
     return (-0.5 * ((gap - 0.8) / 0.4) ** 2).sum(1)
 
 
-def tiny(name: str, num_humans: int | None = None, context: bool = True, num_aux=2):
+def tiny(name: str, num_humans: int | None = None, context: bool = True, num_aux=2,
+         new_humans: str = "auxiliary"):
     candidates = make_candidates(C, seed=3)
     position, yaw = make_objects(N, seed=3)
     places, place_yaw = make_objects(P, seed=4)
@@ -71,7 +72,7 @@ def tiny(name: str, num_humans: int | None = None, context: bool = True, num_aux
     alpha = 1.3 if HUMAN_PRIORS[name].has_concentration else None
     problem = GibbsProblem(candidates, prior=PRIOR,
                            humans=human_prior(name, num_humans=num_humans, alpha_h=alpha),
-                           num_aux=num_aux, placements=placements)
+                           num_aux=num_aux, placements=placements, new_humans=new_humans)
     return problem, position, yaw, sharp_theta(2), torch.tensor([0, 1, 0])
 
 
@@ -149,15 +150,19 @@ def state_key(state) -> tuple:
     return ((), int(state.y[2]))
 
 
-CASES = [("dp", None, 1), ("dp", None, 3), ("fixed", 2, 2), ("per_object", None, 2),
-         ("none", None, 2)]
+CASES = [("dp", None, 1, "auxiliary"), ("dp", None, 3, "auxiliary"),
+         ("fixed", 2, 2, "auxiliary"), ("per_object", None, 2, "auxiliary"),
+         ("none", None, 2, "auxiliary"), ("dp", None, 2, "integrated"),
+         ("per_object", None, 2, "integrated"), ("fixed", 2, 2, "integrated")]
 
 
-@pytest.mark.parametrize(("name", "num_humans", "num_aux"), CASES)
-def test_arrangement_chain_matches_exact_enumeration(name, num_humans, num_aux):
+@pytest.mark.parametrize(("name", "num_humans", "num_aux", "new_humans"), CASES)
+def test_arrangement_chain_matches_exact_enumeration(name, num_humans, num_aux, new_humans):
     """z, h and the blocked (z, y) update leave the exact posterior invariant (and the
-    Rao-Blackwellised placement density averages to its y marginal)."""
-    problem, position, yaw, theta, omega = tiny(name, num_humans, num_aux=num_aux)
+    Rao-Blackwellised placement density averages to its y marginal), with the new human
+    of the (z, y) update from m auxiliaries or integrated over C."""
+    problem, position, yaw, theta, omega = tiny(name, num_humans, num_aux=num_aux,
+                                                new_humans=new_humans)
     exact = exact_joint(problem, position, yaw, theta, omega)
     generator = torch.Generator().manual_seed(5)
     state = init_state(problem, position, yaw, theta, omega, generator)

@@ -43,6 +43,7 @@ from ilcrf_pyro.arrangement.placements import (
 )
 from ilcrf_pyro.checks import CPU, check_int, check_positive
 from ilcrf_pyro.humans import HumanCandidates
+from ilcrf_pyro.inference.problem import NEW_HUMANS, check_new_humans
 from ilcrf_pyro.scene import Scene, SceneObject
 
 if TYPE_CHECKING:
@@ -62,6 +63,9 @@ class ArrangementSettings:
         grid_step, num_yaws: placement candidates per support surface (metres, yaws).
         human_grid_step: lattice step of the human candidates C (same ``num_yaws``).
         mode_radius: neighbourhood radius of the answer's mode, metres.
+        new_humans: how the chain engines' (z, y) update offers an object a new human:
+            ``"auxiliary"`` (m draws from B_h, Algorithm 8) or ``"integrated"`` (summed
+            over C; :func:`~ilcrf_pyro.inference.updates.update_zy`).
     """
 
     num_sweeps: int = 40
@@ -70,6 +74,7 @@ class ArrangementSettings:
     num_yaws: int = 8
     human_grid_step: float = 0.25
     mode_radius: float = 0.25
+    new_humans: str = NEW_HUMANS[0]
 
     def __post_init__(self) -> None:
         if not (isinstance(self.num_sweeps, int) and isinstance(self.burn_in, int)
@@ -80,6 +85,7 @@ class ArrangementSettings:
         check_int("num_yaws", self.num_yaws, 1)
         for key in ("grid_step", "human_grid_step", "mode_radius"):
             check_positive(key, getattr(self, key))
+        check_new_humans(self.new_humans)
 
 
 @dataclass(frozen=True, eq=False)

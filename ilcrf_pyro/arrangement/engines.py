@@ -124,7 +124,8 @@ def chain_nodes(task: ArrangementTask, context: ObjectContext | None) -> ChainNo
                   if task.humans is None else task.humans.to(device, dtype))
     problem = GibbsProblem(humans_set, prior=prior.to(device, dtype), humans=humans,
                            alpha_psi=1.0, omega_mode="fixed", placements=placements,
-                           affordance_density=model.spec.affordance_density)
+                           affordance_density=model.spec.affordance_density,
+                           new_humans=settings.new_humans)
     return ChainNodes(problem, position, yaw, omega, theta.to(device), node_categories)
 
 

@@ -40,6 +40,19 @@ from ilcrf_pyro.model import ILCRFState
 
 OMEGA_MODES = ("fixed", "types", "dp")
 
+#: How the blocked (z, y) update offers a movable object a new human
+#: (:func:`~ilcrf_pyro.inference.updates.update_zy`): ``"auxiliary"``, m draws from B_h
+#: (Neal's Algorithm 8); ``"integrated"``, one option whose weight at each placement y is
+#: summed over all of C, sum_h B_h(h) psi(y, h), its human then drawn exactly given y.
+NEW_HUMANS = ("auxiliary", "integrated")
+
+
+def check_new_humans(value: str) -> str:
+    """``value`` if it is one of :data:`NEW_HUMANS`, else a ``ValueError`` naming it."""
+    if value not in NEW_HUMANS:
+        raise ValueError(f"new_humans must be one of {NEW_HUMANS}, got {value!r}")
+    return value
+
 #: ``(i, positions (P, 3), yaws (P,), obj_position (N, 3), obj_yaw (N,)) -> (P,)``: the log
 #: object-object potential of object i at each of its P candidate placements, the others
 #: where they are (the psi_oo factors of Eq. 17 that involve i).
@@ -103,6 +116,7 @@ class GibbsProblem:
         placements: candidate placements for the y and (z, y) updates, or None.
         affordance_density: the form of psi_ho, ``"location"`` (the model) or
             ``"features"`` (an ablation; :mod:`ilcrf_pyro.affordances`).
+        new_humans: how the blocked (z, y) update offers a new human (:data:`NEW_HUMANS`).
     """
 
     candidates: HumanCandidates
@@ -115,6 +129,7 @@ class GibbsProblem:
     type_concentration: Tensor | None = None
     placements: Placements | None = None
     affordance_density: str = DEFAULT_DENSITY
+    new_humans: str = NEW_HUMANS[0]
     reference: Tensor = field(init=False, repr=False)
     human_yaw: Tensor = field(init=False, repr=False)
     log_base: Tensor | None = field(init=False, repr=False)
@@ -131,6 +146,7 @@ class GibbsProblem:
         if self.omega_mode not in OMEGA_MODES:
             raise ValueError(f"omega_mode must be one of {OMEGA_MODES}, got {self.omega_mode!r}")
         check_density(self.affordance_density)
+        check_new_humans(self.new_humans)
         object.__setattr__(self, "reference", self.candidates.reference_points())
         object.__setattr__(self, "human_yaw", self.candidates.yaw)
         # ``(C,)`` log B_h where it is not uniform; None: uniform (it cancels in every
@@ -168,6 +184,9 @@ class GibbsState:
     y: Tensor | None = None  # (N,) long placement index per object, arrangement only
     type_tables: Tensor | None = None  # (S, N, C) log psi under every type ("types" mode)
     theta_log_prior: Tensor | None = None  # sum_m log B_psi(Theta_m), kept with theta
+    # (N, P) log sum_h B_h(h) psi(y, h) of the movable objects (new_humans="integrated"),
+    # filled by the first (z, y) update and cleared with every change of theta or omega
+    new_human_table: Tensor | None = None
 
     @property
     def num_objects(self) -> int:

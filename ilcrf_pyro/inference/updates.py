@@ -45,6 +45,7 @@ import torch
 from torch import Tensor
 
 from ilcrf_pyro.affordances import (
+    TABLE_CHUNK_ELEMENTS,
     AffordanceParams,
     AffordancePrior,
     affordance_log_density,
@@ -228,7 +229,7 @@ def update_omega(state: GibbsState, generator: torch.Generator) -> tuple[GibbsSt
     log_prior = state.theta_log_prior if theta is state.theta else theta_log_prior(problem, theta)
     new = state.replace(omega=omega, theta=theta, theta_log_prior=log_prior,
                         type_counts=_long(counts, problem),
-                        log_psi=table)
+                        log_psi=table, new_human_table=None)
     return new, StepInfo(num_types=new.num_types, num_changed=int(changed.numel()))
 
 
@@ -327,7 +328,8 @@ def with_theta(state: GibbsState, theta: AffordanceParams) -> GibbsState:
     table, type_tables = build_tables(state.problem, state.obj_position, state.obj_yaw, theta,
                                  state.omega)
     return state.replace(theta=theta, log_psi=table, type_tables=type_tables,
-                         theta_log_prior=theta_log_prior(state.problem, theta))
+                         theta_log_prior=theta_log_prior(state.problem, theta),
+                         new_human_table=None)
 
 
 def update_y(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState, StepInfo]:
@@ -379,6 +381,15 @@ def update_zy(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState
     auxiliary-variable form of a draw of h_i from B_h); no humans, no human term (the CRF
     baseline). Each step is one ``(options, P)`` table.
 
+    With ``GibbsProblem.new_humans = "integrated"`` the m auxiliaries of the DP (and of
+    ILCRF-NSH) give way to one new-human option summed over all of C: weight alpha (NSH:
+    1) times sum_h B_h(h) psi(y, h) at each y (:func:`new_human_log_marginal`, computed
+    once per chain and kept in ``state.new_human_table``, since Theta and the placements
+    do not change); when it is drawn, its human is drawn exactly from
+    B_h(h) psi(y_i, h). That is Neal's Algorithm 2 over the finite C: the same
+    stationary distribution, and a new human goes wherever an object is best placed,
+    where m random auxiliaries rarely stand at the right spot for a sharp Theta.
+
     Returns ``info.placement_density``: ``(n_movable, P)`` the conditional p(y_i | rest)
     of each movable object at its step (summed over the options; zero at invalid
     candidates), the Rao-Blackwellised sample of the placement density that Algorithm 2
@@ -391,6 +402,11 @@ def update_zy(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState
     movable = torch.nonzero(placements.movable).squeeze(1)
     position, yaw, y = state.obj_position.clone(), state.obj_yaw.clone(), state.y.clone()
     z, h, counts = state.z.clone(), state.h.clone(), state.human_counts.clone()
+    integrated = problem.new_humans == "integrated" and problem.humans.has_humans and (
+        problem.humans.opens_slots or not problem.humans.resamples_assignments)
+    marginals = state.new_human_table
+    if integrated and marginals is None:
+        marginals = new_human_log_marginal(state, movable)
     densities = []
     for k in range(movable.numel()):
         i = int(movable[k])
@@ -398,15 +414,20 @@ def update_zy(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState
         slot_of_option = None
         if problem.humans.has_humans:
             counts[z[i]] -= 1
-            slot_of_option, human, log_prior = human_options(problem, z, h, counts, i,
-                                                             generator)
+            if integrated:
+                slot_of_option, human, log_prior = integrated_options(problem, z, h, counts, i)
+            else:
+                slot_of_option, human, log_prior = human_options(problem, z, h, counts, i,
+                                                                 generator)
+            known = human[human >= 0]  # integrated: the new human's option comes last
             features = relative_features(placements.position[i][None], placements.yaw[i][None],
-                                         problem.reference[human][:, None],
-                                         problem.human_yaw[human][:, None])
-            log_w = (log_prior[:, None]
-                     + affordance_log_density(features, state.theta, types=state.omega[i],
-                                              density=problem.affordance_density)
-                     + log_w[None])
+                                         problem.reference[known][:, None],
+                                         problem.human_yaw[known][:, None])
+            rows = affordance_log_density(features, state.theta, types=state.omega[i],
+                                          density=problem.affordance_density)
+            if integrated:
+                rows = torch.cat([rows, marginals[i][None]])
+            log_w = log_prior[:, None] + rows + log_w[None]
         log_w = log_w.reshape(-1, placements.valid.shape[1]).masked_fill(
             ~placements.valid[i], -math.inf)
         choice = int(sample_rows(log_w.reshape(1, -1), generator)[0])
@@ -414,15 +435,18 @@ def update_zy(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState
         densities.append(torch.softmax(log_w.reshape(-1), 0).reshape(log_w.shape).sum(0))
         if slot_of_option is not None:
             slot = slot_of_option[option]
-            if slot < 0:  # an auxiliary human: the first free slot (object i's if it was alone)
+            if slot < 0:  # a new human: the first free slot (object i's if it was alone)
                 slot = int(z[i]) if int(counts[z[i]]) == 0 else int(
                     torch.nonzero(counts == 0)[0])
-            z[i], h[slot] = slot, human[option]
+            chosen = int(human[option])
+            if chosen < 0:  # the integrated new human, drawn given the placement
+                chosen = _new_human_given(state, i, int(y[i]), generator)
+            z[i], h[slot] = slot, chosen
             counts[slot] += 1
         position[i], yaw[i] = placements.position[i, y[i]], placements.yaw[i, y[i]]
     table, type_tables = moved_rows(state, movable, position, yaw)
     new = state.replace(obj_position=position, obj_yaw=yaw, y=y, z=z, h=h, human_counts=counts,
-                        log_psi=table, type_tables=type_tables)
+                        log_psi=table, type_tables=type_tables, new_human_table=marginals)
     density = (torch.stack(densities) if densities
                else position.new_zeros(0, placements.valid.shape[1]))
     return new, StepInfo(num_humans=new.num_humans, placement_density=density)
@@ -462,6 +486,75 @@ def human_options(problem: GibbsProblem, z: Tensor, h: Tensor, counts: Tensor, i
                            torch.full((m,), humans.new_slot_log_weight(m), dtype=dtype,
                                       device=problem.device)])
     return occupied.tolist() + [-1] * m, torch.cat([h[occupied], aux]), log_prior
+
+
+def integrated_options(problem: GibbsProblem, z: Tensor, h: Tensor, counts: Tensor,
+                       i: int) -> tuple[list[int], Tensor, Tensor]:
+    """:func:`human_options` with the new human integrated over C (``new_humans =
+    "integrated"``): the occupied humans (DP; ILCRF-NSH has none) and, last, the new
+    human, candidate index -1, weight alpha (ILCRF-NSH: object i's own slot, weight 1)."""
+    dtype, humans = problem.reference.dtype, problem.humans
+    new = torch.full((1,), -1, dtype=torch.long, device=problem.device)
+    if not humans.resamples_assignments:
+        return [int(z[i])], new, torch.zeros(1, dtype=dtype, device=problem.device)
+    occupied = torch.nonzero(counts > 0).squeeze(1)
+    log_prior = torch.cat([counts[occupied].to(dtype).log(),
+                           torch.full((1,), humans.new_slot_log_weight(1), dtype=dtype,
+                                      device=problem.device)])
+    return [*occupied.tolist(), -1], torch.cat([h[occupied], new]), log_prior
+
+
+def new_human_log_marginal(state: GibbsState, objects: Tensor) -> Tensor:
+    """``(N, P)``: log sum_h B_h(h) psi_{omega_i}(y, h) over all of C at each candidate
+    placement y of ``objects`` (other rows and invalid candidates ``-inf``).
+
+    Objects with the same type and the same candidate placements share one row; each row
+    is computed in blocks of placements, ``O(P C)`` work and about
+    :data:`~ilcrf_pyro.affordances.TABLE_CHUNK_ELEMENTS` entries of memory per block.
+    """
+    problem, placements = state.problem, state.problem.placements
+    log_base = (problem.reference.new_full((problem.num_candidates,),
+                                           -math.log(problem.num_candidates))
+                if problem.log_base is None else problem.log_base)
+    out = placements.yaw.new_full(placements.valid.shape, -math.inf)
+    done: list[int] = []
+    block = max(1, TABLE_CHUNK_ELEMENTS // problem.num_candidates)
+    for i in objects.tolist():
+        same = next((j for j in done if _same_placements(state, i, j)), None)
+        if same is not None:
+            out[i] = out[same]
+            continue
+        types = state.omega[i].expand(block)
+        for start in range(0, placements.valid.shape[1], block):
+            stop = min(start + block, placements.valid.shape[1])
+            table = log_psi_table(placements.position[i, start:stop],
+                                  placements.yaw[i, start:stop], problem.reference,
+                                  problem.human_yaw, state.theta, types=types[:stop - start],
+                                  density=problem.affordance_density)
+            out[i, start:stop] = torch.logsumexp(table + log_base.to(table), 1)
+        out[i] = out[i].masked_fill(~placements.valid[i], -math.inf)
+        done.append(i)
+    return out
+
+
+def _same_placements(state: GibbsState, i: int, j: int) -> bool:
+    placements = state.problem.placements
+    return (bool(state.omega[i] == state.omega[j])
+            and torch.equal(placements.valid[i], placements.valid[j])
+            and torch.equal(placements.position[i], placements.position[j])
+            and torch.equal(placements.yaw[i], placements.yaw[j]))
+
+
+def _new_human_given(state: GibbsState, i: int, y: int, generator: torch.Generator) -> int:
+    """A candidate drawn from B_h(h) psi_{omega_i}(y, h): the integrated new human of
+    object i, given its placement y."""
+    problem, placements = state.problem, state.problem.placements
+    log_w = log_psi_table(placements.position[i, y][None], placements.yaw[i, y][None],
+                          problem.reference, problem.human_yaw, state.theta,
+                          types=state.omega[i][None], density=problem.affordance_density)
+    if problem.log_base is not None:
+        log_w = log_w + problem.log_base.to(log_w)
+    return int(sample_rows(log_w, generator)[0])
 
 
 def placement_log_weights(state: GibbsState, objects: Tensor) -> Tensor:
