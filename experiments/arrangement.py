@@ -4,6 +4,7 @@
         [--models chance,obj,...] [--folds 5] [--rooms main|apartments] [--types paper|all]
         [--workers N | --serial | --scheduler tcp://HOST:PORT] [--resume] [--seed S] [--quick]
         [--no-oracle] [--set KEY=VALUE ...] [--tune KEY=V1,V2 ...] [--tune-models ilcrf_h,ilcrf]
+        [--choose-human-terms ilcrf,...]
 
 Cross-validates every variant of ``models/`` (default: the paper's nine) by room
 (:func:`ilcrf_pyro.arrangement.evaluation.cross_validate`) in the two scenarios,
@@ -44,7 +45,11 @@ of the values in each outer fold by nested cross-validation inside its training 
 (:class:`~ilcrf_pyro.arrangement.evaluation.Tuned`, 3 inner folds); the test rooms only
 report. The grid goes to ``"settings"``, every fold's choice and validation errors to
 ``"selection"`` in ``table3.json`` and a table in ``table3.md``. Without
-``--tune-models``, the defaults among the models run.
+``--tune-models``, the defaults among the models run. ``--choose-human-terms MODELS``
+switches each learned class's human-object factor of those models on or off by the same
+nested cross-validation (:class:`~ilcrf_pyro.arrangement.evaluation.HumanTermsChosen`:
+per class, its objects' validation location error with every human term on against all
+off); each fold's choice and per-class validation errors go to ``"selection"``.
 
 THOR rooms: ``main`` = the living rooms, bedrooms and kitchens; ``apartments`` = the
 RoboTHOR apartments. ``--types paper`` arranges the paper's 19 categories;
@@ -71,6 +76,7 @@ import numpy as np
 
 from ilcrf_pyro.arrangement.evaluation import (
     SCENARIOS,
+    HumanTermsChosen,
     OracleHumans,
     Tuned,
     cross_validate,
@@ -167,13 +173,26 @@ def run(args: argparse.Namespace) -> dict:
                              f"not among the models run ({', '.join(run_names)})")
         variants = [Tuned(v, grid) if v.name in tuned and not is_oracle(v.name) else v
                     for v in variants]
+    chosen = args.choose_human_terms.split(",") if args.choose_human_terms else []
+    if chosen:
+        missing = sorted(set(chosen) - set(run_names))
+        if missing:
+            raise ValueError(f"--choose-human-terms: {', '.join(missing)} not among the models "
+                             f"run ({', '.join(run_names)})")
+        if grid and set(chosen) & set(tuned):
+            raise ValueError(f"--choose-human-terms and --tune on the same models "
+                             f"({', '.join(sorted(set(chosen) & set(tuned)))}): choose one")
+        variants = [HumanTermsChosen(v) if v.name in chosen else v for v in variants]
     types = evaluated_types(rooms, args.types)
     folds = 2 if args.quick else args.folds
     experiment = {"dataset": args.dataset, "rooms": args.rooms, "types": args.types,
                   "num_rooms": len(rooms), "folds": folds, "seed": args.seed,
                   "quick": args.quick, **settings,
                   **({"tune": {"grid": grid, "models": tuned, "inner_folds": Tuned.inner_folds}}
-                     if grid else {})}
+                     if grid else {}),
+                  **({"human_terms_chosen": {"models": chosen,
+                                             "inner_folds": HumanTermsChosen.inner_folds}}
+                     if chosen else {})}
     tasks = results_folder(args.out / "tasks",
                            {**experiment, "models": [v.name for v in variants]},
                            resume=args.resume)
@@ -204,7 +223,7 @@ def variant_settings(variant) -> dict:
     """Every setting of a row's model (:meth:`ModelSpec.to_dict`): for a tuned row the
     settings before the choice (``selection`` holds what each fold chose), for an oracle
     row also where the occupants stood in for the humans."""
-    base = variant.variant if isinstance(variant, Tuned) else variant
+    base = variant.variant if isinstance(variant, (Tuned, HumanTermsChosen)) else variant
     spec = base.spec if isinstance(base, OracleHumans) else base
     out = spec.to_dict()
     if isinstance(base, OracleHumans):
@@ -338,8 +357,12 @@ def selection_markdown(selection: dict) -> list[str]:
              "|---|---|---|---|"]
     for name, choices in selection.items():
         for choice in choices:
-            scores = "; ".join(f"{json.dumps(c['settings'])}: {c['location_m']:.3f}"
-                               for c in choice["validation"])
+            validation = choice["validation"]
+            scores = "; ".join(  # Tuned: per candidate; HumanTermsChosen: per class on / off
+                f"{json.dumps(c['settings'])}: {c['location_m']:.3f}" for c in validation
+            ) if isinstance(validation, list) else "; ".join(
+                f"{cls} on {r['on']:.3f} / off {r['off']:.3f} ({r['objects']} objects)"
+                for cls, r in validation.items())
             lines.append(f"| {name} | {choice['fold']} | {json.dumps(choice['chosen'])} | "
                          f"{scores} |")
     return [*lines, ""]
@@ -385,6 +408,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--tune-models", default=None,
                         help="comma-separated variants that --tune applies to "
                              f"(default: {','.join(TUNED_MODELS)})")
+    parser.add_argument("--choose-human-terms", default=None, metavar="MODELS",
+                        help="comma-separated variants (with humans) whose classes' human "
+                             "terms are switched on or off per class on validation folds")
     add_task_options(parser)
     return parser
 

@@ -261,17 +261,39 @@ class AffordanceParams:
     constructor checks only the shape and dtype (it runs in inner loops and under
     autograd); :meth:`from_constrained` and :meth:`from_state_dict`, which read user
     data, also check the values.
+
+    ``weight``: optional ``(M,)`` factor weights w_m >= 0 (:meth:`with_weights`): the
+    human-object factor of a type-m object is psi_m^{w_m}, a log-linear weight as a CRF
+    gives each of its factors; w_m = 0 removes the human-object edges of type m. None
+    (the default, what learning produces and saves) is w = 1. It is a setting of the
+    testing phase: the MAP update and :meth:`state_dict` ignore it.
     """
 
-    __slots__ = ("unconstrained",)
+    __slots__ = ("unconstrained", "weight")
 
-    def __init__(self, unconstrained: Tensor):
+    def __init__(self, unconstrained: Tensor, weight: Tensor | None = None):
         if unconstrained.dim() != 2 or unconstrained.shape[1] != 8:
             raise ValueError(f"AffordanceParams needs an (M, 8) tensor, got "
                              f"{tuple(unconstrained.shape)}")
         if not unconstrained.is_floating_point():
             raise ValueError(f"AffordanceParams needs a floating tensor, got {unconstrained.dtype}")
+        if weight is not None and weight.shape != unconstrained.shape[:1]:
+            raise ValueError(f"AffordanceParams: weight must be ({unconstrained.shape[0]},), "
+                             f"got {tuple(weight.shape)}")
         self.unconstrained = unconstrained
+        self.weight = weight
+
+    def with_weights(self, weight) -> AffordanceParams:
+        """The same Theta with factor weights ``weight`` ``(M,)`` (finite, >= 0; None: 1)."""
+        if weight is None:
+            return AffordanceParams(self.unconstrained)
+        weight = torch.as_tensor(weight, dtype=self.dtype, device=self.device).reshape(-1)
+        bad = ~torch.isfinite(weight) | (weight < 0)
+        _raise_first_bad(bad, weight, "weight", "finite and >= 0")
+        if weight.shape != (self.num_types,):
+            raise ValueError(f"AffordanceParams: weight must have one value per type "
+                             f"({self.num_types}), got {tuple(weight.shape)}")
+        return AffordanceParams(self.unconstrained, weight)
 
     @classmethod
     def from_constrained(cls, *, mu_d, sigma_d, mu_r, kappa_r, mu_o, kappa_o, mu_v, sigma_v,
@@ -314,8 +336,12 @@ class AffordanceParams:
 
     @classmethod
     def cat(cls, params: Sequence[AffordanceParams]) -> AffordanceParams:
-        """Concatenate the types of several :class:`AffordanceParams`."""
-        return cls(torch.cat([p.unconstrained for p in params], dim=0))
+        """Concatenate the types of several :class:`AffordanceParams` (weights too, where
+        any has them)."""
+        weights = None if all(p.weight is None for p in params) else torch.cat(
+            [p.unconstrained.new_ones(p.num_types) if p.weight is None else p.weight
+             for p in params])
+        return cls(torch.cat([p.unconstrained for p in params], dim=0), weights)
 
     def state_dict(self) -> dict[str, Tensor]:
         """Plain tensors, loadable with ``torch.load(..., weights_only=True)``."""
@@ -324,12 +350,15 @@ class AffordanceParams:
     def to(self, device: torch.device | str | None = None,
            dtype: torch.dtype | None = None) -> AffordanceParams:
         """A copy on another device and/or dtype."""
-        return AffordanceParams(self.unconstrained.to(device=device, dtype=dtype))
+        weight = None if self.weight is None else self.weight.to(device=device, dtype=dtype)
+        return AffordanceParams(self.unconstrained.to(device=device, dtype=dtype), weight)
 
     def __getitem__(self, index) -> AffordanceParams:
         """Select types (an int keeps the type axis: ``params[2].num_types == 1``)."""
         selected = self.unconstrained[index]
-        return AffordanceParams(selected.unsqueeze(0) if selected.dim() == 1 else selected)
+        weight = None if self.weight is None else self.weight[index].reshape(-1)
+        return AffordanceParams(selected.unsqueeze(0) if selected.dim() == 1 else selected,
+                                weight)
 
     def __len__(self) -> int:
         return self.num_types
@@ -421,7 +450,8 @@ def check_density(density: str) -> str:
 def affordance_log_density(features: RelativeFeatures, params: AffordanceParams,
                            types: Tensor | None = None, *,
                            density: str = DEFAULT_DENSITY) -> Tensor:
-    """log psi_ho (Eq. 2-6), fully normalised.
+    """log psi_ho (Eq. 2-6), fully normalised (times the type's factor weight where
+    ``params`` has weights, :meth:`AffordanceParams.with_weights`).
 
     Args:
         features: :class:`RelativeFeatures` of shape ``F``.
@@ -452,10 +482,11 @@ def _log_psi(geometry: tuple[Tensor, ...], params: AffordanceParams,
     cancellation.
     """
     if types is None:
-        theta = params.unconstrained
+        theta, weight = params.unconstrained, params.weight
         geometry = tuple(t.unsqueeze(-1) for t in geometry)
     else:
         theta = params.unconstrained[types]
+        weight = None if params.weight is None else params.weight[types]
     log_d, cos_r, sin_r, cos_o, sin_o, v = geometry
     mu_d, log_sigma_d, mu_r, log_kappa_r, mu_o, log_kappa_o, mu_v, log_sigma_v = theta.unbind(-1)
     kappa_r, kappa_o = log_kappa_r.exp(), log_kappa_o.exp()
@@ -465,9 +496,10 @@ def _log_psi(geometry: tuple[Tensor, ...], params: AffordanceParams,
     z_v = (v - mu_v) * torch.exp(-log_sigma_v)
     # LogNormal's own 1/d, and for a density over location the Jacobian's 1/d as well
     jacobian = log_d + log_d if density == "location" else log_d
-    return -(normaliser + jacobian + 0.5 * (z_d * z_d + z_v * z_v
-                                            + kappa_r * _chord2(cos_r, sin_r, mu_r)
-                                            + kappa_o * _chord2(cos_o, sin_o, mu_o)))
+    out = -(normaliser + jacobian + 0.5 * (z_d * z_d + z_v * z_v
+                                           + kappa_r * _chord2(cos_r, sin_r, mu_r)
+                                           + kappa_o * _chord2(cos_o, sin_o, mu_o)))
+    return out if weight is None else out * weight
 
 
 def _chord2(cos_x: Tensor, sin_x: Tensor, mu: Tensor) -> Tensor:

@@ -416,7 +416,7 @@ class ILCRFState:
         omega, theta = self.omega, self.theta
         if not omega_fixed:
             omega, type_order = canonicalize(self.omega, self.theta.num_types)
-            theta = AffordanceParams(self.theta.unconstrained[type_order])
+            theta = self.theta[type_order]
         return ILCRFState(z, self.h[human_order], omega, theta)
 
 
@@ -449,7 +449,9 @@ def ilcrf_model(obj_position: Tensor, obj_yaw: Tensor, candidates: HumanCandidat
         alpha_psi: concentration of the affordance types' DP, > 0.
         prior: B_psi.
         theta: Theta of the M type slots, observed at the ``theta`` site (learned
-            affordances at test time); default sampled from B_psi.
+            affordances at test time), with its factor weights if it has them
+            (:meth:`~ilcrf_pyro.affordances.AffordanceParams.with_weights`); default
+            sampled from B_psi.
         omega: ``(N,)`` long, fixed types (training: the class index of each object),
             any labels in ``[0, M)``; default sampled from CRP(alpha_psi).
         num_types: M, the number of type slots: default ``theta.num_types`` if theta is
@@ -488,7 +490,8 @@ def ilcrf_model(obj_position: Tensor, obj_yaw: Tensor, candidates: HumanCandidat
     with pyro.plate("types", inputs.num_types):
         base = AffordanceBase(prior.to(obj_position.device, obj_position.dtype))
         observed = None if theta is None else theta.unconstrained
-        params = AffordanceParams(pyro.sample("theta", base, obs=observed))
+        params = AffordanceParams(pyro.sample("theta", base, obs=observed),
+                                  None if theta is None else theta.weight)
 
     human = h[z]
     features = relative_features(obj_position, obj_yaw, reference[human], human_yaw[human])

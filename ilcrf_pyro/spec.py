@@ -208,7 +208,8 @@ class ModelSpec:
                 "sitting_share": self.sitting_share, "context_form": self.context_form,
                 "context_prior": self.context_prior, "engine": self.engine.name,
                 **options, "learning": dataclasses.asdict(self.learning),
-                "arrangement": dataclasses.asdict(self.arrangement)}
+                "arrangement": {**dataclasses.asdict(self.arrangement),
+                                "human_weights": dict(self.arrangement.human_weights)}}
 
     @classmethod
     def from_dict(cls, data: dict, *, source: str = "",

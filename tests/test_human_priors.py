@@ -9,6 +9,7 @@ against their formulas written out.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 
@@ -35,15 +36,18 @@ from ilcrf_pyro.human_priors import (
     PerObjectHumans,
     human_prior,
 )
+from ilcrf_pyro.humans import HumanCandidates
 from ilcrf_pyro.inference import (
     GibbsProblem,
     Placements,
     init_state,
     log_joint,
+    new_human_log_marginal,
     sweep,
     update_h,
     update_z,
     update_zy,
+    with_theta,
 )
 from ilcrf_pyro.model import canonicalize, log_dirichlet_categorical, log_eppf
 
@@ -231,6 +235,51 @@ def test_update_zy_is_pure_and_deterministic():
     np.testing.assert_allclose(a.log_psi.numpy(), log_psi_table(
         a.obj_position, a.obj_yaw, problem.reference, problem.human_yaw, a.theta,
         types=a.omega).numpy())
+
+
+def test_integrated_new_human_marginal_sums_b_h_psi_over_c():
+    """new_human_log_marginal against its formula, written out over C (B_h not uniform:
+    a sitting share); objects with the same type and placements share a row."""
+    problem, position, yaw, theta, omega = tiny("dp", new_humans="integrated")
+    candidates = make_candidates(C, seed=3)
+    seated = HumanCandidates.from_tensors(candidates.xy, candidates.z, candidates.yaw,
+                                          torch.tensor([0, 3, 4]), dtype=DT,
+                                          sitting_share=0.7)
+    assert not seated.is_uniform
+    valid = problem.placements.valid.clone()
+    valid[0, 1] = False  # object 0's candidates as object 2's; object 1 has another type
+    places = dataclasses.replace(problem.placements, valid=valid)
+    problem = dataclasses.replace(problem, candidates=seated, placements=places)
+    state = init_state(problem, position, yaw, theta, omega, torch.Generator().manual_seed(0))
+    table = new_human_log_marginal(state, torch.tensor([0, 1, 2])).numpy()
+    for i in range(N):
+        psi = log_psi_table(places.position[i], places.yaw[i], problem.reference,
+                            problem.human_yaw, theta, types=omega[i].expand(P)).numpy()
+        expected = np.log(np.exp(psi + seated.log_base().numpy()[None]).sum(1))
+        expected[~valid[i].numpy()] = -np.inf
+        np.testing.assert_allclose(table[i], expected, rtol=1e-12)
+    np.testing.assert_array_equal(table[0], table[2])
+    assert not np.allclose(table[1][valid[1].numpy()], table[0][valid[1].numpy()])
+    only = new_human_log_marginal(state, torch.tensor([2])).numpy()
+    assert np.isneginf(only[:2]).all() and np.array_equal(only[2], table[2])
+
+
+def test_integrated_table_is_kept_and_cleared_with_theta():
+    problem, position, yaw, theta, omega = tiny("dp", new_humans="integrated")
+    generator = torch.Generator().manual_seed(1)
+    state = init_state(problem, position, yaw, theta, omega, generator)
+    assert state.new_human_table is None
+    state, _ = update_zy(state, generator)
+    table = state.new_human_table
+    np.testing.assert_array_equal(table.numpy(), new_human_log_marginal(
+        state, torch.tensor([2])).numpy())
+    again, _ = update_zy(state, generator)
+    assert again.new_human_table is table  # computed once per chain
+    assert with_theta(again, sharp_theta(2)).new_human_table is None
+    auxiliary = init_state(tiny("dp")[0], position, yaw, theta, omega, generator)
+    assert update_zy(auxiliary, generator)[0].new_human_table is None
+    with pytest.raises(ValueError, match="new_humans must be one of"):
+        tiny("dp", new_humans="exact")
 
 
 def test_bad_human_prior_settings_are_named():

@@ -26,8 +26,9 @@ baselines of Section 6.2 are other human priors, other engines, or psi_oo switch
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -66,6 +67,13 @@ class ArrangementSettings:
         new_humans: how the chain engines' (z, y) update offers an object a new human:
             ``"auxiliary"`` (m draws from B_h, Algorithm 8) or ``"integrated"`` (summed
             over C; :func:`~ilcrf_pyro.inference.updates.update_zy`).
+        human_weights: ``{class: w}`` (given as a table; kept as sorted ``(class, w)``
+            pairs, so that the settings stay hashable), the weight of each learned
+            class's human-object factor at test, psi^w
+            (:meth:`~ilcrf_pyro.affordances.AffordanceParams.with_weights`; w = 0: the
+            class's objects ignore the humans); the key ``"*"`` sets the weight of the
+            classes not named; unnamed classes have w = 1. A name that is no learned
+            class of the model is an error when it arranges.
     """
 
     num_sweeps: int = 40
@@ -75,6 +83,7 @@ class ArrangementSettings:
     human_grid_step: float = 0.25
     mode_radius: float = 0.25
     new_humans: str = NEW_HUMANS[0]
+    human_weights: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         if not (isinstance(self.num_sweeps, int) and isinstance(self.burn_in, int)
@@ -86,6 +95,48 @@ class ArrangementSettings:
         for key in ("grid_step", "human_grid_step", "mode_radius"):
             check_positive(key, getattr(self, key))
         check_new_humans(self.new_humans)
+        object.__setattr__(self, "human_weights", check_weights(self.human_weights))
+
+    def class_weights(self, classes: Sequence[str]) -> list[float] | None:
+        """The weight of each of ``classes`` (:attr:`human_weights`), or None when all are 1.
+
+        Raises:
+            ValueError: a name in :attr:`human_weights` that is not in ``classes``.
+        """
+        table = dict(self.human_weights)
+        unknown = sorted(set(table) - set(classes) - {ALL_CLASSES})
+        if unknown:
+            raise ValueError(f"human_weights: {unknown[0]!r} is not a learned class; the "
+                             f"model's classes are {sorted(classes)}")
+        default = table.get(ALL_CLASSES, 1.0)
+        weights = [table.get(name, default) for name in classes]
+        return None if all(w == 1.0 for w in weights) else weights
+
+
+#: The key of :attr:`ArrangementSettings.human_weights` for every class not named.
+ALL_CLASSES = "*"
+
+
+def check_weights(weights) -> tuple[tuple[str, float], ...]:
+    """Sorted ``(class, float(w))`` pairs from a mapping (or pairs) of names to finite
+    numbers >= 0, else a ``ValueError`` naming the entry."""
+    if not isinstance(weights, Mapping):
+        try:
+            weights = dict(weights)
+        except (TypeError, ValueError):
+            raise ValueError(f"human_weights must be a table of class names to weights, "
+                             f"got {weights!r}") from None
+    out = {}
+    for name, weight in weights.items():
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"human_weights: class names must be non-empty strings, got "
+                             f"{name!r}")
+        if isinstance(weight, bool) or not isinstance(weight, (int, float)) or not (
+                math.isfinite(weight) and weight >= 0):
+            raise ValueError(f"human_weights[{name!r}] must be a finite number >= 0, got "
+                             f"{weight!r}")
+        out[name] = float(weight)
+    return tuple(sorted(out.items()))
 
 
 @dataclass(frozen=True, eq=False)

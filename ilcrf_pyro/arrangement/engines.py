@@ -94,8 +94,9 @@ def chain_nodes(task: ArrangementTask, context: ObjectContext | None) -> ChainNo
         def label(category: str) -> str:
             return SHARED_CLASS
     else:
-        prior, theta = model.affordances.prior, model.affordances.theta
-        classes, label = model.affordances.classes, model.affordance_class
+        prior, classes = model.affordances.prior, model.affordances.classes
+        theta = model.affordances.theta.with_weights(settings.class_weights(classes))
+        label = model.affordance_class
     learned = set(classes)
     fixed = [obj for obj in scene.objects if label(obj.category) in learned]
     node_categories = [obj.category for obj in fixed] + categories

@@ -24,7 +24,8 @@
 * Nested selection (:class:`Tuned`): a variant whose settings are chosen per outer fold
   among a grid, by the mean location error on validation folds cut from that fold's
   training rooms (the test rooms are never seen); the output records the choice and
-  every candidate's validation errors.
+  every candidate's validation errors. :class:`HumanTermsChosen` chooses the same way,
+  per learned class, whether the class's human-object factor is on or off.
 * Paired comparisons (:func:`paired_comparison`): two variants are compared task by task
   (the same fold, seed, room, scenario and requested categories), with the Wilcoxon
   signed-rank test of the per-task errors, not by their means against a fold std.
@@ -42,17 +43,21 @@ import math
 import os
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 from scipy import stats
 
-from ilcrf_pyro.arrangement.algorithm import ArrangementSettings
+from ilcrf_pyro.arrangement.algorithm import ALL_CLASSES, ArrangementSettings
 from ilcrf_pyro.arrangement.placements import SupportModel, placement_candidates
 from ilcrf_pyro.distributed import Task, run_tasks
 from ilcrf_pyro.humans import HumanCandidates
 from ilcrf_pyro.scene import Scene
 from ilcrf_pyro.spec import ModelSpec
+
+if TYPE_CHECKING:
+    from ilcrf_pyro.arrangement.fitted import FittedModel
 
 SCENARIOS = ("partially_filled", "empty")
 
@@ -165,6 +170,69 @@ class Tuned:
         return dict(self.grid[best]), scores
 
 
+@dataclass(frozen=True, eq=False)
+class HumanTermsChosen:
+    """``variant`` with each learned class's human-object factor on (w = 1) or off (w = 0:
+    its objects ignore the humans), chosen per class on validation folds cut from each
+    outer fold's training rooms (nested cross-validation; the test rooms are never seen).
+
+    Attributes:
+        variant: a model with humans.
+        inner_folds: validation folds cut from each outer fold's training rooms.
+
+    In each outer fold the variant is fitted on the other inner folds and arranges each
+    validation fold twice, with every human term on and with all of them off
+    (``human_weights = {"*": 0}``, :class:`~ilcrf_pyro.arrangement.algorithm.
+    ArrangementSettings`); a class's term is switched off where its objects' mean
+    location error, pooled over the scenarios and the validation folds, is lower without
+    it. The two arrangements of a validation fold share one fit. The choice is refitted
+    on all the training rooms and tested; the output records, per class, both validation
+    errors and the number of objects behind them.
+    """
+
+    variant: ModelSpec
+    inner_folds: int = 3
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.variant, ModelSpec) or not self.variant.uses_humans:
+            raise ValueError(f"HumanTermsChosen: the variant must be a model with humans, got "
+                             f"{getattr(self.variant, 'name', self.variant)!r}")
+        if isinstance(self.inner_folds, bool) or not isinstance(self.inner_folds, int) or \
+                self.inner_folds < 2:
+            raise ValueError(f"HumanTermsChosen {self.name!r}: inner_folds must be an integer "
+                             f">= 2, got {self.inner_folds!r}")
+
+    @property
+    def name(self) -> str:
+        return self.variant.name
+
+    def candidate(self, settings: dict) -> ModelSpec:
+        """The variant with ``settings`` (the chosen ``human_weights``)."""
+        return self.variant.with_settings(**settings)
+
+    def select(self, train: Sequence[Scene], scenarios: Sequence[str],
+               types: Iterable[str] | None, known: Sequence[str] | None,
+               seed: int) -> tuple[dict, dict]:
+        """``({"human_weights": {class: 0.0, ...}}, {class: {"on", "off", "objects"}})``:
+        the classes switched off and every class's validation location errors."""
+        totals: dict[str, np.ndarray] = {}
+        for part in folds(train, self.inner_folds, seed):
+            inner_train = [room for i, room in enumerate(train) if i not in set(part)]
+            fitted = self.variant.fit(inner_train)
+            evaluated = _evaluated(fitted, types, known)
+            validation = [train[i] for i in part]
+            for column, weights in enumerate(({}, {ALL_CLASSES: 0.0})):
+                rows = arranged_rows(fitted, validation, scenarios, evaluated, seed=seed,
+                                     human_weights=weights)
+                for cat, (location, _, count) in category_errors(rows).items():
+                    total = totals.setdefault(fitted.affordance_class(cat), np.zeros((2, 2)))
+                    total[column] += (location, count)
+        record = {name: {"on": float(t[0, 0] / t[0, 1]), "off": float(t[1, 0] / t[1, 1]),
+                         "objects": int(t[0, 1])} for name, t in sorted(totals.items())}
+        off = {name: 0.0 for name, r in record.items() if r["off"] < r["on"]}
+        return {"human_weights": off}, record
+
+
 def folds(rooms: Sequence[Scene], num_folds: int, seed: int = 0) -> list[list[int]]:
     """Room indices of each test fold: a seeded permutation cut into ``num_folds`` parts."""
     if len(rooms) < 2:
@@ -240,24 +308,26 @@ def score(categories: list[str], predicted: np.ndarray, truth: np.ndarray,
     return float(np.mean([r[0] for r in rows])), float(np.mean([r[1] for r in rows]))
 
 
-def evaluate_fold(variant: ModelSpec | OracleHumans | Tuned, train: Sequence[Scene],
+def evaluate_fold(variant: ModelSpec | OracleHumans | Tuned | HumanTermsChosen,
+                  train: Sequence[Scene],
                   test: Sequence[Scene], scenarios: Sequence[str], types: Iterable[str] | None,
                   *, known: Sequence[str] | None = None, seed: int = 0) -> dict:
     """Fit ``variant`` on ``train``; arrange every task of ``test``.
 
     Args:
         variant: a model, a model with oracle humans (:class:`OracleHumans`) or one whose
-            settings are chosen on validation folds of ``train`` (:class:`Tuned`).
+            settings are chosen on validation folds of ``train`` (:class:`Tuned`,
+            :class:`HumanTermsChosen`).
         known: the types to evaluate (default: those the fitted variant can place,
             within ``types``).
 
     Returns ``{"categories": [...], "rows": [{"room", "scenario", "categories",
-    "predicted", "truth", "location_m", "height_m"}, ...]}``, for a :class:`Tuned`
-    variant also ``"selection": {"chosen": settings, "validation": [...]}``
-    (:meth:`Tuned.select`).
+    "predicted", "truth", "location_m", "height_m"}, ...]}``, for a :class:`Tuned` or
+    :class:`HumanTermsChosen` variant also ``"selection": {"chosen": settings,
+    "validation": ...}`` (their ``select``).
     """
     torch.set_num_threads(1)
-    if isinstance(variant, Tuned):
+    if isinstance(variant, (Tuned, HumanTermsChosen)):
         chosen, validation = variant.select(train, scenarios, types, known, seed)
         output = evaluate_fold(variant.candidate(chosen), train, test, scenarios, types,
                                known=known, seed=seed)
@@ -266,11 +336,27 @@ def evaluate_fold(variant: ModelSpec | OracleHumans | Tuned, train: Sequence[Sce
     spec = variant if oracle is None else oracle.spec
     fitted = spec.fit(train, human_sets=None if oracle is None or not oracle.in_learning else {
         room.id: oracle.room_humans(room) for room in train})
-    grid = {"grid_step": spec.arrangement.grid_step, "num_yaws": spec.arrangement.num_yaws}
+    evaluated = _evaluated(fitted, types, known)
+    return {"categories": sorted(evaluated),
+            "rows": arranged_rows(fitted, test, scenarios, evaluated, seed=seed, oracle=oracle)}
+
+
+def _evaluated(fitted: FittedModel, types: Iterable[str] | None,
+               known: Sequence[str] | None) -> set[str]:
     evaluated = set(fitted.categories) if known is None else set(known) & set(
         fitted.categories)
-    if types is not None:
-        evaluated &= set(types)
+    return evaluated if types is None else evaluated & set(types)
+
+
+def arranged_rows(fitted: FittedModel, test: Sequence[Scene], scenarios: Sequence[str],
+                  evaluated: Iterable[str], *, seed: int = 0,
+                  oracle: OracleHumans | None = None, **overrides) -> list[dict]:
+    """Every task of ``test`` (:func:`tasks`) arranged by ``fitted`` (``overrides``: settings
+    of these arrangements only, as :func:`~ilcrf_pyro.arrangement.algorithm.arrange`
+    takes them): ``[{"room", "scenario", "categories", "predicted", "truth",
+    "location_m", "height_m"}]``. Task t of room r is seeded ``seed + 1000 r + t``."""
+    settings = fitted.spec.arrangement
+    grid = {"grid_step": settings.grid_step, "num_yaws": settings.num_yaws}
     rows = []
     for room_index, room in enumerate(test):
         for scenario in scenarios:
@@ -279,14 +365,33 @@ def evaluate_fold(variant: ModelSpec | OracleHumans | Tuned, train: Sequence[Sce
                 result = fitted.arrange(
                     scene, categories, seed=seed + 1000 * room_index + task_index,
                     humans=None if oracle is None or not oracle.at_test
-                    else oracle.room_humans(room))
+                    else oracle.room_humans(room), **overrides)
                 predicted = np.array([p.position for p in result.placements])
                 location, height = score(categories, predicted, truth)
                 rows.append({"room": room.id, "scenario": scenario, "categories": categories,
                              "predicted": predicted.round(4).tolist(),
                              "truth": truth.round(4).tolist(), "location_m": location,
                              "height_m": height})
-    return {"categories": sorted(evaluated), "rows": rows}
+    return rows
+
+
+def category_errors(rows: Sequence[dict]) -> dict[str, list[float]]:
+    """``{category: [sum of location errors, sum of height errors, objects]}`` over the
+    predicted objects of ``rows`` (each against the nearest true instance of its type, as
+    :func:`score` scores them)."""
+    out: dict[str, list[float]] = {}
+    for row in rows:
+        categories = np.asarray(row["categories"])
+        predicted, truth = np.asarray(row["predicted"]), np.asarray(row["truth"])
+        for cat in sorted(set(categories.tolist())):
+            mask = categories == cat
+            location, height = placement_errors(predicted[mask], truth[mask])
+            total = out.setdefault(cat, [0.0, 0.0, 0])
+            count = int(mask.sum())
+            total[0] += location * count
+            total[1] += height * count
+            total[2] += count
+    return out
 
 
 def fold_means(rows: list[dict], scenario: str) -> tuple[float, float]:
@@ -301,7 +406,8 @@ def fold_means(rows: list[dict], scenario: str) -> tuple[float, float]:
     return float(np.mean([r[0] for r in rooms])), float(np.mean([r[1] for r in rooms]))
 
 
-def cross_validate(variants: Sequence[ModelSpec | OracleHumans | Tuned], rooms: Sequence[Scene], *,
+def cross_validate(variants: Sequence[ModelSpec | OracleHumans | Tuned | HumanTermsChosen],
+                   rooms: Sequence[Scene], *,
                    num_folds: int = 5, scenarios: Sequence[str] = SCENARIOS,
                    types: Iterable[str] | None = None, seed: int = 0,
                    seeds: Sequence[int] | None = None, workers: int | None = 1,
@@ -329,11 +435,10 @@ def cross_validate(variants: Sequence[ModelSpec | OracleHumans | Tuned], rooms: 
     "height_std", "per_fold": [[loc, height], ...]}}}, "folds": [[room ids]],
     "categories": {fold: [...]}, "predictions": {name: [rows with "fold", "seed"]},
     "seeds": [...], "selection": {name: [{"fold", "seed", "chosen", "validation"}]} (the
-    :class:`Tuned` variants' choices), "failures": [{"fold", "model", "seed", "error"},
-    ...]}``; with more
-    than one seed a row also has ``"per_seed"`` (``[loc, height]`` per seed, means over
-    folds). A failed task's rows are missing; a statistic is None (JSON null) where no
-    fold had a task of its scenario.
+    :class:`Tuned` and :class:`HumanTermsChosen` variants' choices), "failures":
+    [{"fold", "model", "seed", "error"}, ...]}``; with more than one seed a row also has
+    ``"per_seed"`` (``[loc, height]`` per seed, means over folds). A failed task's rows
+    are missing; a statistic is None (JSON null) where no fold had a task of its scenario.
     """
     names = [v.name for v in variants]
     if len(set(names)) != len(names):

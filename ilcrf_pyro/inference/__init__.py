@@ -27,6 +27,7 @@ from ilcrf_pyro.inference.chain import (
     sweep,
 )
 from ilcrf_pyro.inference.problem import (
+    NEW_HUMANS,
     GibbsProblem,
     GibbsState,
     Placements,
@@ -38,6 +39,7 @@ from ilcrf_pyro.inference.updates import (
     UPDATES,
     expected_human_features,
     map_theta,
+    new_human_log_marginal,
     update_h,
     update_omega,
     update_theta,
@@ -49,6 +51,7 @@ from ilcrf_pyro.inference.updates import (
 )
 
 __all__ = [
+    "NEW_HUMANS",
     "PHASES",
     "UPDATES",
     "Chain",
@@ -63,6 +66,7 @@ __all__ = [
     "init_state",
     "log_joint",
     "map_theta",
+    "new_human_log_marginal",
     "resolve_updates",
     "sweep",
     "update_h",
