@@ -527,12 +527,12 @@ def log_joint(state: ILCRFState, obj_position: Tensor, obj_yaw: Tensor,
                   finite_types=type_concentration is not None)
     state.check(obj_position.shape[0], len(candidates),
                 omega_fixed=omega_fixed or type_concentration is not None)
-    data = {"z": state.z, "h": state.h, "theta": state.theta.unconstrained}
+    data = {"z": state.z, "h": state.h}
     if not omega_fixed:
         data["omega"] = state.omega
     trace = poutine.trace(poutine.condition(ilcrf_model, data=data)).get_trace(
         obj_position, obj_yaw, candidates, alpha_h=alpha_h, alpha_psi=alpha_psi, prior=prior,
-        omega=omega, num_types=state.theta.num_types,
+        theta=state.theta, omega=omega, num_types=state.theta.num_types,
         object_potentials=object_potentials, type_concentration=type_concentration,
         affordance_density=affordance_density)
     return trace.log_prob_sum()

@@ -220,6 +220,41 @@ def test_select_cat_to_and_state_dict(tmp_path):
     assert "sigma_d=" in repr(params)
 
 
+def test_factor_weights_scale_the_log_density_and_follow_the_types():
+    """psi^w: w times log psi per type (w = 0: no factor); selection, cat and to keep the
+    weights, the state dict (what learning saves) has none."""
+    generator = torch.Generator().manual_seed(3)
+    params = random_params(3, generator)
+    weight = tensor(0.0, 0.5, 1.0)
+    weighted = params.with_weights(weight)
+    features = relative_features(torch.rand(6, 3, generator=generator, dtype=torch.float64) * 2,
+                                 torch.rand(6, generator=generator, dtype=torch.float64),
+                                 torch.zeros(6, 3, dtype=torch.float64) + 0.5,
+                                 torch.zeros(6, dtype=torch.float64))
+    plain = affordance_log_density(features, params)  # (6, 3)
+    torch.testing.assert_close(affordance_log_density(features, weighted), plain * weight)
+    types = torch.tensor([0, 1, 2, 2, 1, 0])
+    torch.testing.assert_close(affordance_log_density(features, weighted, types),
+                               plain[torch.arange(6), types] * weight[types])
+    table = log_psi_table(features_points := torch.rand(4, 3, generator=generator,
+                                                        dtype=torch.float64),
+                          torch.zeros(4, dtype=torch.float64),
+                          torch.rand(5, 3, dtype=torch.float64, generator=generator),
+                          torch.zeros(5, dtype=torch.float64), weighted,
+                          types=torch.tensor([1, 1, 2, 0]))
+    assert features_points.shape == (4, 3)
+    assert torch.all(table[3] == 0) and torch.all(table[0] != 0)
+    assert torch.equal(weighted[1:].weight, weight[1:]) and weighted[2].weight.tolist() == [1.0]
+    assert AffordanceParams.cat([params, weighted]).weight.tolist() == [1, 1, 1, 0, 0.5, 1]
+    assert AffordanceParams.cat([params, params]).weight is None
+    assert weighted.to(dtype=torch.float32).weight.dtype == torch.float32
+    assert set(weighted.state_dict()) == {"unconstrained"}
+    assert params.with_weights(None).weight is None
+    for bad in ([1.0, -0.5, 1.0], [1.0, math.nan, 1.0], [1.0, 1.0]):
+        with pytest.raises(ValueError, match="weight"):
+            params.with_weights(bad)
+
+
 @pytest.mark.parametrize(("field", "bad"), [
     ("kappa_r", 0.0), ("kappa_o", -1.0), ("sigma_d", 0.0), ("sigma_v", -0.1),
     ("mu_d", math.nan), ("mu_r", math.inf), ("sigma_v", math.nan), ("kappa_r", math.inf),

@@ -21,8 +21,10 @@ from scipy import stats
 from ilcrf_pyro.arrangement import SupportModel, fitted
 from ilcrf_pyro.arrangement.evaluation import (
     SCENARIOS,
+    HumanTermsChosen,
     OracleHumans,
     Tuned,
+    category_errors,
     cross_validate,
     fold_means,
     folds,
@@ -310,6 +312,88 @@ def test_tuned_settings_are_chosen_inside_the_training_rooms(monkeypatch):
         Tuned(load_model("chance"), grid, inner_folds=1)
     with pytest.raises(ValueError, match="non-empty"):
         Tuned(load_model("chance"), [])
+
+
+def test_category_errors_pool_the_objects_of_each_type():
+    row = {"categories": ["a", "b", "a"], "predicted": [[0, 4, 0], [2, 0, 0.5], [0, 1, 1]],
+           "truth": [[0, 0, 1], [3, 0, 0.5], [0, 2, 1]]}
+    errors = category_errors([row, row])
+    assert errors["a"] == pytest.approx([2 * (2.0 + 1.0), 2 * (1.0 + 0.0), 4])  # nearest a
+    assert errors["b"] == pytest.approx([2.0, 0.0, 2])
+
+
+QUICK_HUMANS = {"num_sweeps": 6, "burn_in": 2, "grid_step": 0.3, "num_yaws": 4,
+                "human_grid_step": 0.5, "num_iterations": 2}
+
+
+def test_human_terms_are_chosen_per_class_inside_the_training_rooms(monkeypatch):
+    """HumanTermsChosen: per class, the validation error with every human term on against
+    all off, pooled over the inner folds; the terms where off wins are off in the refit."""
+    from ilcrf_pyro.arrangement import evaluation
+
+    rooms = make_synthetic(6, seed=4)
+    arranged, finals = [], []
+    rows_of, evaluate = evaluation.arranged_rows, evaluation.evaluate_fold
+
+    def spy_rows(fitted_model, test, *args, **kwargs):
+        rows = rows_of(fitted_model, test, *args, **kwargs)
+        arranged.append((kwargs.get("human_weights"), rows))
+        return rows
+
+    def spy_fold(variant, train, test, *args, **kwargs):
+        if isinstance(variant, ModelSpec):
+            finals.append(variant.arrangement.human_weights)
+        return evaluate(variant, train, test, *args, **kwargs)
+
+    monkeypatch.setattr(evaluation, "arranged_rows", spy_rows)
+    monkeypatch.setattr(evaluation, "evaluate_fold", spy_fold)
+    chosen = HumanTermsChosen(load_model("ilcrf_h", **QUICK_HUMANS), inner_folds=2)
+    result = cross_validate([chosen], rooms, num_folds=2, scenarios=SCENARIOS, progress=False)
+    choices = result["selection"]["ilcrf_h"]
+    assert [c["fold"] for c in choices] == [0, 1] and len(finals) == 2
+    for fold, choice in enumerate(choices):
+        calls = arranged[5 * fold:5 * fold + 5]  # 2 inner folds x (on, off), then the test
+        assert [weights for weights, _ in calls[:4]] == [{}, {"*": 0.0}] * 2
+        for column, weights in enumerate(({}, {"*": 0.0})):
+            pooled = {}
+            for given, rows in calls[:4]:
+                if given == weights:
+                    for cat, (loc, _, n) in category_errors(rows).items():
+                        total = pooled.setdefault(cat, [0.0, 0])
+                        total[0] += loc
+                        total[1] += n
+            for cat, (loc, n) in pooled.items():
+                record = choice["validation"][cat]
+                assert record["on" if column == 0 else "off"] == pytest.approx(loc / n)
+                assert record["objects"] == n
+        off = {c: 0.0 for c, r in choice["validation"].items() if r["off"] < r["on"]}
+        assert choice["chosen"] == {"human_weights": off}
+        assert dict(finals[fold]) == off
+    with pytest.raises(ValueError, match="a model with humans"):
+        HumanTermsChosen(load_model("crf"))
+    with pytest.raises(ValueError, match="inner_folds"):
+        HumanTermsChosen(load_model("ilcrf"), inner_folds=1)
+
+
+def test_table3_choose_human_terms_records_the_choices(tmp_path):
+    done, _ = run_script("arrangement.py", "--dataset", "synthetic", "--out", str(tmp_path),
+                         "--quick", "--workers", "1", "--models", "crf,ilcrf_h", "--no-oracle",
+                         "--choose-human-terms", "ilcrf_h", timeout=300)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((tmp_path / "table3.json").read_text())
+    assert summary["settings"]["human_terms_chosen"] == {"models": ["ilcrf_h"],
+                                                         "inner_folds": 3}
+    assert set(summary["selection"]) == {"ilcrf_h"}
+    for choice in summary["selection"]["ilcrf_h"]:
+        off = {c: 0.0 for c, r in choice["validation"].items() if r["off"] < r["on"]}
+        assert choice["chosen"] == {"human_weights": off}
+    assert "on " in (tmp_path / "table3.md").read_text()
+    for args, message in ((["--choose-human-terms", "ilcrf"], "not among the models run"),
+                          (["--choose-human-terms", "ilcrf_h", "--tune", "alpha_h=1,2",
+                            "--tune-models", "ilcrf_h"], "choose one")):
+        done, _ = run_script("arrangement.py", "--dataset", "synthetic", "--out",
+                             str(tmp_path / "bad"), "--quick", "--models", "ilcrf_h", *args)
+        assert done.returncode == 2 and message in done.stderr
 
 
 def test_table3_tune_chooses_on_validation_folds(tmp_path):

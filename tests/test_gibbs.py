@@ -150,6 +150,23 @@ def test_kernel_log_joint_with_sitting_share_equals_pyro_trace(omega_mode, seed)
                                           abs=1e-8)
 
 
+@pytest.mark.parametrize("omega_mode", ["fixed", "dp"])
+def test_kernel_log_joint_with_factor_weights_equals_pyro_trace(omega_mode):
+    """Theta with factor weights (psi^w): the kernels' tables and the Pyro model weigh the
+    human-object factors alike; the weights change the psi terms only."""
+    state, _ = random_state(4, omega_mode)
+    weights = torch.linspace(0.0, 1.5, state.theta.num_types, dtype=DT)
+    weighted = inference.with_theta(state, state.theta.with_weights(weights))
+    model_state = ILCRFState(weighted.z, weighted.h, weighted.omega, weighted.theta)
+    expected = trace_log_joint(model_state, state.obj_position, state.obj_yaw, state.problem,
+                               omega_mode)
+    assert float(inference.log_joint(weighted)) == pytest.approx(expected, abs=1e-8)
+    table = state.log_psi.gather(1, state.h[state.z][:, None])[:, 0]
+    psi_change = float(((weights[state.omega] - 1.0) * table).sum())
+    assert float(inference.log_joint(weighted) - inference.log_joint(state)) == \
+        pytest.approx(psi_change, abs=1e-8)
+
+
 def _moved(state, i: int, slot: int, h_value: int | None = None) -> ILCRFState:
     z = state.z.clone()
     z[i] = slot

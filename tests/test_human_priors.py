@@ -282,6 +282,25 @@ def test_integrated_table_is_kept_and_cleared_with_theta():
         tiny("dp", new_humans="exact")
 
 
+@pytest.mark.parametrize("new_humans", ["auxiliary", "integrated"])
+def test_a_zero_factor_weight_leaves_the_placement_to_the_object_terms(new_humans):
+    """w = 0 for the movable object's type: its (z, y) conditional over y is psi_o psi_oo
+    alone, whatever the humans."""
+    problem, position, yaw, theta, omega = tiny("dp", new_humans=new_humans)
+    theta = theta.with_weights([0.0, 1.0])  # the movable object (2) has type 0
+    generator = torch.Generator().manual_seed(4)
+    state = init_state(problem, position, yaw, theta, omega, generator)
+    places = problem.placements
+    for _ in range(3):
+        state, info = update_zy(state, generator)
+        moved = state.obj_position.clone()
+        expected = places.log_prior[2] + pair_log_potential(2, places.position[2],
+                                                            places.yaw[2], moved, state.obj_yaw)
+        expected = torch.softmax(expected.masked_fill(~places.valid[2], -math.inf), 0)
+        torch.testing.assert_close(info.placement_density[0], expected)
+        state, _ = update_h(*update_z(state, generator)[:1], generator)
+
+
 def test_bad_human_prior_settings_are_named():
     with pytest.raises(ValueError, match="humans must be one of"):
         human_prior("many")

@@ -169,6 +169,25 @@ def test_a_fitted_model_takes_arrangement_settings_and_engine_options_only():
         spec.with_arrangement(colour="red")
 
 
+def test_human_weights_are_a_table_kept_hashable(tmp_path):
+    path = tmp_path / "quiet.toml"
+    path.write_text('humans = "dp"\n[arrangement]\nhuman_weights = { book = 0.0, "*" = 0.5 }\n')
+    spec = load_model(path)
+    assert spec.arrangement.human_weights == (("*", 0.5), ("book", 0.0))
+    assert spec.to_dict()["arrangement"]["human_weights"] == {"*": 0.5, "book": 0.0}
+    assert ModelSpec.from_dict(spec.to_dict(), source=str(path)) == spec
+    assert hash(spec) == hash(load_model(path))
+    assert spec.arrangement.class_weights(["book", "cup"]) == [0.0, 0.5]
+    assert load_model("ilcrf").arrangement.class_weights(["book"]) is None
+    with pytest.raises(ValueError, match="'bok' is not a learned class"):
+        load_model("ilcrf", human_weights={"bok": 0.0}).arrangement.class_weights(["book"])
+    for bad, message in (({"book": -1}, r"human_weights\['book'\] must be a finite number"),
+                         ({"book": True}, "must be a finite number"),
+                         ({"": 1.0}, "non-empty strings"), (3, "must be a table")):
+        with pytest.raises(ValueError, match=message):
+            load_model("ilcrf", human_weights=bad)
+
+
 def test_unknown_override_is_named():
     with pytest.raises(ValueError, match="bogus_setting"):
         load_model("ilcrf", bogus_setting=1)
