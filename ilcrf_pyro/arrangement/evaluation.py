@@ -51,6 +51,7 @@ from scipy import stats
 
 from ilcrf_pyro.arrangement.algorithm import ALL_CLASSES, ArrangementSettings
 from ilcrf_pyro.arrangement.placements import SupportModel, placement_candidates
+from ilcrf_pyro.checks import check_int
 from ilcrf_pyro.distributed import Task, run_tasks
 from ilcrf_pyro.humans import HumanCandidates
 from ilcrf_pyro.scene import Scene
@@ -131,10 +132,7 @@ class Tuned:
                              f"setting dicts, got {self.grid!r}")
         for candidate in self.grid:
             self.candidate(candidate)  # a bad key or value fails here, not in a worker
-        if isinstance(self.inner_folds, bool) or not isinstance(self.inner_folds, int) or \
-                self.inner_folds < 2:
-            raise ValueError(f"Tuned {self.name!r}: inner_folds must be an integer >= 2, got "
-                             f"{self.inner_folds!r}")
+        check_int("inner_folds", self.inner_folds, 2, f"Tuned {self.name!r}")
 
     @property
     def name(self) -> str:
@@ -197,10 +195,7 @@ class HumanTermsChosen:
         if not isinstance(self.variant, ModelSpec) or not self.variant.uses_humans:
             raise ValueError(f"HumanTermsChosen: the variant must be a model with humans, got "
                              f"{getattr(self.variant, 'name', self.variant)!r}")
-        if isinstance(self.inner_folds, bool) or not isinstance(self.inner_folds, int) or \
-                self.inner_folds < 2:
-            raise ValueError(f"HumanTermsChosen {self.name!r}: inner_folds must be an integer "
-                             f">= 2, got {self.inner_folds!r}")
+        check_int("inner_folds", self.inner_folds, 2, f"HumanTermsChosen {self.name!r}")
 
     @property
     def name(self) -> str:
