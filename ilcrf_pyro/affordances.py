@@ -143,6 +143,8 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from ilcrf_pyro.checks import check_choice
+
 #: Names of the constrained parameters, in column order.
 FIELDS = ("mu_d", "sigma_d", "mu_r", "kappa_r", "mu_o", "kappa_o", "mu_v", "sigma_v")
 #: Names of the stored (unconstrained) columns.
@@ -442,9 +444,7 @@ def _raise_first_bad(bad: Tensor, value: Tensor, name: str, requirement: str) ->
 
 def check_density(density: str) -> str:
     """``density`` if it is one of :data:`DENSITIES`, else a ``ValueError``."""
-    if density not in DENSITIES:
-        raise ValueError(f"affordance_density must be one of {DENSITIES}, got {density!r}")
-    return density
+    return check_choice("affordance_density", density, DENSITIES)
 
 
 def affordance_log_density(features: RelativeFeatures, params: AffordanceParams,

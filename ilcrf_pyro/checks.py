@@ -50,6 +50,14 @@ def check_share(name: str, value, where: str = ""):
     return value
 
 
+def check_choice(name: str, value, choices, where: str = ""):
+    """``value`` if it is one of ``choices`` (a sequence of names)."""
+    if value not in choices:
+        raise ValueError(f"{_prefix(where)}{name} must be one of {tuple(choices)}, got "
+                         f"{value!r}")
+    return value
+
+
 def check_bool(name: str, value, where: str = "") -> bool:
     """``value`` if it is ``True`` or ``False``."""
     if not isinstance(value, bool):
@@ -57,7 +65,8 @@ def check_bool(name: str, value, where: str = "") -> bool:
     return value
 
 
-__all__ = ["check_bool", "check_fraction", "check_int", "check_positive", "check_share"]
+__all__ = ["check_bool", "check_choice", "check_fraction", "check_int", "check_positive",
+           "check_share"]
 
 
 def check_device(value, where: str = "") -> torch.device:

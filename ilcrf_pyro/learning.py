@@ -77,7 +77,13 @@ from ilcrf_pyro.affordances import (
     AffordancePrior,
     check_density,
 )
-from ilcrf_pyro.checks import check_device, check_int, check_positive, check_share
+from ilcrf_pyro.checks import (
+    check_choice,
+    check_device,
+    check_int,
+    check_positive,
+    check_share,
+)
 from ilcrf_pyro.human_priors import HUMAN_PRIORS, DirichletProcess, HumanPrior, human_prior
 from ilcrf_pyro.humans import HumanCandidates, human_candidates
 from ilcrf_pyro.inference import (
@@ -133,9 +139,7 @@ class LearningSettings:
         check_positive("grid_step", self.grid_step)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):
             raise ValueError(f"seed must be an integer, got {self.seed!r}")
-        if self.theta_step not in THETA_STEPS:
-            raise ValueError(f"theta_step must be one of {THETA_STEPS}, got "
-                             f"{self.theta_step!r}")
+        check_choice("theta_step", self.theta_step, THETA_STEPS)
 
 
 #: The forms of the pooled Theta update of :func:`fit_affordances`.

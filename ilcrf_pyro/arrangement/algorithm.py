@@ -42,9 +42,9 @@ from ilcrf_pyro.arrangement.placements import (
     SupportModel,
     placement_candidates,
 )
-from ilcrf_pyro.checks import CPU, check_int, check_positive
+from ilcrf_pyro.checks import CPU, check_choice, check_int, check_positive
 from ilcrf_pyro.humans import HumanCandidates
-from ilcrf_pyro.inference.problem import NEW_HUMANS, check_new_humans
+from ilcrf_pyro.inference.problem import NEW_HUMANS
 from ilcrf_pyro.scene import Scene, SceneObject
 
 if TYPE_CHECKING:
@@ -94,7 +94,7 @@ class ArrangementSettings:
         check_int("num_yaws", self.num_yaws, 1)
         for key in ("grid_step", "human_grid_step", "mode_radius"):
             check_positive(key, getattr(self, key))
-        check_new_humans(self.new_humans)
+        check_choice("new_humans", self.new_humans, NEW_HUMANS)
         object.__setattr__(self, "human_weights", check_weights(self.human_weights))
 
     def class_weights(self, classes: Sequence[str]) -> list[float] | None:

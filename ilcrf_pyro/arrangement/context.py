@@ -61,6 +61,7 @@ import torch
 from torch import Tensor
 from torch.distributions import MultivariateNormal
 
+from ilcrf_pyro.checks import check_choice
 from ilcrf_pyro.inference.problem import PairLogPotential
 from ilcrf_pyro.model import ObjectPotentials
 from ilcrf_pyro.scene import Scene
@@ -77,9 +78,7 @@ LEGACY_FORM = "pairwise"
 
 def check_form(form: str) -> str:
     """``form`` if it is one of :data:`FORMS`, else a ``ValueError`` listing them."""
-    if not isinstance(form, str) or form not in FORMS:
-        raise ValueError(f"context_form must be one of {FORMS}, got {form!r}")
-    return form
+    return check_choice("context_form", form, FORMS)
 
 
 def check_prior_strength(value: float) -> float:

@@ -34,6 +34,7 @@ from ilcrf_pyro.affordances import (
     check_density,
     relative_features,
 )
+from ilcrf_pyro.checks import check_choice
 from ilcrf_pyro.human_priors import DirichletProcess, HumanPrior
 from ilcrf_pyro.humans import HumanCandidates
 from ilcrf_pyro.model import ILCRFState
@@ -45,13 +46,6 @@ OMEGA_MODES = ("fixed", "types", "dp")
 #: (Neal's Algorithm 8); ``"integrated"``, one option whose weight at each placement y is
 #: summed over all of C, sum_h B_h(h) psi(y, h), its human then drawn exactly given y.
 NEW_HUMANS = ("auxiliary", "integrated")
-
-
-def check_new_humans(value: str) -> str:
-    """``value`` if it is one of :data:`NEW_HUMANS`, else a ``ValueError`` naming it."""
-    if value not in NEW_HUMANS:
-        raise ValueError(f"new_humans must be one of {NEW_HUMANS}, got {value!r}")
-    return value
 
 #: ``(i, positions (P, 3), yaws (P,), obj_position (N, 3), obj_yaw (N,)) -> (P,)``: the log
 #: object-object potential of object i at each of its P candidate placements, the others
@@ -143,10 +137,9 @@ class GibbsProblem:
                              f"{self.humans!r}")
         if not isinstance(self.num_aux, int) or self.num_aux < 1:
             raise ValueError(f"num_aux must be an integer >= 1, got {self.num_aux!r}")
-        if self.omega_mode not in OMEGA_MODES:
-            raise ValueError(f"omega_mode must be one of {OMEGA_MODES}, got {self.omega_mode!r}")
+        check_choice("omega_mode", self.omega_mode, OMEGA_MODES)
         check_density(self.affordance_density)
-        check_new_humans(self.new_humans)
+        check_choice("new_humans", self.new_humans, NEW_HUMANS)
         object.__setattr__(self, "reference", self.candidates.reference_points())
         object.__setattr__(self, "human_yaw", self.candidates.yaw)
         # ``(C,)`` log B_h where it is not uniform; None: uniform (it cancels in every
