@@ -350,6 +350,8 @@ def arranged_rows(fitted: FittedModel, test: Sequence[Scene], scenarios: Sequenc
     of these arrangements only, as :func:`~ilcrf_pyro.arrangement.algorithm.arrange`
     takes them): ``[{"room", "scenario", "categories", "predicted", "truth",
     "location_m", "height_m"}]``. Task t of room r is seeded ``seed + 1000 r + t``."""
+    if overrides:  # validated once, not per task
+        fitted = fitted.with_settings(**overrides)
     settings = fitted.spec.arrangement
     grid = {"grid_step": settings.grid_step, "num_yaws": settings.num_yaws}
     rows = []
@@ -360,7 +362,7 @@ def arranged_rows(fitted: FittedModel, test: Sequence[Scene], scenarios: Sequenc
                 result = fitted.arrange(
                     scene, categories, seed=seed + 1000 * room_index + task_index,
                     humans=None if oracle is None or not oracle.at_test
-                    else oracle.room_humans(room), **overrides)
+                    else oracle.room_humans(room))
                 predicted = np.array([p.position for p in result.placements])
                 location, height = score(categories, predicted, truth)
                 rows.append({"room": room.id, "scenario": scenario, "categories": categories,

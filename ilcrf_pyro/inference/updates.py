@@ -419,7 +419,7 @@ def update_zy(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState
             else:
                 slot_of_option, human, log_prior = human_options(problem, z, h, counts, i,
                                                                  generator)
-            known = human[human >= 0]  # integrated: the new human's option comes last
+            known = human[:-1] if integrated else human  # integrated: the new one is last
             features = relative_features(placements.position[i][None], placements.yaw[i][None],
                                          problem.reference[known][:, None],
                                          problem.human_yaw[known][:, None])
@@ -513,9 +513,7 @@ def new_human_log_marginal(state: GibbsState, objects: Tensor) -> Tensor:
     :data:`~ilcrf_pyro.affordances.TABLE_CHUNK_ELEMENTS` entries of memory per block.
     """
     problem, placements = state.problem, state.problem.placements
-    log_base = (problem.reference.new_full((problem.num_candidates,),
-                                           -math.log(problem.num_candidates))
-                if problem.log_base is None else problem.log_base)
+    log_base = problem.candidates.log_base().to(problem.reference)
     out = placements.yaw.new_full(placements.valid.shape, -math.inf)
     done: list[int] = []
     block = max(1, TABLE_CHUNK_ELEMENTS // problem.num_candidates)
