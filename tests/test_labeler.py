@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from ilcrf_pyro.labeling.binning import QuantileStumps
-from ilcrf_pyro.labeling.crf import CRFLabeler, structured_hinge
+from ilcrf_pyro.labeling.crf import CRFLabeler, hamming_weights, structured_hinge
 from ilcrf_pyro.labeling.graphs import UNLABELED, SegmentGraph
 from ilcrf_pyro.labeling.inference import (
     approximate_map,
@@ -345,3 +345,39 @@ def test_metrics_follow_the_published_majority_row():
     assert np.sum(metrics["confusion"]) == 10
     assert most_confused(metrics["confusion"], ["a", "b", "c"])[0] == {
         "truth": "b", "predicted": "a", "count": 3}
+
+
+def test_hamming_weights_give_each_segment_class_or_graph_one_share():
+    """micro: 1 per segment; macro: every class present the same total; graph: every graph
+    the same total (Koppula et al.'s per-scene loss); each sums to the segment count."""
+    labels = [torch.tensor([0, 0, 1]), torch.tensor([1, 2, 2, 2, 0, 0, 0]), torch.tensor([2])]
+    n = 11
+    micro, macro, graph = (hamming_weights(labels, loss, 4) for loss in ("micro", "macro",
+                                                                          "graph"))
+    for weights in (micro, macro, graph):
+        assert [len(w) for w in weights] == [3, 7, 1]
+        assert float(torch.cat(weights).sum()) == pytest.approx(n)
+    assert all(bool((w == 1).all()) for w in micro)
+    pooled, classes = torch.cat(macro), torch.cat(labels)
+    totals = [float(pooled[classes == k].sum()) for k in range(3)]
+    assert totals == pytest.approx([n / 3] * 3)
+    assert [float(w.sum()) for w in graph] == pytest.approx([n / 3] * 3)
+    assert all(torch.allclose(w, w[0].expand_as(w)) for w in graph)
+    with pytest.raises(ValueError, match="loss"):
+        hamming_weights(labels, "segments", 4)
+
+
+def test_the_graph_loss_is_the_micro_loss_where_every_graph_has_one_size():
+    graphs = [SegmentGraph(f"g{i}", np.random.default_rng(i).normal(size=(4, 3)),
+                           np.zeros((0, 2), dtype=np.int64), np.zeros((0, 1)),
+                           np.random.default_rng(10 + i).integers(0, 3, 4)) for i in range(5)]
+    fits = [CRFLabeler(loss=loss, C=3.0, max_epochs=20, dtype="float64").fit(graphs)
+            for loss in ("micro", "graph")]
+    assert torch.equal(fits[0].weights_["node"], fits[1].weights_["node"])
+    big = SegmentGraph("big", np.random.default_rng(7).normal(size=(12, 3)),
+                       np.zeros((0, 2), dtype=np.int64), np.zeros((0, 1)),
+                       np.random.default_rng(8).integers(0, 3, 12))
+    unequal = [*graphs[:4], big]
+    fits = [CRFLabeler(loss=loss, C=3.0, max_epochs=20, dtype="float64").fit(unequal)
+            for loss in ("micro", "graph")]
+    assert not torch.allclose(fits[0].weights_["node"], fits[1].weights_["node"])

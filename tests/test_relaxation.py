@@ -12,7 +12,7 @@ import torch
 from ilcrf_pyro.labeling.crf import CRFLabeler
 from ilcrf_pyro.labeling.graphs import SegmentGraph
 from ilcrf_pyro.labeling.inference import exact_map, greedy_colouring, labeling_score
-from ilcrf_pyro.labeling.relaxation import local_polytope_lp, lp_map, roof_dual
+from ilcrf_pyro.labeling.relaxation import local_polytope_lp, lp_map, mip_map, roof_dual
 
 
 def _potentials(seed, n, k, edges):
@@ -93,6 +93,40 @@ def test_lp_map_solves_each_graph_of_a_union_on_its_own():
         start += len(own)
 
 
+@pytest.mark.parametrize("seed", range(8))
+def test_mip_map_is_the_exact_map_on_loopy_graphs(seed):
+    """The integer program gives the enumerated MAP's score on loopy graphs, where the
+    LP relaxation need not be tight, and on the frustrated cycle whose LP optimum is
+    fractional."""
+    edges = _loopy(seed)
+    unary, pairwise = _potentials(200 + seed, 6, 3, edges)
+    exact = exact_map(unary, pairwise, edges)
+    found = mip_map(unary, pairwise, edges)
+    assert float(labeling_score(unary, pairwise, edges, found)) == pytest.approx(
+        float(labeling_score(unary, pairwise, edges, exact)), abs=1e-9)
+    cycle = torch.tensor([[0, 1], [1, 2], [2, 0]])
+    repel = (1.0 - torch.eye(2, dtype=torch.float64)).expand(3, 2, 2)
+    labels = mip_map(torch.zeros(3, 2, dtype=torch.float64), repel, cycle)
+    assert float(labeling_score(torch.zeros(3, 2, dtype=torch.float64), repel, cycle,
+                                labels)) == pytest.approx(2.0)
+
+
+def test_mip_map_solves_each_graph_of_a_union_and_keeps_isolated_nodes_at_their_argmax():
+    graphs = [_loopy(4, n=5), _chain(5)]
+    edges = torch.cat([e + 5 * i for i, e in enumerate(graphs)])
+    unary, pairwise = _potentials(9, 12, 3, edges)  # nodes 10, 11: no edges
+    node_graph = torch.tensor([0] * 5 + [1] * 5 + [2, 3])
+    union = mip_map(unary, pairwise, edges, node_graph, 4)
+    start = 0
+    for i, own in enumerate(graphs):
+        mine = slice(start, start + len(own))
+        part = unary[5 * i:5 * i + 5]
+        assert torch.equal(union[5 * i:5 * i + 5],
+                           exact_map(part, pairwise[mine], own))
+        start += len(own)
+    assert torch.equal(union[10:], unary[10:].argmax(1))
+
+
 def _random_chains(seed, num_graphs=5, n=6):
     rng = np.random.default_rng(seed)
     edges = _chain(n).numpy()
@@ -113,6 +147,25 @@ def test_relaxed_training_equals_exact_training_on_chains():
     assert fits["lp"].objective_trace_ == pytest.approx(fits["exact"].objective_trace_,
                                                         abs=1e-6)
     for a, b in zip(fits["exact"].predict(graphs), fits["lp"].predict(graphs), strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_mip_training_equals_exact_training_on_loopy_graphs():
+    """The integer program is the exact MAP, so training and prediction with it take
+    enumeration's steps on loopy graphs (where the LP need not be tight); two classes keep
+    the first step's argmax (every label flipped) unique."""
+    rng = np.random.default_rng(4)
+    graphs = []
+    for g in range(4):
+        edges = _loopy(20 + g, n=5).numpy()
+        graphs.append(SegmentGraph(f"loopy{g}", rng.normal(size=(5, 3)), edges,
+                                   rng.normal(size=(len(edges), 2)), rng.integers(0, 2, 5)))
+    fits = {inference: CRFLabeler("full", num_classes=2, C=10.0, max_epochs=6,
+                                  inference=inference, dtype="float64").fit(graphs)
+            for inference in ("exact", "mip")}
+    for name, weights in fits["exact"].weights_.items():
+        assert torch.allclose(weights, fits["mip"].weights_[name], atol=1e-6), name
+    for a, b in zip(fits["exact"].predict(graphs), fits["mip"].predict(graphs), strict=True):
         assert np.array_equal(a, b)
 
 

@@ -23,7 +23,9 @@ Training minimises the structured hinge (n-slack, margin rescaling)
 over the training graphs g, n being the number of labeled segments, with the Hamming
 loss Delta = sum_i w_i [y_i != y_g,i]: ``loss="micro"`` weighs every segment 1,
 ``loss="macro"`` weighs a segment of class k by n / (K_seen n_k), so that every class
-carries the same total weight (as the macro measures do).
+carries the same total weight (as the macro measures do), and ``loss="graph"`` weighs a
+segment of graph g by n / (G n_g), so that every graph carries the same total weight,
+as Koppula et al.'s loss does (the Hamming distance of the class indicators over N_g K).
 
 The problem is solved by block-coordinate Frank-Wolfe on its dual
 (Lacoste-Julien et al., ICML 2013; the solver of pystruct's ``FrankWolfeSSVM``): one
@@ -41,7 +43,9 @@ marginals enter the joint features and the loss; it predicts by rounding the LP.
 ``inference="qpbo"`` trains on Koppula et al.'s relaxation (the roof dual, no
 one-class-per-segment constraint) with their loss, half the L1 distance between the
 class indicators (the Hamming loss on one-hot labelings); it gives no labeling, so
-prediction uses BP + ICM.
+prediction uses BP + ICM. ``inference="mip"`` finds the exact MAP by an integer program
+(:func:`~ilcrf_pyro.labeling.relaxation.mip_map`, Koppula et al.'s decoding) in training
+and prediction; it costs seconds per Cornell scene, so it is mostly a decoder.
 Unlabeled segments
 (label ``UNLABELED``) are removed from the training graphs with their edges; they are
 still labelled by :meth:`CRFLabeler.predict`.
@@ -65,6 +69,7 @@ from sklearn.base import BaseEstimator
 from torch import Tensor
 from tqdm.auto import tqdm
 
+from ilcrf_pyro.checks import check_choice
 from ilcrf_pyro.io import atomic_output
 from ilcrf_pyro.labeling.graphs import UNLABELED, SegmentGraph, check_consistent
 from ilcrf_pyro.labeling.inference import (
@@ -73,11 +78,11 @@ from ilcrf_pyro.labeling.inference import (
     graph_scores,
     greedy_colouring,
 )
-from ilcrf_pyro.labeling.relaxation import local_polytope_lp, lp_map, roof_dual
+from ilcrf_pyro.labeling.relaxation import local_polytope_lp, lp_map, mip_map, roof_dual
 
 CONTEXTS = ("none", "full", "parsimonious")
-LOSSES = ("micro", "macro")
-INFERENCES = ("approximate", "exact", "lp", "qpbo")
+LOSSES = ("micro", "macro", "graph")
+INFERENCES = ("approximate", "exact", "lp", "qpbo", "mip")
 _FORMAT = "ilcrf_pyro.CRFLabeler"
 _VERSION = 1
 
@@ -169,6 +174,27 @@ def loss_augmented_argmax(unary: Tensor, pairwise: Tensor, edges: Tensor, labels
     return worst, (loss_weights * (worst != labels).to(loss_weights.dtype)).sum()
 
 
+def hamming_weights(labels: Sequence[Tensor], loss: str, num_classes: int, *,
+                    dtype: torch.dtype = torch.float64) -> list[Tensor]:
+    """The Hamming weights w_i of the training segments under ``loss`` (module docstring):
+    per graph, a ``(n_g,)`` tensor of ``dtype`` for its ``(n_g,)`` labels (classes in
+    ``0..num_classes-1``, no unlabeled segment). Over all graphs they sum to n."""
+    check_choice("loss", loss, LOSSES)
+    sizes = [len(graph) for graph in labels]
+    n = sum(sizes)
+    pooled = torch.cat(list(labels))
+    if loss == "micro":
+        weights = torch.ones(n, dtype=dtype, device=pooled.device)
+    elif loss == "graph":
+        per_graph = n / (len(sizes) * torch.as_tensor(sizes, dtype=dtype))
+        weights = per_graph.to(pooled.device).repeat_interleave(
+            torch.as_tensor(sizes, device=pooled.device))
+    else:
+        counts = torch.bincount(pooled, minlength=num_classes).to(dtype)
+        weights = (n / (int((counts > 0).sum()) * counts))[pooled]
+    return list(weights.split(sizes))
+
+
 def hamming_augmented(unary: Tensor, labels: Tensor, loss_weights: Tensor) -> Tensor:
     """``(N, K)`` unary potentials plus the Hamming loss: ``unary[i, k] + w_i [k != y_i]``."""
     return unary + loss_weights[:, None] * (
@@ -182,6 +208,8 @@ def _argmax(unary: Tensor, pairwise: Tensor, edges: Tensor, inference: str,
         return unary.argmax(1)
     if inference == "exact":
         return exact_map_graphs(unary, pairwise, edges, node_graph, num_graphs)
+    if inference == "mip":
+        return mip_map(unary, pairwise, edges, node_graph, num_graphs)
     if colours is None:
         colours = torch.as_tensor(greedy_colouring(len(unary), edges.cpu().numpy()),
                                   device=unary.device)
@@ -206,12 +234,13 @@ class CRFLabeler(BaseEstimator):
         edge_C: the same for the edge weights alone (default ``C``): the regulariser is
             1/2 ||W_node||^2 + 1/2 (C / edge_C) ||W_edge||^2, so ``edge_C < C`` shrinks
             the many edge weights (K^2 per edge feature) more than the node weights.
-        loss: ``"micro"`` or ``"macro"`` Hamming loss weights.
+        loss: ``"micro"``, ``"macro"`` or ``"graph"`` Hamming loss weights.
         max_epochs: passes over the training graphs (each decodes every graph once).
         tolerance: stop when the duality gap is below ``tolerance`` times the objective.
         inference: ``"approximate"`` (BP + ICM), ``"exact"`` (enumeration; tiny graphs),
-            ``"lp"`` (the LP relaxation in training, the rounded LP in prediction) or
-            ``"qpbo"`` (the roof dual in training, BP + ICM in prediction).
+            ``"lp"`` (the LP relaxation in training, the rounded LP in prediction),
+            ``"qpbo"`` (the roof dual in training, BP + ICM in prediction) or ``"mip"``
+            (the exact MAP by an integer program, in both).
         seed: seeds the ICM restarts.
         progress: show a tqdm bar over epochs.
         dtype: ``"float32"`` or ``"float64"``; device: where tensors live (default CPU).
@@ -280,8 +309,8 @@ class CRFLabeler(BaseEstimator):
         scale = math.sqrt((self.edge_C or self.C) / self.C)
         batches = [GraphBatch.from_graphs([g], use_edges=use_edges, dtype=dtype, device=device,
                                           edge_scale=scale) for g in train]
-        labels = torch.cat([b.labels for b in batches])
-        weights = self._loss_weights(labels, num_classes).split([len(b.labels) for b in batches])
+        weights = hamming_weights([b.labels for b in batches], self.loss, num_classes,
+                                  dtype=dtype)
         self.weights_ = self._initial_weights(num_node, num_edge, num_classes)
         self._block_frank_wolfe(batches, list(weights))
         for name in ("edge", "assoc"):
@@ -449,13 +478,6 @@ class CRFLabeler(BaseEstimator):
             if a:
                 weights["assoc"] = torch.zeros(a, k * k, dtype=dtype, device=device)
         return weights
-
-    def _loss_weights(self, labels: Tensor, k: int) -> Tensor:
-        if self.loss == "micro":
-            return torch.ones(len(labels), dtype=self._torch_dtype(), device=labels.device)
-        counts = torch.bincount(labels, minlength=k).to(self._torch_dtype())
-        present = int((counts > 0).sum())
-        return (len(labels) / (present * counts))[labels]
 
     def _object_mask(self, k: int) -> Tensor:
         if self.context != "parsimonious":

@@ -43,7 +43,7 @@ import numpy as np
 import scipy.sparse as sp
 import torch
 from ortools.graph.python import max_flow
-from scipy.optimize import linprog
+from scipy.optimize import Bounds, LinearConstraint, linprog, milp
 from torch import Tensor
 
 from ilcrf_pyro.labeling.inference import (
@@ -179,6 +179,45 @@ def _constraints(n: int, k: int, pairs: np.ndarray) -> sp.csr_matrix:
               -np.ones(p * k), -np.ones(p * k)]
     return sp.csr_matrix((np.concatenate(values), (np.concatenate(rows), np.concatenate(columns))),
                          shape=(n + 2 * p * k, n * k + p * k * k))
+
+
+def mip_map(unary: Tensor, pairwise: Tensor, edges: Tensor,
+            node_graph: Tensor | None = None, num_graphs: int = 1, *,
+            time_limit: float | None = None) -> Tensor:
+    """The exact MAP labeling ``(N,)``: the local polytope's LP with integral node
+    marginals, solved by HiGHS' branch and bound (``scipy.optimize.milp``), one graph of
+    the union at a time (``node_graph`` as in :func:`lp_map`). With one-hot node
+    marginals the marginalisation rows force every pair marginal to the product of its
+    two, so the program is MAP itself: Koppula et al. decoded the Cornell context model
+    with such an integer program (GLPK's).
+
+    ``time_limit``: seconds per graph (None: none); a graph whose search stops there
+    raises ``RuntimeError`` rather than giving back a labeling that is not the MAP.
+    """
+    if not len(edges):
+        return unary.argmax(1)
+    if node_graph is None:
+        node_graph = torch.zeros(len(unary), dtype=torch.long, device=unary.device)
+    labels = unary.argmax(1)
+    options = {} if time_limit is None else {"time_limit": float(time_limit)}
+    for lo, hi, mine in graph_slices(edges, node_graph, num_graphs):
+        if not bool(mine.any()):
+            continue
+        n, k = hi - lo, unary.shape[1]
+        merged, pairs = merge_parallel_edges(pairwise[mine], edges[mine] - lo)
+        cost = -torch.cat([unary[lo:hi].reshape(-1), merged.reshape(-1)]).detach()
+        rows = np.r_[np.ones(n), np.zeros(2 * len(pairs) * k)]
+        integral = np.r_[np.ones(n * k), np.zeros(len(pairs) * k * k)]
+        solution = milp(cost.cpu().double().numpy(),
+                        constraints=LinearConstraint(_constraints(n, k, pairs.cpu().numpy()),
+                                                     rows, rows),
+                        integrality=integral, bounds=Bounds(0, 1), options=options)
+        if solution.status != 0 or solution.x is None:
+            raise RuntimeError(f"mip_map: HiGHS found no optimum for the graph of nodes "
+                               f"{lo}..{hi - 1} ({solution.message})")
+        nodes = torch.as_tensor(solution.x[:n * k].reshape(n, k), device=unary.device)
+        labels[lo:hi] = nodes.argmax(1)
+    return labels
 
 
 def lp_map(unary: Tensor, pairwise: Tensor, edges: Tensor, colours: Tensor,
