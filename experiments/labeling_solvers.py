@@ -1,7 +1,8 @@
 """The Cornell home context row trained with BP + ICM or a relaxation (QPBO's roof dual, the
-local-polytope LP), decoded with BP + ICM or the rounded LP.
+local-polytope LP), decoded with BP + ICM, the rounded LP or the exact integer program.
 
     python experiments/labeling_solvers.py --out DIR [--training approximate,qpbo[,lp]]
+        [--decoders approximate,lp[,mip]] [--loss micro|macro|graph]
         [--C 30] [--edge-C 1] [--epochs 60]
         [--workers N | --serial | --scheduler tcp://HOST:PORT] [--resume] [--quick]
 
@@ -25,7 +26,8 @@ import torch
 from ilcrf_pyro.data.cornell import load_cornell
 from ilcrf_pyro.distributed import add_task_options, report_failures, results_folder
 from ilcrf_pyro.io import atomic_write_text
-from ilcrf_pyro.labeling.cornell_solvers import DEFAULTS, TRAINING, solver_comparison
+from ilcrf_pyro.labeling.cornell_solvers import DECODERS, DEFAULTS, TRAINING, solver_comparison
+from ilcrf_pyro.labeling.crf import LOSSES
 from ilcrf_pyro.labeling.metrics import MEASURES
 
 QUICK = {"folds": [0], "inner_folds": 2, "epochs": 1}
@@ -37,6 +39,7 @@ def markdown(result: dict) -> str:
     s = result["settings"]
     lines = ["# Cornell home context: training and decoding solvers", "",
              f"C = {s['C']}, edge_C = {s['edge_C']}, {s['epochs']} passes per fit, "
+             f"{s['loss']} loss, "
              f"folds {s['folds']}; the pair is chosen per fold on {s['inner_folds']} inner "
              "folds of the training scenes.", "",
              "| training / decoding | micro | macro P | macro R |", "|---|---|---|---|"]
@@ -67,6 +70,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help="Cornell data folder (default: $ILCRF_CORNELL_ROOT or ../shared)")
     parser.add_argument("--training", default=",".join(DEFAULTS["training"]),
                         help=f"training solvers, comma-separated, from {','.join(TRAINING)}")
+    parser.add_argument("--decoders", default=",".join(DEFAULTS["decoders"]),
+                        help=f"decoders, comma-separated, from {','.join(DECODERS)} (mip: the "
+                             "exact MAP, seconds per scene)")
+    parser.add_argument("--loss", default=DEFAULTS["loss"], choices=LOSSES,
+                        help="Hamming loss of training: per segment (micro), per class "
+                             "(macro) or per scene (graph, Koppula et al.'s)")
     parser.add_argument("--C", type=float, default=DEFAULTS["C"])
     parser.add_argument("--edge-C", type=float, default=DEFAULTS["edge_C"])
     parser.add_argument("--epochs", type=int, default=DEFAULTS["epochs"],
@@ -85,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     settings = {"C": args.C, "edge_C": args.edge_C, "epochs": args.epochs,
                 "inner_folds": DEFAULTS["inner_folds"], "folds": None,
-                "training": [t for t in args.training.split(",") if t]}
+                "training": [t for t in args.training.split(",") if t],
+                "decoders": [d for d in args.decoders.split(",") if d], "loss": args.loss}
     if args.quick:
         settings.update(QUICK)
     try:

@@ -25,7 +25,7 @@ def test_quick_run_writes_every_pair_and_chooses_on_validation(tmp_path):
     assert done.returncode == 0, done.stderr
     result = json.loads((tmp_path / "solvers.json").read_text())
     names = [cornell_solvers.pair_name(train, decode) for train in ("approximate", "qpbo")
-             for decode in cornell_solvers.DECODERS]
+             for decode in ("approximate", "lp")]
     assert list(result["rows"]) == [*names, "chosen"]
     for row in result["rows"].values():
         assert all(0.0 <= row[m] <= 100.0 for m in MEASURES)
@@ -36,7 +36,8 @@ def test_quick_run_writes_every_pair_and_chooses_on_validation(tmp_path):
     assert set(result["paired"]) == {f"{n}_vs_{names[0]}" for n in [*names[1:], "chosen"]}
     assert result["settings"] == {"C": 30.0, "edge_C": 1.0, "epochs": 1, "inner_folds": 2,
                                   "training": ["approximate", "qpbo"],
-                                  "decoders": ["approximate", "lp"], "seed": 0, "folds": [0],
+                                  "decoders": ["approximate", "lp"], "loss": "micro", "seed": 0,
+                                  "folds": [0],
                                   "selected_by": "micro on the inner validation folds"}
     assert "chose" in (tmp_path / "solvers.md").read_text()
 
@@ -61,7 +62,7 @@ def test_every_fit_sees_training_scenes_only(monkeypatch):
     assert all(not scenes & test_scenes for scenes in fitted)
     assert all(not (f & d) for f, d in zip(fitted[:2], decoded[:2], strict=True))
     assert decoded[2] == test_scenes
-    assert set(result["test"]) == set(cornell_solvers.DECODERS)
+    assert set(result["test"]) == {"approximate", "lp"}
     assert len(result["validation"]["lp"]["truth"]) == sum(s.num_evaluated for s in train)
 
 
@@ -72,3 +73,33 @@ def test_office_has_no_context_row_to_compare_and_solvers_are_checked():
     with pytest.raises(ValueError, match=r"unknown training solvers \['bp'\]"):
         cornell_solvers.solver_comparison(load_cornell("home"), training=["bp"],
                                           progress=False)
+
+
+@pytest.mark.cornell
+def test_the_exact_decoder_and_the_per_scene_loss_reach_the_fits(monkeypatch):
+    """``decoders`` and ``loss`` reach every fit and decoding: the integer program decodes
+    what BP + ICM decodes (on these scenes the two labelings agree), and the per-scene
+    loss is the labeler's."""
+    home = load_cornell("home")
+    scenes = {s.scene: s for s in home.scenes}
+    train, test = [scenes[i] for i in (21, 25, 26, 27)], [scenes[14]]  # small graphs
+    losses = []
+    real = cornell_solvers.fit_row
+
+    def recording(*args, **kwargs):
+        labeler, graphs = real(*args, **kwargs)
+        losses.append(labeler.loss)
+        return labeler, graphs
+
+    monkeypatch.setattr(cornell_solvers, "fit_row", recording)
+    result = cornell_solvers.solver_fold("qpbo", train, test, home.same_object, C=30.0,
+                                         edge_C=1.0, epochs=2, inner_folds=2, seed=0,
+                                         decoders=("approximate", "mip"), loss="graph")
+    assert losses == ["graph"] * 3
+    assert set(result["test"]) == {"approximate", "mip"}
+    assert len(result["test"]["mip"]) == sum(s.num_evaluated for s in test)
+    assert result["test"]["mip"] == result["test"]["approximate"]
+    with pytest.raises(ValueError, match=r"unknown decoders \['icm'\]"):
+        cornell_solvers.solver_comparison(home, decoders=["icm"], progress=False)
+    with pytest.raises(ValueError, match="loss"):
+        cornell_solvers.solver_comparison(home, loss="scene", progress=False)

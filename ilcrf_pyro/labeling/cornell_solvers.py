@@ -8,7 +8,10 @@ on the original home folds: in each fold the parsimonious context labeler is fit
 with each training solver asked for (:data:`TRAINING`: ``"approximate"``, BP + ICM;
 ``"qpbo"``, the roof dual; ``"lp"``, the local-polytope LP; see
 :mod:`~ilcrf_pyro.labeling.relaxation`), and every fit decodes the validation and test
-scenes with each of :data:`DECODERS` (BP + ICM; the LP rounded by argmax and ICM).
+scenes with each decoder asked for (:data:`DECODERS`: BP + ICM; the LP rounded by argmax
+and ICM; ``"mip"``, the exact MAP by an integer program, Koppula et al.'s decoding).
+``loss="graph"`` trains on Koppula et al.'s per-scene loss instead of the per-segment
+one (:func:`~ilcrf_pyro.labeling.crf.hamming_weights`).
 
 The (training, decoding) pair is a setting, so it is **chosen on inner folds of the
 training scenes** (:func:`~ilcrf_pyro.labeling.cornell_evaluation.inner_splits`): every
@@ -31,6 +34,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from ilcrf_pyro.checks import check_choice
 from ilcrf_pyro.data.cornell import NUM_CLASSES, NUM_FOLDS, CornellDataset, CornellScene
 from ilcrf_pyro.distributed import Task, run_tasks
 from ilcrf_pyro.labeling.cornell_evaluation import (
@@ -38,6 +42,7 @@ from ilcrf_pyro.labeling.cornell_evaluation import (
     fit_row,
     inner_splits,
 )
+from ilcrf_pyro.labeling.crf import LOSSES
 from ilcrf_pyro.labeling.metrics import (
     fold_statistics,
     labeling_metrics,
@@ -48,12 +53,13 @@ from ilcrf_pyro.labeling.metrics import (
 #: Training solvers (the ``CRFLabeler`` inference of the fit) and decoders (of
 #: prediction), the reference first in each.
 TRAINING = ("approximate", "qpbo", "lp")
-DECODERS = ("approximate", "lp")
+DECODERS = ("approximate", "lp", "mip")
 #: C (the nested-CV choice of node-only on 3 of the 4 home folds), edge_C (the middle of
 #: the main run's grid), the passes of every fit (the main run's final context fit) and
 #: the training solvers of a default run (an LP pass costs about twenty BP + ICM ones).
 DEFAULTS = {"C": 30.0, "edge_C": 1.0, "epochs": 60, "inner_folds": 3,
-            "training": ("approximate", "qpbo")}
+            "training": ("approximate", "qpbo"), "decoders": ("approximate", "lp"),
+            "loss": "micro"}
 
 
 def pair_name(training: str, decoding: str) -> str:
@@ -63,9 +69,12 @@ def pair_name(training: str, decoding: str) -> str:
 
 def solver_fold(training: str, train: list[CornellScene], test: list[CornellScene],
                 same_object: np.ndarray, *, C: float, edge_C: float, epochs: int,
-                inner_folds: int, seed: int, threads: int = 1) -> dict:
-    """One task: the context labeler trained with ``training`` on each inner split of
-    ``train`` and on all of it, each fit decoded with every solver.
+                inner_folds: int, seed: int, threads: int = 1,
+                decoders: Sequence[str] = DEFAULTS["decoders"],
+                loss: str = DEFAULTS["loss"]) -> dict:
+    """One task: the context labeler trained with ``training`` (and ``loss``) on each
+    inner split of ``train`` and on all of it, each fit decoded with every decoder of
+    ``decoders``.
 
     Returns JSON values: ``"validation"`` (decoder -> ``{"truth", "predicted"}`` pooled
     over the inner validation folds), ``"test"`` (decoder -> predicted classes of the
@@ -75,21 +84,21 @@ def solver_fold(training: str, train: list[CornellScene], test: list[CornellScen
     start = time.perf_counter()
     torch.set_num_threads(threads)
     passes = {"none": epochs, "parsimonious": epochs}
-    validation = {decode: {"truth": [], "predicted": []} for decode in DECODERS}
+    validation = {decode: {"truth": [], "predicted": []} for decode in decoders}
     for fit_scenes, held_out in inner_splits(train, inner_folds):
         labeler, graphs = fit_row("context", "home", fit_scenes, held_out, same_object, C,
-                                  edge_C, passes, seed, inference=training)
+                                  edge_C, passes, seed, inference=training, loss=loss)
         truth = np.concatenate([s.labels[s.evaluated] for s in held_out])
-        for decode in DECODERS:
+        for decode in decoders:
             labeler.set_params(inference=decode)
             validation[decode]["truth"] += truth.tolist()
             validation[decode]["predicted"] += evaluated_predictions(
                 labeler, graphs, held_out).tolist()
     labeler, graphs = fit_row("context", "home", train, test, same_object, C, edge_C,
-                              passes, seed, inference=training)
+                              passes, seed, inference=training, loss=loss)
     objective = labeler.objective_trace_[-1]
     predicted = {}
-    for decode in DECODERS:
+    for decode in decoders:
         labeler.set_params(inference=decode)
         predicted[decode] = evaluated_predictions(labeler, graphs, test).tolist()
     return {"validation": validation, "test": predicted,
@@ -101,13 +110,16 @@ def solver_fold(training: str, train: list[CornellScene], test: list[CornellScen
 def solver_comparison(dataset: CornellDataset, *, C: float = DEFAULTS["C"],
                       edge_C: float = DEFAULTS["edge_C"], epochs: int = DEFAULTS["epochs"],
                       inner_folds: int = DEFAULTS["inner_folds"],
-                      training: Sequence[str] = DEFAULTS["training"], seed: int = 0,
+                      training: Sequence[str] = DEFAULTS["training"],
+                      decoders: Sequence[str] = DEFAULTS["decoders"],
+                      loss: str = DEFAULTS["loss"], seed: int = 0,
                       folds: Sequence[int] | None = None, threads: int = 1,
                       workers: int | None = 1, scheduler: str | None = None,
                       results_dir: str | os.PathLike | None = None, resume: bool = False,
                       progress: bool = True) -> dict:
-    """Every (training solver of ``training``, decoder) pair and the chosen one on the
-    home ``folds`` (default all 4); a JSON-ready dict.
+    """Every (training solver of ``training``, decoder of ``decoders``) pair, all trained
+    with ``loss``, and the chosen one on the home ``folds`` (default all 4); a JSON-ready
+    dict.
 
     Keys: ``"rows"`` (:func:`pair_name` and ``"chosen"`` -> ``{"micro",
     "macro_precision", "macro_recall", "fold_mean", "fold_se", "per_fold"}``),
@@ -117,26 +129,31 @@ def solver_comparison(dataset: CornellDataset, *, C: float = DEFAULTS["C"],
     ``"seconds"`` (training solver -> per fold), ``"settings"``, ``"failures"``.
 
     Raises:
-        ValueError: the dataset has no svm-struct edges (office), or ``training`` names
-            a solver not in :data:`TRAINING`.
+        ValueError: the dataset has no svm-struct edges (office), ``training`` names a
+            solver not in :data:`TRAINING`, ``decoders`` one not in :data:`DECODERS`, or
+            ``loss`` is not one of :data:`~ilcrf_pyro.labeling.crf.LOSSES`.
     """
-    training = list(training)
-    unknown = sorted(set(training) - set(TRAINING)) or ([] if training else ["(none)"])
-    if unknown:
-        raise ValueError(f"solver_comparison: unknown training solvers {unknown}; choose "
-                         f"from {TRAINING}")
-    pairs = [(train, decode) for train in training for decode in DECODERS]
+    training, decoders = list(training), list(decoders)
+    for what, given, allowed in (("training solvers", training, TRAINING),
+                                 ("decoders", decoders, DECODERS)):
+        unknown = sorted(set(given) - set(allowed)) or ([] if given else ["(none)"])
+        if unknown:
+            raise ValueError(f"solver_comparison: unknown {what} {unknown}; choose from "
+                             f"{allowed}")
+    check_choice("loss", loss, LOSSES)
+    pairs = [(train, decode) for train in training for decode in decoders]
     if dataset.scenes[0].edges is None:
         raise ValueError(f"solver_comparison: room {dataset.room!r} has no edge graph; the "
                          "context row needs the home svm-struct files")
     folds = list(range(NUM_FOLDS)) if folds is None else list(folds)
     settings = {"C": C, "edge_C": edge_C, "epochs": epochs, "inner_folds": inner_folds,
-                "training": training, "decoders": list(DECODERS), "seed": seed, "folds": folds,
+                "training": training, "decoders": decoders, "loss": loss, "seed": seed,
+                "folds": folds,
                 "selected_by": "micro on the inner validation folds"}
     jobs = [Task({"fold": fold, "training": solver, "seed": seed},
                  (solver, *dataset.split(fold), dataset.same_object),
                  {"C": C, "edge_C": edge_C, "epochs": epochs, "inner_folds": inner_folds,
-                  "seed": seed, "threads": threads})
+                  "seed": seed, "threads": threads, "decoders": decoders, "loss": loss})
             for solver in sorted(training, key=lambda t: t != "lp") for fold in folds]
     # (the slow LP tasks first)
     report = run_tasks(jobs, solver_fold, scheduler=scheduler, workers=workers,
