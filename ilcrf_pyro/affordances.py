@@ -175,6 +175,11 @@ TABLE_CHUNK_ELEMENTS = 1 << 17
 #: the features (d, r, o, v) without the Jacobian 1/d (an ablation).
 DENSITIES = ("location", "features")
 DEFAULT_DENSITY = "location"
+#: The room volume (m^3) of the background density u of :meth:`AffordanceParams.
+#: with_background`: an object anywhere in 20 m^2 of floor times 2.5 m, at any yaw.
+BACKGROUND_VOLUME = 50.0
+#: log u = -log(2 pi V), the background density over location and yaw.
+LOG_BACKGROUND = -math.log(2.0 * math.pi * BACKGROUND_VOLUME)
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -269,11 +274,19 @@ class AffordanceParams:
     gives each of its factors; w_m = 0 removes the human-object edges of type m. None
     (the default, what learning produces and saves) is w = 1. It is a setting of the
     testing phase: the MAP update and :meth:`state_dict` ignore it.
+
+    ``background``: optional ``(M,)`` shares eps_m in [0, 1] (:meth:`with_background`):
+    psi_m becomes the mixture (1 - eps_m) psi_m + eps_m u, u = exp(:data:`LOG_BACKGROUND`)
+    the density of an object placed anywhere in a room, regardless of the human. It is
+    the share of type-m objects that no human uses (books on a shelf, decoration): such
+    an object need not pull a human towards it. Learning estimates it
+    (``LearningSettings.background``); :meth:`state_dict` saves it. None: eps = 0.
     """
 
-    __slots__ = ("unconstrained", "weight")
+    __slots__ = ("background", "unconstrained", "weight")
 
-    def __init__(self, unconstrained: Tensor, weight: Tensor | None = None):
+    def __init__(self, unconstrained: Tensor, weight: Tensor | None = None,
+                 background: Tensor | None = None):
         if unconstrained.dim() != 2 or unconstrained.shape[1] != 8:
             raise ValueError(f"AffordanceParams needs an (M, 8) tensor, got "
                              f"{tuple(unconstrained.shape)}")
@@ -282,20 +295,36 @@ class AffordanceParams:
         if weight is not None and weight.shape != unconstrained.shape[:1]:
             raise ValueError(f"AffordanceParams: weight must be ({unconstrained.shape[0]},), "
                              f"got {tuple(weight.shape)}")
+        if background is not None and background.shape != unconstrained.shape[:1]:
+            raise ValueError(f"AffordanceParams: background must be "
+                             f"({unconstrained.shape[0]},), got {tuple(background.shape)}")
         self.unconstrained = unconstrained
         self.weight = weight
+        self.background = background
 
     def with_weights(self, weight) -> AffordanceParams:
         """The same Theta with factor weights ``weight`` ``(M,)`` (finite, >= 0; None: 1)."""
-        if weight is None:
-            return AffordanceParams(self.unconstrained)
-        weight = torch.as_tensor(weight, dtype=self.dtype, device=self.device).reshape(-1)
-        bad = ~torch.isfinite(weight) | (weight < 0)
-        _raise_first_bad(bad, weight, "weight", "finite and >= 0")
-        if weight.shape != (self.num_types,):
-            raise ValueError(f"AffordanceParams: weight must have one value per type "
-                             f"({self.num_types}), got {tuple(weight.shape)}")
-        return AffordanceParams(self.unconstrained, weight)
+        if weight is not None:
+            weight = self._per_type(weight, "weight", lambda w: torch.isfinite(w) & (w >= 0),
+                                    "finite and >= 0")
+        return AffordanceParams(self.unconstrained, weight, self.background)
+
+    def with_background(self, background) -> AffordanceParams:
+        """The same Theta with background shares ``background`` ``(M,)`` (in [0, 1]; None:
+        no background)."""
+        if background is not None:
+            background = self._per_type(background, "background",
+                                        lambda b: (b >= 0) & (b <= 1), "in [0, 1]")
+        return AffordanceParams(self.unconstrained, self.weight, background)
+
+    def _per_type(self, values, name: str, valid, requirement: str) -> Tensor:
+        """``values`` as an ``(M,)`` tensor of Theta's dtype, checked."""
+        values = torch.as_tensor(values, dtype=self.dtype, device=self.device).reshape(-1)
+        _raise_first_bad(~valid(values), values, name, requirement)
+        if values.shape != (self.num_types,):
+            raise ValueError(f"AffordanceParams: {name} must have one value per type "
+                             f"({self.num_types}), got {tuple(values.shape)}")
+        return values
 
     @classmethod
     def from_constrained(cls, *, mu_d, sigma_d, mu_r, kappa_r, mu_o, kappa_o, mu_v, sigma_v,
@@ -329,38 +358,54 @@ class AffordanceParams:
 
     @classmethod
     def from_state_dict(cls, state: dict[str, Tensor]) -> AffordanceParams:
-        """Inverse of :meth:`state_dict`; checks that every value is finite."""
+        """Inverse of :meth:`state_dict`; checks that every value is finite (and the
+        background shares, where saved, in [0, 1])."""
         params = cls(state["unconstrained"])
         for column, name in enumerate(UNCONSTRAINED_FIELDS):
             value = params.unconstrained[:, column]
             _raise_first_bad(~torch.isfinite(value), value, name, "finite")
-        return params
+        return params.with_background(state.get("background"))
 
     @classmethod
     def cat(cls, params: Sequence[AffordanceParams]) -> AffordanceParams:
-        """Concatenate the types of several :class:`AffordanceParams` (weights too, where
-        any has them)."""
-        weights = None if all(p.weight is None for p in params) else torch.cat(
-            [p.unconstrained.new_ones(p.num_types) if p.weight is None else p.weight
-             for p in params])
-        return cls(torch.cat([p.unconstrained for p in params], dim=0), weights)
+        """Concatenate the types of several :class:`AffordanceParams` (weights and
+        background shares too, where any has them: 1 and 0 for the others)."""
+        def joined(name: str, fill: float) -> Tensor | None:
+            if all(getattr(p, name) is None for p in params):
+                return None
+            return torch.cat([p.unconstrained.new_full((p.num_types,), fill)
+                              if getattr(p, name) is None else getattr(p, name)
+                              for p in params])
+
+        return cls(torch.cat([p.unconstrained for p in params], dim=0), joined("weight", 1.0),
+                   joined("background", 0.0))
 
     def state_dict(self) -> dict[str, Tensor]:
-        """Plain tensors, loadable with ``torch.load(..., weights_only=True)``."""
-        return {"unconstrained": self.unconstrained.detach().clone()}
+        """Plain tensors, loadable with ``torch.load(..., weights_only=True)`` (the
+        background shares where there are any; never the factor weights)."""
+        state = {"unconstrained": self.unconstrained.detach().clone()}
+        if self.background is not None:
+            state["background"] = self.background.detach().clone()
+        return state
 
     def to(self, device: torch.device | str | None = None,
            dtype: torch.dtype | None = None) -> AffordanceParams:
         """A copy on another device and/or dtype."""
-        weight = None if self.weight is None else self.weight.to(device=device, dtype=dtype)
-        return AffordanceParams(self.unconstrained.to(device=device, dtype=dtype), weight)
+        def moved(value: Tensor | None) -> Tensor | None:
+            return None if value is None else value.to(device=device, dtype=dtype)
+
+        return AffordanceParams(moved(self.unconstrained), moved(self.weight),
+                                moved(self.background))
 
     def __getitem__(self, index) -> AffordanceParams:
         """Select types (an int keeps the type axis: ``params[2].num_types == 1``)."""
         selected = self.unconstrained[index]
-        weight = None if self.weight is None else self.weight[index].reshape(-1)
+
+        def picked(value: Tensor | None) -> Tensor | None:
+            return None if value is None else value[index].reshape(-1)
+
         return AffordanceParams(selected.unsqueeze(0) if selected.dim() == 1 else selected,
-                                weight)
+                                picked(self.weight), picked(self.background))
 
     def __len__(self) -> int:
         return self.num_types
@@ -450,8 +495,10 @@ def check_density(density: str) -> str:
 def affordance_log_density(features: RelativeFeatures, params: AffordanceParams,
                            types: Tensor | None = None, *,
                            density: str = DEFAULT_DENSITY) -> Tensor:
-    """log psi_ho (Eq. 2-6), fully normalised (times the type's factor weight where
-    ``params`` has weights, :meth:`AffordanceParams.with_weights`).
+    """log psi_ho (Eq. 2-6), fully normalised (mixed with the background density where
+    ``params`` has background shares, :meth:`AffordanceParams.with_background`, then
+    times the type's factor weight where it has weights,
+    :meth:`AffordanceParams.with_weights`).
 
     Args:
         features: :class:`RelativeFeatures` of shape ``F``.
@@ -481,12 +528,13 @@ def _log_psi(geometry: tuple[Tensor, ...], params: AffordanceParams,
     kappa |x - mu| 1e-7, where kappa (cos(x - mu) - 1) would lose kappa 1e-7 to
     cancellation.
     """
+    theta, weight, background = params.unconstrained, params.weight, params.background
     if types is None:
-        theta, weight = params.unconstrained, params.weight
         geometry = tuple(t.unsqueeze(-1) for t in geometry)
     else:
-        theta = params.unconstrained[types]
-        weight = None if params.weight is None else params.weight[types]
+        theta = theta[types]
+        weight = None if weight is None else weight[types]
+        background = None if background is None else background[types]
     log_d, cos_r, sin_r, cos_o, sin_o, v = geometry
     mu_d, log_sigma_d, mu_r, log_kappa_r, mu_o, log_kappa_o, mu_v, log_sigma_v = theta.unbind(-1)
     kappa_r, kappa_o = log_kappa_r.exp(), log_kappa_o.exp()
@@ -499,6 +547,9 @@ def _log_psi(geometry: tuple[Tensor, ...], params: AffordanceParams,
     out = -(normaliser + jacobian + 0.5 * (z_d * z_d + z_v * z_v
                                            + kappa_r * _chord2(cos_r, sin_r, mu_r)
                                            + kappa_o * _chord2(cos_o, sin_o, mu_o)))
+    if background is not None:  # log((1 - eps) psi + eps u)
+        out = torch.logaddexp(torch.log1p(-background) + out,
+                              torch.log(background) + LOG_BACKGROUND)
     return out if weight is None else out * weight
 
 

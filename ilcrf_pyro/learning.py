@@ -18,6 +18,14 @@ human configurations h (Eq. 14, exact draws over the scene's candidate set C of 
 3. every scene's log-psi table is rebuilt for the new Theta
    (:func:`~ilcrf_pyro.inference.updates.with_theta`).
 
+With ``background=True`` psi_ho of each class is the mixture (1 - eps) psi_ho + eps u of
+:meth:`~ilcrf_pyro.affordances.AffordanceParams.with_background` (u: an object anywhere
+in a room), and step 2 is one EM step over which component placed each object: the
+responsibility of the background, r_i = eps u / ((1 - eps) psi_i + eps u), under the
+Theta before the step; eps of a class becomes the weighted mean of its objects' r_i, and
+each object enters the MAP of Theta with weight 1 - r_i (:func:`background_step`). The
+shares start at :data:`BACKGROUND_START`.
+
 The settings of a run are a :class:`LearningSettings` (the ``[learning]`` table of a
 ``models/`` file) plus the human prior (:mod:`ilcrf_pyro.human_priors`), B_psi, the
 classes and the dtype.
@@ -72,9 +80,11 @@ from ilcrf_pyro.affordances import (
     DEFAULT_DENSITY,
     FIELDS,
     KAPPA_MIN,
+    LOG_BACKGROUND,
     LOG_KAPPA_O,
     AffordanceParams,
     AffordancePrior,
+    affordance_log_density,
     check_density,
 )
 from ilcrf_pyro.checks import (
@@ -120,7 +130,11 @@ class LearningSettings:
             ``"sampled"``, the MAP from each object's one sampled human (Eq. 16 as
             written); ``"expected"``, EM over the humans given z: the MAP from every
             object's features weighted by its human's posterior over the candidates
-            (:func:`~ilcrf_pyro.inference.updates.expected_human_features`).
+            (:func:`~ilcrf_pyro.inference.updates.expected_human_features`);
+            ``"held_out"``, the same with each object's human placed by the human's
+            other objects only (``held_out=True`` there).
+        background: learn each class's background share eps (module docstring): psi_ho
+            mixed with a density that no human shapes.
     """
 
     num_iterations: int = 10
@@ -131,6 +145,7 @@ class LearningSettings:
     seed: int = 0
     min_count: int = 1
     theta_step: str = "sampled"
+    background: bool = False
 
     def __post_init__(self) -> None:
         check_int("num_iterations", self.num_iterations, 0)
@@ -140,10 +155,15 @@ class LearningSettings:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):
             raise ValueError(f"seed must be an integer, got {self.seed!r}")
         check_choice("theta_step", self.theta_step, THETA_STEPS)
+        if not isinstance(self.background, bool):
+            raise ValueError(f"background must be true or false, got {self.background!r}")
 
 
 #: The forms of the pooled Theta update of :func:`fit_affordances`.
-THETA_STEPS = ("sampled", "expected")
+THETA_STEPS = ("sampled", "expected", "held_out")
+
+#: The background share eps of every class before the first EM step (``background=True``).
+BACKGROUND_START = 0.5
 
 
 #: The settings of :class:`LearningSettings` that fix a run (a resumed run keeps them).
@@ -303,7 +323,8 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
                     sweeps_per_iteration: int | None = None, grid_step: float | None = None,
                     num_yaws: int | None = None, num_aux: int | None = None,
                     seed: int | None = None, min_count: int | None = None,
-                    theta_step: str | None = None, humans: HumanPrior | None = None,
+                    theta_step: str | None = None, background: bool | None = None,
+                    humans: HumanPrior | None = None,
                     prior: AffordancePrior | None = None,
                     affordance_density: str | None = None,
                     sitting_share: float | None = None,
@@ -319,7 +340,8 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
         scenes: the training scenes; only their furniture (for C) and small objects
             (``category``, ``position``, ``yaw``) are read.
         num_iterations, sweeps_per_iteration, grid_step, num_yaws, num_aux, seed,
-            min_count, theta_step: the :class:`LearningSettings` (None: its default, or with
+            min_count, theta_step, background: the :class:`LearningSettings` (None: its
+            default, or with
             ``resume`` the saved run's); ``num_iterations`` are the iterations to run now.
         humans: the human prior of each scene (:mod:`ilcrf_pyro.human_priors`; default
             the DP with alpha_h = 1; :class:`~ilcrf_pyro.human_priors.FixedHumans` is the
@@ -355,7 +377,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
     check_int("num_iterations", num_iterations, 0)
     given = {"sweeps_per_iteration": sweeps_per_iteration, "grid_step": grid_step,
              "num_yaws": num_yaws, "num_aux": num_aux, "seed": seed, "min_count": min_count,
-             "theta_step": theta_step,
+             "theta_step": theta_step, "background": background,
              "dtype": None if dtype is None else _dtype_name(dtype),
              **({} if humans is None else _humans_settings(humans)),
              "affordance_density": (None if affordance_density is None
@@ -378,7 +400,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
     bar = tqdm(range(num_iterations), desc="learning affordances", disable=not progress)
     for _ in bar:
         chains = _iterate(chains, settings["sweeps_per_iteration"], settings["theta_step"],
-                          generator)
+                          settings["background"], generator)
         log_joints.append(sum(float(log_joint(chain.state)) for chain in chains))
         num_humans.append(sum(chain.state.num_humans for chain in chains))
         thetas.append(chains[0].state.theta.unconstrained.detach().to("cpu").clone())
@@ -392,26 +414,75 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
         generator_state=generator.get_state(), theta_trace=thetas, humans_trace=humans)
 
 
-def _iterate(chains: list[_Chain], sweeps: int, theta_step: str,
+def _iterate(chains: list[_Chain], sweeps: int, theta_step: str, background: bool,
              generator: torch.Generator) -> list[_Chain]:
     """One iteration: ``sweeps`` z/h sweeps per scene, then one pooled MAP Theta for all."""
     swept = [Chain(chain.state, generator, SCENE_UPDATES).advance(sweeps) for chain in chains]
-    theta = _pooled_map(swept, theta_step)
+    theta = _pooled_map(swept, theta_step, background)
     return [_Chain(chain.scene_id, chain.object_ids, with_theta(state, theta))
             for chain, state in zip(chains, swept, strict=True)]
 
 
-def _pooled_map(states: Sequence[GibbsState], theta_step: str) -> AffordanceParams:
+def _pooled_map(states: Sequence[GibbsState], theta_step: str,
+                background: bool) -> AffordanceParams:
     """Eq. 16 over the objects of all scenes, each relative to its own sampled human
-    (``"sampled"``) or to its human's likeliest candidates, weighted (``"expected"``)."""
+    (``"sampled"``) or to its human's likeliest candidates, weighted (``"expected"``,
+    ``"held_out"``); with the background's EM step where ``background``."""
     first = states[0]
     omegas = [s.omega for s in states]
     if theta_step == "sampled":
-        return map_theta(first.problem.prior, [human_features(s) for s in states], omegas,
-                         first.theta.num_types)
-    features, weights, _ = zip(*(expected_human_features(s) for s in states), strict=True)
-    return map_theta(first.problem.prior, list(features), omegas, first.theta.num_types,
-                     list(weights))
+        features = [human_features(s) for s in states]
+        weights = [torch.ones_like(f.d) for f in features]
+    else:
+        held_out = theta_step == "held_out"
+        features, weights, _ = (list(x) for x in zip(
+            *(expected_human_features(s, held_out=held_out) for s in states), strict=True))
+    if not background:
+        return map_theta(first.problem.prior, features, omegas, first.theta.num_types,
+                         weights)
+    shares, weights = background_step(first.theta, features, omegas, weights,
+                                      first.problem.affordance_density)
+    theta = map_theta(first.problem.prior, features, omegas, first.theta.num_types, weights)
+    return theta.with_background(shares)
+
+
+def background_step(theta: AffordanceParams, features: Sequence, omegas: Sequence[Tensor],
+                    weights: Sequence[Tensor], density: str
+                    ) -> tuple[Tensor, list[Tensor]]:
+    """The EM step of the background shares (module docstring).
+
+    Args:
+        theta: Theta with its shares eps ``(M,)``, before the step.
+        features: per scene, :class:`~ilcrf_pyro.affordances.RelativeFeatures` ``(N_s,)``
+            or ``(N_s, T)`` of each object relative to its human (or T candidates).
+        omegas: per scene, ``(N_s,)`` class of each object.
+        weights: per scene, the weights of the rows of ``features``.
+        density: the form of psi_ho.
+
+    Returns:
+        ``(shares, weights)``: the new eps ``(M,)`` (the weighted mean responsibility of
+        the background over each class's objects; unchanged for a class without
+        weight) and per scene the rows' weights times 1 - r.
+    """
+    shares = theta.background
+    plain = theta.with_background(None).with_weights(None)
+    total = torch.zeros(theta.num_types, dtype=torch.float64, device=theta.device)
+    from_background = torch.zeros_like(total)
+    kept = []
+    for f, omega, w in zip(features, omegas, weights, strict=True):
+        types = omega.reshape(-1, *[1] * (f.d.dim() - 1))
+        log_psi = affordance_log_density(f, plain, types, density=density)
+        share = shares[types]
+        responsibility = torch.sigmoid(torch.log(share) + LOG_BACKGROUND
+                                       - torch.log1p(-share) - log_psi)
+        types = types.expand(f.d.shape).reshape(-1)
+        total.index_add_(0, types, w.reshape(-1).double())
+        from_background.index_add_(0, types, (w * responsibility).reshape(-1).double())
+        kept.append(w * (1.0 - responsibility))
+    has_weight = total > 0
+    new = torch.where(has_weight, from_background / total.clamp_min(1e-300),
+                      shares.double())
+    return new.to(theta.dtype), kept
 
 
 def _start(scenes: list[Scene], settings: dict, device: torch.device,
@@ -425,7 +496,8 @@ def _start(scenes: list[Scene], settings: dict, device: torch.device,
     index = {name: m for m, name in enumerate(learned)}
     if resume is None:
         generator.manual_seed(settings["seed"])
-        theta, saved = initial_theta(prior, len(learned)).to(device, dtype), {}
+        theta = _initial_state_theta(prior, len(learned), settings["background"])
+        theta, saved = theta.to(device, dtype), {}
     else:
         _check_resume(resume, learned)
         theta = resume.theta.to(device, dtype)
@@ -459,6 +531,14 @@ def _start(scenes: list[Scene], settings: dict, device: torch.device,
                              "training scenes with learned objects")
         generator.set_state(resume.generator_state)
     return chains, learned, counts
+
+
+def _initial_state_theta(prior: AffordancePrior, num_types: int,
+                         background: bool) -> AffordanceParams:
+    """:func:`initial_theta`, with every background share at :data:`BACKGROUND_START`
+    where the run learns them."""
+    theta = initial_theta(prior, num_types)
+    return theta.with_background([BACKGROUND_START] * num_types) if background else theta
 
 
 def object_tensors(objects: Sequence[SceneObject], classes: Sequence[str], *,
@@ -542,7 +622,7 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
         # and a uniform B_h
         settings = {**_humans_settings(DirichletProcess()),
                     "affordance_density": LEGACY_DENSITY, "theta_step": "sampled",
-                    "sitting_share": None, **resume.settings}
+                    "background": False, "sitting_share": None, **resume.settings}
         for key, value in given.items():
             if value is not None and value != settings.get(key):
                 raise ValueError(f"resume: {key}={value!r} differs from the saved run's "
@@ -557,7 +637,7 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
 #: The order of the keys of :attr:`LearnedAffordances.settings` (then classes, prior).
 _SETTINGS_ORDER = ("sweeps_per_iteration", "grid_step", "num_yaws", "alpha_h", "num_aux", "seed",
                    "min_count", "dtype", "human_prior", "num_humans", "affordance_density",
-                   "theta_step", "sitting_share")
+                   "theta_step", "background", "sitting_share")
 #: The form of psi_ho of runs saved before it was a setting.
 LEGACY_DENSITY = "features"
 
@@ -623,7 +703,8 @@ class AffordanceLearner(BaseEstimator):
                  sweeps_per_iteration: int | None = None, grid_step: float | None = None,
                  num_yaws: int | None = None, num_aux: int | None = None,
                  seed: int | None = None, min_count: int | None = None,
-                 theta_step: str | None = None, humans: HumanPrior | None = None,
+                 theta_step: str | None = None, background: bool | None = None,
+                 humans: HumanPrior | None = None,
                  prior: AffordancePrior | None = None, affordance_density: str | None = None,
                  sitting_share: float | None = None, classes: Sequence[str] | None = None,
                  human_sets: Mapping[str, HumanCandidates] | None = None,
@@ -637,6 +718,7 @@ class AffordanceLearner(BaseEstimator):
         self.seed = seed
         self.min_count = min_count
         self.theta_step = theta_step
+        self.background = background
         self.humans = humans
         self.prior = prior
         self.affordance_density = affordance_density

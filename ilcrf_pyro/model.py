@@ -491,7 +491,8 @@ def ilcrf_model(obj_position: Tensor, obj_yaw: Tensor, candidates: HumanCandidat
         base = AffordanceBase(prior.to(obj_position.device, obj_position.dtype))
         observed = None if theta is None else theta.unconstrained
         params = AffordanceParams(pyro.sample("theta", base, obs=observed),
-                                  None if theta is None else theta.weight)
+                                  *((None, None) if theta is None
+                                    else (theta.weight, theta.background)))
 
     human = h[z]
     features = relative_features(obj_position, obj_yaw, reference[human], human_yaw[human])

@@ -13,10 +13,12 @@ from scipy import stats
 from torch.distributions import LogNormal, Normal, VonMises
 
 from ilcrf_pyro.affordances import (
+    BACKGROUND_VOLUME,
     DENSITIES,
     DISTANCE_EPS,
     FIELDS,
     KAPPA_MAX,
+    LOG_BACKGROUND,
     SIGMA_MIN,
     AffordanceParams,
     AffordancePrior,
@@ -253,6 +255,43 @@ def test_factor_weights_scale_the_log_density_and_follow_the_types():
     for bad in ([1.0, -0.5, 1.0], [1.0, math.nan, 1.0], [1.0, 1.0]):
         with pytest.raises(ValueError, match="weight"):
             params.with_weights(bad)
+
+
+def test_a_background_share_mixes_psi_with_the_room_density_and_follows_the_types():
+    """(1 - eps) psi + eps u per type, u = 1 / (2 pi V) (eps = 0: psi; eps = 1: u), before
+    the factor weight; selection, cat, to and the state dict (what learning saves) keep
+    the shares; bad shares are refused by name."""
+    generator = torch.Generator().manual_seed(5)
+    params = random_params(3, generator)
+    share = tensor(0.0, 0.3, 1.0)
+    mixed = params.with_background(share)
+    features = relative_features(torch.rand(6, 3, generator=generator, dtype=torch.float64) * 2,
+                                 torch.rand(6, generator=generator, dtype=torch.float64),
+                                 torch.zeros(6, 3, dtype=torch.float64) + 0.5,
+                                 torch.zeros(6, dtype=torch.float64))
+    assert pytest.approx(-math.log(2 * PI * BACKGROUND_VOLUME)) == LOG_BACKGROUND
+    plain = affordance_log_density(features, params)  # (6, 3)
+    expected = torch.log((1 - share) * plain.exp() + share * math.exp(LOG_BACKGROUND))
+    torch.testing.assert_close(affordance_log_density(features, mixed), expected)
+    torch.testing.assert_close(expected[:, 0], plain[:, 0])
+    assert torch.allclose(expected[:, 2], torch.full((6,), LOG_BACKGROUND, dtype=torch.float64))
+    types = torch.tensor([0, 1, 2, 2, 1, 0])
+    weight = tensor(0.5, 1.0, 2.0)
+    torch.testing.assert_close(
+        affordance_log_density(features, mixed.with_weights(weight), types),
+        expected[torch.arange(6), types] * weight[types])
+    assert torch.equal(mixed.with_weights(weight).background, share)
+    assert mixed[1:].background.tolist() == [0.3, 1.0]
+    assert AffordanceParams.cat([params, mixed]).background.tolist() == [0, 0, 0, 0, 0.3, 1]
+    assert AffordanceParams.cat([params, params]).background is None
+    assert mixed.to(dtype=torch.float32).background.dtype == torch.float32
+    loaded = AffordanceParams.from_state_dict(mixed.state_dict())
+    assert torch.equal(loaded.background, share)
+    assert AffordanceParams.from_state_dict(params.state_dict()).background is None
+    assert mixed.with_background(None).background is None
+    for bad in ([0.0, 1.5, 0.0], [0.0, -0.1, 0.0], [0.0, math.nan, 0.0], [0.5, 0.5]):
+        with pytest.raises(ValueError, match="background"):
+            params.with_background(bad)
 
 
 @pytest.mark.parametrize(("field", "bad"), [

@@ -21,6 +21,7 @@ from pyro.infer import MCMC
 
 from ilcrf_pyro import inference
 from ilcrf_pyro.affordances import (
+    LOG_BACKGROUND,
     AffordanceParams,
     AffordancePrior,
     affordance_log_density,
@@ -165,6 +166,24 @@ def test_kernel_log_joint_with_factor_weights_equals_pyro_trace(omega_mode):
     psi_change = float(((weights[state.omega] - 1.0) * table).sum())
     assert float(inference.log_joint(weighted) - inference.log_joint(state)) == \
         pytest.approx(psi_change, abs=1e-8)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_kernel_log_joint_with_background_shares_equals_pyro_trace(seed):
+    """Theta with background shares ((1 - eps) psi + eps u): the kernels' tables and the
+    Pyro model mix alike, and the change is the psi terms' only."""
+    state, _ = random_state(seed, "fixed")
+    shares = torch.linspace(0.0, 0.9, state.theta.num_types, dtype=DT)
+    mixed = inference.with_theta(state, state.theta.with_background(shares))
+    model_state = ILCRFState(mixed.z, mixed.h, mixed.omega, mixed.theta)
+    expected = trace_log_joint(model_state, state.obj_position, state.obj_yaw, state.problem,
+                               "fixed")
+    assert float(inference.log_joint(mixed)) == pytest.approx(expected, abs=1e-8)
+    table = state.log_psi.gather(1, state.h[state.z][:, None])[:, 0]
+    share = shares[state.omega]
+    change = torch.log((1 - share) * table.exp() + share * math.exp(LOG_BACKGROUND)) - table
+    assert float(inference.log_joint(mixed) - inference.log_joint(state)) == \
+        pytest.approx(float(change.sum()), abs=1e-8)
 
 
 def _moved(state, i: int, slot: int, h_value: int | None = None) -> ILCRFState:
@@ -336,6 +355,43 @@ def test_expected_theta_step_is_em_on_the_log_joint(seed):
     (grad,) = torch.autograd.grad(q, values)
     types = torch.unique(state.omega)
     assert float(grad[types].abs().max()) < 1e-5, grad[types]
+
+
+@pytest.mark.parametrize("sitting_share", [None, 0.8])
+@pytest.mark.parametrize("seed", range(3))
+def test_held_out_theta_step_weighs_each_object_by_its_human_without_it(seed, sitting_share):
+    """The "held_out" Theta step: object i's weights are its human's exact posterior over C
+    in the model with object i removed (softmax of the Pyro log joint of the other objects
+    over k's candidates); an object alone with its human gets weight 0 everywhere, and the
+    weighted MAP is the MAP of those rows."""
+    state, _ = random_state(seed, "fixed", num_objects=8, sweeps=2, sitting_share=sitting_share)
+    problem = state.problem
+    assert (problem.log_base is None) == (sitting_share is None)
+    features, weights, candidate = expected_human_features(state, held_out=True)
+    counts = state.human_counts[state.z]
+    for i in range(state.num_objects):
+        if int(counts[i]) == 1:
+            assert float(weights[i].abs().max()) == 0.0
+            continue
+        rest = torch.arange(state.num_objects) != i
+        z, order = canonicalize(state.z[rest], len(state.h))  # occupied slots first
+        k = int(state.z[i])
+        scores = []
+        for c in range(problem.num_candidates):
+            h = state.h.clone()
+            h[k] = c
+            canonical = ILCRFState(z, h[order][:-1], state.omega[rest], state.theta)
+            scores.append(log_joint(canonical, state.obj_position[rest], state.obj_yaw[rest],
+                                    problem.candidates, **model_kwargs(problem, "fixed", 3)))
+        posterior = torch.softmax(torch.stack(scores), 0)
+        got = torch.zeros(problem.num_candidates, dtype=DT).index_add_(
+            0, candidate[i], weights[i])
+        np.testing.assert_allclose(got.numpy(), posterior.numpy(), atol=1e-8)
+    theta = map_theta(problem.prior, [features], [state.omega], 3, [weights])
+    shared = counts > 1
+    kept = type(features)(*(field[shared] for field in features))
+    reference = map_theta(problem.prior, [kept], [state.omega[shared]], 3, [weights[shared]])
+    torch.testing.assert_close(theta.unconstrained, reference.unconstrained)
 
 
 def test_y_conditional_with_object_potentials_matches_the_model():

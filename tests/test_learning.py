@@ -11,13 +11,25 @@ import numpy as np
 import pytest
 import torch
 
-from ilcrf_pyro.affordances import FIELDS, AffordancePrior, relative_features
+from ilcrf_pyro.affordances import (
+    FIELDS,
+    LOG_BACKGROUND,
+    AffordancePrior,
+    affordance_log_density,
+    relative_features,
+)
 from ilcrf_pyro.data import make_synthetic
 from ilcrf_pyro.geometry import box_footprint
 from ilcrf_pyro.human_priors import DirichletProcess
 from ilcrf_pyro.humans import SITTING, STANDING, human_candidates
 from ilcrf_pyro.inference import map_theta
-from ilcrf_pyro.learning import AffordanceLearner, LearnedAffordances, fit_affordances
+from ilcrf_pyro.learning import (
+    BACKGROUND_START,
+    AffordanceLearner,
+    LearnedAffordances,
+    background_step,
+    fit_affordances,
+)
 from ilcrf_pyro.scene import Scene, SceneObject, Surface
 
 #: Known Theta per class (constrained), the data-generating affordances of the recovery test.
@@ -271,7 +283,7 @@ def same(a: LearnedAffordances, b: LearnedAffordances) -> bool:
             and a.num_humans_trace == b.num_humans_trace and a.classes == b.classes)
 
 
-@pytest.mark.parametrize("theta_step", ["sampled", "expected"])
+@pytest.mark.parametrize("theta_step", ["sampled", "expected", "held_out"])
 def test_resume_equals_uninterrupted(rooms, tmp_path, theta_step):
     whole = small_fit(rooms, num_iterations=6, seed=5, theta_step=theta_step)
     half = small_fit(rooms, num_iterations=3, seed=5, theta_step=theta_step)
@@ -403,3 +415,56 @@ def test_estimator_is_a_scikit_learn_estimator(rooms):
     assert not hasattr(clone(copy), "affordances_")  # a clone is unfitted
     with pytest.raises(ValueError, match="Invalid parameter"):
         learner.set_params(num_iteration=3)
+
+
+def test_the_background_step_is_em_on_the_mixture():
+    """One background step at fixed humans: the shares are the mean responsibility of u
+    per class, the MAP weights are 1 - r, and the step never lowers the log posterior
+    sum_i log((1 - eps) psi_i + eps u) + log B_psi(Theta)."""
+    generator = torch.Generator().manual_seed(11)
+    prior = AffordancePrior(dtype=torch.float64)
+    position = torch.rand(40, 3, generator=generator, dtype=torch.float64) * 3
+    features = [relative_features(position, torch.rand(40, generator=generator,
+                                                      dtype=torch.float64) * 6,
+                                  torch.zeros(40, 3, dtype=torch.float64) + 1.0,
+                                  torch.zeros(40, dtype=torch.float64))]
+    omegas = [torch.arange(40) % 2]
+    weights = [torch.ones(40, dtype=torch.float64)]
+    theta = map_theta(prior, features, omegas, 2).with_background([0.5, 0.2])
+
+    def log_posterior(params):
+        mixed = affordance_log_density(features[0], params, omegas[0])
+        return float(mixed.sum() + prior.log_prob(params).sum())
+
+    before = log_posterior(theta)
+    shares, kept = background_step(theta, features, omegas, weights, "location")
+    plain = affordance_log_density(features[0], theta.with_background(None), omegas[0])
+    share = theta.background[omegas[0]]
+    responsibility = share * math.exp(LOG_BACKGROUND) / (
+        share * math.exp(LOG_BACKGROUND) + (1 - share) * plain.exp())
+    torch.testing.assert_close(kept[0], 1 - responsibility)
+    torch.testing.assert_close(shares, torch.stack([responsibility[omegas[0] == m].mean()
+                                                    for m in range(2)]))
+    after = map_theta(prior, features, omegas, 2, kept).with_background(shares)
+    assert log_posterior(after) >= before - 1e-9
+    assert log_posterior(after) > before + 1.0  # these shares are far from the optimum
+
+
+def test_background_shares_are_learned_saved_and_resumed(rooms, tmp_path):
+    plain = small_fit(rooms, num_iterations=2, seed=4)
+    learned = small_fit(rooms, num_iterations=3, seed=4, background=True)
+    assert plain.theta.background is None and plain.settings["background"] is False
+    assert learned.settings["background"] is True
+    share = learned.theta.background
+    assert share.shape == (len(learned.classes),)
+    assert bool(((share >= 0) & (share <= 1)).all()) and not torch.allclose(
+        share, torch.full_like(share, BACKGROUND_START))
+    half = small_fit(rooms, num_iterations=2, seed=4, background=True)
+    loaded = LearnedAffordances.load(half.save(tmp_path / "half.pt"))
+    assert torch.equal(loaded.theta.background, half.theta.background)
+    resumed = small_fit(rooms, num_iterations=1, resume=loaded)
+    assert same(learned, resumed) and torch.equal(resumed.theta.background, share)
+    with pytest.raises(ValueError, match="resume: background=False differs"):
+        small_fit(rooms, num_iterations=1, resume=loaded, background=False)
+    with pytest.raises(ValueError, match="background must be true or false"):
+        small_fit(rooms, num_iterations=1, background="yes")

@@ -217,8 +217,9 @@ def update_omega(state: GibbsState, generator: torch.Generator) -> tuple[GibbsSt
             columns=torch.cat([slot_log_psi, aux_log_psi], 1).cpu().numpy().astype(np.float64),
             column_of_slot=np.arange(slots), aux_columns=slots + np.arange(n * m).reshape(n, m),
             log_aux_weight=math.log(problem.alpha_psi / m), uniforms=uniforms.cpu().numpy())
-        values = torch.cat([state.theta.unconstrained, aux.unconstrained], 0)
-        theta = AffordanceParams(values[torch.as_tensor(column_of_slot, device=problem.device)])
+        # new types are prior draws: factor weight 1, no background share
+        theta = AffordanceParams.cat([state.theta, aux])[
+            torch.as_tensor(column_of_slot, device=problem.device)]
     omega = _long(omega, problem)
     changed = torch.nonzero(omega != state.omega).squeeze(1)
     table = state.log_psi
@@ -280,7 +281,8 @@ def map_theta(prior: AffordancePrior, features: Sequence, omegas: Sequence[Tenso
                               prior.to(assignment.device, pooled.d.dtype), pooled_weights)
 
 
-def expected_human_features(state: GibbsState, num_candidates: int = EXPECTED_CANDIDATES):
+def expected_human_features(state: GibbsState, num_candidates: int = EXPECTED_CANDIDATES,
+                            *, held_out: bool = False):
     """The E-step of EM over the humans given z: each object's features relative to the
     ``num_candidates`` likeliest candidates of its human, with their posterior weights.
 
@@ -292,34 +294,54 @@ def expected_human_features(state: GibbsState, num_candidates: int = EXPECTED_CA
     rather than fitting Theta to one draw of each (which lets a spread shrink onto the
     candidate grid).
 
+    ``held_out=True`` weighs object i by its human's posterior given the *other* objects
+    of that human, B_h(h) prod_{j: z_j = z_i, j != i} psi(x_j, h): the human is placed
+    without the object whose offset it then measures, as a leave-one-out likelihood
+    chooses a kernel's bandwidth. Object i's own psi cannot pull its human onto its
+    preferred offset, so Theta cannot shrink by fitting a human to each object. An
+    object alone with its human has no such posterior (it would be B_h itself): its
+    weights are 0 and it does not enter the MAP.
+
     Returns:
         ``(features, weights, candidates)``: :class:`~ilcrf_pyro.affordances.
-        RelativeFeatures` ``(N, T)``, ``(N, T)`` weights whose rows sum to 1 and the
-        ``(N, T)`` candidate indices they belong to.
+        RelativeFeatures` ``(N, T)``, ``(N, T)`` weights whose rows sum to 1 (0 for the
+        held-out step's lone objects) and the ``(N, T)`` candidate indices they belong to.
     """
     problem = state.problem
     occupied = torch.nonzero(state.human_counts > 0).squeeze(1)  # (K,)
     compact = torch.full_like(state.human_counts, -1)
     compact[occupied] = torch.arange(occupied.shape[0], device=problem.device)
     human, num_humans = compact[state.z], occupied.shape[0]
+    rows = state.num_objects if held_out else num_humans
+    objects = torch.arange(state.num_objects, device=problem.device)
     width = problem.num_candidates
     keep = min(num_candidates, width)
     entry = torch.finfo(state.theta.dtype).bits // 8
     chunk = sums_chunk(max(num_humans, state.num_objects), width, entry) or width
-    values = torch.empty(num_humans, 0, dtype=torch.float64, device=problem.device)
-    index = torch.empty(num_humans, 0, dtype=torch.long, device=problem.device)
-    for start in range(0, width, chunk):  # a running top-T over chunks of the (K, C) sums
-        part = human_row_sums(state, human, num_humans, start, min(start + chunk, width))
+    values = torch.empty(rows, 0, dtype=torch.float64, device=problem.device)
+    index = torch.empty(rows, 0, dtype=torch.long, device=problem.device)
+    for start in range(0, width, chunk):  # a running top-T over chunks of the (rows, C) sums
+        stop = min(start + chunk, width)
+        part = human_row_sums(state, human, num_humans, start, stop)
+        if held_out:  # (N, W): each object's human without the object's own row
+            own = human_row_sums(state, objects, state.num_objects, start, stop)
+            if problem.log_base is not None:
+                own = own - problem.log_base[start:stop].to(own)
+            part = part[human] - own
         values = torch.cat([values, part.to(torch.float64)], 1)
-        index = torch.cat([index, torch.arange(start, start + part.shape[1],
+        index = torch.cat([index, torch.arange(start, stop,
                                                device=problem.device).expand_as(part)], 1)
         values, top = values.topk(min(keep, values.shape[1]), dim=1)
         index = index.gather(1, top)
-    weights = torch.softmax(values, 1)  # (K, T)
-    candidate = index[human]  # (N, T)
+    weights = torch.softmax(values, 1)  # (rows, T)
+    if held_out:
+        alone = state.human_counts[state.z] == 1
+        weights, candidate = weights.masked_fill(alone[:, None], 0.0), index
+    else:
+        weights, candidate = weights[human], index[human]
     features = relative_features(state.obj_position[:, None], state.obj_yaw[:, None],
                                  problem.reference[candidate], problem.human_yaw[candidate])
-    return features, weights[human].to(state.theta.dtype), candidate
+    return features, weights.to(state.theta.dtype), candidate
 
 
 def with_theta(state: GibbsState, theta: AffordanceParams) -> GibbsState:

@@ -73,10 +73,11 @@ def affordance_feature_names(affordances: LearnedAffordances) -> tuple[str, ...]
 
 
 def flat_orientation(theta: AffordanceParams) -> AffordanceParams:
-    """A copy of ``theta`` with every kappa_o = ``KAPPA_MIN`` (psi_ori flat)."""
+    """A copy of ``theta`` with every kappa_o = ``KAPPA_MIN`` (psi_ori flat; the factor
+    weights and background shares kept)."""
     values = theta.unconstrained.clone()
     values[:, LOG_KAPPA_O] = math.log(KAPPA_MIN)
-    return AffordanceParams(values)
+    return AffordanceParams(values, theta.weight, theta.background)
 
 
 def affordance_features(scene_segments: SceneSegments, affordances: LearnedAffordances, *,
