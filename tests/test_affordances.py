@@ -222,6 +222,14 @@ def test_select_cat_to_and_state_dict(tmp_path):
     assert "sigma_d=" in repr(params)
 
 
+def six_objects(generator: torch.Generator) -> RelativeFeatures:
+    """Six random objects in a 2 m cube, relative to a human at (0.5, 0.5, 0.5)."""
+    return relative_features(torch.rand(6, 3, generator=generator, dtype=torch.float64) * 2,
+                             torch.rand(6, generator=generator, dtype=torch.float64),
+                             torch.zeros(6, 3, dtype=torch.float64) + 0.5,
+                             torch.zeros(6, dtype=torch.float64))
+
+
 def test_factor_weights_scale_the_log_density_and_follow_the_types():
     """psi^w: w times log psi per type (w = 0: no factor); selection, cat and to keep the
     weights, the state dict (what learning saves) has none."""
@@ -229,10 +237,7 @@ def test_factor_weights_scale_the_log_density_and_follow_the_types():
     params = random_params(3, generator)
     weight = tensor(0.0, 0.5, 1.0)
     weighted = params.with_weights(weight)
-    features = relative_features(torch.rand(6, 3, generator=generator, dtype=torch.float64) * 2,
-                                 torch.rand(6, generator=generator, dtype=torch.float64),
-                                 torch.zeros(6, 3, dtype=torch.float64) + 0.5,
-                                 torch.zeros(6, dtype=torch.float64))
+    features = six_objects(generator)
     plain = affordance_log_density(features, params)  # (6, 3)
     torch.testing.assert_close(affordance_log_density(features, weighted), plain * weight)
     types = torch.tensor([0, 1, 2, 2, 1, 0])
@@ -265,10 +270,7 @@ def test_a_background_share_mixes_psi_with_the_room_density_and_follows_the_type
     params = random_params(3, generator)
     share = tensor(0.0, 0.3, 1.0)
     mixed = params.with_background(share)
-    features = relative_features(torch.rand(6, 3, generator=generator, dtype=torch.float64) * 2,
-                                 torch.rand(6, generator=generator, dtype=torch.float64),
-                                 torch.zeros(6, 3, dtype=torch.float64) + 0.5,
-                                 torch.zeros(6, dtype=torch.float64))
+    features = six_objects(generator)
     assert pytest.approx(-math.log(2 * PI * BACKGROUND_VOLUME)) == LOG_BACKGROUND
     plain = affordance_log_density(features, params)  # (6, 3)
     expected = torch.log((1 - share) * plain.exp() + share * math.exp(LOG_BACKGROUND))
