@@ -341,8 +341,8 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
             (``category``, ``position``, ``yaw``) are read.
         num_iterations, sweeps_per_iteration, grid_step, num_yaws, num_aux, seed,
             min_count, theta_step, background: the :class:`LearningSettings` (None: its
-            default, or with
-            ``resume`` the saved run's); ``num_iterations`` are the iterations to run now.
+            default, or with ``resume`` the saved run's); ``num_iterations`` are the
+            iterations to run now.
         humans: the human prior of each scene (:mod:`ilcrf_pyro.human_priors`; default
             the DP with alpha_h = 1; :class:`~ilcrf_pyro.human_priors.FixedHumans` is the
             FLCRF, :class:`~ilcrf_pyro.human_priors.PerObjectHumans` the ILCRF-NSH; a
@@ -437,13 +437,11 @@ def _pooled_map(states: Sequence[GibbsState], theta_step: str,
         held_out = theta_step == "held_out"
         features, weights, _ = (list(x) for x in zip(
             *(expected_human_features(s, held_out=held_out) for s in states), strict=True))
-    if not background:
-        return map_theta(first.problem.prior, features, omegas, first.theta.num_types,
-                         weights)
-    shares, weights = background_step(first.theta, features, omegas, weights,
-                                      first.problem.affordance_density)
+    if background:
+        shares, weights = background_step(first.theta, features, omegas, weights,
+                                          first.problem.affordance_density)
     theta = map_theta(first.problem.prior, features, omegas, first.theta.num_types, weights)
-    return theta.with_background(shares)
+    return theta.with_background(shares) if background else theta
 
 
 def background_step(theta: AffordanceParams, features: Sequence, omegas: Sequence[Tensor],
