@@ -236,3 +236,11 @@ def test_bad_inputs_are_named(learned, arranged, rooms):
     with pytest.raises(ValueError, match="scenes"):
         plots.save_rooms_top([], "/nonexistent/x.png")
     plt.close("all")
+
+
+def test_an_analysis_names_its_dataset_where_the_summary_records_it():
+    ax = plots.plot_analysis({**summary(), "settings": {"dataset": "thor"}})
+    assert ax.get_title() == "FLCRF-K vs ILCRF (Fig. 14), thor"
+    assert plots.plot_analysis(summary()).get_title() == "FLCRF-K vs ILCRF (Fig. 14)"
+    assert plots.plot_analysis(summary(), title="mine").get_title() == "mine"
+    plt.close("all")

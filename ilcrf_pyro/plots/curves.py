@@ -65,7 +65,8 @@ def load_analysis(summary: dict | str | os.PathLike) -> dict:
 
 def plot_analysis(summary: dict | str | os.PathLike, ax=None, *, metric: str = "location",
                   title: str | None = None):
-    """One analysis (:data:`ANALYSES`) as error-vs-setting curves; returns the Axes."""
+    """One analysis (:data:`ANALYSES`) as error-vs-setting curves; returns the Axes. The
+    default title names the analysis and, where the summary records it, its dataset."""
     summary = load_analysis(summary)
     if metric not in METRICS:
         raise ValueError(f"argument 'metric' must be one of {sorted(METRICS)}, got {metric!r}")
@@ -87,7 +88,9 @@ def plot_analysis(summary: dict | str | os.PathLike, ax=None, *, metric: str = "
         ax.set_xscale("log")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_title(title or default_title, fontsize=9)
+    dataset = summary.get("settings", {}).get("dataset")
+    ax.set_title(title or (default_title if dataset is None else f"{default_title}, {dataset}"),
+                 fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=6)
     return ax
