@@ -89,12 +89,9 @@ def local_polytope_lp(unary: Tensor, pairwise: Tensor, edges: Tensor) -> Relaxed
         labels = unary.argmax(1)
         nodes = torch.nn.functional.one_hot(labels, k).to(unary.dtype)
         return Relaxed(nodes, unary.new_zeros(0, k, k), float(unary.amax(1).sum()))
-    merged, pairs = merge_parallel_edges(pairwise, edges)
+    cost, rows, right, pairs = _local_polytope(unary, pairwise, edges)
     p = len(pairs)
-    cost = -torch.cat([unary.reshape(-1), merged.reshape(-1)]).detach().cpu().numpy()
-    solution = linprog(cost, A_eq=_constraints(n, k, pairs.cpu().numpy()),
-                       b_eq=np.r_[np.ones(n), np.zeros(2 * p * k)], bounds=(0, 1),
-                       method="highs")
+    solution = linprog(cost, A_eq=rows, b_eq=right, bounds=(0, 1), method="highs")
     if solution.status != 0:
         raise RuntimeError(f"local_polytope_lp: HiGHS found no optimum ({solution.message})")
     x = torch.as_tensor(solution.x, dtype=unary.dtype, device=unary.device).clamp(0, 1)
@@ -161,6 +158,18 @@ def roof_dual(unary: Tensor, pairwise: Tensor, edges: Tensor) -> Relaxed:
 
 
 
+def _local_polytope(unary: Tensor, pairwise: Tensor, edges: Tensor
+                    ) -> tuple[np.ndarray, sp.csr_matrix, np.ndarray, Tensor]:
+    """One graph's MAP as ``min cost . x`` over the local polytope ``rows x = right``,
+    0 <= x <= 1: x is the ``(N K,)`` node marginals, then the ``(P K K,)`` marginals of
+    the P unordered ``pairs`` (parallel edges merged)."""
+    n, k = unary.shape
+    merged, pairs = merge_parallel_edges(pairwise, edges)
+    cost = -torch.cat([unary.reshape(-1), merged.reshape(-1)]).detach().cpu().double().numpy()
+    right = np.r_[np.ones(n), np.zeros(2 * len(pairs) * k)]
+    return cost, _constraints(n, k, pairs.cpu().numpy()), right, pairs
+
+
 def _constraints(n: int, k: int, pairs: np.ndarray) -> sp.csr_matrix:
     """The equality constraints: N normalisation rows, then for every pair (s, t) K rows
     ``sum_l mu_st[k, l] = mu_s[k]`` and K rows ``sum_k mu_st[k, l] = mu_t[l]``."""
@@ -204,13 +213,10 @@ def mip_map(unary: Tensor, pairwise: Tensor, edges: Tensor,
         if not bool(mine.any()):
             continue
         n, k = hi - lo, unary.shape[1]
-        merged, pairs = merge_parallel_edges(pairwise[mine], edges[mine] - lo)
-        cost = -torch.cat([unary[lo:hi].reshape(-1), merged.reshape(-1)]).detach()
-        rows = np.r_[np.ones(n), np.zeros(2 * len(pairs) * k)]
+        cost, rows, right, pairs = _local_polytope(unary[lo:hi], pairwise[mine],
+                                                   edges[mine] - lo)
         integral = np.r_[np.ones(n * k), np.zeros(len(pairs) * k * k)]
-        solution = milp(cost.cpu().double().numpy(),
-                        constraints=LinearConstraint(_constraints(n, k, pairs.cpu().numpy()),
-                                                     rows, rows),
+        solution = milp(cost, constraints=LinearConstraint(rows, right, right),
                         integrality=integral, bounds=Bounds(0, 1), options=options)
         if solution.status != 0 or solution.x is None:
             raise RuntimeError(f"mip_map: HiGHS found no optimum for the graph of nodes "
