@@ -138,11 +138,11 @@ def psi_at_humans(state: GibbsState) -> Tensor:
 
 
 def human_row_sums(state: GibbsState, human: Tensor, num_humans: int, start: int = 0,
-                    stop: int | None = None) -> Tensor:
+                    stop: int | None = None, *, base: bool = True) -> Tensor:
     """``(K, W)``: sum of the table rows of each human's objects (``human`` ``(N,)`` in
     [0, K)) over the candidates ``start:stop`` (default all, W = C - start), plus log B_h
-    of each candidate where B_h is not uniform (``problem.log_base``): the log of the
-    h-update's unnormalised conditional, B_h(h) prod_{i: z_i = k} psi(x_i, h).
+    of each candidate where B_h is not uniform (``problem.log_base``) and ``base``: the
+    log of the h-update's unnormalised conditional, B_h(h) prod_{i: z_i = k} psi(x_i, h).
 
     One pass over the rows: ``index_add_`` over the table, or, from the type tables, a
     sparse (K, S N) selection matrix times the flattened tables, which reads only the N
@@ -152,7 +152,7 @@ def human_row_sums(state: GibbsState, human: Tensor, num_humans: int, start: int
     stop = state.problem.num_candidates if stop is None else stop
     sums = _row_sums(state, human, num_humans, start, stop)
     log_base = state.problem.log_base
-    return sums if log_base is None else sums + log_base[start:stop].to(sums)
+    return sums if log_base is None or not base else sums + log_base[start:stop].to(sums)
 
 
 def _row_sums(state: GibbsState, human: Tensor, num_humans: int, start: int,

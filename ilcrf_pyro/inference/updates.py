@@ -324,9 +324,7 @@ def expected_human_features(state: GibbsState, num_candidates: int = EXPECTED_CA
         stop = min(start + chunk, width)
         part = human_row_sums(state, human, num_humans, start, stop)
         if held_out:  # (N, W): each object's human without the object's own row
-            own = human_row_sums(state, objects, state.num_objects, start, stop)
-            if problem.log_base is not None:
-                own = own - problem.log_base[start:stop].to(own)
+            own = human_row_sums(state, objects, state.num_objects, start, stop, base=False)
             part = part[human] - own
         values = torch.cat([values, part.to(torch.float64)], 1)
         index = torch.cat([index, torch.arange(start, stop,
