@@ -1,6 +1,7 @@
 """Table 2: scene labeling with and without context (Section 6.1, Algorithm 1).
 
     python experiments/labeling.py --dataset cornell --room home|office|both --out DIR
+        [--repeats R [--repeat-rows majority,node_only]]
         [--workers N | --serial | --scheduler tcp://HOST:PORT] [--resume] [--quick]
     python experiments/labeling.py --dataset thor --out DIR
         [--workers N | --serial | --scheduler tcp://HOST:PORT] [--resume] [--quick] [--seed S]
@@ -18,6 +19,14 @@
 * ``DIR/cornell_<room>.json``: per row the confusion matrix, per-class precision and
   recall, per-fold measures, seconds;
 * ``DIR/confusion_<room>.png``: the confusion matrix of the best row (the paper's Fig. 11).
+
+``--repeats R`` (default 0) also cross-validates ``--repeat-rows`` on R shuffled splits by
+scene (seeds 0 .. R-1; :func:`ilcrf_pyro.labeling.cornell_evaluation.repeated_cv`, each
+split's settings chosen on its own inner folds): the office has no original split, and
+its contiguous folds keep runs of neighbouring scenes together. It writes
+``DIR/cornell_<room>_repeated.json``, ``DIR/splits_<room>.png`` and a ``"repeated"`` entry
+per room in ``table2.json`` (mean, sd, min and max over the splits; how many shuffled
+splits score above the fixed split's row and at least the published row).
 
 ``thor``: AI2-THOR rooms sampled into point clouds, human context from Algorithm 1
 (:func:`ilcrf_pyro.labeling.thor_evaluation.thor_labeling_cv`): ``DIR/table2_thor.json``,
@@ -57,7 +66,7 @@ from ilcrf_pyro.distributed import add_task_options, report_failures, results_fo
 from ilcrf_pyro.io import atomic_write_text
 from ilcrf_pyro.labeling import cornell_evaluation, thor_evaluation
 from ilcrf_pyro.labeling.metrics import MEASURES
-from ilcrf_pyro.plots import save_confusion
+from ilcrf_pyro.plots import save_confusion, save_split_spread
 
 QUICK_CORNELL_FOLDS = (0, 1)
 QUICK = cornell_evaluation.QUICK_GRIDS
@@ -97,12 +106,16 @@ def run_cornell(rooms: list[str], args: argparse.Namespace) -> dict:
                                                   for m, b in test["bootstrap"].items()}}
                            for name, test in result["paired"].items()}
         entry["settings"] = {key: result["settings"][key]
-                             for key in ("C_grid", "edge_C_grid", "inner_folds", "selected_by")}
+                             for key in ("C_grid", "edge_C_grid", "inner_folds", "selected_by",
+                                         "fold_scheme")}
         for row, reason in result.get("rows_reason", {}).items():
             entry[f"{row}_reason"] = reason
         entry["seconds"] = round(sum(v["seconds"] for v in result["rows"].values() if v), 1)
         if result["failures"]:
             entry["failures"] = result["failures"]
+        if args.repeats:
+            entry["repeated"] = run_repeated(dataset, result, args, epochs=epochs,
+                                             folds=folds, grids=grids)
         table[room] = entry
         best = next((row for row in ("context", "node_only") if result["rows"].get(row)), None)
         if best is not None:
@@ -113,6 +126,53 @@ def run_cornell(rooms: list[str], args: argparse.Namespace) -> dict:
     atomic_write_text(table_path, json.dumps(table, indent=2) + "\n")
     atomic_write_text(out / "table2.md", cornell_markdown(table))
     return table
+
+
+def run_repeated(dataset, fixed: dict, args: argparse.Namespace, *, epochs, folds,
+                 grids: dict) -> dict:
+    """``--repeats``: the rows on shuffled splits of ``dataset`` (written to
+    ``cornell_<room>_repeated.json`` and ``splits_<room>.png``); returns the compact
+    ``"repeated"`` entry of ``table2.json``, set beside ``fixed``, the
+    :func:`~ilcrf_pyro.labeling.cornell_evaluation.cornell_cv` result of the fixed split."""
+    room, out = dataset.room, args.out
+    tasks = results_folder(out / "tasks" / f"cornell_{room}_shuffled",
+                           {"room": room, "quick": args.quick, "seed": args.seed,
+                            "epochs": epochs, "folds": folds, "repeats": args.repeats,
+                            "rows": args.repeat_rows, **grids},
+                           resume=args.resume)
+    result = cornell_evaluation.repeated_cv(
+        dataset, repeats=args.repeats, rows=args.repeat_rows, seed=args.seed,
+        progress=not args.quick, epochs=epochs, folds=folds, threads=args.threads, **grids,
+        **_task_options(args, tasks))
+    result["quick"] = args.quick
+    atomic_write_text(out / f"cornell_{room}_repeated.json", json.dumps(result, indent=1) + "\n")
+    compact = {"repeats": args.repeats, "fold_scheme": "shuffled:<seed>", "rows": {}}
+    for row, spread in result["rows"].items():
+        if spread is None:
+            compact["rows"][row] = None
+            continue
+        scores = [split["rows"][row] for split in result["splits"] if split["rows"][row]]
+        fixed_row = fixed["rows"].get(row)
+        published = (dict(zip(MEASURES, cornell_evaluation.published(room, row), strict=True))
+                     if row in cornell_evaluation.PAPER_ROWS else None)
+        compact["rows"][row] = {
+            **{stat: {m: round(spread[stat][m], 2) for m in MEASURES}
+               for stat in ("mean", "sd", "min", "max")},
+            "num_splits": spread["num_splits"],
+            "above_fixed_split": None if fixed_row is None else
+            {m: sum(s[m] > fixed_row[m] for s in scores) for m in MEASURES},
+            "at_least_published": None if published is None else
+            {m: sum(s[m] >= published[m] for s in scores) for m in MEASURES}}
+    if result["failures"]:
+        compact["failures"] = result["failures"]
+    save_split_spread(result, out / f"splits_{room}.png",
+                      fixed={row: fixed["rows"][row] for row in args.repeat_rows
+                             if fixed["rows"].get(row)},
+                      fixed_label=fixed["settings"]["fold_scheme"] + " folds",
+                      published={row: cornell_evaluation.published(room, row)
+                                 for row in args.repeat_rows
+                                 if row in cornell_evaluation.PAPER_ROWS})
+    return compact
 
 
 def _task_options(args: argparse.Namespace, results_dir: Path) -> dict:
@@ -160,6 +220,17 @@ def cornell_markdown(table: dict) -> str:
                                      for m in MEASURES)
                          + f"; McNemar p {test['p_mcnemar']:.2g}")
     for room in rooms:
+        repeated = table[room].get("repeated")
+        for row, spread in (repeated or {}).get("rows", {}).items():
+            if spread is None:
+                continue
+            lines.append(f"- {room} {row} over {spread['num_splits']} shuffled splits by scene "
+                         "(mean +- sd, min to max): "
+                         + ", ".join(f"{m} {spread['mean'][m]:.2f} +- {spread['sd'][m]:.2f} "
+                                     f"({spread['min'][m]:.2f} to {spread['max'][m]:.2f})"
+                                     for m in MEASURES)
+                         + _split_counts(spread, table[room]["settings"]["fold_scheme"]))
+    for room in rooms:
         reason = table[room].get("context_reason")
         if reason:
             lines += ["", f"{room} context: n/a, {reason}."]
@@ -167,6 +238,16 @@ def cornell_markdown(table: dict) -> str:
             lines += ["", f"{room}: incomplete, {len(table[room]['failures'])} task(s) failed "
                           "and are left out (see \"failures\")."]
     return "\n".join(lines) + "\n"
+
+
+def _split_counts(spread: dict, fold_scheme: str) -> str:
+    """How many shuffled splits beat the fixed split's row and reach the published one."""
+    parts = []
+    for key, label in (("above_fixed_split", f"above the {fold_scheme} folds' row"),
+                       ("at_least_published", "at least the published row")):
+        if spread.get(key) is not None:
+            parts.append(f"{label}: " + " / ".join(str(spread[key][m]) for m in MEASURES))
+    return ("; shuffled splits " + ", ".join(parts)) if parts else ""
 
 
 def _with_se(value: float, se: float | None) -> str:
@@ -212,13 +293,32 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--threads", type=int, default=1,
                         help="torch intra-op threads of each task")
     parser.add_argument("--quick", action="store_true", help="small settings for tests")
+    parser.add_argument("--repeats", type=int, default=0,
+                        help="Cornell: also cross-validate --repeat-rows on this many "
+                             "shuffled splits by scene (default 0: the fixed split only)")
+    parser.add_argument("--repeat-rows", type=_rows, default=list(cornell_evaluation.REPEATED_ROWS),
+                        help="comma-separated Cornell rows for --repeats (default "
+                             f"{','.join(cornell_evaluation.REPEATED_ROWS)}; from "
+                             f"{','.join(cornell_evaluation.ROWS)})")
     add_task_options(parser)
     return parser
+
+
+def _rows(text: str) -> list[str]:
+    rows = [row.strip() for row in text.split(",") if row.strip()]
+    unknown = [row for row in rows if row not in cornell_evaluation.ROWS]
+    if not rows or unknown:
+        raise argparse.ArgumentTypeError(f"unknown rows {unknown or text!r}; choose from "
+                                         f"{','.join(cornell_evaluation.ROWS)}")
+    return rows
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     args.threads = max(1, args.threads)
+    if args.repeats < 0:
+        print(f"error: --repeats must be >= 0, got {args.repeats}", file=sys.stderr)
+        return 2
     torch.set_num_threads(args.threads)
     args.out.mkdir(parents=True, exist_ok=True)
     try:

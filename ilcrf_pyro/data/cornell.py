@@ -38,9 +38,12 @@ Conventions of the objects built here:
   segment arrays, kept directed and in file order: the edge features are directional
   (every reversed pair differs somewhere in 0-based columns 320..429); the first
   ``num_assoc`` columns are the associative ones.
-- Folds: home uses the original ``fold{k+1}.test`` as fold ``k``; office, which has no
-  original split, takes its scenes in ascending order and cuts them into 4 contiguous
-  blocks of near-equal size, as the home folds are (office: 6 scenes each).
+- Folds: home uses the original ``fold{k+1}.test`` as fold ``k`` (fold scheme
+  ``"original"``);
+  office, which has no original split, takes its scenes in ascending order and cuts them
+  into 4 contiguous blocks of near-equal size, as the home folds are (office: 6 scenes
+  each; ``"contiguous"``). :meth:`CornellDataset.shuffled` gives a random split by scene
+  instead (``"shuffled:<seed>"``), for repeated cross-validation.
 - All arrays are read-only so that datasets and the folds built from them can share them;
   copy one (``np.array(a)``, ``torch.tensor(a)``) to modify it.
 
@@ -59,6 +62,7 @@ Malformed input raises ``ValueError`` whose message starts ``<file path>:<line n
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 from collections.abc import Callable, Iterator
@@ -66,6 +70,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from ilcrf_pyro.checks import check_int
 
 ROOMS = ("home", "office")
 ROOT_ENV_VAR = "ILCRF_CORNELL_ROOT"
@@ -149,7 +155,11 @@ class CornellDataset:
         object_groups: per ``objectmap.txt`` line, the class indices that are parts of
             one object (single-class lines included).
         scenes: the scenes, ascending scene number.
-        folds: 4 lists of scene numbers; fold ``k`` is the test set of split ``k``.
+        folds: 4 lists of scene numbers (each ascending); fold ``k`` is the test set of
+            split ``k``.
+        fold_scheme: how ``folds`` were made: ``"original"`` (home's ``fold*.test``),
+            ``"contiguous"`` (office: blocks of scene numbers) or ``"shuffled:<seed>"``
+            (:meth:`shuffled`).
     """
 
     room: str
@@ -162,6 +172,7 @@ class CornellDataset:
     object_groups: list[tuple[int, ...]]
     scenes: list[CornellScene]
     folds: list[list[int]]
+    fold_scheme: str = "original"
 
     def __len__(self) -> int:
         return len(self.scenes)
@@ -192,6 +203,22 @@ class CornellDataset:
         for group in self.object_groups:
             mask[np.ix_(group, group)] = True
         return mask
+
+    def shuffled(self, seed: int) -> CornellDataset:
+        """The same scenes with a random 4-fold split by scene: the scene numbers in the
+        order of a permutation drawn from ``seed`` (``numpy.random.default_rng``), dealt
+        round robin into the folds, so fold sizes differ by at most one scene. Same seed,
+        same folds; the scenes and their arrays are shared, not copied.
+
+        Scenes that follow each other in number may be views of one room: contiguous
+        folds keep such a group in one test fold, a shuffled split mostly spreads it
+        over training and test. Repeating the cross-validation over several seeds
+        measures how much a row owes to its one split.
+        """
+        seed = check_int("seed", seed, 0, f"CornellDataset.shuffled ({self.room})")
+        order = np.random.default_rng(seed).permutation([s.scene for s in self.scenes])
+        folds = [sorted(order[k::NUM_FOLDS].tolist()) for k in range(NUM_FOLDS)]
+        return dataclasses.replace(self, folds=folds, fold_scheme=f"shuffled:{seed}")
 
     def split(self, fold: int) -> tuple[list[CornellScene], list[CornellScene]]:
         """(train, test) scenes of cross-validation split ``fold`` in ``0..3``.
@@ -225,8 +252,9 @@ def load_cornell(room: str, root: str | os.PathLike | None = None) -> CornellDat
     scenes = [_make_scene(table, rows, raw_label_names, raw_to_class, svmstruct_dir)
               for rows in table.rows_by_scene()]
     numbers = [scene.scene for scene in scenes]
-    folds = (_read_folds(svmstruct_dir, numbers) if svmstruct_dir is not None
-             else _contiguous_folds(numbers))
+    folds, fold_scheme = ((_read_folds(svmstruct_dir, numbers), "original")
+                          if svmstruct_dir is not None
+                          else (_contiguous_folds(numbers), "contiguous"))
     class_raw_labels = tuple(tuple(np.flatnonzero(raw_to_class == k).tolist())
                              for k in range(NUM_CLASSES))
     return CornellDataset(
@@ -240,6 +268,7 @@ def load_cornell(room: str, root: str | os.PathLike | None = None) -> CornellDat
         object_groups=object_groups,
         scenes=scenes,
         folds=folds,
+        fold_scheme=fold_scheme,
     )
 
 

@@ -58,6 +58,7 @@ from ilcrf_pyro.labeling.binning import QuantileStumps
 from ilcrf_pyro.labeling.crf import CRFLabeler
 from ilcrf_pyro.labeling.graphs import SegmentGraph
 from ilcrf_pyro.labeling.metrics import (
+    MEASURES,
     PAPER_TABLE2,
     fold_statistics,
     labeling_metrics,
@@ -72,6 +73,9 @@ ROWS = ("majority", "node_only", "node_only_raw", "context")
 C_GRID = (1.0, 3.0, 10.0, 30.0, 100.0)
 EDGE_C_GRID = (0.3, 1.0, 3.0)
 INNER_FOLDS = 3
+#: The rows :func:`repeated_cv` re-runs by default: the node rows are cheap, a context
+#: row costs ~50 node-only fits per split.
+REPEATED_ROWS = ("majority", "node_only")
 #: The labelers train in float64: in float32 the loss-augmented decoding's near-ties
 #: flipped with the order of a reduction (thread count, CPU), moving a row by up to 4
 #: points between machines; float64 makes that rarer (not impossible) and costs no
@@ -134,7 +138,8 @@ def cornell_cv(dataset: CornellDataset, *, rows: Sequence[str] = ROWS,
                progress: bool = True) -> dict:
     """Cross-validate the ``rows`` on one room; returns a JSON-ready dict.
 
-    Every (fold, row) is one task, keyed ``{"room", "fold", "model": row, "seed"}``
+    Every (fold, row) is one task, keyed ``{"room", "folds", "fold", "model": row,
+    "seed"}`` (``"folds"``: the dataset's fold scheme)
     (:func:`evaluate_fold_row`: the row's settings chosen on ``inner_folds`` inner folds
     of the fold's training scenes from ``C_grid`` / ``edge_C_grid`` with ``inner_epochs``
     passes (default :data:`INNER_EPOCHS`, at most ``epochs``), its features and
@@ -150,14 +155,109 @@ def cornell_cv(dataset: CornellDataset, *, rows: Sequence[str] = ROWS,
     "seconds"}``, or ``None`` with a ``"rows_reason"`` entry: context on office),
     ``"paired"`` (``"<row>_vs_<row below>"`` -> :func:`~ilcrf_pyro.labeling.metrics.
     paired_comparison`, for the :data:`COMPARISONS` whose rows both ran on every fold),
-    ``"class_names"``, ``"num_scenes"``, ``"num_evaluated"``, ``"settings"``,
-    ``"failures"`` (``[{"room", "fold", "model", "seed", "error"}]``). ``folds``
+    ``"class_names"``, ``"num_scenes"``, ``"num_evaluated"``, ``"folds"`` (the
+    dataset's 4 scene lists), ``"settings"`` (with the ``"fold_scheme"``),
+    ``"failures"`` (``[{"room", "folds", "fold", "model", "seed", "error"}]``). ``folds``
     restricts the run to some of the 4 splits (quick runs); measures then pool those
     folds' test scenes. A failed task's fold is left out of its row (``per_fold`` None
     there; the row is None if no fold is left); ``seconds`` is the sum of the row's
     tasks' run times. ``selection[f]`` is fold f's ``{"C": {"grid", "validation_micro",
     "chosen"}, "edge_C": ...}`` (the context row has both; majority none).
     """
+    result, computed, options = _prepare(dataset, rows, C_grid, edge_C_grid, inner_folds,
+                                         epochs, inner_epochs, seed, folds, threads)
+    folds = result["settings"]["folds"]
+    jobs = _fold_tasks(dataset, computed, folds, options)
+    report = run_tasks(jobs, evaluate_fold_row, scheduler=scheduler, workers=workers,
+                       results_dir=results_dir, resume=resume, progress=progress,
+                       description=f"{dataset.room} folds x rows")
+    outputs = {(job.key["fold"], job.key["model"]): output
+               for job, output in zip(jobs, report.results, strict=True)}
+    _tabulate(result, computed, folds, outputs, seed)
+    result["failures"] = [{**failure.key, "error": failure.error}
+                          for failure in report.failures]
+    return result
+
+
+def repeated_cv(dataset: CornellDataset, *, repeats: int, rows: Sequence[str] = REPEATED_ROWS,
+                C_grid: Sequence[float] = C_GRID, edge_C_grid: Sequence[float] = EDGE_C_GRID,
+                inner_folds: int = INNER_FOLDS, epochs: dict[str, int] | None = None,
+                inner_epochs: dict[str, int] | None = None, seed: int = 0,
+                folds: Sequence[int] | None = None, threads: int = 1,
+                workers: int | None = 1, scheduler: str | None = None,
+                results_dir: str | os.PathLike | None = None, resume: bool = False,
+                progress: bool = True) -> dict:
+    """:func:`cornell_cv` of the ``rows`` on ``repeats`` shuffled splits of ``dataset``
+    (:meth:`~ilcrf_pyro.data.cornell.CornellDataset.shuffled` with seeds
+    ``0 .. repeats - 1``): how much a row owes to its one split. Each split's settings
+    are chosen by nested cross-validation inside its own training folds, as in
+    :func:`cornell_cv`, whose arguments the others are; all (split, fold, row) tasks run
+    in one :func:`~ilcrf_pyro.distributed.run_tasks` call.
+
+    Keys: ``"room"``, ``"splits"`` (per split ``{"folds": its 4 scene lists, "rows": row
+    -> {"micro", "macro_precision", "macro_recall", "fold_se", "chosen": per fold
+    {"C": .., "edge_C": ..}, "seconds"} or None}``), ``"rows"`` (row -> ``{"mean",
+    "sd", "min", "max"}``, each measure -> value over the complete splits, and
+    ``"num_splits"``; None for a row that never ran), ``"settings"`` (those of
+    :func:`cornell_cv` plus ``"repeats"`` and ``"split_seeds"``), ``"failures"``
+    (task keys with ``"folds": "shuffled:<seed>"`` and the error) and ``"rows_reason"``
+    where a row cannot run on the room.
+    """
+    repeats = check_int("repeats", repeats, 1, f"repeated_cv ({dataset.room})")
+    splits = [dataset.shuffled(s) for s in range(repeats)]
+    prepared = [_prepare(split, rows, C_grid, edge_C_grid, inner_folds, epochs,
+                         inner_epochs, seed, folds, threads) for split in splits]
+    jobs = [_fold_tasks(split, computed, result["settings"]["folds"], options)
+            for split, (result, computed, options) in zip(splits, prepared, strict=True)]
+    report = run_tasks([job for split_jobs in jobs for job in split_jobs], evaluate_fold_row,
+                       scheduler=scheduler, workers=workers, results_dir=results_dir,
+                       resume=resume, progress=progress,
+                       description=f"{dataset.room} splits x folds x rows")
+    outputs = iter(report.results)
+    per_split = []
+    for split_jobs, (result, computed, _) in zip(jobs, prepared, strict=True):
+        _tabulate(result, computed, result["settings"]["folds"],
+                  {(job.key["fold"], job.key["model"]): next(outputs) for job in split_jobs},
+                  seed)
+        per_split.append({"folds": [list(f) for f in result["folds"]],
+                          "rows": {row: None if values is None else {
+                              **{m: values[m] for m in MEASURES},
+                              "fold_se": values["fold_se"],
+                              "chosen": [None if fold is None else
+                                         {name: pick["chosen"] for name, pick in fold.items()}
+                                         for fold in values["selection"]],
+                              "seconds": values["seconds"]}
+                              for row, values in result["rows"].items()}})
+    first = prepared[0][0]
+    out = {"room": dataset.room, "splits": per_split, "rows": {},
+           "settings": {**first["settings"], "repeats": repeats,
+                        "split_seeds": list(range(repeats))},
+           "failures": [{**failure.key, "error": failure.error}
+                        for failure in report.failures]}
+    if "rows_reason" in first:
+        out["rows_reason"] = first["rows_reason"]
+    for row in rows:
+        complete = [split["rows"][row] for split in per_split
+                    if split["rows"][row] is not None]
+        out["rows"][row] = None if not complete else {
+            **{stat: {m: float(fn([values[m] for values in complete])) for m in MEASURES}
+               for stat, fn in (("mean", np.mean), ("sd", _sample_sd), ("min", np.min),
+                                ("max", np.max))},
+            "num_splits": len(complete)}
+    return out
+
+
+def _sample_sd(values: Sequence[float]) -> float:
+    return float(np.std(values, ddof=1)) if len(values) > 1 else float("nan")
+
+
+def _prepare(dataset: CornellDataset, rows: Sequence[str], C_grid: Sequence[float],
+             edge_C_grid: Sequence[float], inner_folds: int, epochs: dict[str, int] | None,
+             inner_epochs: dict[str, int] | None, seed: int, folds: Sequence[int] | None,
+             threads: int) -> tuple[dict, list[str], dict]:
+    """The checked settings of one cross-validation of ``dataset``: the result's head
+    (``"settings"``, an empty ``"rows"``, and ``None`` rows with their reason for rows
+    the room cannot run), the rows to compute and the tasks' keyword arguments."""
     unknown = sorted(set(rows) - set(ROWS))
     if unknown:
         raise ValueError(f"cornell_cv: unknown rows {unknown}; choose from {ROWS}")
@@ -169,9 +269,10 @@ def cornell_cv(dataset: CornellDataset, *, rows: Sequence[str] = ROWS,
     folds = list(range(NUM_FOLDS)) if folds is None else list(folds)
     result = {"room": dataset.room, "class_names": list(dataset.class_names),
               "num_scenes": len(dataset), "num_evaluated": dataset.num_evaluated,
+              "folds": dataset.folds,
               "settings": {**grids, "selected_by": "micro on the inner validation folds",
                            "epochs": epochs, "inner_epochs": inner_epochs, "seed": seed,
-                           "folds": folds},
+                           "folds": folds, "fold_scheme": dataset.fold_scheme},
               "rows": {}}
     computed = []
     for row in rows:
@@ -180,22 +281,31 @@ def cornell_cv(dataset: CornellDataset, *, rows: Sequence[str] = ROWS,
             result["rows_reason"] = {row: NO_CONTEXT_REASON}
         else:
             computed.append(row)
+    return result, computed, {**grids, "epochs": epochs, "inner_epochs": inner_epochs,
+                              "seed": seed, "threads": threads}
+
+def _fold_tasks(dataset: CornellDataset, rows: Sequence[str], folds: Sequence[int],
+                options: dict) -> list[Task]:
+    """One :func:`evaluate_fold_row` task per (row, fold) of ``dataset``'s split, keyed
+    ``{"room", "folds", "fold", "model", "seed"}`` (``"folds"``: the fold scheme)."""
     jobs = []
     # the context tasks first: each costs ~50 node-only ones, so the workers start them
     # at once and fill the rest in beside them (longest first)
-    for row in sorted(computed, key=lambda r: r != "context"):
+    for row in sorted(rows, key=lambda r: r != "context"):
         for fold in folds:
             train, test = dataset.split(fold)
-            jobs.append(Task({"room": dataset.room, "fold": fold, "model": row, "seed": seed},
+            jobs.append(Task({"room": dataset.room, "folds": dataset.fold_scheme,
+                              "fold": fold, "model": row, "seed": options["seed"]},
                              (row, dataset.room, train, test, dataset.same_object),
-                             {**grids, "epochs": epochs, "inner_epochs": inner_epochs,
-                              "seed": seed, "threads": threads}))
-    report = run_tasks(jobs, evaluate_fold_row, scheduler=scheduler, workers=workers,
-                       results_dir=results_dir, resume=resume, progress=progress,
-                       description=f"{dataset.room} folds x rows")
-    outputs = {(job.key["fold"], job.key["model"]): output
-               for job, output in zip(jobs, report.results, strict=True)}
-    for row in computed:
+                             options))
+    return jobs
+
+
+def _tabulate(result: dict, rows: Sequence[str], folds: Sequence[int], outputs: dict,
+              seed: int) -> None:
+    """Fill ``result["rows"]`` and ``result["paired"]`` from the tasks' ``outputs``
+    (``(fold, row) -> evaluate_fold_row``'s dict, None for a failed task)."""
+    for row in rows:
         done = [outputs[fold, row] for fold in folds if outputs[fold, row] is not None]
         if not done:
             result["rows"][row] = None
@@ -227,9 +337,6 @@ def cornell_cv(dataset: CornellDataset, *, rows: Sequence[str] = ROWS,
                 np.concatenate([o["predicted"] for o in pooled[row]]),
                 np.concatenate([o["predicted"] for o in pooled[below]]),
                 np.concatenate([o["scene"] for o in pooled[row]]), NUM_CLASSES, seed=seed)
-    result["failures"] = [{**failure.key, "error": failure.error}
-                          for failure in report.failures]
-    return result
 
 
 def evaluate_fold_row(row: str, room: str, train: list[CornellScene], test: list[CornellScene],

@@ -13,6 +13,7 @@ it, so that notebooks can compose figures. Heatmap functions return the grid as
 - :mod:`~ilcrf_pyro.plots.curves`: the FLCRF / alpha_h / number-of-CRFs analyses
   (Fig. 14-16).
 - :mod:`~ilcrf_pyro.plots.confusion`: confusion matrices (Fig. 11).
+- :mod:`~ilcrf_pyro.plots.splits`: labeling measures over repeated shuffled splits.
 """
 
 from ilcrf_pyro.plots.common import (  # noqa: I001  (common sets the Agg backend first)
@@ -52,6 +53,7 @@ from ilcrf_pyro.plots.rooms import (
     save_arrangement,
     save_rooms_top,
 )
+from ilcrf_pyro.plots.splits import plot_split_spread, save_split_spread
 
 __all__ = [
     "ANALYSES",
@@ -76,6 +78,7 @@ __all__ = [
     "plot_sampled_humans",
     "plot_scene_top",
     "plot_skeleton",
+    "plot_split_spread",
     "relation_heatmap",
     "save_affordances",
     "save_analyses",
@@ -86,5 +89,6 @@ __all__ = [
     "save_learning_traces",
     "save_relations",
     "save_rooms_top",
+    "save_split_spread",
     "theta_at",
 ]
