@@ -156,7 +156,8 @@ def run_repeated(dataset, fixed: dict, args: argparse.Namespace, *, epochs, fold
         published = (dict(zip(MEASURES, cornell_evaluation.published(room, row), strict=True))
                      if row in cornell_evaluation.PAPER_ROWS else None)
         compact["rows"][row] = {
-            **{stat: {m: round(spread[stat][m], 2) for m in MEASURES}
+            **{stat: {m: None if spread[stat][m] is None else round(spread[stat][m], 2)
+                      for m in MEASURES}
                for stat in ("mean", "sd", "min", "max")},
             "num_splits": spread["num_splits"],
             "above_fixed_split": None if fixed_row is None else
@@ -226,7 +227,7 @@ def cornell_markdown(table: dict) -> str:
                 continue
             lines.append(f"- {room} {row} over {spread['num_splits']} shuffled splits by scene "
                          "(mean +- sd, min to max): "
-                         + ", ".join(f"{m} {spread['mean'][m]:.2f} +- {spread['sd'][m]:.2f} "
+                         + ", ".join(f"{m} {_with_se(spread['mean'][m], spread['sd'][m])} "
                                      f"({spread['min'][m]:.2f} to {spread['max'][m]:.2f})"
                                      for m in MEASURES)
                          + _split_counts(spread, table[room]["settings"]["fold_scheme"]))

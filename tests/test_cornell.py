@@ -166,7 +166,15 @@ def test_tiny_office_has_no_graph_and_contiguous_folds(tiny_root: Path) -> None:
     ds = load_cornell("office", root=tiny_root)
     assert all(s.binned_node_features is None and s.edges is None and s.edge_features is None
                and s.num_assoc is None for s in ds)
-    assert ds.folds == [[1], [2], [3], [4]]
+    assert ds.folds == [[1], [2], [3], [4]] and ds.fold_scheme == "contiguous"
+    assert load_cornell("home", root=tiny_root).fold_scheme == "original"
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, True, "0"])
+def test_shuffled_rejects_bad_seed(tiny_root: Path, seed: object) -> None:
+    with pytest.raises(ValueError, match=r"CornellDataset.shuffled \(office\): seed must be "
+                                         r"an integer >= 0"):
+        load_cornell("office", root=tiny_root).shuffled(seed)
 
 
 def test_arrays_are_read_only(tiny_root: Path) -> None:
@@ -468,6 +476,27 @@ def test_real_office_folds_are_contiguous_blocks(real: dict[str, CornellDataset]
     assert real["office"].folds == [[1, 2, 3, 4, 5, 6], [7, 8, 9, 10, 11, 12],
                                     [13, 14, 15, 16, 17, 18], [19, 20, 21, 22, 24, 25]]
     assert all(s.edges is None and s.binned_node_features is None for s in real["office"])
+
+
+@pytest.mark.parametrize("room", sorted(COUNTS))
+def test_real_shuffled_splits_partition_scenes_by_seed(real: dict[str, CornellDataset],
+                                                       room: str) -> None:
+    ds = real[room]
+    numbers = [s.scene for s in ds]
+    splits = {seed: ds.shuffled(seed) for seed in range(6)}
+    for seed, split in splits.items():
+        assert split.fold_scheme == f"shuffled:{seed}" and split.scenes is ds.scenes
+        flat = [n for fold in split.folds for n in fold]
+        assert sorted(flat) == numbers and len(set(flat)) == len(flat)
+        assert all(fold == sorted(fold) for fold in split.folds)
+        assert {len(fold) for fold in split.folds} == {len(numbers) // 4}  # 24 and 28 scenes
+        assert split.folds == ds.shuffled(seed).folds  # same seed, same folds
+        train, test = split.split(2)
+        assert [s.scene for s in test] == split.folds[2] and len(train) == len(numbers) - 6 \
+            - (room == "home")
+    assert len({str(split.folds) for split in splits.values()}) == 6
+    assert all(split.folds != ds.folds for split in splits.values())
+    assert ds.fold_scheme == {"home": "original", "office": "contiguous"}[room]  # untouched
 
 
 def _naive_svmstruct(path: Path) -> tuple[list[tuple[int, int, list[int]]],

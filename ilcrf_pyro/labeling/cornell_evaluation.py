@@ -196,9 +196,10 @@ def repeated_cv(dataset: CornellDataset, *, repeats: int, rows: Sequence[str] = 
 
     Keys: ``"room"``, ``"splits"`` (per split ``{"folds": its 4 scene lists, "rows": row
     -> {"micro", "macro_precision", "macro_recall", "fold_se", "chosen": per fold
-    {"C": .., "edge_C": ..}, "seconds"} or None}``), ``"rows"`` (row -> ``{"mean",
-    "sd", "min", "max"}``, each measure -> value over the complete splits, and
-    ``"num_splits"``; None for a row that never ran), ``"settings"`` (those of
+    {"C": .., "edge_C": ..}, "seconds"}``, or None where a task of the row failed on
+    that split), ``"rows"`` (row -> ``{"mean", "sd", "min", "max"}``, each measure ->
+    value over the complete splits (sd: sample standard deviation, None for one split),
+    and ``"num_splits"``; None for a row with no complete split), ``"settings"`` (those of
     :func:`cornell_cv` plus ``"repeats"`` and ``"split_seeds"``), ``"failures"``
     (task keys with ``"folds": "shuffled:<seed>"`` and the error) and ``"rows_reason"``
     where a row cannot run on the room.
@@ -216,9 +217,12 @@ def repeated_cv(dataset: CornellDataset, *, repeats: int, rows: Sequence[str] = 
     outputs = iter(report.results)
     per_split = []
     for split_jobs, (result, computed, _) in zip(jobs, prepared, strict=True):
-        _tabulate(result, computed, result["settings"]["folds"],
-                  {(job.key["fold"], job.key["model"]): next(outputs) for job in split_jobs},
-                  seed)
+        split_outputs = {(job.key["fold"], job.key["model"]): next(outputs)
+                         for job in split_jobs}
+        _tabulate(result, computed, result["settings"]["folds"], split_outputs, seed)
+        for (_, row), output in split_outputs.items():
+            if output is None:  # a split with a failed fold pools other scenes: left out
+                result["rows"][row] = None
         per_split.append({"folds": [list(f) for f in result["folds"]],
                           "rows": {row: None if values is None else {
                               **{m: values[m] for m in MEASURES},
@@ -239,16 +243,14 @@ def repeated_cv(dataset: CornellDataset, *, repeats: int, rows: Sequence[str] = 
     for row in rows:
         complete = [split["rows"][row] for split in per_split
                     if split["rows"][row] is not None]
+        values = {m: np.array([split[m] for split in complete]) for m in MEASURES}
         out["rows"][row] = None if not complete else {
-            **{stat: {m: float(fn([values[m] for values in complete])) for m in MEASURES}
-               for stat, fn in (("mean", np.mean), ("sd", _sample_sd), ("min", np.min),
-                                ("max", np.max))},
+            "mean": {m: float(v.mean()) for m, v in values.items()},
+            "sd": {m: float(v.std(ddof=1)) if len(v) > 1 else None for m, v in values.items()},
+            "min": {m: float(v.min()) for m, v in values.items()},
+            "max": {m: float(v.max()) for m, v in values.items()},
             "num_splits": len(complete)}
     return out
-
-
-def _sample_sd(values: Sequence[float]) -> float:
-    return float(np.std(values, ddof=1)) if len(values) > 1 else float("nan")
 
 
 def _prepare(dataset: CornellDataset, rows: Sequence[str], C_grid: Sequence[float],
