@@ -119,7 +119,7 @@ def test_a_failed_cornell_task_is_printed_listed_and_left_out(tmp_path, monkeypa
     status = script.main(["--dataset", "cornell", "--room", "office", "--quick", "--serial",
                           "--out", str(tmp_path)])
     assert status == 1
-    assert ("task failed: room=office folds=contiguous fold=1 model=node_only seed=0: "
+    assert ("task failed: room=office fold_scheme=contiguous fold=1 model=node_only seed=0: "
             "RuntimeError: boom "
             "second line") in [r.getMessage() for r in caplog.records
                                if r.name == "ilcrf_pyro.distributed"]

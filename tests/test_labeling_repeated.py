@@ -41,7 +41,7 @@ def test_each_split_is_the_cross_validation_of_its_shuffled_dataset(office, repe
     for seed, split in enumerate(repeated["splits"]):
         shuffled = office.shuffled(seed)
         single = cornell_cv(shuffled, rows=("majority", "node_only"), **SMALL)
-        assert split["folds"] == shuffled.folds
+        assert split["fold_scenes"] == shuffled.folds
         assert single["settings"]["fold_scheme"] == f"shuffled:{seed}"
         for row in ("majority", "node_only"):
             for m in MEASURES:
@@ -82,7 +82,7 @@ def test_a_failed_task_leaves_its_split_out_and_is_reported(office, monkeypatch)
     spread = result["rows"]["node_only"]
     assert spread["num_splits"] == 1 and spread["sd"] == {m: None for m in MEASURES}
     assert spread["mean"]["micro"] == result["splits"][0]["rows"]["node_only"]["micro"]
-    assert result["failures"] == [{"room": "office", "folds": "shuffled:1", "fold": 0,
+    assert result["failures"] == [{"room": "office", "fold_scheme": "shuffled:1", "fold": 0,
                                    "model": "node_only", "seed": 0,
                                    "error": "RuntimeError: fold lost"}]
 

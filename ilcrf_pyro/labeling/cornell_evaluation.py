@@ -138,8 +138,8 @@ def cornell_cv(dataset: CornellDataset, *, rows: Sequence[str] = ROWS,
                progress: bool = True) -> dict:
     """Cross-validate the ``rows`` on one room; returns a JSON-ready dict.
 
-    Every (fold, row) is one task, keyed ``{"room", "folds", "fold", "model": row,
-    "seed"}`` (``"folds"``: the dataset's fold scheme)
+    Every (fold, row) is one task, keyed ``{"room", "fold_scheme", "fold", "model": row,
+    "seed"}``
     (:func:`evaluate_fold_row`: the row's settings chosen on ``inner_folds`` inner folds
     of the fold's training scenes from ``C_grid`` / ``edge_C_grid`` with ``inner_epochs``
     passes (default :data:`INNER_EPOCHS`, at most ``epochs``), its features and
@@ -155,9 +155,9 @@ def cornell_cv(dataset: CornellDataset, *, rows: Sequence[str] = ROWS,
     "seconds"}``, or ``None`` with a ``"rows_reason"`` entry: context on office),
     ``"paired"`` (``"<row>_vs_<row below>"`` -> :func:`~ilcrf_pyro.labeling.metrics.
     paired_comparison`, for the :data:`COMPARISONS` whose rows both ran on every fold),
-    ``"class_names"``, ``"num_scenes"``, ``"num_evaluated"``, ``"folds"`` (the
+    ``"class_names"``, ``"num_scenes"``, ``"num_evaluated"``, ``"fold_scenes"`` (the
     dataset's 4 scene lists), ``"settings"`` (with the ``"fold_scheme"``),
-    ``"failures"`` (``[{"room", "folds", "fold", "model", "seed", "error"}]``). ``folds``
+    ``"failures"`` (``[{"room", "fold_scheme", "fold", "model", "seed", "error"}]``). ``folds``
     restricts the run to some of the 4 splits (quick runs); measures then pool those
     folds' test scenes. A failed task's fold is left out of its row (``per_fold`` None
     there; the row is None if no fold is left); ``seconds`` is the sum of the row's
@@ -194,14 +194,14 @@ def repeated_cv(dataset: CornellDataset, *, repeats: int, rows: Sequence[str] = 
     :func:`cornell_cv`, whose arguments the others are; all (split, fold, row) tasks run
     in one :func:`~ilcrf_pyro.distributed.run_tasks` call.
 
-    Keys: ``"room"``, ``"splits"`` (per split ``{"folds": its 4 scene lists, "rows": row
+    Keys: ``"room"``, ``"splits"`` (per split ``{"fold_scenes": its 4 scene lists, "rows": row
     -> {"micro", "macro_precision", "macro_recall", "fold_se", "chosen": per fold
     {"C": .., "edge_C": ..}, "seconds"}``, or None where a task of the row failed on
     that split), ``"rows"`` (row -> ``{"mean", "sd", "min", "max"}``, each measure ->
     value over the complete splits (sd: sample standard deviation, None for one split),
     and ``"num_splits"``; None for a row with no complete split), ``"settings"`` (those of
     :func:`cornell_cv` plus ``"repeats"`` and ``"split_seeds"``), ``"failures"``
-    (task keys with ``"folds": "shuffled:<seed>"`` and the error) and ``"rows_reason"``
+    (task keys with ``"fold_scheme": "shuffled:<seed>"`` and the error) and ``"rows_reason"``
     where a row cannot run on the room.
     """
     repeats = check_int("repeats", repeats, 1, f"repeated_cv ({dataset.room})")
@@ -223,7 +223,7 @@ def repeated_cv(dataset: CornellDataset, *, repeats: int, rows: Sequence[str] = 
         for (_, row), output in split_outputs.items():
             if output is None:  # a split with a failed fold pools other scenes: left out
                 result["rows"][row] = None
-        per_split.append({"folds": [list(f) for f in result["folds"]],
+        per_split.append({"fold_scenes": [list(f) for f in result["fold_scenes"]],
                           "rows": {row: None if values is None else {
                               **{m: values[m] for m in MEASURES},
                               "fold_se": values["fold_se"],
@@ -271,7 +271,7 @@ def _prepare(dataset: CornellDataset, rows: Sequence[str], C_grid: Sequence[floa
     folds = list(range(NUM_FOLDS)) if folds is None else list(folds)
     result = {"room": dataset.room, "class_names": list(dataset.class_names),
               "num_scenes": len(dataset), "num_evaluated": dataset.num_evaluated,
-              "folds": dataset.folds,
+              "fold_scenes": dataset.folds,
               "settings": {**grids, "selected_by": "micro on the inner validation folds",
                            "epochs": epochs, "inner_epochs": inner_epochs, "seed": seed,
                            "folds": folds, "fold_scheme": dataset.fold_scheme},
@@ -289,14 +289,14 @@ def _prepare(dataset: CornellDataset, rows: Sequence[str], C_grid: Sequence[floa
 def _fold_tasks(dataset: CornellDataset, rows: Sequence[str], folds: Sequence[int],
                 options: dict) -> list[Task]:
     """One :func:`evaluate_fold_row` task per (row, fold) of ``dataset``'s split, keyed
-    ``{"room", "folds", "fold", "model", "seed"}`` (``"folds"``: the fold scheme)."""
+    ``{"room", "fold_scheme", "fold", "model", "seed"}``."""
     jobs = []
     # the context tasks first: each costs ~50 node-only ones, so the workers start them
     # at once and fill the rest in beside them (longest first)
     for row in sorted(rows, key=lambda r: r != "context"):
         for fold in folds:
             train, test = dataset.split(fold)
-            jobs.append(Task({"room": dataset.room, "folds": dataset.fold_scheme,
+            jobs.append(Task({"room": dataset.room, "fold_scheme": dataset.fold_scheme,
                               "fold": fold, "model": row, "seed": options["seed"]},
                              (row, dataset.room, train, test, dataset.same_object),
                              options))

@@ -48,7 +48,7 @@ def plot_split_spread(repeated: dict, row: str, ax=None, *,
     ax.set_ylabel("percent")
     ax.set_title(f"{repeated['room']} {row.replace('_', ' ')}: {len(scores)} shuffled splits",
                  fontsize=9)
-    ax.legend(fontsize=6, loc="lower left")
+    ax.legend(fontsize=6, loc="best")
     return ax
 
 
