@@ -164,8 +164,10 @@ def cornell_cv(dataset: CornellDataset, *, rows: Sequence[str] = ROWS,
     tasks' run times. ``selection[f]`` is fold f's ``{"C": {"grid", "validation_micro",
     "chosen"}, "edge_C": ...}`` (the context row has both; majority none).
     """
-    result, computed, options = _prepare(dataset, rows, C_grid, edge_C_grid, inner_folds,
-                                         epochs, inner_epochs, seed, folds, threads)
+    result, computed, options = _prepare(dataset, rows, C_grid=C_grid,
+                                         edge_C_grid=edge_C_grid, inner_folds=inner_folds,
+                                         epochs=epochs, inner_epochs=inner_epochs, seed=seed,
+                                         folds=folds, threads=threads)
     folds = result["settings"]["folds"]
     jobs = _fold_tasks(dataset, computed, folds, options)
     report = run_tasks(jobs, evaluate_fold_row, scheduler=scheduler, workers=workers,
@@ -180,19 +182,17 @@ def cornell_cv(dataset: CornellDataset, *, rows: Sequence[str] = ROWS,
 
 
 def repeated_cv(dataset: CornellDataset, *, repeats: int, rows: Sequence[str] = REPEATED_ROWS,
-                C_grid: Sequence[float] = C_GRID, edge_C_grid: Sequence[float] = EDGE_C_GRID,
-                inner_folds: int = INNER_FOLDS, epochs: dict[str, int] | None = None,
-                inner_epochs: dict[str, int] | None = None, seed: int = 0,
-                folds: Sequence[int] | None = None, threads: int = 1,
                 workers: int | None = 1, scheduler: str | None = None,
                 results_dir: str | os.PathLike | None = None, resume: bool = False,
-                progress: bool = True) -> dict:
+                progress: bool = True, **settings) -> dict:
     """:func:`cornell_cv` of the ``rows`` on ``repeats`` shuffled splits of ``dataset``
     (:meth:`~ilcrf_pyro.data.cornell.CornellDataset.shuffled` with seeds
     ``0 .. repeats - 1``): how much a row owes to its one split. Each split's settings
     are chosen by nested cross-validation inside its own training folds, as in
-    :func:`cornell_cv`, whose arguments the others are; all (split, fold, row) tasks run
-    in one :func:`~ilcrf_pyro.distributed.run_tasks` call.
+    :func:`cornell_cv`; ``settings`` are its keyword arguments ``C_grid``,
+    ``edge_C_grid``, ``inner_folds``, ``epochs``, ``inner_epochs``, ``seed``, ``folds``
+    and ``threads``. All (split, fold, row) tasks run in one
+    :func:`~ilcrf_pyro.distributed.run_tasks` call.
 
     Keys: ``"room"``, ``"splits"`` (per split ``{"fold_scenes": its 4 scene lists, "rows": row
     -> {"micro", "macro_precision", "macro_recall", "fold_se", "chosen": per fold
@@ -206,8 +206,7 @@ def repeated_cv(dataset: CornellDataset, *, repeats: int, rows: Sequence[str] = 
     """
     repeats = check_int("repeats", repeats, 1, f"repeated_cv ({dataset.room})")
     splits = [dataset.shuffled(s) for s in range(repeats)]
-    prepared = [_prepare(split, rows, C_grid, edge_C_grid, inner_folds, epochs,
-                         inner_epochs, seed, folds, threads) for split in splits]
+    prepared = [_prepare(split, rows, **settings) for split in splits]
     jobs = [_fold_tasks(split, computed, result["settings"]["folds"], options)
             for split, (result, computed, options) in zip(splits, prepared, strict=True)]
     report = run_tasks([job for split_jobs in jobs for job in split_jobs], evaluate_fold_row,
@@ -219,7 +218,8 @@ def repeated_cv(dataset: CornellDataset, *, repeats: int, rows: Sequence[str] = 
     for split_jobs, (result, computed, _) in zip(jobs, prepared, strict=True):
         split_outputs = {(job.key["fold"], job.key["model"]): next(outputs)
                          for job in split_jobs}
-        _tabulate(result, computed, result["settings"]["folds"], split_outputs, seed)
+        _tabulate(result, computed, result["settings"]["folds"], split_outputs,
+                  result["settings"]["seed"])
         for (_, row), output in split_outputs.items():
             if output is None:  # a split with a failed fold pools other scenes: left out
                 result["rows"][row] = None
@@ -253,10 +253,12 @@ def repeated_cv(dataset: CornellDataset, *, repeats: int, rows: Sequence[str] = 
     return out
 
 
-def _prepare(dataset: CornellDataset, rows: Sequence[str], C_grid: Sequence[float],
-             edge_C_grid: Sequence[float], inner_folds: int, epochs: dict[str, int] | None,
-             inner_epochs: dict[str, int] | None, seed: int, folds: Sequence[int] | None,
-             threads: int) -> tuple[dict, list[str], dict]:
+def _prepare(dataset: CornellDataset, rows: Sequence[str], *,
+             C_grid: Sequence[float] = C_GRID, edge_C_grid: Sequence[float] = EDGE_C_GRID,
+             inner_folds: int = INNER_FOLDS, epochs: dict[str, int] | None = None,
+             inner_epochs: dict[str, int] | None = None, seed: int = 0,
+             folds: Sequence[int] | None = None, threads: int = 1
+             ) -> tuple[dict, list[str], dict]:
     """The checked settings of one cross-validation of ``dataset``: the result's head
     (``"settings"``, an empty ``"rows"``, and ``None`` rows with their reason for rows
     the room cannot run), the rows to compute and the tasks' keyword arguments."""
