@@ -166,13 +166,14 @@ def run_repeated(dataset, fixed: dict, args: argparse.Namespace, *, epochs, fold
             {m: sum(s[m] >= published[m] for s in scores) for m in MEASURES}}
     if result["failures"]:
         compact["failures"] = result["failures"]
-    save_split_spread(result, out / f"splits_{room}.png",
-                      fixed={row: fixed["rows"][row] for row in args.repeat_rows
-                             if fixed["rows"].get(row)},
-                      fixed_label=fixed["settings"]["fold_scheme"] + " folds",
-                      published={row: cornell_evaluation.published(room, row)
-                                 for row in args.repeat_rows
-                                 if row in cornell_evaluation.PAPER_ROWS})
+    if any(spread is not None for spread in result["rows"].values()):
+        save_split_spread(result, out / f"splits_{room}.png",
+                          fixed={row: fixed["rows"][row] for row in args.repeat_rows
+                                 if fixed["rows"].get(row)},
+                          fixed_label=fixed["settings"]["fold_scheme"] + " folds",
+                          published={row: cornell_evaluation.published(room, row)
+                                     for row in args.repeat_rows
+                                     if row in cornell_evaluation.PAPER_ROWS})
     return compact
 
 
@@ -317,8 +318,9 @@ def _rows(text: str) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     args.threads = max(1, args.threads)
-    if args.repeats < 0:
-        print(f"error: --repeats must be >= 0, got {args.repeats}", file=sys.stderr)
+    if args.repeats < 0 or (args.repeats and args.dataset != "cornell"):
+        print(f"error: --repeats must be >= 0 and applies to --dataset cornell only, got "
+              f"{args.repeats} with --dataset {args.dataset}", file=sys.stderr)
         return 2
     torch.set_num_threads(args.threads)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -327,7 +329,9 @@ def main(argv: list[str] | None = None) -> int:
             rooms = list(ROOMS) if args.room == "both" else [args.room]
             table = run_cornell(rooms, args)
             print(cornell_markdown(table))
-            failures = [f for room in rooms for f in table[room].get("failures", [])]
+            failures = [f for room in rooms
+                        for f in (table[room].get("failures", [])
+                                  + (table[room].get("repeated") or {}).get("failures", []))]
         else:
             result = run_thor(args)
             print(thor_evaluation.format_thor_table(result))

@@ -150,15 +150,45 @@ def test_the_script_writes_the_spread_beside_the_fixed_split(office, tmp_path):
     assert "above the contiguous folds' row" in markdown
 
 
-@pytest.mark.parametrize("flags, message", [(["--repeats", "-1"], "--repeats must be >= 0"),
-                                            (["--repeat-rows", "svm"], "unknown rows")])
-def test_the_script_refuses_bad_repeat_flags(tmp_path, capsys, flags, message):
+@pytest.mark.cornell
+def test_failed_shuffled_tasks_keep_the_fixed_table_and_fail_the_exit_status(
+        office, tmp_path, monkeypatch):
+    script = _script()
+    real = cornell_evaluation.evaluate_fold_row
+    contiguous = [fold for fold in office.folds]
+
+    def flaky(row, room, train, test, *args, **kwargs):
+        if [s.scene for s in test] not in contiguous:  # every task of a shuffled split
+            raise RuntimeError("split lost")
+        return real(row, room, train, test, *args, **kwargs)
+
+    monkeypatch.setattr(cornell_evaluation, "evaluate_fold_row", flaky)
+    status = script.main(["--dataset", "cornell", "--room", "office", "--quick", "--serial",
+                          "--repeats", "1", "--out", str(tmp_path)])
+    assert status == 1
+    table = json.loads((tmp_path / "table2.json").read_text())["office"]
+    assert table["node_only"]["micro"] > 0 and "failures" not in table
+    assert table["repeated"]["rows"] == {"majority": None, "node_only": None}
+    assert len(table["repeated"]["failures"]) == 4  # 2 rows x 2 quick folds
+    assert not (tmp_path / "splits_office.png").exists()
+
+
+def _script():
     spec = importlib.util.spec_from_file_location("labeling_script", EXPERIMENTS / "labeling.py")
     script = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(script)
+    return script
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--room", "office", "--repeats", "-1"], "--repeats must be >= 0"),
+    (["--room", "office", "--repeat-rows", "svm"], "unknown rows"),
+    (["--dataset", "thor", "--repeats", "2"], "applies to --dataset cornell only")])
+def test_the_script_refuses_bad_repeat_flags(tmp_path, capsys, flags, message):
+    script = _script()
     try:
-        status = script.main(["--dataset", "cornell", "--room", "office", "--quick",
-                              "--out", str(tmp_path), *flags])
+        status = script.main(["--dataset", "cornell", "--quick", "--out", str(tmp_path),
+                              *flags])
     except SystemExit as stop:  # argparse's own exit
         status = stop.code
     assert status == 2 and message in capsys.readouterr().err
