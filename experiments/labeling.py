@@ -146,15 +146,15 @@ def run_repeated(dataset, fixed: dict, args: argparse.Namespace, *, epochs, fold
         **_task_options(args, tasks))
     result["quick"] = args.quick
     atomic_write_text(out / f"cornell_{room}_repeated.json", json.dumps(result, indent=1) + "\n")
+    published = {row: dict(zip(MEASURES, cornell_evaluation.published(room, row), strict=True))
+                 for row in args.repeat_rows if row in cornell_evaluation.PAPER_ROWS}
     compact = {"repeats": args.repeats, "fold_scheme": "shuffled:<seed>", "rows": {}}
     for row, spread in result["rows"].items():
         if spread is None:
             compact["rows"][row] = None
             continue
         scores = [split["rows"][row] for split in result["splits"] if split["rows"][row]]
-        fixed_row = fixed["rows"].get(row)
-        published = (dict(zip(MEASURES, cornell_evaluation.published(room, row), strict=True))
-                     if row in cornell_evaluation.PAPER_ROWS else None)
+        fixed_row, paper = fixed["rows"].get(row), published.get(row)
         compact["rows"][row] = {
             **{stat: {m: None if spread[stat][m] is None else round(spread[stat][m], 2)
                       for m in MEASURES}
@@ -162,8 +162,8 @@ def run_repeated(dataset, fixed: dict, args: argparse.Namespace, *, epochs, fold
             "num_splits": spread["num_splits"],
             "above_fixed_split": None if fixed_row is None else
             {m: sum(s[m] > fixed_row[m] for s in scores) for m in MEASURES},
-            "at_least_published": None if published is None else
-            {m: sum(s[m] >= published[m] for s in scores) for m in MEASURES}}
+            "at_least_published": None if paper is None else
+            {m: sum(s[m] >= paper[m] for s in scores) for m in MEASURES}}
     if result["failures"]:
         compact["failures"] = result["failures"]
     if any(spread is not None for spread in result["rows"].values()):
@@ -171,9 +171,8 @@ def run_repeated(dataset, fixed: dict, args: argparse.Namespace, *, epochs, fold
                           fixed={row: fixed["rows"][row] for row in args.repeat_rows
                                  if fixed["rows"].get(row)},
                           fixed_label=fixed["settings"]["fold_scheme"] + " folds",
-                          published={row: cornell_evaluation.published(room, row)
-                                     for row in args.repeat_rows
-                                     if row in cornell_evaluation.PAPER_ROWS})
+                          published={row: [paper[m] for m in MEASURES]
+                                     for row, paper in published.items()})
     return compact
 
 

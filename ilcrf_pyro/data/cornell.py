@@ -38,12 +38,12 @@ Conventions of the objects built here:
   segment arrays, kept directed and in file order: the edge features are directional
   (every reversed pair differs somewhere in 0-based columns 320..429); the first
   ``num_assoc`` columns are the associative ones.
-- Folds: home uses the original ``fold{k+1}.test`` as fold ``k`` (fold scheme
-  ``"original"``);
-  office, which has no original split, takes its scenes in ascending order and cuts them
-  into 4 contiguous blocks of near-equal size, as the home folds are (office: 6 scenes
-  each; ``"contiguous"``). :meth:`CornellDataset.shuffled` gives a random split by scene
-  instead (``"shuffled:<seed>"``), for repeated cross-validation.
+- Folds (:attr:`CornellDataset.fold_scheme`): home uses the original ``fold{k+1}.test``
+  as fold ``k`` (``"original"``); office, which has no original split, takes its scenes
+  in ascending order and cuts them into 4 contiguous blocks of near-equal size, as the
+  home folds are (office: 6 scenes each; ``"contiguous"``).
+  :meth:`CornellDataset.shuffled` gives a random split by scene instead
+  (``"shuffled:<seed>"``), for repeated cross-validation.
 - All arrays are read-only so that datasets and the folds built from them can share them;
   copy one (``np.array(a)``, ``torch.tensor(a)``) to modify it.
 

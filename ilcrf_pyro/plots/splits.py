@@ -36,7 +36,8 @@ def plot_split_spread(repeated: dict, row: str, ax=None, *,
         values = np.array([s[measure] for s in scores])
         ax.scatter(x + jitter, values, s=12, color="tab:blue", alpha=0.7,
                    label="shuffled splits" if x == 0 else None)
-        ax.hlines(values.mean(), x - 0.28, x + 0.28, color="tab:blue", lw=2,
+        ax.hlines(repeated["rows"][row]["mean"][measure], x - 0.28, x + 0.28, color="tab:blue",
+                  lw=2,
                   label="their mean" if x == 0 else None)
         if fixed is not None:
             ax.scatter([x], [fixed[measure]], marker="D", s=40, color="tab:orange",
