@@ -66,16 +66,24 @@ class Surface:
     """A horizontal face: ``height`` (z, metres) and a ``polygon`` of (x, y) vertices.
 
     The polygon is in world coordinates, counter-clockwise, without repeating the
-    first vertex.
+    first vertex. A seat may know its front: ``facing`` is the yaw (radians, from +x)
+    that a person sitting on it looks along (a chair's or sofa's front, outwards across
+    a bed's edge); None where no front is known (stools, seats read from a box whose
+    front is unknown). Only seats are read for it; a seat that also carries objects
+    keeps its facing in ``support_surfaces``.
     """
 
     height: float
     polygon: tuple[Vec2, ...]
+    facing: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "height", _coerce_floats([self.height], 1, "surface", "height")[0])
         object.__setattr__(self, "polygon", tuple(_coerce_floats(v, 2, "surface", "polygon")
                                                   for v in self.polygon))
+        if self.facing is not None:
+            object.__setattr__(self, "facing",
+                               _coerce_floats([self.facing], 1, "surface", "facing")[0])
 
     @property
     def area(self) -> float:
@@ -350,7 +358,9 @@ def _validate_object(obj: SceneObject, where: str) -> None:
     for name in ("support_surfaces", "seats"):
         for k, surface in enumerate(getattr(obj, name)):
             poly = np.asarray(surface.polygon, dtype=float)
-            if not math.isfinite(surface.height) or not np.isfinite(poly).all():
+            facing = 0.0 if surface.facing is None else surface.facing
+            if (not math.isfinite(surface.height) or not np.isfinite(poly).all()
+                    or not math.isfinite(facing)):
                 raise SceneError(f"{here}: field '{name}[{k}]' has non-finite values")
             if poly.shape[0] < 3 or polygon_area(poly) <= 0.0:
                 raise SceneError(f"{here}: field '{name}[{k}]' polygon needs 3+ vertices "
@@ -445,8 +455,10 @@ def _list(value: Any, where: str, name: str) -> list:
 
 def _parse_surface(data: Any, where: str) -> Surface:
     data = _check_keys(data, Surface, where)
+    facing = data.get("facing")
     return Surface(height=_number(data["height"], where, "height"),
-                   polygon=_polygon(data["polygon"], where, "polygon"))
+                   polygon=_polygon(data["polygon"], where, "polygon"),
+                   facing=None if facing is None else _number(facing, where, "facing"))
 
 
 def _parse_object(data: Any, where: str, index: int, group: str) -> SceneObject:

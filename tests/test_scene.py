@@ -53,6 +53,17 @@ def test_good_scene_loads_and_round_trips():
     assert scene.get("laptop_1").bottom == pytest.approx(0.75)
 
 
+def test_seat_facing_round_trips_and_defaults_to_none():
+    data = good_scene_dict()
+    assert Scene.from_dict(copy.deepcopy(data)).furniture[1].seats[0].facing is None
+    data["furniture"][1]["seats"][0]["facing"] = 1.25
+    scene = Scene.from_dict(data)
+    assert scene.furniture[1].seats[0].facing == 1.25
+    assert Scene.from_json(scene.to_json()) == scene
+    with pytest.raises(ValueError, match="facing"):
+        Surface(0.45, ((0, 0), (1, 0), (1, 1)), facing="front")
+
+
 def test_file_round_trip_is_atomic_and_exact(tmp_path):
     scene = Scene.from_dict(good_scene_dict())
     path = scene.save(tmp_path / "sub" / "room.json")
@@ -219,6 +230,10 @@ BAD = {
                         ["office_01", "chair_1", "seats[0]"]),
     "nan surface height": (_set(["furniture", 0, "support_surfaces", 0, "height"], float("nan")),
                            ["office_01", "desk_1", "support_surfaces[0]"]),
+    "string seat facing": (_set(["furniture", 1, "seats", 0, "facing"], "north"),
+                           ["office_01", "chair_1", "seats[0]", "facing"]),
+    "nan seat facing": (_set(["furniture", 1, "seats", 0, "facing"], float("nan")),
+                        ["office_01", "chair_1", "seats[0]", "facing"]),
     "empty scene id": (_set(["id"], ""), ["scene", "id"]),
     "no known fields": (lambda d: d.clear() or d.update({"__list__": True}),
                         ["scene", "missing field"]),

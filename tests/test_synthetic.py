@@ -153,6 +153,26 @@ def test_seats_are_at_sitting_height(scenes):
                 assert seat.height < piece.top or piece.category == "bed"
 
 
+def test_seats_face_their_front_and_beds_outwards(rooms):
+    """A chair's or sofa's seat faces the piece's yaw, a bed's edge strips face away from
+    the bed; the people the rooms were arranged for sit that way."""
+    for room in rooms:
+        furniture = {f.id: f for f in room.scene.furniture}
+        for piece in furniture.values():
+            for seat in piece.seats:
+                assert seat.facing is not None, (room.scene.id, piece.id)
+                if piece.category == "bed":
+                    out = np.subtract(seat.centroid, piece.position[:2])
+                    assert out @ [math.cos(seat.facing), math.sin(seat.facing)] > 0.0
+                    assert abs(wrap_angle(seat.facing - piece.yaw)) == pytest.approx(math.pi / 2)
+                else:
+                    assert seat.facing == piece.yaw, (room.scene.id, piece.id)
+        for person in room.occupants:
+            piece = furniture.get(person.furniture)
+            if person.posture == "sitting" and piece.category != "bed":
+                assert abs(wrap_angle(person.yaw - piece.seats[0].facing)) < 1e-9
+
+
 # -- physical consistency ------------------------------------------------------------------------
 def test_supported_objects_rest_on_a_surface_of_their_support(scenes):
     for scene in scenes:

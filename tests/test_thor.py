@@ -235,6 +235,20 @@ def test_surfaces_and_seats(scenes):
     assert all(f.support_surfaces[0].height == pytest.approx(f.bottom) for f in shelves)
 
 
+def test_seats_with_a_back_face_the_front(scenes):
+    """Chairs, armchairs, sofas and toilets are sat on facing their front; beds, stools
+    and ottomans any way (``Surface.facing`` None)."""
+    faced = Counter()
+    for piece in (f for s in scenes for f in s.furniture):
+        for seat in piece.seats:
+            if piece.source_type in ("Bed", "Stool", "Ottoman"):
+                assert seat.facing is None, piece.id
+            elif seat.facing is not None:
+                assert seat.facing == piece.yaw, piece.id
+                faced[piece.source_type] += 1
+    assert set(faced) == {"ArmChair", "Chair", "Sofa", "Toilet"}
+
+
 def test_objects_rest_on_their_supports(scenes):
     gaps, gaps_on_tables, inside = [], [], []
     for scene in scenes:

@@ -72,8 +72,9 @@ Surfaces and seats
     laptops rest on the seat, not on the backrest top. :data:`SEAT_RULES` places a seat at
     ``bottom + min(fraction * height, max_height)`` (fitted: sofa, armchair and bed
     contents rest at about 0.50, 0.45 and 0.60 of the box height) with the back strip
-    (``back_fraction`` of the depth, behind the front) removed from the footprint. The
-    fridge, with no shelf geometry, gets no surface.
+    (``back_fraction`` of the depth, behind the front) removed from the footprint; a seat
+    with a back and a known front faces it (``Surface.facing``; beds and stools face any
+    way). The fridge, with no shelf geometry, gets no surface.
 
 Support
     ``parentReceptacles`` lists what an object touches; ``support`` is the listed parent
@@ -293,6 +294,10 @@ SEAT_RULES: dict[str, SeatRule] = {
     "Stool": SeatRule(height_fraction=1.0, back_fraction=0.0),
     "Ottoman": SeatRule(height_fraction=1.0, back_fraction=0.0),
 }
+
+#: Seat types with a back whose sitters need not face the front: a bed's seat is its
+#: whole mattress less the headboard strip.
+FACELESS_SEATS: frozenset[str] = frozenset({"Bed"})
 
 #: Types whose assets face Unity's local -z (their +z side is at the wall).
 FLIPPED_FRONT: frozenset[str] = frozenset({"Bed", "Mirror"})
@@ -585,7 +590,7 @@ def _box_from_aabb(aabb: dict[str, Any], yaw: float) -> tuple[np.ndarray, np.nda
 def _surfaces(kind: str, centre: np.ndarray, size: np.ndarray, yaw: float,
               front_known: bool) -> tuple[tuple[Surface, ...], tuple[Surface, ...]]:
     """(support surfaces, seats) of a furniture box of AI2-THOR type ``kind``."""
-    seat = _seat(SEAT_RULES[kind], centre, size, yaw, front_known) if kind in SEAT_RULES else None
+    seat = _seat(kind, centre, size, yaw, front_known) if kind in SEAT_RULES else None
     face = SUPPORT_FACES.get(kind)
     footprint = _polygon(box_footprint(centre[:2], size[:2], yaw))
     bottom, top = centre[2] - 0.5 * size[2], centre[2] + 0.5 * size[2]
@@ -594,14 +599,20 @@ def _surfaces(kind: str, centre: np.ndarray, size: np.ndarray, yaw: float,
     return ((support,) if support else ()), ((seat,) if seat else ())
 
 
-def _seat(rule: SeatRule, centre: np.ndarray, size: np.ndarray, yaw: float,
+def _seat(kind: str, centre: np.ndarray, size: np.ndarray, yaw: float,
           front_known: bool) -> Surface:
-    """The seat face: at ``rule``'s height, the footprint less the back strip."""
+    """The seat face of type ``kind``: at its :data:`SEAT_RULES` height, the footprint
+    less the back strip; it faces
+    the front where the seat has a back and the box's front is known (a bed's sitters
+    face any way: :data:`FACELESS_SEATS`)."""
+    rule = SEAT_RULES[kind]
     height = centre[2] - 0.5 * size[2] + min(rule.height_fraction * size[2], rule.max_height)
     back = rule.back_fraction * size[0] if front_known else 0.0
     front = np.array([math.cos(yaw), math.sin(yaw)])
     seat_centre = centre[:2] + 0.5 * back * front
-    return Surface(height, _polygon(box_footprint(seat_centre, (size[0] - back, size[1]), yaw)))
+    facing = yaw if back > 0.0 and kind not in FACELESS_SEATS else None
+    return Surface(height, _polygon(box_footprint(seat_centre, (size[0] - back, size[1]), yaw)),
+                   facing=facing)
 
 
 def _choose_support(obj: SceneObject, meta: dict[str, Any], by_id: dict[str, SceneObject],

@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -14,7 +15,7 @@ import numpy as np
 from ilcrf_pyro.data.synthetic.draws import uniform
 from ilcrf_pyro.data.synthetic.frames import local_rect, piece_footprint
 from ilcrf_pyro.geometry import Vec2, disc, rect
-from ilcrf_pyro.scene import SceneObject, Surface, Vec3
+from ilcrf_pyro.scene import SceneObject, Surface, Vec3, wrap_angle
 
 
 def table(category: str, center: Vec2, yaw: float, size: Vec3,
@@ -40,12 +41,14 @@ def seating(category: str, center: Vec2, yaw: float, size: Vec3, seat_height: fl
     """Chair, armchair or sofa; the box top is the backrest.
 
     Seat = the footprint minus the backrest (depth ``back``) and the armrests (width
-    ``arm``), at ``seat_height``; it is also a support surface (cushions, a remote), as
-    are the armrest tops (left arm first: +y, the sitter's left).
+    ``arm``), at ``seat_height``, facing the piece's front (``yaw``); it is also a support
+    surface (cushions, a remote), as are the armrest tops (left arm first: +y, the
+    sitter's left).
     """
     piece = plain(category, center, yaw, size)
     hx, hy = 0.5 * size[0], 0.5 * size[1]
-    seat = Surface(seat_height, local_rect(piece, -hx + back, hx, -hy + arm, hy - arm))
+    seat = Surface(seat_height, local_rect(piece, -hx + back, hx, -hy + arm, hy - arm),
+                   facing=yaw)
     supports = [seat]
     if arm > 0.0:
         supports += [Surface(arm_height, local_rect(piece, -hx, hx, hy - arm, hy)),
@@ -66,13 +69,16 @@ def shelf(center: Vec2, yaw: float, size: Vec3, levels: int) -> SceneObject:
 def bed(center: Vec2, yaw: float, size: Vec3) -> SceneObject:
     """Bed (x from head to foot); the mattress top is its surface, its long edges are seats.
 
-    The seats are 0.45 m strips along both long sides, leaving the pillow zone at the head.
+    The seats are 0.45 m strips along both long sides, leaving the pillow zone at the head;
+    a person sitting on one faces outwards, across its edge.
     """
     piece = table("bed", center, yaw, size)
     hx, hy = 0.5 * size[0], 0.5 * size[1]
     width = min(0.45, hy)
-    seats = (Surface(size[2], local_rect(piece, -hx + 0.6, hx, hy - width, hy)),
-             Surface(size[2], local_rect(piece, -hx + 0.6, hx, -hy, -hy + width)))
+    seats = (Surface(size[2], local_rect(piece, -hx + 0.6, hx, hy - width, hy),
+                     facing=wrap_angle(yaw + 0.5 * math.pi)),
+             Surface(size[2], local_rect(piece, -hx + 0.6, hx, -hy, -hy + width),
+                     facing=wrap_angle(yaw - 0.5 * math.pi)))
     return replace(piece, seats=seats)
 
 
