@@ -77,12 +77,17 @@ C is:
   leaning onto surfaces is what those poses are for.
 * sitting: on every seat surface, the lattice points inside the seat polygon
   (the seat's vertex mean if the seat is smaller than one cell) at the seat
-  height, x all ``num_yaws`` yaws x the sitting poses. All yaws, because
-  :mod:`ilcrf_pyro.scene` does not guarantee that a furniture piece's +x is its
-  front (and a bed or bench is sat on from either side); the affordances make
-  the sampler prefer the sensible facing. Sitting bodies are not tested against
-  furniture boxes: a seat certifies itself, and boxes are too coarse (a desk's
-  box fills the leg room under it).
+  height, x the yaws x the sitting poses. With ``seat_yaws="any"`` (the default)
+  every seat takes all ``num_yaws`` yaws: the affordances are left to make the
+  sampler prefer the sensible facing. With ``seat_yaws="facing"`` a seat that knows
+  its front (``Surface.facing``: chairs, sofas, a bed's edges) takes only the yaws
+  within :data:`SEAT_YAW_TOLERANCE` of it, the way people sit; seats without one
+  keep all yaws. It is an option because a common rotation of a room's free humans
+  fits its objects as well, so affordances learned from hidden humans can come out
+  rotated, and seats that fix their sitters' yaws fix that rotation (the README
+  measures what it does to learning and arrangement). Sitting bodies are not
+  tested against furniture boxes: a seat certifies itself, and boxes are too
+  coarse (a desk's box fills the leg room under it).
 
 Only furniture shapes C; small objects are what the humans explain (and what
 arrangement moves). Cylinders are tested as their bounding boxes
@@ -104,7 +109,7 @@ import numpy as np
 import torch
 from matplotlib.path import Path as MplPath
 
-from ilcrf_pyro.checks import check_share
+from ilcrf_pyro.checks import check_choice, check_share
 from ilcrf_pyro.geometry import polygon_edge_distance
 from ilcrf_pyro.scene import Scene, SceneObject
 
@@ -138,6 +143,15 @@ BODY_RADIUS = 0.25
 
 #: Furniture whose top is below this height (metres) does not block standing (rugs, mats).
 FLOOR_CLEARANCE = 0.05
+
+#: The yaws of the sitting candidates (:func:`human_candidates`): every seat takes all
+#: of them (``"any"``), or a seat that knows its front only those near it (``"facing"``).
+SEAT_YAWS = ("any", "facing")
+
+#: How far (radians) a sitter may turn from the seat's front under ``seat_yaws="facing"``:
+#: 50 degrees, so that a front on one of 8 lattice yaws keeps it and both neighbours
+#: (45 degrees off) and any other front keeps the two lattice yaws around it.
+SEAT_YAW_TOLERANCE = math.radians(50.0)
 
 JOINT_NAMES = (
     "head", "neck", "torso", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
@@ -447,7 +461,8 @@ def _validate_fields(xy, z, yaw, pose) -> None:
 def human_candidates(scene: Scene, grid_step: float = 0.15, num_yaws: int = 8,
                      poses: Iterable[int | str] | None = None, clearance: float = BODY_RADIUS,
                      device=None, dtype: torch.dtype = torch.float32,
-                     sitting_share: float | None = None) -> HumanCandidates:
+                     sitting_share: float | None = None,
+                     seat_yaws: str = SEAT_YAWS[0]) -> HumanCandidates:
     """The feasible configuration set C of ``scene`` (see the module docstring).
 
     Args:
@@ -459,6 +474,9 @@ def human_candidates(scene: Scene, grid_step: float = 0.15, num_yaws: int = 8,
         device, dtype: where and in which floating dtype the tensors are returned.
         sitting_share: B_h's mass on the sitting candidates (:class:`HumanCandidates`);
             None: uniform over C.
+        seat_yaws: the yaws of the sitting candidates (:data:`SEAT_YAWS`): ``"any"``,
+            all of them on every seat; ``"facing"``, on a seat with a ``facing`` only
+            those within :data:`SEAT_YAW_TOLERANCE` of it (module docstring).
 
     Returns:
         :class:`HumanCandidates`, deterministic, ordered standing then sitting;
@@ -472,6 +490,7 @@ def human_candidates(scene: Scene, grid_step: float = 0.15, num_yaws: int = 8,
     margin = _check_number(clearance, "clearance", positive=False)
     if isinstance(num_yaws, bool) or not isinstance(num_yaws, numbers.Integral) or num_yaws < 1:
         raise ValueError(f"argument 'num_yaws' must be an integer >= 1, got {num_yaws!r}")
+    check_choice("seat_yaws", seat_yaws, SEAT_YAWS)
     yaws = (2.0 * np.pi * np.arange(num_yaws) / num_yaws + np.pi) % (2.0 * np.pi) - np.pi
     pose_ids = _pose_ids(poses)
     standing = np.array([p for p in pose_ids if p in STANDING], dtype=np.int64)
@@ -480,7 +499,8 @@ def human_candidates(scene: Scene, grid_step: float = 0.15, num_yaws: int = 8,
     if standing.size:
         parts.append(_standing_candidates(scene, step, yaws, standing, margin))
     if sitting.size:
-        parts.append(_sitting_candidates(scene, step, yaws, sitting))
+        parts.append(_sitting_candidates(scene, step, yaws, sitting,
+                                         facing_only=seat_yaws == "facing"))
     xy, z, yaw, pose = (np.concatenate(arrays) for arrays in zip(*parts, strict=True))
     if len(pose) == 0:
         raise ValueError(f"scene {scene.id!r}: no feasible human configuration (no free floor "
@@ -508,10 +528,11 @@ def _standing_candidates(scene: Scene, step: float, yaws: np.ndarray, poses: np.
     return _expand(points, np.zeros(len(points)), yaws, poses, feasible)
 
 
-def _sitting_candidates(scene: Scene, step: float, yaws: np.ndarray,
-                       poses: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Sitting configurations on every seat: ``(xy (n, 2), z (n,), yaw (n,), pose (n,))``."""
-    points, heights = [np.zeros((0, 2))], [np.zeros(0)]
+def _sitting_candidates(scene: Scene, step: float, yaws: np.ndarray, poses: np.ndarray,
+                        facing_only: bool) -> tuple[np.ndarray, ...]:
+    """Sitting configurations on every seat: ``(xy (n, 2), z (n,), yaw (n,), pose (n,))``;
+    with ``facing_only`` a seat with a ``facing`` keeps the yaws near it."""
+    points, heights, allowed = [np.zeros((0, 2))], [np.zeros(0)], [np.zeros((0, len(yaws)), bool)]
     for seat in (s for f in scene.furniture for s in f.seats):
         polygon = np.asarray(seat.polygon, dtype=float)
         # lattice points are cell centres, so a seat edge gets half a step of margin
@@ -521,8 +542,13 @@ def _sitting_candidates(scene: Scene, step: float, yaws: np.ndarray,
             cells = np.asarray([seat.centroid])
         points.append(cells)
         heights.append(np.full(len(cells), seat.height))
+        keep = np.ones(len(yaws), dtype=bool)
+        if facing_only and seat.facing is not None:
+            turn = np.abs((yaws - seat.facing + np.pi) % (2.0 * np.pi) - np.pi)
+            keep = turn <= SEAT_YAW_TOLERANCE + 1e-9
+        allowed.append(np.broadcast_to(keep, (len(cells), len(yaws))))
     points_all, heights_all = np.concatenate(points), np.concatenate(heights)
-    feasible = np.ones((len(points_all), len(yaws), len(poses)), dtype=bool)
+    feasible = np.repeat(np.concatenate(allowed)[:, :, None], len(poses), axis=2)
     return _expand(points_all, heights_all, yaws, poses, feasible)
 
 
@@ -636,6 +662,8 @@ __all__ = [
     "PROPORTIONS",
     "PROTOTYPES",
     "REFERENCE_JOINT",
+    "SEAT_YAWS",
+    "SEAT_YAW_TOLERANCE",
     "SITTING",
     "STANDING",
     "STATURE",

@@ -22,6 +22,7 @@ from ilcrf_pyro.humans import (
     PROPORTIONS,
     PROTOTYPES,
     REFERENCE_JOINT,
+    SEAT_YAW_TOLERANCE,
     SITTING,
     STANDING,
     STATURE,
@@ -222,6 +223,53 @@ def test_sitting_candidates_lie_on_the_seat(candidates):
     assert torch.allclose(sitting.z, torch.tensor(0.45))
     # every seat point gets every yaw and every sitting pose
     assert len(sitting) == len(torch.unique(sitting.xy, dim=0)) * 8 * 3
+
+
+def _yaws_per_seat_point(candidates: HumanCandidates) -> dict[tuple, set]:
+    sitting = candidates.subset(candidates.is_sitting)
+    found: dict[tuple, set] = {}
+    for xy, yaw in zip(sitting.xy.tolist(), sitting.yaw.tolist(), strict=True):
+        found.setdefault(tuple(xy), set()).add(round(math.degrees(yaw)))
+    return found
+
+
+@pytest.mark.parametrize("facing, expected", [
+    (math.pi / 2, {45, 90, 135}),   # a front on a lattice yaw: it and both neighbours
+    (0.3, {0, 45}),                 # 17 degrees: the two lattice yaws around it
+    (math.pi, {135, -180, -135}),   # across the wrap at +-180 degrees
+])
+def test_facing_seats_keep_the_yaws_near_their_front(facing, expected):
+    """seat_yaws="facing": a seat that knows its front takes only the lattice yaws within
+    SEAT_YAW_TOLERANCE of it, at every seat point and in every sitting pose; standing
+    candidates and "any" are untouched by the facing."""
+    seat = Surface(SEAT.height, SEAT.polygon, facing=facing)
+    faced = room([table(), SceneObject("chair_1", "chair", (2.0, 1.0, 0.45), math.pi / 2,
+                                       (0.5, 0.5, 0.9), seats=(seat,))])
+    candidates = human_candidates(faced, seat_yaws="facing")
+    per_point = _yaws_per_seat_point(candidates)
+    assert per_point and all(yaws == expected for yaws in per_point.values())
+    sitting = candidates.subset(candidates.is_sitting)
+    assert len(sitting) == len(per_point) * len(expected) * len(SITTING)
+    turn = torch.remainder(sitting.yaw - facing + math.pi, 2 * math.pi) - math.pi
+    assert float(turn.abs().max()) <= SEAT_YAW_TOLERANCE + 1e-6
+    every = human_candidates(faced)
+    plain = human_candidates(room([table(), chair()]))
+    for a, b in ((every, plain), (candidates.subset(~candidates.is_sitting),
+                                  plain.subset(~plain.is_sitting))):
+        assert torch.equal(a.xy, b.xy) and torch.equal(a.yaw, b.yaw)
+        assert torch.equal(a.pose, b.pose)
+
+
+def test_seats_without_a_front_keep_every_yaw(office, candidates):
+    """A seat with ``facing=None`` (a stool, a box of unknown front) keeps all yaws."""
+    faced = human_candidates(office, seat_yaws="facing")
+    assert torch.equal(faced.yaw, candidates.yaw) and torch.equal(faced.xy, candidates.xy)
+    assert all(len(yaws) == 8 for yaws in _yaws_per_seat_point(faced).values())
+
+
+def test_bad_seat_yaws_is_named(office):
+    with pytest.raises(ValueError, match=r"seat_yaws must be one of \('any', 'facing'\)"):
+        human_candidates(office, seat_yaws="front")
 
 
 def test_small_seat_gets_its_centre():
