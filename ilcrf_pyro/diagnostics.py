@@ -369,7 +369,7 @@ class LabelingChains:
     ``affordances`` is a :class:`~ilcrf_pyro.learning.LearnedAffordances`; the objects'
     positions (and, with ``use_orientation``, yaws) are scored; the human candidates are
     ``human_candidates(scene, grid_step, num_yaws)`` under the learning run's B_h
-    (``affordances.sitting_share``).
+    and seat yaws (``affordances.candidate_options``).
     """
 
     scene: Scene
@@ -400,7 +400,7 @@ class LabelingChains:
         return Chains(labeling_setup(
             position, yaw, human_candidates(self.scene, self.grid_step, self.num_yaws,
                                             dtype=theta.dtype,
-                                            sitting_share=self.affordances.sitting_share),
+                                            **self.affordances.candidate_options),
             theta, self.affordances.prior, alpha_h=self.alpha_h, num_aux=self.num_aux,
             type_concentration=self.type_concentration,
             affordance_density=self.affordances.density))

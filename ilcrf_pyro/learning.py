@@ -95,7 +95,7 @@ from ilcrf_pyro.checks import (
     check_share,
 )
 from ilcrf_pyro.human_priors import HUMAN_PRIORS, DirichletProcess, HumanPrior, human_prior
-from ilcrf_pyro.humans import HumanCandidates, human_candidates
+from ilcrf_pyro.humans import SEAT_YAWS, HumanCandidates, human_candidates
 from ilcrf_pyro.inference import (
     PHASES,
     Chain,
@@ -184,7 +184,7 @@ class LearnedAffordances:
         counts: training objects per class, ``(M,)`` ints.
         settings: every argument that fixes the run (:data:`RUN_SETTINGS`, ``dtype``,
             the human prior as ``human_prior``, ``num_humans``, ``alpha_h``,
-            ``affordance_density``, ``sitting_share``, ``classes``, ``prior`` as
+            ``affordance_density``, ``sitting_share``, ``seat_yaws``, ``classes``, ``prior`` as
             ``{"loc", "scale"}`` lists); plain Python values.
         log_joint_trace: per iteration, the log joint summed over scenes.
         num_humans_trace: per iteration, the occupied humans summed over scenes.
@@ -237,6 +237,19 @@ class LearnedAffordances:
         """B_h's mass on sitting humans in the training chains (None: uniform over C, as
         in files written before it was a setting)."""
         return self.settings.get("sitting_share")
+
+    @property
+    def seat_yaws(self) -> str:
+        """The yaws of the sitting configurations in the training chains
+        (:data:`~ilcrf_pyro.humans.SEAT_YAWS`; ``"any"`` in files written before it was a
+        setting)."""
+        return self.settings.get("seat_yaws", SEAT_YAWS[0])
+
+    @property
+    def candidate_options(self) -> dict:
+        """The run's B_h and seat yaws as :func:`~ilcrf_pyro.humans.human_candidates`
+        keyword arguments, for a scene's lattice under the learned model."""
+        return {"sitting_share": self.sitting_share, "seat_yaws": self.seat_yaws}
 
     @property
     def num_iterations(self) -> int:
@@ -328,6 +341,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
                     prior: AffordancePrior | None = None,
                     affordance_density: str | None = None,
                     sitting_share: float | None = None,
+                    seat_yaws: str | None = None,
                     classes: Sequence[str] | None = None,
                     human_sets: Mapping[str, HumanCandidates] | None = None,
                     progress: bool = True,
@@ -353,6 +367,9 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
         sitting_share: B_h's mass on the sitting configurations of each scene's lattice
             (:class:`~ilcrf_pyro.humans.HumanCandidates`); None: uniform over C. The sets
             of ``human_sets`` keep their own B_h.
+        seat_yaws: the yaws of the lattice's sitting configurations
+            (:data:`~ilcrf_pyro.humans.SEAT_YAWS`; default ``"any"``; ``"facing"``: a
+            seat that knows its front is sat on facing it).
         classes: class names to learn (default: every category with >= ``min_count``
             objects).
         human_sets: ``{scene id: candidate set}``, the humans of those scenes instead of
@@ -383,6 +400,8 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
              "affordance_density": (None if affordance_density is None
                                     else check_density(affordance_density)),
              "sitting_share": check_share("sitting_share", sitting_share),
+             "seat_yaws": (None if seat_yaws is None
+                           else check_choice("seat_yaws", seat_yaws, SEAT_YAWS)),
              "classes": None if classes is None else list(classes),
              "prior": None if prior is None else _prior_settings(prior)}
     scenes = list(scenes)
@@ -510,7 +529,8 @@ def _start(scenes: list[Scene], settings: dict, device: torch.device,
         candidates = (human_sets[scene.id].to(device, dtype) if scene.id in human_sets else
                       human_candidates(scene, settings["grid_step"], settings["num_yaws"],
                                        device=device, dtype=dtype,
-                                       sitting_share=settings["sitting_share"]))
+                                       sitting_share=settings["sitting_share"],
+                                       seat_yaws=settings["seat_yaws"]))
         problem = GibbsProblem(
             candidates,
             prior=prior, humans=humans, alpha_psi=1.0, num_aux=settings["num_aux"],
@@ -610,17 +630,19 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
     if resume is None:
         defaults = {**dataclasses.asdict(LearningSettings()), "dtype": "float32",
                     **_humans_settings(DirichletProcess()),
-                    "affordance_density": DEFAULT_DENSITY, "sitting_share": None}
+                    "affordance_density": DEFAULT_DENSITY, "sitting_share": None,
+                    "seat_yaws": SEAT_YAWS[0]}
         settings = {key: defaults[key] for key in _SETTINGS_ORDER}
         settings |= {"classes": None, "prior": _prior_settings(AffordancePrior())}
         settings.update({key: value for key, value in given.items() if value is not None})
     else:
-        # runs saved before the human prior, the density, the Theta step and B_h's sitting
-        # share were settings had the DP, the density over the features, the sampled step
-        # and a uniform B_h
+        # runs saved before the human prior, the density, the Theta step, B_h's sitting
+        # share and the seats' yaws were settings had the DP, the density over the
+        # features, the sampled step, a uniform B_h and every yaw on every seat
         settings = {**_humans_settings(DirichletProcess()),
                     "affordance_density": LEGACY_DENSITY, "theta_step": "sampled",
-                    "background": False, "sitting_share": None, **resume.settings}
+                    "background": False, "sitting_share": None, "seat_yaws": SEAT_YAWS[0],
+                    **resume.settings}
         for key, value in given.items():
             if value is not None and value != settings.get(key):
                 raise ValueError(f"resume: {key}={value!r} differs from the saved run's "
@@ -635,7 +657,7 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
 #: The order of the keys of :attr:`LearnedAffordances.settings` (then classes, prior).
 _SETTINGS_ORDER = ("sweeps_per_iteration", "grid_step", "num_yaws", "alpha_h", "num_aux", "seed",
                    "min_count", "dtype", "human_prior", "num_humans", "affordance_density",
-                   "theta_step", "background", "sitting_share")
+                   "theta_step", "background", "sitting_share", "seat_yaws")
 #: The form of psi_ho of runs saved before it was a setting.
 LEGACY_DENSITY = "features"
 
@@ -704,7 +726,8 @@ class AffordanceLearner(BaseEstimator):
                  theta_step: str | None = None, background: bool | None = None,
                  humans: HumanPrior | None = None,
                  prior: AffordancePrior | None = None, affordance_density: str | None = None,
-                 sitting_share: float | None = None, classes: Sequence[str] | None = None,
+                 sitting_share: float | None = None, seat_yaws: str | None = None,
+                 classes: Sequence[str] | None = None,
                  human_sets: Mapping[str, HumanCandidates] | None = None,
                  progress: bool = True, device: torch.device | str | None = None,
                  dtype: torch.dtype | None = None):
@@ -721,6 +744,7 @@ class AffordanceLearner(BaseEstimator):
         self.prior = prior
         self.affordance_density = affordance_density
         self.sitting_share = sitting_share
+        self.seat_yaws = seat_yaws
         self.classes = classes
         self.human_sets = human_sets
         self.progress = progress

@@ -21,6 +21,7 @@ A ``models/`` file names settings of the one ILCRF (no model code lives in it)::
     support_prior = true            # psi_o: weigh placements by support-type frequency
     affordance_density = "location" # psi_ho over the relative location; "features": ablation
     sitting_share = 0.8             # B_h's mass on sitting humans (left out: uniform over C)
+    seat_yaws = "facing"            # sitters face a seat's front; "any": every yaw on seats
     context_form = "nearest"        # psi_oo per partner type: "nearest" instance or "pairwise"
     context_prior = 30.0            # psi_oo covariances' pseudo-samples of the pooled one
     engine = "gibbs"                # gibbs | mix | svi | nuts | chance | obj
@@ -72,8 +73,9 @@ from ilcrf_pyro.arrangement.context import (
     check_prior_strength,
 )
 from ilcrf_pyro.arrangement.engines import ENGINES, Engine, Gibbs, engine_options
-from ilcrf_pyro.checks import CPU, check_bool, check_device, check_share
+from ilcrf_pyro.checks import CPU, check_bool, check_choice, check_device, check_share
 from ilcrf_pyro.human_priors import HUMAN_PRIORS, DirichletProcess, HumanPrior, human_prior
+from ilcrf_pyro.humans import SEAT_YAWS
 from ilcrf_pyro.learning import LearningSettings
 from ilcrf_pyro.scene import Scene
 
@@ -93,9 +95,10 @@ ENGINE_VARIANTS = ("ilcrf_svi", "ilcrf_nuts")
 
 _FLAGS = ("object_context", "shared_affordance", "support_prior")
 _HUMAN_KEYS = ("humans", "num_humans", "alpha_h")
-#: Top-level settings of the model's densities (psi_ho's form, B_h's sitting share,
-#: psi_oo's form and covariance prior).
-_MODEL_KEYS = ("affordance_density", "sitting_share", "context_form", "context_prior")
+#: Top-level settings of the model's densities (psi_ho's form, B_h's sitting share and
+#: seat yaws, psi_oo's form and covariance prior).
+_MODEL_KEYS = ("affordance_density", "sitting_share", "seat_yaws", "context_form",
+               "context_prior")
 _TABLES = {"learning": LearningSettings, "arrangement": ArrangementSettings}
 
 
@@ -123,6 +126,11 @@ class ModelSpec:
             set, in (0, 1), the rest on the standing ones, uniform within each
             (:class:`~ilcrf_pyro.humans.HumanCandidates`); None: uniform over C. In
             learning and at test; models without humans ignore it.
+        seat_yaws: the yaws of the sitting configurations
+            (:data:`~ilcrf_pyro.humans.SEAT_YAWS`): ``"any"``, every yaw on every seat;
+            ``"facing"``, a seat that knows its front is sat on facing it
+            (:func:`~ilcrf_pyro.humans.human_candidates`). In learning and at test;
+            models without humans ignore it.
         context_form: how psi_oo scores a room (:data:`~ilcrf_pyro.arrangement.context.
             FORMS`): ``"nearest"``, per partner category the mixture over its instances
             (a soft nearest instance, what each Gaussian is fitted to), or
@@ -149,6 +157,7 @@ class ModelSpec:
     support_prior: bool = True
     affordance_density: str = DEFAULT_DENSITY
     sitting_share: float | None = None
+    seat_yaws: str = SEAT_YAWS[0]
     context_form: str = FORMS[0]
     context_prior: float = PRIOR_STRENGTH
     engine: Engine = field(default_factory=Gibbs)
@@ -176,6 +185,7 @@ class ModelSpec:
         try:
             check_density(self.affordance_density)
             check_share("sitting_share", self.sitting_share)
+            check_choice("seat_yaws", self.seat_yaws, SEAT_YAWS)
             check_form(self.context_form)
             object.__setattr__(self, "context_prior", check_prior_strength(self.context_prior))
             self.engine.check(self)
@@ -206,7 +216,8 @@ class ModelSpec:
         return {"name": self.name, "description": self.description, **self.humans.settings(),
                 **{key: getattr(self, key) for key in _FLAGS},
                 "affordance_density": self.affordance_density,
-                "sitting_share": self.sitting_share, "context_form": self.context_form,
+                "sitting_share": self.sitting_share, "seat_yaws": self.seat_yaws,
+                "context_form": self.context_form,
                 "context_prior": self.context_prior, "engine": self.engine.name,
                 **options, "learning": dataclasses.asdict(self.learning),
                 "arrangement": {**dataclasses.asdict(self.arrangement),
@@ -263,6 +274,7 @@ class ModelSpec:
                 **{key: data[key] for key in _FLAGS if key in data},
                 affordance_density=data.get("affordance_density", DEFAULT_DENSITY),
                 sitting_share=data.get("sitting_share"),
+                seat_yaws=data.get("seat_yaws", SEAT_YAWS[0]),
                 context_form=data.get("context_form", FORMS[0]),
                 context_prior=data.get("context_prior", PRIOR_STRENGTH),
                 engine=ENGINES[engine_name](**given),

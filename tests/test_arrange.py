@@ -173,6 +173,29 @@ def test_sitting_share_reaches_learning_and_the_arrangement_chain(living_room, t
         model.spec.with_arrangement(sitting_share=0.5)
 
 
+def test_seat_yaws_reach_learning_and_the_arrangement_chain(living_room, tmp_path):
+    """seat_yaws is one model setting, like the sitting share: the learned affordances,
+    the model file and the test-time candidate set carry it."""
+    spec = ModelSpec("ilcrf_h", object_context=False, seat_yaws="facing",
+                     learning=LearningSettings(num_iterations=2, grid_step=0.4))
+    model = spec.fit(make_synthetic(20, seed=0))
+    assert model.affordances.seat_yaws == "facing"
+    result = model.arrange(living_room, ["laptop"], num_sweeps=12, burn_in=4)
+    faced = result.human_candidates
+    every = human_candidates(living_room, spec.arrangement.human_grid_step,
+                             spec.arrangement.num_yaws)
+    assert int(faced.is_sitting.sum()) < int(every.is_sitting.sum())
+    assert int((~faced.is_sitting).sum()) == int((~every.is_sitting).sum())
+    path = tmp_path / "m.pt"
+    model.save(path)
+    assert FittedModel.load(path).spec.seat_yaws == "facing"
+    assert ModelSpec.from_dict(spec.to_dict()) == spec
+    with pytest.raises(ValueError, match=r"learned with seat_yaws = 'facing'"):
+        FittedModel(spec.with_settings(seat_yaws="any"), model.support, model.affordances)
+    with pytest.raises(ValueError, match=r"\['seat_yaws'\] cannot change once the model"):
+        model.spec.with_arrangement(seat_yaws="any")
+
+
 def test_a_model_without_humans_ignores_the_sitting_share():
     """CRF has no psi_ho: the share changes nothing, not even the chain's random stream
     (B_h's weighted draws take other random numbers than uniform ones)."""

@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from matplotlib.path import Path as MplPath
 
 from ilcrf_pyro.affordances import (
     FIELDS,
@@ -21,7 +22,7 @@ from ilcrf_pyro.affordances import (
 from ilcrf_pyro.data import make_synthetic
 from ilcrf_pyro.geometry import box_footprint
 from ilcrf_pyro.human_priors import DirichletProcess
-from ilcrf_pyro.humans import SITTING, STANDING, human_candidates
+from ilcrf_pyro.humans import SEAT_YAW_TOLERANCE, SITTING, STANDING, human_candidates
 from ilcrf_pyro.inference import map_theta
 from ilcrf_pyro.learning import (
     BACKGROUND_START,
@@ -313,6 +314,49 @@ def test_sitting_share_is_a_setting_of_the_run(rooms, tmp_path):
         small_fit(rooms, num_iterations=1, resume=loaded, sitting_share=0.5)
     with pytest.raises(ValueError, match="sitting_share must be None or a number in"):
         small_fit(rooms, num_iterations=1, sitting_share=1)
+
+
+def _seat_turns(scene: Scene, candidates, index) -> list[float]:
+    """How far (radians) each sitting candidate of ``index`` turns from the front of the
+    seat it sits on (seats without a front left out)."""
+    turns = []
+    for k in index:
+        if not bool(candidates.is_sitting[k]):
+            continue
+        xy = candidates.xy[k].tolist()
+        for seat in (s for f in scene.furniture for s in f.seats if s.facing is not None):
+            if MplPath(np.asarray(seat.polygon)).contains_point(xy):
+                turn = float(candidates.yaw[k]) - seat.facing
+                turns.append(abs((turn + math.pi) % (2 * math.pi) - math.pi))
+    return turns
+
+
+def test_seat_yaws_are_a_setting_of_the_run(rooms, tmp_path):
+    """seat_yaws="facing" trains on lattices whose sitters face their seats' fronts; the
+    setting is recorded, given to every later lattice of the run, saved, resumed exactly,
+    and a resume with another value is refused."""
+    plain = small_fit(rooms, num_iterations=2, seed=2, sitting_share=0.9)
+    faced = small_fit(rooms, num_iterations=2, seed=2, sitting_share=0.9, seat_yaws="facing")
+    assert plain.seat_yaws == "any" and faced.seat_yaws == "facing"
+    assert faced.candidate_options == {"sitting_share": 0.9, "seat_yaws": "facing"}
+    by_id = {scene.id: scene for scene in rooms}
+    turns = {"any": [], "facing": []}
+    for learned in (plain, faced):
+        for chain in learned.chains:
+            scene = by_id[chain["scene_id"]]
+            candidates = human_candidates(scene, 0.5, 4, **learned.candidate_options)
+            turns[learned.seat_yaws] += _seat_turns(scene, candidates,
+                                                    chain["h"][chain["z"]].tolist())
+    assert turns["facing"] and max(turns["facing"]) <= SEAT_YAW_TOLERANCE + 1e-6
+    assert max(turns["any"]) > SEAT_YAW_TOLERANCE  # some sat facing a backrest before
+    half = small_fit(rooms, num_iterations=1, seed=2, sitting_share=0.9, seat_yaws="facing")
+    loaded = LearnedAffordances.load(half.save(tmp_path / "half.pt"))
+    assert loaded.seat_yaws == "facing"
+    assert same(faced, small_fit(rooms, num_iterations=1, resume=loaded))
+    with pytest.raises(ValueError, match=r"resume: seat_yaws='any' differs"):
+        small_fit(rooms, num_iterations=1, resume=loaded, seat_yaws="any")
+    with pytest.raises(ValueError, match="seat_yaws must be one of"):
+        small_fit(rooms, num_iterations=1, seat_yaws="front")
 
 
 def test_save_load_round_trip(rooms, tmp_path):

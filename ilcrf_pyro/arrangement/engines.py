@@ -118,10 +118,9 @@ def chain_nodes(task: ArrangementTask, context: ObjectContext | None) -> ChainNo
                                pair_log_potential=pair, log_priors=[None] * len(fixed)
                                + log_priors, dtype=dtype, device=device)
     # a model without humans ignores B_h, its draws (and so its random stream) included
-    share = model.spec.sitting_share if humans.has_humans else None
+    options = model.affordances.candidate_options if humans.has_humans else {}
     humans_set = (human_candidates(scene, settings.human_grid_step, settings.num_yaws,
-                                   sitting_share=share,
-                                   dtype=dtype, device=device)
+                                   **options, dtype=dtype, device=device)
                   if task.humans is None else task.humans.to(device, dtype))
     problem = GibbsProblem(humans_set, prior=prior.to(device, dtype), humans=humans,
                            alpha_psi=1.0, omega_mode="fixed", placements=placements,

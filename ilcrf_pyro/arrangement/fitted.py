@@ -71,10 +71,11 @@ class FittedModel:
             raise ValueError(f"model {spec.name!r}: its affordances were learned with "
                              f"affordance_density = {self.affordances.density!r}, the model says "
                              f"{spec.affordance_density!r}")
-        if self.affordances is not None and self.affordances.sitting_share != spec.sitting_share:
-            raise ValueError(f"model {spec.name!r}: its affordances were learned with "
-                             f"sitting_share = {self.affordances.sitting_share!r}, the model "
-                             f"says {spec.sitting_share!r}")
+        learned = {} if self.affordances is None else self.affordances.candidate_options
+        for key, value in learned.items():
+            if value != getattr(spec, key):
+                raise ValueError(f"model {spec.name!r}: its affordances were learned with "
+                                 f"{key} = {value!r}, the model says {getattr(spec, key)!r}")
         if spec.uses_context and self.context is None:
             raise ValueError(f"model {spec.name!r}: engine {spec.engine.name!r} with "
                              f"object_context = {spec.object_context} needs an ObjectContext")
@@ -107,6 +108,7 @@ class FittedModel:
                                           humans=spec.humans,
                                           affordance_density=spec.affordance_density,
                                           sitting_share=spec.sitting_share,
+                                          seat_yaws=spec.seat_yaws,
                                           human_sets=human_sets, progress=progress,
                                           device=spec.device)
         return cls(spec, SupportModel().fit(train_scenes), affordances,
@@ -152,7 +154,7 @@ class FittedModel:
                 affordance sharing) or needs a part this model lacks.
         """
         fitted = ("learning", "humans", "shared_affordance", "affordance_density",
-                  "sitting_share")
+                  "sitting_share", "seat_yaws")
         if self.spec.uses_humans and spec.uses_humans:
             changed = [key for key in fitted if getattr(spec, key) != getattr(self.spec, key)]
             if changed:

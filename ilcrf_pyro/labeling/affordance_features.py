@@ -117,7 +117,7 @@ def affordance_features(scene_segments: SceneSegments, affordances: LearnedAffor
                          f"shape {yaws.shape}")
     theta = affordances.theta if use_orientation else flat_orientation(affordances.theta)
     candidates = human_candidates(scene, grid_step, num_yaws, dtype=theta.dtype,
-                                  sitting_share=affordances.sitting_share)
+                                  **affordances.candidate_options)
     return omega_histogram(positions, yaws, candidates, theta, affordances.prior,
                            num_sweeps=num_sweeps, burn_in=burn_in, seed=seed, alpha_h=alpha_h,
                            num_aux=num_aux, type_concentration=type_concentration,

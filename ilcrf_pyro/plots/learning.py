@@ -91,7 +91,7 @@ def _scene_humans(affordances, scene: Scene, humans: HumanCandidates | None) -> 
     if humans is not None:
         return humans
     return human_candidates(scene, affordances.settings["grid_step"],
-                            affordances.settings["num_yaws"])
+                            affordances.settings["num_yaws"], **affordances.candidate_options)
 
 
 def plot_learned_humans(scene: Scene, affordances, ax=None, *,
