@@ -2,7 +2,8 @@
 held-out synthetic rooms, under each psi_ho form.
 
     python experiments/humans_vs_truth.py --out DIR [--rooms 40] [--folds 4]
-        [--densities location,features] [--sitting-share S] [--seed S] [--quick]
+        [--densities location,features] [--sitting-share S] [--seat-yaws any|facing]
+        [--seed S] [--quick]
 
 The synthetic rooms are arranged by personas around imagined people
 (:func:`~ilcrf_pyro.data.synthetic.make_synthetic_rooms`: the occupants, and the occupant
@@ -15,12 +16,19 @@ fixed, omega the class) and scored against its occupants
 most-sampled human is within 0.5 m of their user with the user's posture
 (``object_share``), the share of occupants with a human within 0.5 m (``occupant_share``,
 the mean over kept sweeps), and the share of humans within 0.5 m of some occupant
-(``human_precision``). ``--sitting-share S`` gives B_h mass S on the sitting
-configurations in learning and in the sampling (``ModelSpec.sitting_share``; default:
-uniform over the candidates).
+(``human_precision``). The same training rooms also teach affordances from their
+occupants (the humans given: ``occupant_candidates``), and the Theta learned from hidden
+humans is compared with it (:func:`~ilcrf_pyro.human_recovery.theta_agreement`: the gaps
+in median distance, bearing mu_r and orientation mu_o per class). ``--sitting-share S``
+gives B_h mass S on the sitting configurations in learning and in the sampling
+(``ModelSpec.sitting_share``; default: uniform over the candidates); ``--seat-yaws
+facing`` sits people on a seat facing its front, in learning and in the sampling
+(``ModelSpec.seat_yaws``; default ``any``).
 
 Outputs (atomic): ``DIR/humans.json`` with ``{density: {"object_share", "occupant_share",
-"human_precision", counts, "per_category": {category: {"object_share", "num_objects"}}}}``,
+"human_precision", counts, "per_category": {category: {"object_share", "num_objects"}},
+"theta_vs_occupants": {"distance_m", "bearing_deg", "orientation_deg", "per_fold",
+"per_class"}}}`` (the gaps' means over the folds),
 ``"settings"`` and ``"seconds"``; ``DIR/humans.png``, one held-out room per density: its
 furniture, its occupants (circles: standing, squares: sitting) and the sampled humans.
 ``--quick``: 8 rooms, 2 folds, 3 learning iterations on a coarse grid (the tests).
@@ -51,9 +59,12 @@ from ilcrf_pyro.data.synthetic import make_synthetic_rooms
 from ilcrf_pyro.human_recovery import (
     RADIUS,
     humans_vs_occupants,
+    occupant_candidates,
     recovery_summary,
     sample_humans,
+    theta_agreement,
 )
+from ilcrf_pyro.humans import SEAT_YAWS
 from ilcrf_pyro.io import atomic_write_text
 from ilcrf_pyro.learning import LearningSettings, fit_affordances
 
@@ -76,12 +87,19 @@ def run(args: argparse.Namespace) -> dict:
     start = time.perf_counter()
     results, shown = {}, {}
     for density in args.densities:
-        recoveries, per_category = [], defaultdict(list)
+        recoveries, per_category, agreements = [], defaultdict(list), []
         for f, test_index in enumerate(parts):
-            train = [room.scene for i, room in enumerate(rooms) if i not in set(test_index)]
+            train_rooms = [room for i, room in enumerate(rooms) if i not in set(test_index)]
+            train = [room.scene for room in train_rooms]
             learned = fit_affordances(train, **dataclasses.asdict(learning),
                                       affordance_density=density,
-                                      sitting_share=args.sitting_share, progress=False)
+                                      sitting_share=args.sitting_share,
+                                      seat_yaws=args.seat_yaws, progress=False)
+            from_occupants = fit_affordances(
+                train, **dataclasses.asdict(learning), affordance_density=density,
+                human_sets={room.scene.id: occupant_candidates(room) for room in train_rooms},
+                progress=False)
+            agreements.append(theta_agreement(learned, from_occupants))
             for i in test_index:
                 room = rooms[i]
                 if not any(o.category in learned.classes for o in room.scene.objects):
@@ -96,23 +114,43 @@ def run(args: argparse.Namespace) -> dict:
                     shown[density] = (room, samples)
         results[density] = {**recovery_summary(recoveries), "per_category": {
             name: {"object_share": float(np.mean(hits)), "num_objects": len(hits)}
-            for name, hits in sorted(per_category.items())}}
+            for name, hits in sorted(per_category.items())},
+            "theta_vs_occupants": pooled_agreement(agreements)}
     summary = {**results, "seconds": round(time.perf_counter() - start, 1),
                "settings": {"rooms": num_rooms, "folds": num_folds, "seed": args.seed,
                             "quick": args.quick, "radius_m": RADIUS,
                             "num_sweeps": config["num_sweeps"], "burn_in": config["burn_in"],
                             "learning": dataclasses.asdict(learning),
                             "sitting_share": args.sitting_share,
+                            "seat_yaws": args.seat_yaws,
                             "densities": list(args.densities)}}
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out / "humans.json", json.dumps(summary, indent=2) + "\n")
-    plots.save_figure(figure(shown, results, args.sitting_share), args.out / "humans.png")
+    plots.save_figure(figure(shown, results, args.sitting_share, args.seat_yaws),
+                      args.out / "humans.png")
     return summary
 
 
-def figure(shown: dict, results: dict, sitting_share: float | None = None):
+def pooled_agreement(agreements: list[dict]) -> dict:
+    """The folds' :func:`~ilcrf_pyro.human_recovery.theta_agreement`: each gap's mean over
+    the folds, per fold, and per class (its mean over the folds that learned it)."""
+    keys = ("distance_m", "bearing_deg", "orientation_deg")
+    classes = sorted({name for agreement in agreements for name in agreement["per_class"]})
+    found = {key: [a[key] for a in agreements if a[key] is not None] for key in keys}
+    return {**{key: float(np.mean(values)) if values else None
+               for key, values in found.items()},
+            "per_fold": [{key: a[key] for key in (*keys, "num_classes")} for a in agreements],
+            "per_class": {name: {key: float(np.mean([a["per_class"][name][key]
+                                                     for a in agreements
+                                                     if name in a["per_class"]]))
+                                 for key in keys} for name in classes}}
+
+
+def figure(shown: dict, results: dict, sitting_share: float | None = None,
+           seat_yaws: str = SEAT_YAWS[0]):
     """One held-out room per density: furniture, occupants and the sampled humans."""
     base = "" if sitting_share is None else f", B_h {sitting_share:.0%} sitting"
+    base += "" if seat_yaws == SEAT_YAWS[0] else f", seats {seat_yaws}"
     fig, axes = plt.subplots(1, len(shown), figsize=(6.5 * len(shown), 6.5), squeeze=False)
     for ax, (density, (room, samples)) in zip(axes[0], shown.items(), strict=True):
         humans = np.concatenate(samples.occupied)
@@ -137,6 +175,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="psi_ho forms, comma-separated (default: %(default)s)")
     parser.add_argument("--sitting-share", type=float, default=None,
                         help="B_h's mass on sitting humans, in (0, 1) (default: uniform)")
+    parser.add_argument("--seat-yaws", choices=SEAT_YAWS, default=SEAT_YAWS[0],
+                        help="the sitters' yaws: every yaw, or facing the seat's front "
+                             "(default: %(default)s)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="8 rooms, 2 folds, short runs")
     args = parser.parse_args(argv)
@@ -150,9 +191,13 @@ def main(argv: list[str] | None = None) -> int:
     summary = run(args)
     for density in args.densities:
         row = summary[density]
+        gaps = row["theta_vs_occupants"]
+        theta = ("no class with enough objects to compare Theta" if gaps["distance_m"] is None
+                 else f"Theta against the occupants' {gaps['distance_m']:.2f} m, mu_r "
+                      f"{gaps['bearing_deg']:.0f} deg, mu_o {gaps['orientation_deg']:.0f} deg")
         print(f"{density:9s} object share {row['object_share']:.3f} ({row['num_objects']} "
               f"objects), occupant share {row['occupant_share']:.3f} ({row['num_occupants']} "
-              f"occupants), human precision {row['human_precision']:.3f}")
+              f"occupants), human precision {row['human_precision']:.3f}; {theta}")
     print(f"wrote {args.out / 'humans.json'} and {args.out / 'humans.png'} "
           f"({summary['seconds']} s)", file=sys.stderr)
     return 0

@@ -26,6 +26,10 @@ the sampled humans are where the people are.
   the objects and occupants of all rooms) and ``human_precision`` (mean over rooms).
 * :func:`occupant_candidates`: the occupants themselves as a candidate set C, the
   humans of an oracle (the ceiling of the human term in the arrangement evaluation).
+* :func:`theta_agreement`: affordances learned from hidden humans against those learned
+  from the occupants (``fit_affordances(..., human_sets=occupant_candidates)``): per
+  class the gap in median distance exp(mu_d) (m), in bearing mu_r and in relative
+  orientation mu_o (degrees, wrapped), and their means over the classes.
 
 Positions are compared on the floor: a candidate's ``xy`` (the body's floor point,
 standing, or the seat point, sitting) against the occupant's ``position`` (the same
@@ -34,6 +38,7 @@ convention).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -85,7 +90,7 @@ def sample_humans(scene: Scene, affordances: LearnedAffordances, *, num_sweeps: 
         num_sweeps, burn_in: sweeps in all and the first ones discarded.
         seed: of the chain's generator.
         grid_step, num_yaws: the candidate set C (default: the learning run's; B_h is
-            always the run's, ``affordances.sitting_share``).
+            always the run's, and so are the seat yaws: ``affordances.candidate_options``).
         humans: the human prior (default: the learning run's).
 
     Raises:
@@ -103,7 +108,7 @@ def sample_humans(scene: Scene, affordances: LearnedAffordances, *, num_sweeps: 
     theta = affordances.theta
     candidates = human_candidates(scene, grid_step or settings["grid_step"],
                                   num_yaws or settings["num_yaws"], dtype=theta.dtype,
-                                  sitting_share=affordances.sitting_share)
+                                  **affordances.candidate_options)
     prior = humans or settings_humans(settings)
     problem = GibbsProblem(candidates, prior=affordances.prior, humans=prior,
                            omega_mode="fixed", affordance_density=affordances.density)
@@ -200,5 +205,38 @@ def occupant_candidates(room) -> HumanCandidates:
     return HumanCandidates.from_tensors(xy, z, yaw, pose, dtype=torch.float32)
 
 
+def theta_agreement(learned, reference, min_count: int = 5) -> dict:
+    """How close ``learned``'s Theta is to ``reference``'s (both
+    :class:`~ilcrf_pyro.learning.LearnedAffordances`, e.g. from hidden humans and from the
+    occupants of the same rooms).
+
+    Over the classes both learned from at least ``min_count`` objects each:
+    ``{"per_class": {class: {"distance_m", "bearing_deg", "orientation_deg"}},
+    "distance_m", "bearing_deg", "orientation_deg", "num_classes"}``; a gap is
+    ``|exp(mu_d) - exp(mu_d')|`` in metres or the absolute wrapped angle between the two
+    mu_r (mu_o) in degrees, and the top-level values are their means over the classes
+    (None if no class qualifies).
+    """
+    def rows(affordances) -> dict:
+        theta = affordances.theta
+        return {name: (math.exp(float(theta.mu_d[m])), float(theta.mu_r[m]),
+                       float(theta.mu_o[m]))
+                for m, name in enumerate(affordances.classes)
+                if int(affordances.counts[m]) >= min_count}
+
+    def angle(a: float, b: float) -> float:
+        return abs(math.degrees((a - b + math.pi) % (2.0 * math.pi) - math.pi))
+
+    ours, theirs = rows(learned), rows(reference)
+    per_class = {name: {"distance_m": abs(ours[name][0] - theirs[name][0]),
+                        "bearing_deg": angle(ours[name][1], theirs[name][1]),
+                        "orientation_deg": angle(ours[name][2], theirs[name][2])}
+                 for name in sorted(set(ours) & set(theirs))}
+    means = {key: (float(np.mean([row[key] for row in per_class.values()]))
+                   if per_class else None)
+             for key in ("distance_m", "bearing_deg", "orientation_deg")}
+    return {"per_class": per_class, **means, "num_classes": len(per_class)}
+
+
 __all__ = ["RADIUS", "HumanSamples", "RoomRecovery", "humans_vs_occupants",
-           "occupant_candidates", "recovery_summary", "sample_humans"]
+           "occupant_candidates", "recovery_summary", "sample_humans", "theta_agreement"]

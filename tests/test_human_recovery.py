@@ -4,6 +4,7 @@ experiment that reports them (experiments/humans_vs_truth.py --quick)."""
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import json
 import math
 import subprocess
@@ -13,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ilcrf_pyro.affordances import AffordanceParams, wrap_angles
 from ilcrf_pyro.data.synthetic import make_synthetic_rooms
 from ilcrf_pyro.human_recovery import (
     HumanSamples,
@@ -20,6 +22,7 @@ from ilcrf_pyro.human_recovery import (
     occupant_candidates,
     recovery_summary,
     sample_humans,
+    theta_agreement,
 )
 from ilcrf_pyro.humans import SITTING, STANDING, human_candidates
 from ilcrf_pyro.learning import fit_affordances
@@ -133,7 +136,8 @@ def test_sample_humans_shapes_determinism_and_errors(rooms, learned):
 
 def test_quick_script_writes_both_densities(tmp_path):
     done = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path),
-                           "--sitting-share", "0.8"], capture_output=True, text=True, timeout=300)
+                           "--sitting-share", "0.8", "--seat-yaws", "facing"],
+                          capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     result = json.loads((tmp_path / "humans.json").read_text())
     for density in ("location", "features"):
@@ -142,14 +146,66 @@ def test_quick_script_writes_both_densities(tmp_path):
             assert 0.0 <= row[key] <= 1.0 and math.isfinite(row[key]), (density, key)
         assert row["num_objects"] > 10 and row["num_occupants"] > 3
         assert sum(c["num_objects"] for c in row["per_category"].values()) == row["num_objects"]
+        gaps = row["theta_vs_occupants"]
+        assert len(gaps["per_fold"]) == 2 and gaps["per_class"]
+        for key in ("distance_m", "bearing_deg", "orientation_deg"):
+            assert gaps[key] == pytest.approx(np.mean([f[key] for f in gaps["per_fold"]]))
+            assert 0.0 <= gaps[key] <= (180.0 if key != "distance_m" else 10.0)
     assert result["settings"]["quick"] and result["settings"]["radius_m"] == 0.5
     assert result["settings"]["sitting_share"] == 0.8
+    assert result["settings"]["seat_yaws"] == "facing"
     assert (tmp_path / "humans.png").stat().st_size > 20_000
     assert "object share" in done.stdout
     bad = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path / "x"),
                           "--sitting-share", "1.5"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--sitting-share must be None or a number in (0, 1)" \
         in bad.stderr and not (tmp_path / "x").exists()
+
+
+def test_theta_agreement_measures_the_gaps_per_class(learned):
+    """Theta against itself: no gap; against a copy with every mu_r turned by 170 degrees,
+    mu_o by -100 degrees and the median distance doubled: exactly those gaps (wrapped),
+    over the classes with enough objects."""
+    same = theta_agreement(learned, learned, min_count=1)
+    assert same["num_classes"] == len(learned.classes)
+    assert same["distance_m"] == same["bearing_deg"] == same["orientation_deg"] == 0.0
+    theta = learned.theta
+    turned = dataclasses.replace(learned, theta=AffordanceParams.from_constrained(
+        mu_d=theta.mu_d + math.log(2.0), sigma_d=theta.sigma_d,
+        mu_r=wrap_angles(theta.mu_r + math.radians(170.0)), kappa_r=theta.kappa_r,
+        mu_o=wrap_angles(theta.mu_o - math.radians(100.0)), kappa_o=theta.kappa_o,
+        mu_v=theta.mu_v, sigma_v=theta.sigma_v))
+    gaps = theta_agreement(learned, turned, min_count=5)
+    kept = [name for name, n in zip(learned.classes, learned.counts, strict=True) if n >= 5]
+    assert sorted(gaps["per_class"]) == sorted(kept) and gaps["num_classes"] == len(kept) > 0
+    medians = {name: math.exp(float(theta.mu_d[m])) for m, name in enumerate(learned.classes)}
+    for name, row in gaps["per_class"].items():
+        assert row["distance_m"] == pytest.approx(medians[name], rel=1e-5)
+        assert row["bearing_deg"] == pytest.approx(170.0, abs=1e-3)
+        assert row["orientation_deg"] == pytest.approx(100.0, abs=1e-3)
+    assert theta_agreement(learned, turned, min_count=10 ** 6)["distance_m"] is None
+
+
+def test_pooled_agreement_leaves_out_folds_without_a_comparable_class():
+    """The script's pooling of the folds' Theta gaps: means over the folds that compared a
+    class, None (never NaN) where none did."""
+    spec = importlib.util.spec_from_file_location("humans_vs_truth_script", SCRIPT)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    empty = {"per_class": {}, "distance_m": None, "bearing_deg": None,
+             "orientation_deg": None, "num_classes": 0}
+    one = {"per_class": {"laptop": {"distance_m": 0.5, "bearing_deg": 10.0,
+                                    "orientation_deg": 30.0}},
+           "distance_m": 0.5, "bearing_deg": 10.0, "orientation_deg": 30.0, "num_classes": 1}
+    two = {"per_class": {"laptop": {"distance_m": 0.1, "bearing_deg": 20.0,
+                                    "orientation_deg": 10.0}},
+           "distance_m": 0.1, "bearing_deg": 20.0, "orientation_deg": 10.0, "num_classes": 1}
+    pooled = script.pooled_agreement([one, empty, two])
+    assert pooled["distance_m"] == pytest.approx(0.3) and pooled["bearing_deg"] == 15.0
+    assert pooled["per_class"]["laptop"]["orientation_deg"] == 20.0
+    assert [f["num_classes"] for f in pooled["per_fold"]] == [1, 0, 1]
+    nothing = script.pooled_agreement([empty])
+    assert nothing["distance_m"] is None and nothing["per_class"] == {}
 
 
 def test_occupant_candidates_are_the_occupants_in_their_postures(rooms):
