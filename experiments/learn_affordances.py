@@ -3,8 +3,8 @@ under the density over location and, beside it, the old density over the feature
 the EM Theta step.
 
     python experiments/learn_affordances.py --dataset thor|synthetic --out DIR
-        [--runs location,features,location-expected,location@0.8] [--quick] [--seed S]
-        [--iterations K] [--sweeps S]
+        [--runs location,features,location-expected,location@0.8,location@0.8+facing]
+        [--quick] [--seed S] [--iterations K] [--sweeps S]
 
 Runs :func:`ilcrf_pyro.learning.fit_affordances` (omega = class, sweeps over z and h
 per room, one pooled MAP Theta per iteration) on all rooms of the dataset (``--quick``:
@@ -14,10 +14,12 @@ step of Eq. 16 from each object's sampled human, or ``DENSITY-expected`` with th
 step (each object's features weighted by its human's posterior over the candidates,
 ``LearningSettings.theta_step``); a suffix ``@S`` gives B_h mass S on the sitting
 configurations (``ModelSpec.sitting_share``; without it B_h is uniform over the
-candidates, where a room's seats are a few percent). Default: the four runs above. It
-writes, atomically:
+candidates, where a room's seats are a few percent), and a last ``+facing`` seats people
+facing a seat's front (``ModelSpec.seat_yaws``; without it a seat takes every yaw).
+Default: the five runs above. It writes, atomically:
 
-* ``DIR/affordances.json``: per run (its ``density`` and ``theta_step``), per class the
+* ``DIR/affordances.json``: per run (its ``density``, ``theta_step``, ``sitting_share``
+  and ``seat_yaws``), per class the
   constrained Theta (mu_d, sigma_d, mu_r, kappa_r, mu_o, kappa_o, mu_v, sigma_v), the
   median distance exp(mu_d), the number of training objects, the share of its objects
   whose sampled human sits, and the mean height of its objects and of their humans'
@@ -53,7 +55,7 @@ from pathlib import Path
 
 from ilcrf_pyro.affordances import DENSITIES, FIELDS, SIGMA_MIN
 from ilcrf_pyro.data import load_thor, make_synthetic
-from ilcrf_pyro.humans import human_candidates
+from ilcrf_pyro.humans import SEAT_YAWS, human_candidates
 from ilcrf_pyro.io import atomic_write_text
 from ilcrf_pyro.learning import THETA_STEPS, LearnedAffordances, fit_affordances
 from ilcrf_pyro.scene import Scene
@@ -62,9 +64,10 @@ from ilcrf_pyro.scene import Scene
 SYNTHETIC_ROOMS, QUICK_SYNTHETIC_ROOMS = 24, 4
 QUICK_THOR_ROOMS_PER_TYPE = 2
 ITERATIONS, QUICK_ITERATIONS = 20, 3
-#: The runs of the default ``--runs``: (density, Theta step, B_h's sitting share).
-RUNS = (("location", "sampled", None), ("features", "sampled", None),
-        ("location", "expected", None), ("location", "sampled", 0.8))
+#: The runs of the default ``--runs``: (density, Theta step, B_h's sitting share, seat yaws).
+RUNS = (("location", "sampled", None, "any"), ("features", "sampled", None, "any"),
+        ("location", "expected", None, "any"), ("location", "sampled", 0.8, "any"),
+        ("location", "sampled", 0.8, "facing"))
 #: The checks' thresholds (module docstring).
 LAPTOP_MAX_DISTANCE, LAPTOP_MIN_SITTING = 1.0, 0.4
 TV_MARGIN, FACING_DEGREES = 0.8, 45.0
@@ -93,7 +96,8 @@ def object_humans(learned: LearnedAffordances, rooms: list[Scene]) -> dict[str, 
     rows: dict[str, list[tuple[float, float, float]]] = defaultdict(list)
     for chain in learned.chains:
         room = by_id[chain["scene_id"]]
-        candidates = human_candidates(room, settings["grid_step"], settings["num_yaws"])
+        candidates = human_candidates(room, settings["grid_step"], settings["num_yaws"],
+                                      **learned.candidate_options)
         human = chain["h"][chain["z"]]
         torso_z = candidates.reference_points()[human, 2].tolist()
         for object_id, sitting, torso in zip(chain["object_ids"], chain["sitting"].tolist(),
@@ -148,30 +152,37 @@ def plausibility(table: dict[str, dict]) -> dict[str, dict]:
     return checks
 
 
-def run_name(density: str, theta_step: str, sitting_share: float | None = None) -> str:
+def run_name(density: str, theta_step: str, sitting_share: float | None = None,
+             seat_yaws: str = SEAT_YAWS[0]) -> str:
     """A run's name: the density, with ``-<step>`` unless the step is Eq. 16's sampled one,
-    and ``@<share>`` where B_h has a sitting share."""
+    ``@<share>`` where B_h has a sitting share and ``+<seat yaws>`` unless seats take
+    every yaw."""
     name = density if theta_step == "sampled" else f"{density}-{theta_step}"
-    return name if sitting_share is None else f"{name}@{sitting_share:g}"
+    name = name if sitting_share is None else f"{name}@{sitting_share:g}"
+    return name if seat_yaws == SEAT_YAWS[0] else f"{name}+{seat_yaws}"
 
 
-def parse_runs(text: str) -> tuple[tuple[str, str, float | None], ...]:
-    """``--runs``: comma-separated ``DENSITY[-STEP][@SHARE]`` -> (density, step, share)."""
+def parse_runs(text: str) -> tuple[tuple[str, str, float | None, str], ...]:
+    """``--runs``: comma-separated ``DENSITY[-STEP][@SHARE][+facing]`` -> (density, step,
+    share, seat yaws)."""
     runs = []
     for name in (part.strip() for part in text.split(",")):
         if not name:
             continue
-        head, at, share_text = name.partition("@")
+        body, plus, seat_yaws = name.partition("+")
+        head, at, share_text = body.partition("@")
         density, _, step = head.partition("-")
         try:
             share = float(share_text) if at else None
         except ValueError:
             share = math.nan  # refused below
         if density not in DENSITIES or (step or "sampled") not in THETA_STEPS \
-                or (share is not None and not 0.0 < share < 1.0):
-            raise ValueError(f"--runs: {name!r} is not DENSITY[-STEP][@SHARE] with DENSITY "
-                             f"in {DENSITIES}, STEP in {THETA_STEPS} and SHARE in (0, 1)")
-        runs.append((density, step or "sampled", share))
+                or (share is not None and not 0.0 < share < 1.0) \
+                or (plus and seat_yaws not in SEAT_YAWS[1:]):
+            raise ValueError(f"--runs: {name!r} is not DENSITY[-STEP][@SHARE][+facing] with "
+                             f"DENSITY in {DENSITIES}, STEP in {THETA_STEPS} and SHARE in "
+                             "(0, 1)")
+        runs.append((density, step or "sampled", share, seat_yaws if plus else SEAT_YAWS[0]))
     if not runs:
         raise ValueError(f"--runs: no run in {text!r}")
     return tuple(dict.fromkeys(runs))
@@ -183,6 +194,8 @@ def report_markdown(summary: dict) -> str:
     for name, run in summary["runs"].items():
         base = ("uniform B_h" if run.get("sitting_share") is None
                 else f"B_h {run['sitting_share']:.0%} sitting")
+        if run.get("seat_yaws", SEAT_YAWS[0]) != SEAT_YAWS[0]:
+            base += ", sitters facing the seats' fronts"
         lines += [f"## {name}: psi_ho over the {run['density']}, {run['theta_step']} "
                   f"Theta step, {base}", "",
                   f"{run['num_rooms']} rooms, {run['num_objects']} objects, "
@@ -217,16 +230,19 @@ def report_markdown(summary: dict) -> str:
 
 
 def learn(rooms: list[Scene], density: str, theta_step: str, sitting_share: float | None,
-          iterations: int, sweeps: int | None, seed: int) -> tuple[LearnedAffordances, dict]:
+          seat_yaws: str, iterations: int, sweeps: int | None,
+          seed: int) -> tuple[LearnedAffordances, dict]:
     """One run and its summary."""
     start = time.perf_counter()
     learned = fit_affordances(rooms, num_iterations=iterations, sweeps_per_iteration=sweeps,
                               seed=seed, affordance_density=density, theta_step=theta_step,
-                              sitting_share=sitting_share, progress=sys.stderr.isatty())
+                              sitting_share=sitting_share, seat_yaws=seat_yaws,
+                              progress=sys.stderr.isatty())
     seconds = time.perf_counter() - start
     table = class_table(learned, rooms)
     return learned, {
         "density": density, "theta_step": theta_step, "sitting_share": sitting_share,
+        "seat_yaws": seat_yaws,
         "num_rooms": len(learned.chains), "num_objects": sum(learned.counts),
         "num_iterations": learned.num_iterations,
         "sweeps_per_iteration": learned.settings["sweeps_per_iteration"],
@@ -238,16 +254,16 @@ def learn(rooms: list[Scene], density: str, theta_step: str, sitting_share: floa
 
 
 def run(dataset: str, out: Path, quick: bool, seed: int, iterations: int | None,
-        sweeps: int | None, runs: tuple[tuple[str, str, float | None], ...] = RUNS) -> dict:
-    """Learn in each (density, Theta step, sitting share) run, write the files, return the
-    summary written to the JSON."""
+        sweeps: int | None, runs: tuple[tuple[str, str, float | None, str], ...] = RUNS) -> dict:
+    """Learn in each (density, Theta step, sitting share, seat yaws) run, write the files,
+    return the summary written to the JSON."""
     rooms = load_rooms(dataset, quick, seed)
     iterations = (QUICK_ITERATIONS if quick else ITERATIONS) if iterations is None else iterations
     learned, summaries = {}, {}
-    for density, theta_step, share in runs:
-        name = run_name(density, theta_step, share)
-        learned[name], summaries[name] = learn(rooms, density, theta_step, share, iterations,
-                                               sweeps, seed)
+    for density, theta_step, share, seat_yaws in runs:
+        name = run_name(density, theta_step, share, seat_yaws)
+        learned[name], summaries[name] = learn(rooms, density, theta_step, share, seat_yaws,
+                                               iterations, sweeps, seed)
     summary = {"dataset": dataset, "quick": quick, "seed": seed, "fields": list(FIELDS),
                "runs": summaries}
     out.mkdir(parents=True, exist_ok=True)
@@ -284,8 +300,9 @@ def main(argv: list[str] | None = None) -> int:
                         help=f"default {ITERATIONS} ({QUICK_ITERATIONS} with --quick)")
     parser.add_argument("--sweeps", type=int, default=None, help="z/h sweeps per iteration")
     parser.add_argument("--runs", default=",".join(run_name(*r) for r in RUNS),
-                        help="DENSITY[-STEP][@SHARE] (Theta step, default sampled; B_h's "
-                             "sitting share, default uniform), comma-separated "
+                        help="DENSITY[-STEP][@SHARE][+facing] (Theta step, default "
+                             "sampled; B_h's sitting share, default uniform; sitters facing "
+                             "the seats' fronts, default any yaw), comma-separated "
                              "(default: %(default)s)")
     args = parser.parse_args(argv)
     try:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import subprocess
@@ -25,14 +26,16 @@ def test_quick_run_writes_complete_finite_results(dataset, tmp_path):
     summary = json.loads((out / "affordances.json").read_text())
     assert summary["dataset"] == dataset and summary["quick"] and summary["seed"] == 1
     assert list(summary["runs"]) == ["location", "features", "location-expected",
-                                     "location@0.8"]
+                                     "location@0.8", "location@0.8+facing"]
     report = (out / "report.md").read_text()
     for label, run in summary["runs"].items():
-        head, _, share = label.partition("@")
+        body, _, seat_yaws = label.partition("+")
+        head, _, share = body.partition("@")
         density, step = head.partition("-")[0], head.partition("-")[2] or "sampled"
         share = float(share) if share else None
-        assert (run["density"], run["theta_step"], run["sitting_share"]) == (density, step,
-                                                                               share)
+        seat_yaws = seat_yaws or "any"
+        assert (run["density"], run["theta_step"], run["sitting_share"],
+                run["seat_yaws"]) == (density, step, share, seat_yaws)
         assert run["classes"]
         for name, row in run["classes"].items():
             for key in (*FIELDS, "median_distance", "num_objects", "sitting_fraction"):
@@ -48,17 +51,20 @@ def test_quick_run_writes_complete_finite_results(dataset, tmp_path):
             assert all(math.isfinite(v) for k, v in check.items() if k != "passed")
         learned = LearnedAffordances.load(out / f"affordances_{label}.pt")
         assert learned.density == density and learned.settings["theta_step"] == step
-        assert learned.sitting_share == share
+        assert learned.sitting_share == share and learned.seat_yaws == seat_yaws
         assert learned.classes == list(run["classes"])
         assert learned.log_joint_trace == run["log_joint_trace"]
         base = "uniform B_h" if share is None else "B_h 80% sitting"
+        base += ", sitters facing the seats' fronts" if seat_yaws == "facing" else ""
         assert f"## {label}: psi_ho over the {density}, {step} Theta step, {base}" in report
         assert all(c in report for c in learned.classes)
     assert "## Checks" in report
-    assert "| check | location | features | location-expected | location@0.8 |" in report
+    assert ("| check | location | features | location-expected | location@0.8 | "
+            "location@0.8+facing |") in report
     assert sorted(p.name for p in out.iterdir()) == [
         "affordances.json", "affordances_features.pt", "affordances_location-expected.pt",
-        "affordances_location.pt", "affordances_location@0.8.pt", "report.md"]
+        "affordances_location.pt", "affordances_location@0.8+facing.pt",
+        "affordances_location@0.8.pt", "report.md"]
 
 
 def test_one_run_and_bad_names(tmp_path):
@@ -68,12 +74,20 @@ def test_one_run_and_bad_names(tmp_path):
     assert done.returncode == 0, done.stderr
     summary = json.loads((tmp_path / "affordances.json").read_text())
     assert list(summary["runs"]) == ["features-expected"]
-    for bad_runs in ("volume", "location-mean", ",", "location@1", "location@half"):
-        bad = subprocess.run([sys.executable, str(SCRIPT), "--dataset", "synthetic", "--out",
-                              str(tmp_path / "x"), "--quick", "--runs", bad_runs],
-                             capture_output=True, text=True, timeout=60)
-        assert bad.returncode == 2 and "--runs" in bad.stderr, bad.stderr
-        assert "Traceback" not in bad.stderr
+    spec = importlib.util.spec_from_file_location("learn_affordances_script", SCRIPT)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    assert script.parse_runs("location@0.8+facing,features-expected") == (
+        ("location", "sampled", 0.8, "facing"), ("features", "expected", None, "any"))
+    for bad_runs in ("volume", "location-mean", ",", "location@1", "location@half",
+                     "location+front", "location+any", "location+"):
+        with pytest.raises(ValueError, match="--runs"):
+            script.parse_runs(bad_runs)
+    bad = subprocess.run([sys.executable, str(SCRIPT), "--dataset", "synthetic", "--out",
+                          str(tmp_path / "x"), "--quick", "--runs", "location+front"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--runs" in bad.stderr, bad.stderr
+    assert "Traceback" not in bad.stderr and not (tmp_path / "x").exists()
 
 
 def test_refuses_shared_output(tmp_path):
