@@ -150,6 +150,8 @@ def test_failed_thor_folds_are_left_out_of_the_table(monkeypatch):
     assert result["rows"]["ilcrf"]["per_fold"][0] is None
     assert result["rows"]["ilcrf"]["num_segments"] == result["num_segments"] > 0
     assert "1 fold(s) failed" in thor_evaluation.format_thor_table(result)
+    assert result["paired"] == {}  # a paired test needs every fold
+    assert "| 0 | failed |" in thor_evaluation.format_thor_table(result)
     failing.add(1)
     result = thor_evaluation.thor_labeling_cv(rooms, num_folds=2, settings=TINY_THOR,
                                               progress=False)

@@ -7,6 +7,7 @@ import pytest
 
 from ilcrf_pyro.data.thor import balanced_subset, main_thor_rooms
 from ilcrf_pyro.labeling.thor_evaluation import (
+    COMPARISONS,
     DEFAULTS,
     QUICK,
     QUICK_FOLDS,
@@ -85,6 +86,35 @@ def test_table_names_every_row_and_says_the_paper_is_cornell(quick):
     for row in ROWS:
         assert ROW_TITLES[row] in table
     assert "Cornell" in table and "not THOR" in table
+
+
+def test_paired_tests_and_fold_table_agree_with_the_rows(quick):
+    """Each paired comparison's differences are the pooled rows' differences, McNemar's
+    discordant counts are the micro difference in segments, and the table prints every
+    fold's ILCRF and appearance + context rows with the count of folds ILCRF leads."""
+    n, rows = quick["num_segments"], quick["rows"]
+    assert list(quick["paired"]) == [f"{a}_vs_{b}" for a, b in COMPARISONS]
+    for (a, b), test in zip(COMPARISONS, quick["paired"].values(), strict=True):
+        assert test["num_segments"] == n and test["num_scenes"] == QUICK["num_rooms"]
+        for m in ("micro", "macro_precision", "macro_recall"):
+            assert test["difference"][m] == pytest.approx(rows[a][m] - rows[b][m])
+            low, high = test["bootstrap"][m]["ci95"]
+            assert low <= high and 0.0 < test["bootstrap"][m]["p"] <= 1.0
+        mcnemar = test["mcnemar"]
+        assert mcnemar["a_only"] - mcnemar["b_only"] == round(test["difference"]["micro"]
+                                                              * n / 100.0)
+    for row in ROWS:
+        folds = [f["micro"] for f in rows[row]["per_fold"]]
+        assert rows[row]["fold_mean"]["micro"] == pytest.approx(np.mean(folds))
+    table = format_thor_table(quick)
+    ilcrf, context = rows["ilcrf"]["per_fold"], rows["appearance_context"]["per_fold"]
+    for f, (ours, theirs) in enumerate(zip(ilcrf, context, strict=True)):
+        assert (f"| {f} | {ours['num_segments']} | {theirs['micro']:.2f} / "
+                f"{theirs['macro_precision']:.2f} / {theirs['macro_recall']:.2f} | "
+                f"{ours['micro']:.2f} /") in table
+    ahead = sum(o["micro"] > t["micro"] for o, t in zip(ilcrf, context, strict=True))
+    assert f"ILCRF ahead on {ahead} of {QUICK_FOLDS} folds in micro" in table
+    assert "McNemar" in table and "Recall hurt most" in table
 
 
 def test_same_seed_same_result_other_seed_other(rooms):

@@ -44,6 +44,11 @@ classes are; K = ``len(classes)`` for every labeler so all folds share it.
 Labeler settings are taken from the Cornell rows (``C`` = 10, ``edge_C`` = 1), not tuned
 on THOR; 30 BCFW passes per fit.
 
+Paired tests (:data:`COMPARISONS`, when every fold ran): each pair of rows on the same
+test segments, McNemar's exact test on per-segment correctness and a bootstrap over the
+test rooms (:func:`~ilcrf_pyro.labeling.metrics.paired_comparison`); the table also
+gives each fold's rows side by side for ILCRF against appearance + context.
+
 Seeds: everything derives from ``seed`` (room clouds, fold split, learning chains,
 Algorithm 1 chains, CRF restarts, chance); the same seed and settings give the same dict
 (``timings`` aside), wherever the folds ran.
@@ -76,9 +81,12 @@ from ilcrf_pyro.labeling.binning import QuantileStumps
 from ilcrf_pyro.labeling.crf import CRFLabeler
 from ilcrf_pyro.labeling.graphs import UNLABELED, SegmentGraph
 from ilcrf_pyro.labeling.metrics import (
+    MEASURES,
     PAPER_TABLE2,
+    fold_statistics,
     labeling_metrics,
     most_confused,
+    paired_comparison,
     summary,
 )
 from ilcrf_pyro.labeling.segments import RoomSegments, thor_label_classes, thor_label_dataset
@@ -95,6 +103,10 @@ CRF_ROWS = {
     "appearance_context": ("appearance", "full"),
     "ilcrf": ("both", "full"),
 }
+#: (row, the row it is tested against): the paired comparisons of the table, human context
+#: first (ILCRF against the same labeler without it, and against the one without edges).
+COMPARISONS = (("ilcrf", "appearance_context"), ("ilcrf", "affordances_appearance"),
+               ("appearance_context", "appearance"), ("affordances_appearance", "appearance"))
 #: The room types of the "main" THOR rooms (30 each), as in the arrangement experiment.
 
 #: Full settings. ``num_rooms`` None = every given room; an integer = a balanced subset
@@ -173,7 +185,10 @@ def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int =
 
     Returns:
         A JSON-ready dict: ``rows`` (row -> micro / macro_precision / macro_recall pooled
-        over all test segments, and ``per_fold``), ``classes``, ``num_rooms``,
+        over all test segments, ``fold_mean`` / ``fold_se`` over the folds, and
+        ``per_fold``), ``paired`` (``"<row>_vs_<other>"`` ->
+        :func:`~ilcrf_pyro.labeling.metrics.paired_comparison` for the
+        :data:`COMPARISONS`; empty if a fold failed), ``classes``, ``num_rooms``,
         ``num_segments`` (labeled segments scored), ``settings``, ``folds`` (room ids),
         ``confusion`` (for ``appearance_context`` and ``ilcrf``), ``per_class``,
         ``helped_classes`` / ``hurt_classes`` (largest recall changes of ILCRF against
@@ -216,6 +231,7 @@ def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int =
     truth_all: dict[str, list[np.ndarray]] = {row: [] for row in ROWS}
     pred_all: dict[str, list[np.ndarray]] = {row: [] for row in ROWS}
     per_fold: dict[str, list[dict | None]] = {row: [] for row in ROWS}
+    room_of: list[np.ndarray] = []  # the test room of each scored segment, per fold
     for job, output in zip(jobs, report.results, strict=True):
         if output is None:
             for row in ROWS:
@@ -225,6 +241,8 @@ def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int =
             timings[key] = timings.get(key, 0.0) + value
         truth = np.concatenate([r.graph.labels for r in job.args[1]])
         keep = truth != UNLABELED
+        room_of.append(np.concatenate([np.full(len(r.graph.labels), r.graph.name)
+                                       for r in job.args[1]])[keep])
         for row in ROWS:
             predicted = np.concatenate([np.asarray(p, np.int64)
                                         for p in output["predictions"][row]])
@@ -236,7 +254,9 @@ def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int =
                                     np.concatenate(pred_all[row]), k)
               for row in ROWS if truth_all[row]}
     result = {
-        "rows": {row: {**_summary(pooled[row]), "per_fold": per_fold[row]} if pooled
+        "rows": {row: {**_summary(pooled[row]),
+                       **fold_statistics([f for f in per_fold[row] if f is not None]),
+                       "per_fold": per_fold[row]} if pooled
                  else None for row in ROWS},
         "classes": list(classes),
         "num_rooms": len(scenes),
@@ -251,6 +271,11 @@ def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int =
         "most_confused": (most_confused(pooled["ilcrf"]["confusion"], list(classes), top=10)
                           if pooled else None),
     }
+    result["paired"] = ({} if report.failures else
+                        {f"{row}_vs_{other}": paired_comparison(
+                            np.concatenate(truth_all[row]), np.concatenate(pred_all[row]),
+                            np.concatenate(pred_all[other]), np.concatenate(room_of), k,
+                            seed=seed) for row, other in COMPARISONS})
     helped, hurt = _changes(result["per_class"]) if pooled else (None, None)
     result["helped_classes"], result["hurt_classes"] = helped, hurt
     timings["total_s"] = time.perf_counter() - start
@@ -415,6 +440,21 @@ def format_thor_table(result: dict) -> str:
         (("micro", "micro"), ("macro P", "macro_precision"), ("macro R", "macro_recall")))
     lines += ["", f"Chance level on THOR is 100 / K = {100 / k:.2f}. ILCRF vs appearance + "
               f"context: {gains}."]
+    if ilcrf and context:
+        lines += ["", *_fold_table(ilcrf["per_fold"], context["per_fold"])]
+    if result.get("paired"):
+        lines += ["", "Paired over the same test segments (row minus the other, points; "
+                  "McNemar's exact test on per-segment correctness, a bootstrap over the "
+                  "test rooms for each measure):", ""]
+        lines += [_paired_line(name, test) for name, test in result["paired"].items()]
+    for title, key in (("Recall helped most", "helped_classes"),
+                       ("Recall hurt most", "hurt_classes")):
+        if result.get(key):
+            lines += ["", f"{title} by ILCRF against appearance + context (recall %, "
+                      "segments): " + ", ".join(
+                          f"{c['class']} {c['recall_appearance_context']:.1f} -> "
+                          f"{c['recall_ilcrf']:.1f} ({c['support']})" for c in result[key])
+                      + "."]
     if result.get("failures"):
         lines.append(f"Incomplete: {len(result['failures'])} fold(s) failed and are left "
                      "out (see \"failures\").")
@@ -423,5 +463,37 @@ def format_thor_table(result: dict) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["CRF_ROWS", "DEFAULTS", "QUICK", "QUICK_FOLDS", "ROWS", "derived_seed",
+def _fold_table(ilcrf: list[dict | None], context: list[dict | None]) -> list[str]:
+    """Markdown lines: each fold's ILCRF and appearance + context rows and the gap."""
+    lines = ["| fold | segments | appearance + context (micro / macro P / macro R) | "
+             "ILCRF | ILCRF minus |", "|---|---|---|---|---|"]
+    ahead = dict.fromkeys(MEASURES, 0)
+    for f, (ours, theirs) in enumerate(zip(ilcrf, context, strict=True)):
+        if ours is None or theirs is None:
+            lines.append(f"| {f} | failed | | | |")
+            continue
+        for m in MEASURES:
+            ahead[m] += ours[m] > theirs[m]
+        lines.append(f"| {f} | {ours['num_segments']} | "
+                     + " | ".join(" / ".join(f"{x[m]:.2f}" for m in MEASURES)
+                                  for x in (theirs, ours))
+                     + " | " + " / ".join(f"{ours[m] - theirs[m]:+.2f}" for m in MEASURES)
+                     + " |")
+    ran = sum(o is not None and t is not None for o, t in zip(ilcrf, context, strict=True))
+    return [*lines, "", "ILCRF ahead on " + ", ".join(
+        f"{ahead[m]} of {ran} folds in {m.replace('_', ' ')}" for m in MEASURES) + "."]
+
+
+def _paired_line(name: str, test: dict) -> str:
+    """One markdown bullet of a :func:`paired_comparison` result."""
+    row, _, other = name.partition("_vs_")
+    mcnemar = test["mcnemar"]
+    cells = ", ".join(f"{m.replace('_', ' ')} {test['difference'][m]:+.2f} "
+                      f"(p = {test['bootstrap'][m]['p']:.2g})" for m in MEASURES)
+    return (f"- {ROW_TITLES[row]} vs {ROW_TITLES[other]}: {cells}; McNemar "
+            f"{mcnemar['a_only']} vs {mcnemar['b_only']} segments right only by one, "
+            f"p = {mcnemar['p']:.2g}")
+
+
+__all__ = ["COMPARISONS", "CRF_ROWS", "DEFAULTS", "QUICK", "QUICK_FOLDS", "ROWS", "derived_seed",
            "evaluate_fold", "format_thor_table", "thor_labeling_cv"]
