@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ilcrf_pyro.arrangement.context import FORMS, ObjectContext
+from ilcrf_pyro.arrangement.context import ObjectContext
 from ilcrf_pyro.data import make_synthetic
 from ilcrf_pyro.io import atomic_write_text
 
@@ -71,7 +71,7 @@ def y_pass(closure, positions, yaws, poses, pose_yaws) -> float:
 
 def measure(contexts: dict[str, ObjectContext], num_objects: int, repeats: int) -> dict:
     """One grid point: both forms' median y-pass times, alternated repeat by repeat."""
-    categories, positions, yaws, poses, pose_yaws = random_scene(contexts[FORMS[0]],
+    categories, positions, yaws, poses, pose_yaws = random_scene(contexts["nearest"],
                                                                  num_objects, num_objects)
     closures = {form: ctx.pair_log_potential_fn(categories) for form, ctx in contexts.items()}
     times: dict[str, list[float]] = {form: [] for form in closures}
@@ -81,7 +81,7 @@ def measure(contexts: dict[str, ObjectContext], num_objects: int, repeats: int) 
         for form, closure in closures.items():
             times[form].append(y_pass(closure, positions, yaws, poses, pose_yaws))
     medians = {form: statistics.median(values) for form, values in times.items()}
-    partners = contexts[FORMS[0]].edge_weights(categories).gt(0).sum(1).double().mean()
+    partners = contexts["nearest"].edge_weights(categories).gt(0).sum(1).double().mean()
     return {"N": num_objects, "P": NUM_POSES, "pairwise_s": medians["pairwise"],
             "nearest_s": medians["nearest"],
             "nearest_over_pairwise": medians["nearest"] / medians["pairwise"],
@@ -91,7 +91,8 @@ def measure(contexts: dict[str, ObjectContext], num_objects: int, repeats: int) 
 def run(quick: bool) -> dict:
     torch.set_num_threads(1)
     rooms = make_synthetic(30, seed=0)
-    contexts = {form: ObjectContext(form=form).fit(rooms) for form in FORMS}
+    # the "reference" and "precision" forms run the "nearest" closure with other weights
+    contexts = {form: ObjectContext(form=form).fit(rooms) for form in ("nearest", "pairwise")}
     sizes, repeats = (QUICK_SIZES, QUICK_REPEATS) if quick else (FULL_SIZES, FULL_REPEATS)
     return {"machine": bench_gibbs.machine_info("cpu"), "quick": quick,
             "results": [measure(contexts, n, repeats) for n in sizes]}

@@ -220,7 +220,8 @@ def test_bad_prior_strength_and_form_are_refused(bad):
     with pytest.raises(ValueError, match="context_prior must be a finite number >= 0"):
         ObjectContext(prior_strength=bad)
     with pytest.raises(ValueError, match=r"context_form must be one of \('nearest', "
-                                         r"'pairwise'\), got 'closest'"):
+                                         r"'pairwise', 'reference', 'precision'\), "
+                                         r"got 'closest'"):
         ObjectContext(form="closest")
 
 
@@ -237,22 +238,33 @@ def _scene_tensors(n: int, seed: int):
             6 * torch.rand(n, generator=gen, dtype=DT))
 
 
-def test_nearest_hook_is_the_mixture_over_partner_instances(context):
+@pytest.mark.parametrize("form", ["nearest", "reference", "precision"])
+def test_hook_is_the_mixture_over_partner_instances(form, train_scenes):
     """sum_i phi_i by hand: per partner category the log of the mean psi_oo over its
-    instances, averaged over the object's partner categories."""
+    instances; "nearest" averages them over the object's partner categories, "reference"
+    keeps the one category whose edge has the smallest location variance, "precision"
+    weighs each by its edge's inverse variance."""
+    context = ObjectContext(form=form).fit(train_scenes)
     categories = ["keyboard", "mouse", "mouse", "book", "book", "book", "vase"]
     position, yaw = _scene_tensors(len(categories), 3)
-    expected = torch.zeros((), dtype=DT)
+    expected, choices = torch.zeros((), dtype=DT), 0
     for i, cat in enumerate(categories):
         groups: dict[str, list] = {}
         for j, other in enumerate(categories):
             if j != i and context.has_edge(cat, other):
                 groups.setdefault(other, []).append(context.log_potential(
                     cat, position[i], yaw[i], other, position[j], yaw[j]))
-        if groups:
-            expected += sum(torch.logsumexp(torch.stack(v), 0) - math.log(len(v))
-                            for v in groups.values()) / len(groups)
-    assert context.form == "nearest"
+        terms = {other: torch.logsumexp(torch.stack(v), 0) - math.log(len(v))
+                 for other, v in groups.items()}
+        precision = {other: 1.0 / context.variance(cat, other) for other in terms}
+        if terms and form == "nearest":
+            expected += sum(terms.values()) / len(terms)
+        elif terms and form == "precision":
+            expected += sum(precision[o] * t for o, t in terms.items()) / sum(precision.values())
+        elif terms:
+            expected += terms[min(terms, key=lambda other: (-precision[other], other))]
+        choices += len(terms) > 1
+    assert choices >= 3  # most objects have several partner categories to weigh
     value = context.object_potentials_fn(categories)(position, yaw)
     assert value.shape == ()
     torch.testing.assert_close(value, expected, rtol=1e-12, atol=1e-9)
@@ -283,6 +295,29 @@ def test_closure_differences_equal_hook_differences(form, train_scenes):
         torch.testing.assert_close(weights - weights[0], totals - totals[0], rtol=0, atol=1e-9)
         spread = max(spread, float(weights.std()))
     assert spread > 1.0  # the comparison is not vacuous
+
+
+def test_reference_ignores_a_loose_partner_that_nearest_weighs():
+    """A mouse always beside its keyboard and a vase anywhere: under "reference" the mouse
+    keeps the keyboard alone, so where the vase stands does not change its scores over
+    its poses; under "nearest" and "precision" the vase's term moves them."""
+    scenes = [planted_scene(seed, with_vase=True) for seed in range(20)]
+    positions = torch.tensor([[2.0, 2.0, 0.76], [0.0, 0.0, 0.77], [1.0, 3.0, 0.9]], dtype=DT)
+    yaw = torch.zeros(3, dtype=DT)
+    categories = ["keyboard", "mouse", "vase"]
+    poses, poses_yaw = _scene_tensors(8, 5)
+    moved = positions.clone()
+    moved[2, :2] = torch.tensor([3.5, 0.5], dtype=DT)
+    spread = {}
+    for form in ("reference", "nearest", "precision"):
+        context = ObjectContext(ridge=1e-2, form=form).fit(scenes)
+        # the vase's own factor keeps the keyboard, not the mouse (a tie goes to the
+        # first name: the vase is as loosely placed relative to either)
+        assert context.variance("keyboard", "vase") <= context.variance("mouse", "vase")
+        closure = context.pair_log_potential_fn(categories)
+        here, there = (closure(1, poses, poses_yaw, where, yaw) for where in (positions, moved))
+        spread[form] = float(((here - here[0]) - (there - there[0])).abs().max())
+    assert spread["reference"] < 1e-9 < 1e-3 < min(spread["nearest"], spread["precision"])
 
 
 def test_nearest_prefers_one_instance_pairwise_their_centroid():

@@ -40,7 +40,18 @@ types that co-occur in training scenes. Choices:
     w_ij = (1/n_i + 1/n_j) / 2, n_i the number of object i's partners. The product of a
     partner type's instances pins an object to their centroid, not to one of them.
 
-  Both count each object's context as one averaged term, however many partners the room
+  - ``"reference"``: the ``"nearest"`` mixture of one partner category only, the one
+    whose edge with i's has the smallest location variance (:meth:`ObjectContext.
+    variance`; ties: the first name), ``phi_i = log((1/n_b*) sum_{j in b*} psi_oo(y_i,
+    y_j))``: the Obj baseline's reference as a factor of the chain. The geometric mean
+    of ``"nearest"`` gives a room's many loosely related partners (a kitchen's twenty)
+    the weight of its one tight one; this form keeps the tight one alone.
+  - ``"precision"``: between the two, the ``"nearest"`` mixtures weighted by the inverse
+    of their edges' location variances, normalised over B_i,
+    ``phi_i = sum_b (v_b^-1 / sum_c v_c^-1) log((1/n_b) sum_{j in b} psi_oo(y_i, y_j))``:
+    every partner counts, each as much as its edge is tight.
+
+  All four count each object's context as one term, however many partners the room
   holds: with plain weights (w = 1) a kitchen with twenty partners multiplies twenty
   Gaussians, and on AI2-THOR rooms that made CRF and ILCRF worse than one Gaussian from
   one reference (the Obj baseline).
@@ -69,7 +80,7 @@ from ilcrf_pyro.scene import Scene
 #: Names of the relative-pose coordinates the Gaussians are over.
 FEATURES = ("dx", "dy", "dz", "cos_dyaw", "sin_dyaw")
 #: The ways psi_oo scores a scene (module docstring); the first is the default.
-FORMS = ("nearest", "pairwise")
+FORMS = ("nearest", "pairwise", "reference", "precision")
 #: The default ``prior_strength`` (pseudo-samples of the pooled covariance).
 PRIOR_STRENGTH = 30.0
 #: The form of a context saved before :data:`FORMS` existed.
@@ -264,12 +275,12 @@ class ObjectContext:
                 return pair_weights[i].to(log_psi) @ log_psi
 
             return pairwise
-        factors = _NearestFactors(categories, indices)
+        factors = self._factors(categories, indices)
         reverse = [factors.reverse_terms(i) for i in range(len(categories))]
 
         def nearest(i: int, positions: Tensor, yaws: Tensor, obj_position: Tensor,
                     obj_yaw: Tensor) -> Tensor:
-            part, (others, mask, inverse_size, log_count) = partners[i], reverse[i]
+            part, (others, mask, weight_in, log_count) = partners[i], reverse[i]
             num = positions.shape[0]
             if part.index.numel() == 0:  # no partner: no psi_oo factor involves i
                 return positions.new_zeros(num)
@@ -283,7 +294,7 @@ class ObjectContext:
             fixed = both[:, num:].masked_fill(mask.to(both.device), -math.inf)
             rest = torch.logsumexp(fixed, 1, keepdim=True)  # (J, 1); -inf without others
             mixed = torch.logaddexp(rest, log_psi) - log_count.to(log_psi)[:, None]
-            return factors.own(i, log_psi) + inverse_size.to(log_psi) @ mixed
+            return factors.own(i, log_psi) + weight_in.to(log_psi) @ mixed
 
         return nearest
 
@@ -300,7 +311,7 @@ class ObjectContext:
         edges = [(a, b) for a, b in self.pairs_ if a in index and b in index]
         weight = self.edge_weights(categories)
         factors = (None if self.form == "pairwise" else
-                   _NearestFactors(categories, _partner_indices(weight)))
+                   self._factors(categories, _partner_indices(weight)))
 
         def object_potentials(obj_position: Tensor, obj_yaw: Tensor) -> Tensor:
             n = obj_position.shape[0]
@@ -317,6 +328,24 @@ class ObjectContext:
                         for i in range(n)), out.new_zeros(()))
 
         return object_potentials
+
+    def _factors(self, categories: list[str], partners: list[Tensor]) -> _NearestFactors:
+        """The ``"nearest"``, ``"reference"`` or ``"precision"`` factors of a scene (module
+        docstring): each partner category's weight in phi_i, 1/|B_i|, 1 on the
+        smallest-variance category (0 elsewhere) or proportional to 1 / variance."""
+        if self.form == "nearest":
+            return _NearestFactors(categories, partners)
+        weights = []
+        for i, index in enumerate(partners):
+            present = sorted({categories[j] for j in index.tolist()})
+            variance = {c: self.variance(categories[i], c) for c in present}
+            if self.form == "reference":
+                kept = min(present, key=lambda c: (variance[c], c), default=None)
+                weights.append({c: float(c == kept) for c in present})
+            else:
+                total = sum(1.0 / v for v in variance.values())
+                weights.append({c: 1.0 / v / total for c, v in variance.items()})
+        return _NearestFactors(categories, partners, weights)
 
     def _stack(self, rows: list) -> tuple:
         """``rows`` of ``(index, edge key, scale)`` (at least one) as stacked tensors: the
@@ -384,14 +413,17 @@ class _Partners(NamedTuple):
 
 
 class _NearestFactors:
-    """The static part of the ``"nearest"`` form for a scene's ``categories`` (N,): each
-    object's partner categories B_i, their instance counts and its partner rows grouped
-    by category (padded); ``partners[i]`` is i's :attr:`_Partners.index`."""
+    """The static part of the ``"nearest"``, ``"reference"`` and ``"precision"`` forms for
+    a scene's ``categories`` (N,): each object's partner categories B_i, their instance
+    counts, its partner rows grouped by category (padded) and each group's weight in phi_i
+    (``weights[i]``, ``{category: w}`` summing to 1; default 1/|B_i| each, the
+    ``"nearest"`` form); ``partners[i]`` is i's :attr:`_Partners.index`."""
 
-    def __init__(self, categories: list[str], partners: list[Tensor]):
-        self.categories, self.partners = categories, partners
-        self.groups, self.log_sizes, self.inverse_sizes = [], [], []
-        for index in partners:
+    def __init__(self, categories: list[str], partners: list[Tensor],
+                 weights: list[dict[str, float]] | None = None):
+        self.categories, self.partners, self.uniform = categories, partners, weights is None
+        self.groups, self.log_sizes, self.weights, self.weight_rows = [], [], [], []
+        for i, index in enumerate(partners):
             members: dict[str, list[int]] = {}
             for row, j in enumerate(index.tolist()):
                 members.setdefault(categories[j], []).append(row)
@@ -403,7 +435,10 @@ class _NearestFactors:
             self.log_sizes.append(torch.tensor([math.log(len(rows))
                                                 for rows in members.values()],
                                                dtype=torch.float64))
-            self.inverse_sizes.append(1.0 / max(len(members), 1))
+            self.weights.append({c: (1.0 / len(members) if weights is None else weights[i][c])
+                                 for c in members})
+            self.weight_rows.append(torch.tensor(list(self.weights[-1].values()),
+                                                 dtype=torch.float64))
 
     def own(self, i: int, log_psi: Tensor) -> Tensor:
         """phi_i ``(Q,)`` from ``log_psi`` ``(J_i, Q)``, the log potentials of i's partners."""
@@ -412,23 +447,25 @@ class _NearestFactors:
             return log_psi.new_zeros(log_psi.shape[1])
         padded = torch.cat([log_psi, log_psi.new_full((1, log_psi.shape[1]), -math.inf)])
         mixtures = torch.logsumexp(padded[groups.to(padded.device)], 1)  # (G, Q)
-        return self.inverse_sizes[i] * (mixtures
-                                        - self.log_sizes[i].to(mixtures)[:, None]).sum(0)
+        terms = mixtures - self.log_sizes[i].to(mixtures)[:, None]
+        if self.uniform:  # "nearest": 1/|B_i| times the sum, as before the weighted forms
+            return (1.0 / len(self.weights[i])) * terms.sum(0)
+        return self.weight_rows[i].to(terms) @ terms
 
     def reverse_terms(self, i: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """What the terms of i's partners k that hold i's category need: the other
         instances of that category ``(M,)``, the mask ``(J, M)`` of each k itself among
-        them, 1/|B_k| ``(J,)`` and the log of the category's instance count in k's
-        context ``(J,)``."""
+        them, the weight of the category in phi_k ``(J,)`` and the log of its instance
+        count in k's context ``(J,)``."""
         cat, index = self.categories[i], self.partners[i]
         others = torch.tensor([j for j, c in enumerate(self.categories) if c == cat and j != i],
                               dtype=torch.long)
         mask = index[:, None] == others[None]
-        inverse = torch.tensor([self.inverse_sizes[k] for k in index.tolist()],
-                               dtype=torch.float64)
+        weight = torch.tensor([self.weights[k][cat] for k in index.tolist()],
+                              dtype=torch.float64)
         count = torch.tensor([math.log(len(others) + 1 - int(self.categories[k] == cat))
                               for k in index.tolist()], dtype=torch.float64)
-        return others, mask, inverse, count
+        return others, mask, weight, count
 
 
 # ------------------------------------------------------------------------------ helpers
