@@ -49,7 +49,7 @@ from ilcrf_pyro.human_priors import HumanPrior
 from ilcrf_pyro.humans import SITTING, STANDING, HumanCandidates, human_candidates
 from ilcrf_pyro.inference import ChainSetup, GibbsProblem
 from ilcrf_pyro.learning import SCENE_UPDATES, LearnedAffordances, settings_humans
-from ilcrf_pyro.scene import Scene
+from ilcrf_pyro.scene import Scene, wrap_angle
 
 #: Horizontal distance (m) within which a sampled human stands for an occupant.
 RADIUS = 0.5
@@ -225,7 +225,7 @@ def theta_agreement(learned, reference, min_count: int = 5) -> dict:
                 if int(affordances.counts[m]) >= min_count}
 
     def angle(a: float, b: float) -> float:
-        return abs(math.degrees((a - b + math.pi) % (2.0 * math.pi) - math.pi))
+        return abs(math.degrees(wrap_angle(a - b)))
 
     ours, theirs = rows(learned), rows(reference)
     per_class = {name: {"distance_m": abs(ours[name][0] - theirs[name][0]),

@@ -111,7 +111,7 @@ from matplotlib.path import Path as MplPath
 
 from ilcrf_pyro.checks import check_choice, check_share
 from ilcrf_pyro.geometry import polygon_edge_distance
-from ilcrf_pyro.scene import Scene, SceneObject
+from ilcrf_pyro.scene import Scene, SceneObject, wrap_angle
 
 #: Stature H (metres) that all prototype proportions scale.
 STATURE = 1.75
@@ -491,7 +491,7 @@ def human_candidates(scene: Scene, grid_step: float = 0.15, num_yaws: int = 8,
     if isinstance(num_yaws, bool) or not isinstance(num_yaws, numbers.Integral) or num_yaws < 1:
         raise ValueError(f"argument 'num_yaws' must be an integer >= 1, got {num_yaws!r}")
     check_choice("seat_yaws", seat_yaws, SEAT_YAWS)
-    yaws = (2.0 * np.pi * np.arange(num_yaws) / num_yaws + np.pi) % (2.0 * np.pi) - np.pi
+    yaws = wrap_angle(2.0 * np.pi * np.arange(num_yaws) / num_yaws)
     pose_ids = _pose_ids(poses)
     standing = np.array([p for p in pose_ids if p in STANDING], dtype=np.int64)
     sitting = np.array([p for p in pose_ids if p in SITTING], dtype=np.int64)
@@ -544,7 +544,7 @@ def _sitting_candidates(scene: Scene, step: float, yaws: np.ndarray, poses: np.n
         heights.append(np.full(len(cells), seat.height))
         keep = np.ones(len(yaws), dtype=bool)
         if facing_only and seat.facing is not None:
-            turn = np.abs((yaws - seat.facing + np.pi) % (2.0 * np.pi) - np.pi)
+            turn = np.abs(wrap_angle(yaws - seat.facing))
             keep = turn <= SEAT_YAW_TOLERANCE + 1e-9
         allowed.append(np.broadcast_to(keep, (len(cells), len(yaws))))
     points_all, heights_all = np.concatenate(points), np.concatenate(heights)

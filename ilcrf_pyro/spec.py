@@ -23,7 +23,8 @@ A ``models/`` file names settings of the one ILCRF (no model code lives in it)::
     sitting_share = 0.8             # B_h's mass on sitting humans (left out: uniform over C)
     seat_yaws = "facing"            # sitters face a seat's front; "any": every yaw on seats
     context_form = "nearest"        # psi_oo: "nearest" instance per partner type, "pairwise",
-                                    # or "reference" (the tightest partner type only)
+                                    # "reference" (the tightest partner type only) or
+                                    # "precision" (partner types weighed by tightness)
     context_prior = 30.0            # psi_oo covariances' pseudo-samples of the pooled one
     engine = "gibbs"                # gibbs | mix | svi | nuts | chance | obj
     num_crfs = 5                    # the engine's options: num_crfs (gibbs, mix),
@@ -136,8 +137,10 @@ class ModelSpec:
             FORMS`): ``"nearest"``, per partner category the mixture over its instances
             (a soft nearest instance, what each Gaussian is fitted to), their geometric
             mean; ``"pairwise"``, the weighted product over all instance pairs (Eq. 1, an
-            ablation); or ``"reference"``, the mixture of the one partner category with
-            the tightest edge (Obj's reference). Models without object context ignore it.
+            ablation); ``"reference"``, the mixture of the one partner category with the
+            tightest edge (Obj's reference); or ``"precision"``, the mixtures weighed by
+            their edges' inverse location variances. Models without object context
+            ignore it.
         context_prior: pseudo-samples of the pooled covariance in each psi_oo Gaussian's
             covariance (>= 0; 0: maximum likelihood, which leaves edges fitted on a few
             samples a few centimetres wide).

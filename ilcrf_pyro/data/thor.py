@@ -602,9 +602,8 @@ def _surfaces(kind: str, centre: np.ndarray, size: np.ndarray, yaw: float,
 def _seat(kind: str, centre: np.ndarray, size: np.ndarray, yaw: float,
           front_known: bool) -> Surface:
     """The seat face of type ``kind``: at its :data:`SEAT_RULES` height, the footprint
-    less the back strip; it faces
-    the front where the seat has a back and the box's front is known (a bed's sitters
-    face any way: :data:`FACELESS_SEATS`)."""
+    less the back strip; it faces the front where the seat has a back and the box's front
+    is known (a bed's sitters face any way: :data:`FACELESS_SEATS`)."""
     rule = SEAT_RULES[kind]
     height = centre[2] - 0.5 * size[2] + min(rule.height_fraction * size[2], rule.max_height)
     back = rule.back_fraction * size[0] if front_known else 0.0

@@ -467,11 +467,12 @@ def _fold_table(ilcrf: list[dict | None], context: list[dict | None]) -> list[st
     """Markdown lines: each fold's ILCRF and appearance + context rows and the gap."""
     lines = ["| fold | segments | appearance + context (micro / macro P / macro R) | "
              "ILCRF | ILCRF minus |", "|---|---|---|---|---|"]
-    ahead = dict.fromkeys(MEASURES, 0)
+    ahead, ran = dict.fromkeys(MEASURES, 0), 0
     for f, (ours, theirs) in enumerate(zip(ilcrf, context, strict=True)):
         if ours is None or theirs is None:
             lines.append(f"| {f} | failed | | | |")
             continue
+        ran += 1
         for m in MEASURES:
             ahead[m] += ours[m] > theirs[m]
         lines.append(f"| {f} | {ours['num_segments']} | "
@@ -479,7 +480,6 @@ def _fold_table(ilcrf: list[dict | None], context: list[dict | None]) -> list[st
                                   for x in (theirs, ours))
                      + " | " + " / ".join(f"{ours[m] - theirs[m]:+.2f}" for m in MEASURES)
                      + " |")
-    ran = sum(o is not None and t is not None for o, t in zip(ilcrf, context, strict=True))
     return [*lines, "", "ILCRF ahead on " + ", ".join(
         f"{ahead[m]} of {ran} folds in {m.replace('_', ' ')}" for m in MEASURES) + "."]
 
