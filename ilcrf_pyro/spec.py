@@ -27,8 +27,8 @@ A ``models/`` file names settings of the one ILCRF (no model code lives in it)::
                                     # "precision" (partner types weighed by tightness)
     context_prior = 30.0            # psi_oo covariances' pseudo-samples of the pooled one
     engine = "gibbs"                # gibbs | mix | svi | nuts | chance | obj
-    num_crfs = 5                    # the engine's options: num_crfs (gibbs, mix),
-                                    # mix_weight (mix), truncation (svi, nuts),
+    num_crfs = 5                    # the engine's options: num_crfs, num_chains (gibbs,
+                                    # mix), mix_weight (mix), truncation (svi, nuts),
                                     # learning_rate (svi)
 
     [learning]                      # LearningSettings: num_iterations, sweeps_per_iteration,

@@ -10,6 +10,7 @@ from ilcrf_pyro.arrangement.algorithm import (
     neighbourhood_mode,
     placements_to_scene,
 )
+from ilcrf_pyro.arrangement.engines import chain_seed
 from ilcrf_pyro.arrangement.fitted import FittedModel
 from ilcrf_pyro.arrangement.placements import placement_candidates
 from ilcrf_pyro.data import make_synthetic
@@ -63,6 +64,39 @@ def test_deterministic_for_a_seed(model, living_room):
         np.testing.assert_array_equal(a.position, b.position)
         assert (a.yaw, a.support) == (b.yaw, b.support)
     assert first.log_joint_trace == second.log_joint_trace
+
+
+def test_several_chains_average_the_chains_run_one_by_one(model, living_room):
+    """num_chains = 3 is the three chains of seeds chain_seed(seed, c), each run alone:
+    the density is their mean, the samples and the trace are theirs in order."""
+    categories = ["tv", "laptop"]
+    three = arrange(living_room, categories, model, seed=3, num_chains=3, **SETTINGS)
+    alone = [arrange(living_room, categories, model, seed=chain_seed(3, c), **SETTINGS)
+             for c in range(3)]
+    for i in range(len(categories)):
+        np.testing.assert_allclose(three.density[i],
+                                   np.mean([run.density[i] for run in alone], axis=0),
+                                   rtol=1e-6, atol=1e-12)  # float32 rows
+        counts = sum(int(run.sample_density[i]["count"].sum()) for run in alone)
+        assert int(three.sample_density[i]["count"].sum()) == counts
+    assert three.log_joint_trace == [v for run in alone for v in run.log_joint_trace]
+    assert len(three.log_joint_trace) == 3 * SETTINGS["num_sweeps"]
+    assert int(three.sampled_humans["count"].sum()) == sum(
+        int(run.sampled_humans["count"].sum()) for run in alone)
+    one = arrange(living_room, categories, model, seed=3, num_chains=1, **SETTINGS)
+    assert one.log_joint_trace == alone[0].log_joint_trace  # one chain: seed itself
+    for a, b in zip(one.placements, alone[0].placements, strict=True):
+        np.testing.assert_array_equal(a.position, b.position)
+
+
+def test_chain_seeds():
+    assert chain_seed(7, 0) == 7 and chain_seed(-2, 0) == -2
+    seeds = [chain_seed(s, c) for s in (0, 1, 1000, -1) for c in range(1, 5)]
+    assert len(set(seeds)) == len(seeds)
+    assert all(0 <= s < 2**63 for s in seeds)
+    assert chain_seed(5, 2) == chain_seed(5, 2)
+    with pytest.raises(ValueError, match="num_chains"):
+        load_model("ilcrf", num_chains=0)
 
 
 @pytest.mark.parametrize("engine", ["gibbs", "svi"])

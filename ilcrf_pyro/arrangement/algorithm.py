@@ -236,7 +236,8 @@ class ArrangementResult:
             how many sweeps each was occupied; indices into ``human_candidates``.
         log_joint_trace: (chain engines) per sweep, burn-in included, the chain's log
             joint (without the psi_oo factors, see
-            :func:`~ilcrf_pyro.inference.chain.log_joint`); (svi) the ELBO of each step.
+            :func:`~ilcrf_pyro.inference.chain.log_joint`), the engine's ``num_chains``
+            chains one after the other; (svi) the ELBO of each step.
         human_candidates: (engines with humans) the candidate set C the humans were
             drawn from (``human_grid_step``, ``num_yaws`` of the model's settings).
     """

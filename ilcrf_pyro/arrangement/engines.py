@@ -11,12 +11,12 @@ arrange` does not change.
 ========  =========================================  ====================================
 name      what it is                                 options
 ========  =========================================  ====================================
-gibbs     the ILCRF's chain (z, h and the blocked    ``num_crfs``
+gibbs     the ILCRF's chain (z, h and the blocked    ``num_crfs``, ``num_chains``
           (z, y) update); the answer's density is
           the average of p(y_i | rest) over the kept
-          sweeps (Rao-Blackwellised)
-mix       Human+obj: ``mix_weight`` times the Obj    ``mix_weight``, ``num_crfs``
-          density plus the rest times the chain's,
+          sweeps (Rao-Blackwellised) of its chains
+mix       Human+obj: ``mix_weight`` times the Obj    ``mix_weight``, ``num_crfs``,
+          density plus the rest times the chain's,   ``num_chains``
           the chain run without psi_oo
 svi       Pyro's SVI (``TraceEnum_ELBO``) on the     ``truncation``, ``learning_rate``
           smoothed relaxation
@@ -211,19 +211,24 @@ class Gibbs(Engine):
     """The ILCRF's custom kernels on the arrangement testing phase (module docstring).
 
     Args:
-        num_crfs: average the densities of this many kept sweeps (sampled CRFs), evenly
-            spaced (Fig. 16); None: all of them.
+        num_crfs: average the densities of this many kept sweeps (sampled CRFs) of each
+            chain, evenly spaced (Fig. 16); None: all of them.
+        num_chains: independent chains, each from its own random start; the answer's
+            density averages the kept sweeps of all of them (1: one chain).
 
-    The chain: :func:`~ilcrf_pyro.inference.chain.init_state` puts every movable object at
+    A chain: :func:`~ilcrf_pyro.inference.chain.init_state` puts every movable object at
     a uniform random candidate; ``num_sweeps`` sweeps of z, h and the blocked (z, y)
     update follow, of which the first ``burn_in`` are discarded. One ``torch.Generator``
-    seeded with ``seed`` drives everything. Each kept sweep is one sampled CRF; its
+    drives everything in a chain: seeded with ``seed`` for the first chain, with
+    :func:`chain_seed` for the others. Each kept sweep is one sampled CRF; its
     conditional p(y_i | rest) over the object's candidates is averaged over the kept
     sweeps, a Rao-Blackwellised estimate of the placement density with far less noise
-    than counting sampled placements.
+    than counting sampled placements. A chain settles in one configuration of the
+    humans; several chains average over the configurations they settle in.
     """
 
     num_crfs: int | None = None
+    num_chains: int = 1
     name: ClassVar[str] = "gibbs"
     uses_humans: ClassVar[bool] = True
     #: whether the chain scores psi_oo (the model's context).
@@ -232,6 +237,7 @@ class Gibbs(Engine):
     def __post_init__(self) -> None:
         if self.num_crfs is not None:
             check_int("num_crfs", self.num_crfs, 1)
+        check_int("num_chains", self.num_chains, 1)
 
     def check(self, spec: ModelSpec) -> None:
         _check_scores(self, spec)
@@ -244,23 +250,24 @@ class Gibbs(Engine):
         settings, candidates = task.settings, task.candidates
         nodes = self.chain_nodes(task)
         problem = nodes.problem
-        generator = torch.Generator(device=problem.device).manual_seed(seed)
-        chain = Chain(init_state(problem, nodes.position, nodes.yaw, nodes.theta, nodes.omega,
-                                 generator), generator, UPDATES)
         movable = torch.nonzero(problem.placements.movable).squeeze(1)
         kept = kept_sweeps(settings.num_sweeps, settings.burn_in, self.num_crfs)
         density = torch.zeros(len(candidates), problem.placements.valid.shape[1],
                               dtype=torch.float64)
         samples, humans, trace = [], [], []
-        bar = task.bar(settings.num_sweeps, "sweep")
-        for step, info in enumerate(chain.run(settings.num_sweeps)):
-            bar.update()
-            trace.append(info.log_joint)
-            if step in kept:
-                state = chain.state
-                density += info.placement_density.to("cpu", torch.float64)
-                samples.append(state.y[movable].cpu())
-                humans.append(torch.unique(state.h[state.z]).cpu())
+        bar = task.bar(self.num_chains * settings.num_sweeps, "sweep")
+        for c in range(self.num_chains):
+            generator = torch.Generator(device=problem.device).manual_seed(chain_seed(seed, c))
+            chain = Chain(init_state(problem, nodes.position, nodes.yaw, nodes.theta,
+                                     nodes.omega, generator), generator, UPDATES)
+            for step, info in enumerate(chain.run(settings.num_sweeps)):
+                bar.update()
+                trace.append(info.log_joint)
+                if step in kept:
+                    state = chain.state
+                    density += info.placement_density.to("cpu", torch.float64)
+                    samples.append(state.y[movable].cpu())
+                    humans.append(torch.unique(state.h[state.z]).cpu())
         bar.close()
         samples = torch.stack(samples, 1).numpy()  # (N_new, K)
         has_humans = problem.humans.has_humans
@@ -273,6 +280,18 @@ class Gibbs(Engine):
             else {},
             log_joint_trace=trace,
             human_candidates=problem.candidates.to("cpu") if has_humans else None)
+
+
+def chain_seed(seed: int, chain: int) -> int:
+    """The seed of chain ``chain`` (0, 1, ...) of a task seeded ``seed`` (any int):
+    ``seed`` itself for the first, so that one chain is the chain it always was; for the
+    others a 63-bit draw of NumPy's ``SeedSequence`` of ``(seed mod 2^64, chain)``, which
+    does not run into the seeds ``seed + 1000 r + t`` of the other tasks of an
+    experiment."""
+    if chain == 0:
+        return seed
+    entropy = [seed % 2**64, chain]
+    return int(np.random.SeedSequence(entropy).generate_state(1, np.uint64)[0] >> 1)
 
 
 @dataclass(frozen=True)
@@ -420,4 +439,4 @@ def _counts(values: np.ndarray, name: str) -> dict[str, np.ndarray]:
 
 
 __all__ = ["ENGINES", "NUTS", "SVI", "ChainNodes", "Chance", "Engine", "Gibbs", "Mix", "Obj",
-           "chain_nodes", "engine_options", "kept_sweeps"]
+           "chain_nodes", "chain_seed", "engine_options", "kept_sweeps"]
