@@ -3,7 +3,7 @@
     python experiments/labeling.py --dataset cornell --room home|office|both --out DIR
         [--repeats R [--repeat-rows majority,node_only]]
         [--workers N | --serial | --scheduler tcp://HOST:PORT] [--resume] [--quick]
-    python experiments/labeling.py --dataset thor --out DIR
+    python experiments/labeling.py --dataset thor --out DIR [--set KEY=VALUE ...]
         [--workers N | --serial | --scheduler tcp://HOST:PORT] [--resume] [--quick] [--seed S]
 
 ``cornell``: the real Cornell RGB-D segment features, 4-fold cross-validation by scene
@@ -31,7 +31,10 @@ splits score above the fixed split's row and at least the published row).
 ``thor``: AI2-THOR rooms sampled into point clouds, human context from Algorithm 1
 (:func:`ilcrf_pyro.labeling.thor_evaluation.thor_labeling_cv`): ``DIR/table2_thor.json``,
 ``DIR/table2_thor.md``, ``DIR/confusion_thor_ilcrf.png`` and
-``DIR/confusion_thor_appearance_context.png``.
+``DIR/confusion_thor_appearance_context.png``. ``--set KEY=VALUE`` (repeatable) sets a
+key of :data:`~ilcrf_pyro.labeling.thor_evaluation.DEFAULTS` for every fold, e.g.
+``sitting_share=0.8`` (B_h's mass on sitting humans while the affordances are learned);
+it is an ablation fixed in advance, recorded with the settings in ``table2_thor.json``.
 
 Tasks, as in ``experiments/arrangement.py``: Cornell's (room, fold, row) and THOR's folds
 (each computing all rows of its fold, which share its affordances and Algorithm 1
@@ -67,6 +70,9 @@ from ilcrf_pyro.io import atomic_write_text
 from ilcrf_pyro.labeling import cornell_evaluation, thor_evaluation
 from ilcrf_pyro.labeling.metrics import MEASURES
 from ilcrf_pyro.plots import save_confusion, save_split_spread
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from arrangement import fixed_settings
 
 QUICK_CORNELL_FOLDS = (0, 1)
 QUICK = cornell_evaluation.QUICK_GRIDS
@@ -257,11 +263,12 @@ def _with_se(value: float, se: float | None) -> str:
 
 def run_thor(args: argparse.Namespace) -> dict:
     """THOR Table 2 rows (human context), written to ``args.out``."""
-    settings = thor_evaluation.QUICK if args.quick else None
+    fixed = fixed_settings(args.set)
+    settings = {**(thor_evaluation.QUICK if args.quick else {}), **fixed}
     folds = thor_evaluation.QUICK_FOLDS if args.quick else 4
     tasks = results_folder(args.out / "tasks" / "thor",
-                           {"quick": args.quick, "seed": args.seed, "folds": folds},
-                           resume=args.resume)
+                           {"quick": args.quick, "seed": args.seed, "folds": folds,
+                            "set": fixed}, resume=args.resume)
     start = time.perf_counter()
     result = thor_evaluation.thor_labeling_cv(main_thor_rooms(),
                                               num_folds=folds, seed=args.seed,
@@ -294,6 +301,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--threads", type=int, default=1,
                         help="torch intra-op threads of each task")
     parser.add_argument("--quick", action="store_true", help="small settings for tests")
+    parser.add_argument("--set", action="append", metavar="KEY=VALUE",
+                        help="thor: set a key of thor_evaluation.DEFAULTS (repeatable; the "
+                             "value read as JSON, else a string), e.g. sitting_share=0.8")
     parser.add_argument("--repeats", type=int, default=0,
                         help="Cornell: also cross-validate --repeat-rows on this many "
                              "shuffled splits by scene (default 0: the fixed split only)")
@@ -317,6 +327,9 @@ def _rows(text: str) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     args.threads = max(1, args.threads)
+    if args.set and args.dataset != "thor":
+        print("error: --set applies to --dataset thor only", file=sys.stderr)
+        return 2
     if args.repeats < 0 or (args.repeats and args.dataset != "cornell"):
         print(f"error: --repeats must be >= 0 and applies to --dataset cornell only, got "
               f"{args.repeats} with --dataset {args.dataset}", file=sys.stderr)

@@ -110,6 +110,21 @@ def test_thor_quick_run_writes_its_table(tmp_path):
     for name in ("ilcrf", "appearance_context"):
         assert (tmp_path / f"confusion_thor_{name}.png").stat().st_size > 10_000
     assert "Cornell" in (tmp_path / "table2_thor.md").read_text()
+    assert result["settings"]["sitting_share"] is None
+
+
+def test_thor_set_reaches_the_settings_and_is_checked(tmp_path):
+    done = _run("--dataset", "thor", "--quick", "--serial", "--out", str(tmp_path),
+                "--set", "sitting_share=0.8", "--set", "num_sweeps=2", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    result = json.loads((tmp_path / "table2_thor.json").read_text())
+    assert (result["settings"]["sitting_share"], result["settings"]["num_sweeps"]) == (0.8, 2)
+    for args, message in ((("--dataset", "thor", "--set", "max_epoch=3"), "unknown settings"),
+                          (("--dataset", "thor", "--set", "sitting_share"), "KEY=VALUE"),
+                          (("--dataset", "cornell", "--set", "C=3"), "thor only")):
+        done = _run(*args, "--quick", "--serial", "--out", str(tmp_path / "bad"), cwd=tmp_path)
+        assert done.returncode == 2 and message in done.stderr, done.stderr
+        assert "Traceback" not in done.stderr
 
 
 def test_bad_data_folder_is_one_clear_error(tmp_path):

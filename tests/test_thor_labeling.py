@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from ilcrf_pyro.data.thor import balanced_subset, main_thor_rooms
+from ilcrf_pyro.labeling import thor_evaluation
 from ilcrf_pyro.labeling.thor_evaluation import (
     COMPARISONS,
     DEFAULTS,
@@ -129,3 +130,27 @@ def test_same_seed_same_result_other_seed_other(rooms):
 def test_unknown_setting_raises(rooms):
     with pytest.raises(ValueError, match="unknown settings"):
         thor_labeling_cv(rooms, settings={"max_epoch": 3}, progress=False)
+
+
+def test_the_human_prior_of_learning_is_a_setting(rooms, monkeypatch):
+    """sitting_share and seat_yaws reach the affordance learning of every fold (Algorithm 1
+    reads them from the learned affordances); bad values are refused before any fold."""
+    seen = []
+    learn = thor_evaluation.fit_room_affordances
+
+    def spy(train, classes, **settings):
+        learned = learn(train, classes, **settings)
+        seen.append((settings["sitting_share"], settings["seat_yaws"],
+                     learned.sitting_share, learned.seat_yaws))
+        return learned
+
+    monkeypatch.setattr(thor_evaluation, "fit_room_affordances", spy)
+    result = thor_labeling_cv(rooms, num_folds=2, seed=3, progress=False,
+                              settings={**TINY, "sitting_share": 0.8, "seat_yaws": "facing"})
+    assert not result["failures"]
+    assert seen == [(0.8, "facing", 0.8, "facing")] * 2
+    assert result["settings"]["sitting_share"] == 0.8
+    for bad, name in (({"sitting_share": 1.0}, "sitting_share"),
+                      ({"seat_yaws": "sideways"}, "seat_yaws")):
+        with pytest.raises(ValueError, match=name):
+            thor_labeling_cv(rooms, settings={**TINY, **bad}, progress=False)

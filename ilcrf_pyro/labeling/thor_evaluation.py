@@ -23,7 +23,8 @@ Per fold (nothing from the test rooms' labels enters training):
 2. :class:`QuantileStumps` (node and edge features) is fitted on the training graphs;
 3. affordances are learned by :func:`~ilcrf_pyro.learning.fit_affordances` on
    ``room.training_scene()`` of the training rooms, for the classes that have a labeled
-   segment in them;
+   segment in them, with the settings' B_h (``sitting_share``, ``seat_yaws``), which
+   Algorithm 1 then reads from the affordances;
 4. Algorithm 1 (:func:`affordance_features`) runs with that fold's affordances on the
    training rooms *and* the test rooms, label-free both times, so the labeler is trained
    on features produced exactly as at test time;
@@ -71,8 +72,10 @@ import torch
 from tqdm.auto import tqdm
 
 from ilcrf_pyro.arrangement.evaluation import folds as room_folds
+from ilcrf_pyro.checks import check_choice, check_share
 from ilcrf_pyro.data.thor import balanced_subset
 from ilcrf_pyro.distributed import Task, run_tasks
+from ilcrf_pyro.humans import SEAT_YAWS
 from ilcrf_pyro.labeling.affordance_features import (
     dataset_affordance_features,
     fit_room_affordances,
@@ -120,6 +123,8 @@ DEFAULTS: dict = {
     "sweeps_per_iteration": 2,
     "learn_grid_step": 0.3,
     "num_yaws": 8,
+    "sitting_share": None,    # B_h's mass on sitting humans (None: uniform over C)
+    "seat_yaws": "any",       # "facing": sitters face a seat's front
     # Algorithm 1 (affordance_features)
     "num_sweeps": 30,
     "burn_in": 10,
@@ -139,6 +144,8 @@ QUICK: dict = {
     "sweeps_per_iteration": 1,
     "learn_grid_step": 0.6,
     "num_yaws": 4,
+    "sitting_share": None,
+    "seat_yaws": "any",
     "num_sweeps": 4,
     "burn_in": 1,
     "feature_grid_step": 0.6,
@@ -202,6 +209,8 @@ def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int =
         raise ValueError(f"thor_labeling_cv: unknown settings {unknown}; known: "
                          f"{sorted(DEFAULTS)}")
     knobs = {**DEFAULTS, **(settings or {})}
+    check_share("sitting_share", knobs["sitting_share"], "thor_labeling_cv")
+    check_choice("seat_yaws", knobs["seat_yaws"], SEAT_YAWS, "thor_labeling_cv")
     start = time.perf_counter()
     timings: dict = {}
     scenes = balanced_subset(scenes, knobs["num_rooms"])
@@ -332,7 +341,8 @@ def _run_fold(train: list[RoomSegments], test: list[RoomSegments], classes: tupl
                                    sweeps_per_iteration=knobs["sweeps_per_iteration"],
                                    grid_step=knobs["learn_grid_step"],
                                    num_yaws=knobs["num_yaws"], seed=fold_seed % (2 ** 31),
-                                   progress=progress)
+                                   sitting_share=knobs["sitting_share"],
+                                   seat_yaws=knobs["seat_yaws"], progress=progress)
     _add(timings, "learning_s", tick)
 
     # Algorithm 1 on training and test rooms alike, label-free
