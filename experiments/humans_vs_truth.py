@@ -2,7 +2,7 @@
 held-out synthetic rooms, under each psi_ho form.
 
     python experiments/humans_vs_truth.py --out DIR [--rooms 40] [--folds 4]
-        [--densities location,features] [--sitting-share S] [--seat-yaws any|facing]
+        [--densities location,features] [--sitting-share S] [--seat-yaws any|facing|front]
         [--seed S] [--quick]
 
 The synthetic rooms are arranged by personas around imagined people
@@ -22,8 +22,8 @@ humans is compared with it (:func:`~ilcrf_pyro.human_recovery.theta_agreement`: 
 in median distance, bearing mu_r and orientation mu_o per class). ``--sitting-share S``
 gives B_h mass S on the sitting configurations in learning and in the sampling
 (``ModelSpec.sitting_share``; default: uniform over the candidates); ``--seat-yaws
-facing`` sits people on a seat facing its front, in learning and in the sampling
-(``ModelSpec.seat_yaws``; default ``any``).
+facing`` sits people on a seat facing its front (``front``: exactly along it), in
+learning and in the sampling (``ModelSpec.seat_yaws``; default ``any``).
 
 Outputs (atomic): ``DIR/humans.json`` with ``{density: {"object_share", "occupant_share",
 "human_precision", counts, "per_category": {category: {"object_share", "num_objects"}},

@@ -82,12 +82,13 @@ C is:
   sampler prefer the sensible facing. With ``seat_yaws="facing"`` a seat that knows
   its front (``Surface.facing``: chairs, sofas, a bed's edges) takes only the yaws
   within :data:`SEAT_YAW_TOLERANCE` of it, the way people sit; seats without one
-  keep all yaws. It is an option because a common rotation of a room's free humans
-  fits its objects as well, so affordances learned from hidden humans can come out
-  rotated, and seats that fix their sitters' yaws fix that rotation (the README
-  measures what it does to learning and arrangement). Sitting bodies are not
-  tested against furniture boxes: a seat certifies itself, and boxes are too
-  coarse (a desk's box fills the leg room under it).
+  keep all yaws; with ``seat_yaws="front"`` such a seat takes the one yaw of its front
+  (off the lattice unless the front is a lattice yaw). It is an option because a common
+  rotation of a room's free humans fits its objects as well, so affordances learned
+  from hidden humans can come out rotated, and seats that fix their sitters' yaws fix
+  that rotation (the README measures what it does to learning and arrangement).
+  Sitting bodies are not tested against furniture boxes: a seat certifies itself, and
+  boxes are too coarse (a desk's box fills the leg room under it).
 
 Only furniture shapes C; small objects are what the humans explain (and what
 arrangement moves). Cylinders are tested as their bounding boxes
@@ -145,8 +146,9 @@ BODY_RADIUS = 0.25
 FLOOR_CLEARANCE = 0.05
 
 #: The yaws of the sitting candidates (:func:`human_candidates`): every seat takes all
-#: of them (``"any"``), or a seat that knows its front only those near it (``"facing"``).
-SEAT_YAWS = ("any", "facing")
+#: of them (``"any"``), or a seat that knows its front only the lattice yaws near it
+#: (``"facing"``) or that front itself, off the lattice (``"front"``).
+SEAT_YAWS = ("any", "facing", "front")
 
 #: How far (radians) a sitter may turn from the seat's front under ``seat_yaws="facing"``:
 #: 50 degrees, so that a front on one of 8 lattice yaws keeps it and both neighbours
@@ -476,7 +478,8 @@ def human_candidates(scene: Scene, grid_step: float = 0.15, num_yaws: int = 8,
             None: uniform over C.
         seat_yaws: the yaws of the sitting candidates (:data:`SEAT_YAWS`): ``"any"``,
             all of them on every seat; ``"facing"``, on a seat with a ``facing`` only
-            those within :data:`SEAT_YAW_TOLERANCE` of it (module docstring).
+            those within :data:`SEAT_YAW_TOLERANCE` of it; ``"front"``, on such a seat
+            only the ``facing`` itself (module docstring).
 
     Returns:
         :class:`HumanCandidates`, deterministic, ordered standing then sitting;
@@ -499,8 +502,7 @@ def human_candidates(scene: Scene, grid_step: float = 0.15, num_yaws: int = 8,
     if standing.size:
         parts.append(_standing_candidates(scene, step, yaws, standing, margin))
     if sitting.size:
-        parts.append(_sitting_candidates(scene, step, yaws, sitting,
-                                         facing_only=seat_yaws == "facing"))
+        parts.append(_sitting_candidates(scene, step, yaws, sitting, seat_yaws))
     xy, z, yaw, pose = (np.concatenate(arrays) for arrays in zip(*parts, strict=True))
     if len(pose) == 0:
         raise ValueError(f"scene {scene.id!r}: no feasible human configuration (no free floor "
@@ -529,10 +531,11 @@ def _standing_candidates(scene: Scene, step: float, yaws: np.ndarray, poses: np.
 
 
 def _sitting_candidates(scene: Scene, step: float, yaws: np.ndarray, poses: np.ndarray,
-                        facing_only: bool) -> tuple[np.ndarray, ...]:
+                        seat_yaws: str) -> tuple[np.ndarray, ...]:
     """Sitting configurations on every seat: ``(xy (n, 2), z (n,), yaw (n,), pose (n,))``;
-    with ``facing_only`` a seat with a ``facing`` keeps the yaws near it."""
-    points, heights, allowed = [np.zeros((0, 2))], [np.zeros(0)], [np.zeros((0, len(yaws)), bool)]
+    a seat with a ``facing`` keeps the lattice yaws near it (``seat_yaws="facing"``) or
+    takes that yaw alone (``"front"``)."""
+    parts = [(np.zeros((0, 2)), np.zeros(0), yaws[:0], poses[:0])]
     for seat in (s for f in scene.furniture for s in f.seats):
         polygon = np.asarray(seat.polygon, dtype=float)
         # lattice points are cell centres, so a seat edge gets half a step of margin
@@ -540,16 +543,15 @@ def _sitting_candidates(scene: Scene, step: float, yaws: np.ndarray, poses: np.n
         cells = cells[MplPath(polygon).contains_points(cells)]
         if len(cells) == 0:
             cells = np.asarray([seat.centroid])
-        points.append(cells)
-        heights.append(np.full(len(cells), seat.height))
-        keep = np.ones(len(yaws), dtype=bool)
-        if facing_only and seat.facing is not None:
-            turn = np.abs(wrap_angle(yaws - seat.facing))
-            keep = turn <= SEAT_YAW_TOLERANCE + 1e-9
-        allowed.append(np.broadcast_to(keep, (len(cells), len(yaws))))
-    points_all, heights_all = np.concatenate(points), np.concatenate(heights)
-    feasible = np.repeat(np.concatenate(allowed)[:, :, None], len(poses), axis=2)
-    return _expand(points_all, heights_all, yaws, poses, feasible)
+        seat_yaw, keep = yaws, np.ones(len(yaws), dtype=bool)
+        if seat.facing is not None and seat_yaws == "facing":
+            keep = np.abs(wrap_angle(yaws - seat.facing)) <= SEAT_YAW_TOLERANCE + 1e-9
+        elif seat.facing is not None and seat_yaws == "front":
+            seat_yaw, keep = np.array([wrap_angle(seat.facing)]), np.ones(1, dtype=bool)
+        feasible = np.broadcast_to(keep[None, :, None], (len(cells), len(seat_yaw), len(poses)))
+        parts.append(_expand(cells, np.full(len(cells), seat.height), seat_yaw, poses,
+                             feasible))
+    return tuple(np.concatenate(arrays) for arrays in zip(*parts, strict=True))
 
 
 # -- geometry helpers ----------------------------------------------------------------------

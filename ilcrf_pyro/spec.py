@@ -21,7 +21,8 @@ A ``models/`` file names settings of the one ILCRF (no model code lives in it)::
     support_prior = true            # psi_o: weigh placements by support-type frequency
     affordance_density = "location" # psi_ho over the relative location; "features": ablation
     sitting_share = 0.8             # B_h's mass on sitting humans (left out: uniform over C)
-    seat_yaws = "facing"            # sitters face a seat's front; "any": every yaw on seats
+    seat_yaws = "facing"            # sitters face a seat's front ("front": exactly);
+                                    # "any": every yaw on seats
     context_form = "nearest"        # psi_oo: "nearest" instance per partner type, "pairwise",
                                     # "reference" (the tightest partner type only) or
                                     # "precision" (partner types weighed by tightness)
@@ -130,7 +131,8 @@ class ModelSpec:
             learning and at test; models without humans ignore it.
         seat_yaws: the yaws of the sitting configurations
             (:data:`~ilcrf_pyro.humans.SEAT_YAWS`): ``"any"``, every yaw on every seat;
-            ``"facing"``, a seat that knows its front is sat on facing it
+            ``"facing"``, a seat that knows its front is sat on facing it (the lattice
+            yaws near it); ``"front"``, exactly along it
             (:func:`~ilcrf_pyro.humans.human_candidates`). In learning and at test;
             models without humans ignore it.
         context_form: how psi_oo scores a room (:data:`~ilcrf_pyro.arrangement.context.

@@ -260,16 +260,38 @@ def test_facing_seats_keep_the_yaws_near_their_front(facing, expected):
         assert torch.equal(a.pose, b.pose)
 
 
-def test_seats_without_a_front_keep_every_yaw(office, candidates):
+@pytest.mark.parametrize("facing", [math.pi / 2, 0.3, math.pi, -2.9])
+def test_front_seats_take_their_front_alone(facing):
+    """seat_yaws="front": a seat that knows its front takes that yaw (wrapped) and no
+    other, at every seat point and in every sitting pose, off the lattice too; the
+    standing candidates are those of "any"."""
+    seat = Surface(SEAT.height, SEAT.polygon, facing=facing)
+    faced = room([table(), SceneObject("chair_1", "chair", (2.0, 1.0, 0.45), math.pi / 2,
+                                       (0.5, 0.5, 0.9), seats=(seat,))])
+    front = human_candidates(faced, seat_yaws="front")
+    sitting = front.subset(front.is_sitting)
+    points = torch.unique(sitting.xy, dim=0)
+    assert len(points) and len(sitting) == len(points) * len(SITTING)
+    expected = (facing + math.pi) % (2 * math.pi) - math.pi
+    assert torch.allclose(sitting.yaw, torch.full_like(sitting.yaw, expected), atol=1e-6)
+    every = human_candidates(faced)
+    assert torch.equal(front.subset(~front.is_sitting).xy, every.subset(~every.is_sitting).xy)
+    assert torch.equal(torch.unique(sitting.xy, dim=0),
+                       torch.unique(every.subset(every.is_sitting).xy, dim=0))
+
+
+@pytest.mark.parametrize("mode", ["facing", "front"])
+def test_seats_without_a_front_keep_every_yaw(office, candidates, mode):
     """A seat with ``facing=None`` (a stool, a box of unknown front) keeps all yaws."""
-    faced = human_candidates(office, seat_yaws="facing")
+    faced = human_candidates(office, seat_yaws=mode)
     assert torch.equal(faced.yaw, candidates.yaw) and torch.equal(faced.xy, candidates.xy)
     assert all(len(yaws) == 8 for yaws in _yaws_per_seat_point(faced).values())
 
 
 def test_bad_seat_yaws_is_named(office):
-    with pytest.raises(ValueError, match=r"seat_yaws must be one of \('any', 'facing'\)"):
-        human_candidates(office, seat_yaws="front")
+    with pytest.raises(ValueError,
+                       match=r"seat_yaws must be one of \('any', 'facing', 'front'\)"):
+        human_candidates(office, seat_yaws="sideways")
 
 
 def test_small_seat_gets_its_centre():

@@ -276,7 +276,7 @@ def test_missing_path_is_an_error(tmp_path):
     ('learning_rate = 0.1\n', "learning_rate is an option of engine svi"),
     ('sitting_share = 1.0\n', "sitting_share must be None or a number in (0, 1)"),
     ('sitting_share = "most"\n', "sitting_share"),
-    ('seat_yaws = "front"\n', "seat_yaws must be one of ('any', 'facing')"),
+    ('seat_yaws = "sideways"\n', "seat_yaws must be one of ('any', 'facing', 'front')"),
     ('context_form = 3\n', "context_form must be one of"),
     ('context_prior = "strong"\n', "context_prior"),
 ])
