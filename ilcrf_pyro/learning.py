@@ -369,7 +369,8 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
             of ``human_sets`` keep their own B_h.
         seat_yaws: the yaws of the lattice's sitting configurations
             (:data:`~ilcrf_pyro.humans.SEAT_YAWS`; default ``"any"``; ``"facing"``: a
-            seat that knows its front is sat on facing it).
+            seat that knows its front is sat on facing it; ``"front"``: exactly along
+            it).
         classes: class names to learn (default: every category with >= ``min_count``
             objects).
         human_sets: ``{scene id: candidate set}``, the humans of those scenes instead of
