@@ -15,7 +15,8 @@ step (each object's features weighted by its human's posterior over the candidat
 ``LearningSettings.theta_step``); a suffix ``@S`` gives B_h mass S on the sitting
 configurations (``ModelSpec.sitting_share``; without it B_h is uniform over the
 candidates, where a room's seats are a few percent), and a last ``+facing`` seats people
-facing a seat's front (``ModelSpec.seat_yaws``; without it a seat takes every yaw).
+facing a seat's front (``+front``: exactly along it; ``ModelSpec.seat_yaws``; without
+it a seat takes every yaw).
 Default: the five runs above. It writes, atomically:
 
 * ``DIR/affordances.json``: per run (its ``density``, ``theta_step``, ``sitting_share``
@@ -163,8 +164,8 @@ def run_name(density: str, theta_step: str, sitting_share: float | None = None,
 
 
 def parse_runs(text: str) -> tuple[tuple[str, str, float | None, str], ...]:
-    """``--runs``: comma-separated ``DENSITY[-STEP][@SHARE][+facing]`` -> (density, step,
-    share, seat yaws)."""
+    """``--runs``: comma-separated ``DENSITY[-STEP][@SHARE][+facing|+front]`` -> (density,
+    step, share, seat yaws)."""
     runs = []
     for name in (part.strip() for part in text.split(",")):
         if not name:
@@ -179,9 +180,9 @@ def parse_runs(text: str) -> tuple[tuple[str, str, float | None, str], ...]:
         if density not in DENSITIES or (step or "sampled") not in THETA_STEPS \
                 or (share is not None and not 0.0 < share < 1.0) \
                 or (plus and seat_yaws not in SEAT_YAWS[1:]):
-            raise ValueError(f"--runs: {name!r} is not DENSITY[-STEP][@SHARE][+facing] with "
-                             f"DENSITY in {DENSITIES}, STEP in {THETA_STEPS} and SHARE in "
-                             "(0, 1)")
+            raise ValueError(f"--runs: {name!r} is not DENSITY[-STEP][@SHARE][+SEATS] with "
+                             f"DENSITY in {DENSITIES}, STEP in {THETA_STEPS}, SHARE in "
+                             f"(0, 1) and SEATS in {SEAT_YAWS[1:]}")
         runs.append((density, step or "sampled", share, seat_yaws if plus else SEAT_YAWS[0]))
     if not runs:
         raise ValueError(f"--runs: no run in {text!r}")

@@ -77,14 +77,15 @@ def test_one_run_and_bad_names(tmp_path):
     spec = importlib.util.spec_from_file_location("learn_affordances_script", SCRIPT)
     script = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(script)
-    assert script.parse_runs("location@0.8+facing,features-expected") == (
-        ("location", "sampled", 0.8, "facing"), ("features", "expected", None, "any"))
+    assert script.parse_runs("location@0.8+facing,features-expected,location+front") == (
+        ("location", "sampled", 0.8, "facing"), ("features", "expected", None, "any"),
+        ("location", "sampled", None, "front"))
     for bad_runs in ("volume", "location-mean", ",", "location@1", "location@half",
-                     "location+front", "location+any", "location+"):
+                     "location+sideways", "location+any", "location+"):
         with pytest.raises(ValueError, match="--runs"):
             script.parse_runs(bad_runs)
     bad = subprocess.run([sys.executable, str(SCRIPT), "--dataset", "synthetic", "--out",
-                          str(tmp_path / "x"), "--quick", "--runs", "location+front"],
+                          str(tmp_path / "x"), "--quick", "--runs", "location+sideways"],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--runs" in bad.stderr, bad.stderr
     assert "Traceback" not in bad.stderr and not (tmp_path / "x").exists()

@@ -356,7 +356,7 @@ def test_seat_yaws_are_a_setting_of_the_run(rooms, tmp_path):
     with pytest.raises(ValueError, match=r"resume: seat_yaws='any' differs"):
         small_fit(rooms, num_iterations=1, resume=loaded, seat_yaws="any")
     with pytest.raises(ValueError, match="seat_yaws must be one of"):
-        small_fit(rooms, num_iterations=1, seat_yaws="front")
+        small_fit(rooms, num_iterations=1, seat_yaws="sideways")
 
 
 def test_save_load_round_trip(rooms, tmp_path):
