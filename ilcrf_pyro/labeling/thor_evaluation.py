@@ -124,7 +124,7 @@ DEFAULTS: dict = {
     "learn_grid_step": 0.3,
     "num_yaws": 8,
     "sitting_share": None,    # B_h's mass on sitting humans (None: uniform over C)
-    "seat_yaws": "any",       # "facing": sitters face a seat's front
+    "seat_yaws": SEAT_YAWS[0],  # "any"; "facing" / "front": sitters face a seat's front
     # Algorithm 1 (affordance_features)
     "num_sweeps": 30,
     "burn_in": 10,
@@ -145,7 +145,7 @@ QUICK: dict = {
     "learn_grid_step": 0.6,
     "num_yaws": 4,
     "sitting_share": None,
-    "seat_yaws": "any",
+    "seat_yaws": SEAT_YAWS[0],
     "num_sweeps": 4,
     "burn_in": 1,
     "feature_grid_step": 0.6,
