@@ -606,6 +606,35 @@ def log_psi_table(obj_position: Tensor, obj_yaw: Tensor, reference: Tensor, huma
     return table
 
 
+def log_psi_mass(position: Tensor, yaw: Tensor, reference: Tensor, human_yaw: Tensor,
+                 params: AffordanceParams, type_index: int, *,
+                 density: str = DEFAULT_DENSITY) -> Tensor:
+    """log sum_p psi_m(y_p | c) over the P places ``y_p`` of an object of type
+    ``type_index`` = m, for every candidate human c: the log of psi's mass on those
+    places (the normaliser of ``psi_normaliser = "placements"``).
+
+    Args:
+        position: ``(P, 3)``; yaw: ``(P,)``, the places (P >= 1).
+        reference: ``(C, 3)``; human_yaw: ``(C,)``, the candidate humans.
+
+    Returns:
+        ``(C,)`` in float64, accumulated over blocks of places, each one
+        :func:`log_psi_table` of about :data:`TABLE_CHUNK_ELEMENTS` entries.
+    """
+    if position.shape[0] == 0:
+        raise ValueError("log_psi_mass needs at least one place")
+    block = max(1, TABLE_CHUNK_ELEMENTS // max(1, reference.shape[0]))
+    types = torch.full((block,), type_index, dtype=torch.long, device=position.device)
+    total = torch.full((reference.shape[0],), -math.inf, dtype=torch.float64,
+                       device=position.device)
+    for start in range(0, position.shape[0], block):
+        stop = min(start + block, position.shape[0])
+        table = log_psi_table(position[start:stop], yaw[start:stop], reference, human_yaw,
+                              params, types[:stop - start], density=density)
+        total = torch.logaddexp(total, torch.logsumexp(table.to(torch.float64), 0))
+    return total
+
+
 def _pairwise_geometry(obj_position: Tensor, obj_heading: tuple[Tensor, Tensor],
                        reference: Tensor, human_yaw: Tensor) -> tuple[Tensor, ...]:
     """``(log d, cos r, sin r, cos o, sin o, v)``, ``(N, C)``, as in :func:`relative_features`.

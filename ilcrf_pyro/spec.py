@@ -37,9 +37,11 @@ A ``models/`` file names settings of the one ILCRF (no model code lives in it)::
                                     # theta_step ("sampled" | "expected": EM over h)
 
     [arrangement]                   # ArrangementSettings: num_sweeps, burn_in, grid_step,
-    num_sweeps = 40                 # num_yaws, human_grid_step, mode_radius, new_humans
-    burn_in = 10                    # ("auxiliary" | "integrated"), human_weights
-    human_weights = { book = 0.0 }  # per class w of psi_ho^w at test ("*": the others)
+    num_sweeps = 40                 # num_yaws, human_grid_step, human_yaws, mode_radius,
+    burn_in = 10                    # new_humans ("auxiliary" | "integrated"), human_weights,
+    human_weights = { book = 0.0 }  # psi_normaliser ("space" | "placements");
+                                    # human_weights: per class w of psi_ho^w at test
+                                    # ("*": the others)
 
 A key that a file leaves out takes the default of the type that owns it; a key that
 belongs to another prior or another engine (``num_humans`` with ``humans = "dp"``,

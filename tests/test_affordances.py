@@ -20,10 +20,12 @@ from ilcrf_pyro.affordances import (
     KAPPA_MAX,
     LOG_BACKGROUND,
     SIGMA_MIN,
+    TABLE_CHUNK_ELEMENTS,
     AffordanceParams,
     AffordancePrior,
     RelativeFeatures,
     affordance_log_density,
+    log_psi_mass,
     log_psi_table,
     map_update,
     map_update_batched,
@@ -466,6 +468,24 @@ def test_log_psi_table_matches_density_and_does_not_depend_on_chunks():
     typed = log_psi_table(obj, obj_yaw, ref, yaw, params, types, chunk_size=7)
     assert typed.shape == (n, c)
     assert torch.allclose(typed, table[torch.arange(n), :, types], rtol=1e-6, atol=1e-6)
+
+
+def test_log_psi_mass_is_the_logsumexp_over_the_places_in_any_blocks():
+    """log_psi_mass sums psi over the places, in blocks of places when C is large (here
+    one place per block), and names an empty set of places."""
+    g = torch.Generator().manual_seed(3)
+    params = random_params(3, g, torch.float64)
+    places, place_yaw = torch.randn(6, 3, generator=g, dtype=torch.float64), torch.randn(
+        6, generator=g, dtype=torch.float64)
+    for c in (17, TABLE_CHUNK_ELEMENTS):  # one block of 6 places; six blocks of one
+        ref = torch.randn(c, 3, generator=g, dtype=torch.float64)
+        yaw = torch.randn(c, generator=g, dtype=torch.float64)
+        mass = log_psi_mass(places, place_yaw, ref, yaw, params, 1)
+        table = log_psi_table(places, place_yaw, ref, yaw, params)[..., 1]  # (6, C)
+        assert mass.shape == (c,) and mass.dtype == torch.float64
+        torch.testing.assert_close(mass, torch.logsumexp(table, 0), rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="at least one place"):
+        log_psi_mass(places[:0], place_yaw[:0], ref, yaw, params, 0)
 
 
 def test_log_psi_table_at_extremes_matches_float64_and_the_feature_path():

@@ -2,19 +2,25 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
+import torch
 
+from ilcrf_pyro.affordances import log_psi_table
 from ilcrf_pyro.arrangement.algorithm import (
+    ArrangementTask,
     arrange,
     neighbourhood_mode,
     placements_to_scene,
 )
-from ilcrf_pyro.arrangement.engines import chain_seed
+from ilcrf_pyro.arrangement.engines import chain_nodes, chain_seed
 from ilcrf_pyro.arrangement.fitted import FittedModel
 from ilcrf_pyro.arrangement.placements import placement_candidates
 from ilcrf_pyro.data import make_synthetic
 from ilcrf_pyro.humans import human_candidates
+from ilcrf_pyro.inference import init_state, update_theta
 from ilcrf_pyro.learning import LearningSettings
 from ilcrf_pyro.scene import Scene
 from ilcrf_pyro.spec import ModelSpec, load_model
@@ -148,6 +154,82 @@ def test_errors(model, living_room):
     with pytest.raises(ValueError, match="truncation is an option of engine svi / nuts, not of "
                                          "engine 'gibbs'"):
         arrange(living_room, ["tv"], model, truncation=4)
+
+
+def test_psi_normalised_over_the_rooms_placements(model, living_room):
+    """psi_normaliser = "placements": every node's log Z(c) is the logsumexp of its class's
+    log psi over its category's placements in the room (a requested category's candidates;
+    another category's candidates without that category's objects), the chain's
+    table is log psi minus it, and arranging with it is deterministic and differs from the
+    default's density."""
+    small = {"grid_step": 0.3, "num_yaws": 2, "human_grid_step": 0.6}
+    normed = model.with_settings(psi_normaliser="placements", **small)
+    settings, categories = normed.spec.arrangement, ["tv", "laptop"]
+    candidates = [placement_candidates(living_room, cat, normed.support,
+                                       grid_step=settings.grid_step, num_yaws=settings.num_yaws)
+                  for cat in categories]
+    nodes = chain_nodes(ArrangementTask(living_room, categories, candidates, normed),
+                        normed.context)
+    problem = nodes.problem
+    fixed = nodes.categories[:-len(categories)]
+    assert fixed and len(set(fixed) - set(categories)) > 0
+    log_z = problem.log_normaliser
+    assert log_z.shape == (len(nodes.categories), len(problem.candidates))
+    for i, category in enumerate(nodes.categories):
+        if category in categories:  # its fixed objects too
+            places = candidates[categories.index(category)]
+        else:
+            places = placement_candidates(
+                living_room, category, normed.support, grid_step=settings.grid_step,
+                num_yaws=settings.num_yaws,
+                exclude=[o.id for o in living_room.objects if o.category == category])
+        table = log_psi_table(torch.as_tensor(places.position, dtype=torch.float32),
+                              torch.as_tensor(places.yaw, dtype=torch.float32),
+                              problem.reference, problem.human_yaw, nodes.theta,
+                              nodes.omega[i].expand(len(places)))
+        torch.testing.assert_close(log_z[i], torch.logsumexp(table.double(), 0).float(),
+                                   rtol=1e-5, atol=1e-4)
+    generator = torch.Generator().manual_seed(0)
+    state = init_state(problem, nodes.position, nodes.yaw, nodes.theta, nodes.omega, generator)
+    raw = log_psi_table(state.obj_position, state.obj_yaw, problem.reference,
+                        problem.human_yaw, nodes.theta, types=nodes.omega)
+    torch.testing.assert_close(state.log_psi, raw - log_z)
+    plain = model.with_settings(**small)
+    assert chain_nodes(ArrangementTask(living_room, categories, candidates, plain),
+                       plain.context).problem.log_normaliser is None
+    a = arrange(living_room, categories, normed, seed=2, num_sweeps=8, burn_in=2)
+    b = arrange(living_room, categories, normed, seed=2, num_sweeps=8, burn_in=2)
+    default = arrange(living_room, categories, plain, seed=2, num_sweeps=8, burn_in=2)
+    for i in range(len(categories)):
+        np.testing.assert_array_equal(a.density[i], b.density[i])
+        assert not np.allclose(a.density[i], default.density[i])
+    with pytest.raises(ValueError, match="psi_normaliser must be one of"):
+        model.with_settings(psi_normaliser="floor")
+    with pytest.raises(ValueError, match="psi_normaliser = 'placements' is an option of the "
+                                         "chain engines"):
+        model.with_spec(model.spec.with_settings(engine="svi", psi_normaliser="placements"))
+    with pytest.raises(ValueError, match=r"log_normaliser must be \(N, C\)"):
+        dataclasses.replace(problem, log_normaliser=log_z[:, :-1])
+    with pytest.raises(ValueError, match="log_normaliser needs omega_mode='fixed'"):
+        dataclasses.replace(problem, omega_mode="types")
+    with pytest.raises(ValueError, match="update_theta: the problem's log_normaliser"):
+        update_theta(state, generator)
+
+
+def test_human_yaws_set_the_yaws_of_the_human_lattice_alone(model, living_room):
+    """human_yaws gives the test-time human candidates their own yaw count (default: the
+    placements' num_yaws); the placements keep theirs."""
+    four = model.with_settings(num_yaws=2, human_grid_step=0.6)
+    eight = four.with_settings(human_yaws=8)
+    assert four.spec.arrangement.human_num_yaws == 2
+    assert eight.spec.arrangement.human_num_yaws == 8
+    a = arrange(living_room, ["laptop"], four, num_sweeps=6, burn_in=2)
+    b = arrange(living_room, ["laptop"], eight, num_sweeps=6, burn_in=2)
+    assert len(torch.unique(a.human_candidates.yaw)) == 2
+    assert len(torch.unique(b.human_candidates.yaw)) == 8
+    assert len(b.candidates[0]) == len(a.candidates[0])
+    with pytest.raises(ValueError, match="human_yaws"):
+        model.with_settings(human_yaws=0)
 
 
 def test_empty_categories(model, living_room):

@@ -61,7 +61,7 @@ def pair_log_potential(i, positions, yaws, obj_position, obj_yaw):
 
 
 def tiny(name: str, num_humans: int | None = None, context: bool = True, num_aux=2,
-         new_humans: str = "auxiliary"):
+         new_humans: str = "auxiliary", normalised: bool = False):
     candidates = make_candidates(C, seed=3)
     position, yaw = make_objects(N, seed=3)
     places, place_yaw = make_objects(P, seed=4)
@@ -74,9 +74,13 @@ def tiny(name: str, num_humans: int | None = None, context: bool = True, num_aux
                             valid, movable, pair_log_potential if context else None,
                             log_prior)
     alpha = 1.3 if HUMAN_PRIORS[name].has_concentration else None
+    # an arbitrary log Z_i(c) (psi_normaliser = "placements" computes it from the room)
+    log_normaliser = (torch.randn(N, C, generator=torch.Generator().manual_seed(8),
+                                  dtype=DT) if normalised else None)
     problem = GibbsProblem(candidates, prior=PRIOR,
                            humans=human_prior(name, num_humans=num_humans, alpha_h=alpha),
-                           num_aux=num_aux, placements=placements, new_humans=new_humans)
+                           num_aux=num_aux, placements=placements, new_humans=new_humans,
+                           log_normaliser=log_normaliser)
     return problem, position, yaw, sharp_theta(2), torch.tensor([0, 1, 0])
 
 
@@ -91,7 +95,10 @@ def tables_by_placement(problem, position, yaw, theta, omega):
         moved[2] = problem.placements.position[2, y]
         table = log_psi_table(moved, yaw.clone().index_fill(0, torch.tensor([2]),
                                                             float(problem.placements.yaw[2, y])),
-                              problem.reference, problem.human_yaw, theta, types=omega).numpy()
+                              problem.reference, problem.human_yaw, theta, types=omega)
+        if problem.log_normaliser is not None:
+            table = table - problem.log_normaliser
+        table = table.numpy()
         pair = float(pair_log_potential(2, moved[2:3], yaw[2:3], moved, yaw)[0]) \
             if problem.placements.pair_log_potential is not None else 0.0
         out[y] = (table, pair + float(problem.placements.log_prior[2, y]))
@@ -154,19 +161,22 @@ def state_key(state) -> tuple:
     return ((), int(state.y[2]))
 
 
-CASES = [("dp", None, 1, "auxiliary"), ("dp", None, 3, "auxiliary"),
-         ("fixed", 2, 2, "auxiliary"), ("per_object", None, 2, "auxiliary"),
-         ("none", None, 2, "auxiliary"), ("dp", None, 2, "integrated"),
-         ("per_object", None, 2, "integrated"), ("fixed", 2, 2, "integrated")]
+CASES = [("dp", None, 1, "auxiliary", False), ("dp", None, 3, "auxiliary", False),
+         ("fixed", 2, 2, "auxiliary", False), ("per_object", None, 2, "auxiliary", False),
+         ("none", None, 2, "auxiliary", False), ("dp", None, 2, "integrated", False),
+         ("per_object", None, 2, "integrated", False), ("fixed", 2, 2, "integrated", False),
+         ("dp", None, 2, "auxiliary", True), ("dp", None, 2, "integrated", True)]
 
 
-@pytest.mark.parametrize(("name", "num_humans", "num_aux", "new_humans"), CASES)
-def test_arrangement_chain_matches_exact_enumeration(name, num_humans, num_aux, new_humans):
+@pytest.mark.parametrize(("name", "num_humans", "num_aux", "new_humans", "normalised"), CASES)
+def test_arrangement_chain_matches_exact_enumeration(name, num_humans, num_aux, new_humans,
+                                                     normalised):
     """z, h and the blocked (z, y) update leave the exact posterior invariant (and the
     Rao-Blackwellised placement density averages to its y marginal), with the new human
-    of the (z, y) update from m auxiliaries or integrated over C."""
+    of the (z, y) update from m auxiliaries or integrated over C, and with psi divided by
+    a normaliser Z_i(c) (``GibbsProblem.log_normaliser``) in every update."""
     problem, position, yaw, theta, omega = tiny(name, num_humans, num_aux=num_aux,
-                                                new_humans=new_humans)
+                                                new_humans=new_humans, normalised=normalised)
     exact = exact_joint(problem, position, yaw, theta, omega)
     generator = torch.Generator().manual_seed(5)
     state = init_state(problem, position, yaw, theta, omega, generator)

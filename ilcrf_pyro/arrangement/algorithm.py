@@ -53,6 +53,9 @@ if TYPE_CHECKING:
 #: The one class name of a shared affordance (ILCRF-Aff).
 SHARED_CLASS = "object"
 
+#: What psi_ho is normalised over at test (:attr:`ArrangementSettings.psi_normaliser`).
+PSI_NORMALISERS = ("space", "placements")
+
 
 @dataclass(frozen=True)
 class ArrangementSettings:
@@ -62,7 +65,9 @@ class ArrangementSettings:
         num_sweeps: the engine's budget: Gibbs sweeps in all, SVI steps or NUTS
             iterations; burn_in: the first sweeps, discarded (NUTS: its warm-up).
         grid_step, num_yaws: placement candidates per support surface (metres, yaws).
-        human_grid_step: lattice step of the human candidates C (same ``num_yaws``).
+        human_grid_step: lattice step of the human candidates C.
+        human_yaws: yaws per place of the human candidates C; None: ``num_yaws`` (the
+            placements' count; :attr:`human_num_yaws` is the one in use).
         mode_radius: neighbourhood radius of the answer's mode, metres.
         new_humans: how the chain engines' (z, y) update offers an object a new human:
             ``"auxiliary"`` (m draws from B_h, Algorithm 8) or ``"integrated"`` (summed
@@ -74,6 +79,11 @@ class ArrangementSettings:
             class's objects ignore the humans); the key ``"*"`` sets the weight of the
             classes not named; unnamed classes have w = 1. A name that is no learned
             class of the model is an error when it arranges.
+        psi_normaliser: what psi_ho is a distribution over at test (:data:`PSI_NORMALISERS`):
+            ``"space"``, 3D space (the model notes' density; the default), or
+            ``"placements"``, the placements the room offers: each object's psi at a
+            candidate human c divided by Z(c), the sum of psi over its category's candidate
+            placements in the room (the chain engines only; an ablation).
     """
 
     num_sweeps: int = 40
@@ -81,9 +91,11 @@ class ArrangementSettings:
     grid_step: float = 0.1
     num_yaws: int = 8
     human_grid_step: float = 0.25
+    human_yaws: int | None = None
     mode_radius: float = 0.25
     new_humans: str = NEW_HUMANS[0]
     human_weights: tuple[tuple[str, float], ...] = ()
+    psi_normaliser: str = "space"
 
     def __post_init__(self) -> None:
         if not (isinstance(self.num_sweeps, int) and isinstance(self.burn_in, int)
@@ -92,10 +104,18 @@ class ArrangementSettings:
             raise ValueError(f"need integers 0 <= burn_in < num_sweeps, got "
                              f"burn_in={self.burn_in!r}, num_sweeps={self.num_sweeps!r}")
         check_int("num_yaws", self.num_yaws, 1)
+        if self.human_yaws is not None:
+            check_int("human_yaws", self.human_yaws, 1)
         for key in ("grid_step", "human_grid_step", "mode_radius"):
             check_positive(key, getattr(self, key))
         check_choice("new_humans", self.new_humans, NEW_HUMANS)
+        check_choice("psi_normaliser", self.psi_normaliser, PSI_NORMALISERS)
         object.__setattr__(self, "human_weights", check_weights(self.human_weights))
+
+    @property
+    def human_num_yaws(self) -> int:
+        """Yaws per place of the human candidates C (:attr:`human_yaws` or ``num_yaws``)."""
+        return self.num_yaws if self.human_yaws is None else self.human_yaws
 
     def class_weights(self, classes: Sequence[str]) -> list[float] | None:
         """The weight of each of ``classes`` (:attr:`human_weights`), or None when all are 1.
@@ -239,7 +259,7 @@ class ArrangementResult:
             :func:`~ilcrf_pyro.inference.chain.log_joint`), the engine's ``num_chains``
             chains one after the other; (svi) the ELBO of each step.
         human_candidates: (engines with humans) the candidate set C the humans were
-            drawn from (``human_grid_step``, ``num_yaws`` of the model's settings).
+            drawn from (``human_grid_step``, ``human_num_yaws`` of the model's settings).
     """
 
     placements: list[ArrangedObject]
@@ -361,6 +381,7 @@ def _answer(category: str, candidates: PlacementCandidates, chosen: int,
 
 
 __all__ = [
+    "PSI_NORMALISERS",
     "SHARED_CLASS",
     "ArrangedObject",
     "ArrangementResult",

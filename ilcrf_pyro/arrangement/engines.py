@@ -38,7 +38,7 @@ The chain of an arrangement task (:func:`chain_nodes`): the objects to place are
 (all of them with a shared affordance or without humans) is a *fixed* node, with its own
 z and h but a placement that is never resampled. Other objects are no nodes, but they
 still block placements (they are obstacles of the candidates). The humans get the room's
-candidate set C (``human_grid_step``, ``num_yaws``).
+candidate set C (``human_grid_step``, ``human_yaws`` or else ``num_yaws``).
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ from typing import TYPE_CHECKING, ClassVar, NamedTuple
 import numpy as np
 import torch
 
-from ilcrf_pyro.affordances import AffordanceParams, AffordancePrior
+from ilcrf_pyro.affordances import AffordanceParams, AffordancePrior, log_psi_mass
 from ilcrf_pyro.arrangement.algorithm import (
     SHARED_CLASS,
     ArrangementTask,
@@ -58,9 +58,13 @@ from ilcrf_pyro.arrangement.algorithm import (
 )
 from ilcrf_pyro.arrangement.baselines import obj_densities, uniform_density
 from ilcrf_pyro.arrangement.context import ObjectContext
-from ilcrf_pyro.arrangement.placements import PlacementCandidates, to_placements
+from ilcrf_pyro.arrangement.placements import (
+    PlacementCandidates,
+    placement_candidates,
+    to_placements,
+)
 from ilcrf_pyro.checks import check_fraction, check_int, check_positive
-from ilcrf_pyro.humans import human_candidates
+from ilcrf_pyro.humans import HumanCandidates, human_candidates
 from ilcrf_pyro.inference import PHASES, Chain, GibbsProblem, init_state
 from ilcrf_pyro.inference.stock import StockProblem, run_nuts, run_svi
 from ilcrf_pyro.learning import object_tensors
@@ -119,14 +123,56 @@ def chain_nodes(task: ArrangementTask, context: ObjectContext | None) -> ChainNo
                                + log_priors, dtype=dtype, device=device)
     # a model without humans ignores B_h, its draws (and so its random stream) included
     options = model.affordances.candidate_options if humans.has_humans else {}
-    humans_set = (human_candidates(scene, settings.human_grid_step, settings.num_yaws,
+    humans_set = (human_candidates(scene, settings.human_grid_step, settings.human_num_yaws,
                                    **options, dtype=dtype, device=device)
                   if task.humans is None else task.humans.to(device, dtype))
+    theta = theta.to(device)
+    log_normaliser = None
+    if settings.psi_normaliser == "placements" and humans.has_humans:
+        log_normaliser = placement_normaliser(task, fixed, omega, humans_set, theta)
     problem = GibbsProblem(humans_set, prior=prior.to(device, dtype), humans=humans,
                            alpha_psi=1.0, omega_mode="fixed", placements=placements,
                            affordance_density=model.spec.affordance_density,
-                           new_humans=settings.new_humans)
-    return ChainNodes(problem, position, yaw, omega, theta.to(device), node_categories)
+                           new_humans=settings.new_humans, log_normaliser=log_normaliser)
+    return ChainNodes(problem, position, yaw, omega, theta, node_categories)
+
+
+def placement_normaliser(task: ArrangementTask, fixed: list, omega: torch.Tensor,
+                         humans: HumanCandidates, theta: AffordanceParams) -> torch.Tensor:
+    """``(N, C)``: log Z_i(c), the log of psi_{omega_i}'s mass on the placements that the
+    room offers node i's category, at every candidate human c
+    (``psi_normaliser = "placements"``; :func:`~ilcrf_pyro.affordances.log_psi_mass`).
+
+    A requested category's places are its candidates of the task (for its fixed objects
+    too); another fixed object's category's are its candidates in the room without that
+    category's objects, or, where the room offers it no support surface, those objects'
+    own places. Nodes of one category share a row.
+    """
+    settings, reference, yaw = task.settings, humans.reference_points(), humans.yaw
+    dtype, density = reference.dtype, task.model.spec.affordance_density
+    categories = [obj.category for obj in fixed] + task.categories
+    rows: dict[str, torch.Tensor] = {}
+    for i, category in enumerate(categories):
+        if category in rows:
+            continue
+        if category in task.categories:
+            places = task.candidates[task.categories.index(category)]
+            position, place_yaw = places.position, places.yaw
+        else:
+            own = [obj for obj in fixed if obj.category == category]
+            try:
+                places = placement_candidates(
+                    task.scene, category, task.model.support, grid_step=settings.grid_step,
+                    num_yaws=settings.num_yaws, exclude=[obj.id for obj in own])
+                position, place_yaw = places.position, places.yaw
+            except ValueError:  # no support surface for it in this room
+                position = np.array([obj.position for obj in own], dtype=float)
+                place_yaw = np.array([obj.yaw for obj in own], dtype=float)
+        rows[category] = log_psi_mass(
+            torch.as_tensor(position, dtype=dtype, device=reference.device),
+            torch.as_tensor(place_yaw, dtype=dtype, device=reference.device), reference, yaw,
+            theta, int(omega[i]), density=density)
+    return torch.stack([rows[category] for category in categories]).to(dtype)
 
 
 def kept_sweeps(num_sweeps: int, burn_in: int, num_crfs: int | None) -> range | list[int]:
@@ -344,6 +390,10 @@ class _Stock(Engine):
 
     def check(self, spec: ModelSpec) -> None:
         _check_scores(self, spec)
+        if spec.arrangement.psi_normaliser != "space":
+            raise ValueError(f"engine {self.name!r}: psi_normaliser = "
+                             f"{spec.arrangement.psi_normaliser!r} is an option of the chain "
+                             "engines (gibbs, mix) only")
 
     def problem(self, task: ArrangementTask) -> StockProblem:
         """The task as the stock model sees it."""

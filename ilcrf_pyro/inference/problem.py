@@ -111,6 +111,12 @@ class GibbsProblem:
         affordance_density: the form of psi_ho, ``"location"`` (the model) or
             ``"features"`` (an ablation; :mod:`ilcrf_pyro.affordances`).
         new_humans: how the blocked (z, y) update offers a new human (:data:`NEW_HUMANS`).
+        log_normaliser: ``(N, C)`` log Z_i(c) subtracted from every log psi of object i at
+            candidate c, or None (psi is a density over space, the model). The arrangement
+            option ``psi_normaliser = "placements"`` sets it to the log of the sum of
+            psi_{omega_i}(y | c) over the placements y that the room offers object i's
+            category, so that psi is a distribution over those placements; Theta must
+            then stay fixed (``omega_mode = "fixed"``, no Theta update).
     """
 
     candidates: HumanCandidates
@@ -124,6 +130,7 @@ class GibbsProblem:
     placements: Placements | None = None
     affordance_density: str = DEFAULT_DENSITY
     new_humans: str = NEW_HUMANS[0]
+    log_normaliser: Tensor | None = None
     reference: Tensor = field(init=False, repr=False)
     human_yaw: Tensor = field(init=False, repr=False)
     log_base: Tensor | None = field(init=False, repr=False)
@@ -141,6 +148,15 @@ class GibbsProblem:
         check_density(self.affordance_density)
         check_choice("new_humans", self.new_humans, NEW_HUMANS)
         object.__setattr__(self, "reference", self.candidates.reference_points())
+        if self.log_normaliser is not None:
+            if self.log_normaliser.ndim != 2 or self.log_normaliser.shape[1] != len(
+                    self.candidates):
+                raise ValueError(f"log_normaliser must be (N, C) with C = "
+                                 f"{len(self.candidates)} candidates, got "
+                                 f"{tuple(self.log_normaliser.shape)}")
+            if self.omega_mode != "fixed":
+                raise ValueError(f"log_normaliser needs omega_mode='fixed' (its rows are "
+                                 f"per object under its type), got {self.omega_mode!r}")
         object.__setattr__(self, "human_yaw", self.candidates.yaw)
         # ``(C,)`` log B_h where it is not uniform; None: uniform (it cancels in every
         # conditional, and the log joint adds -log C per human slot)

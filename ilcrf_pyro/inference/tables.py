@@ -60,9 +60,24 @@ def build_tables(problem: GibbsProblem, obj_position: Tensor, obj_yaw: Tensor,
                                     ).permute(2, 0, 1).contiguous()
         return None, type_tables
     if 2 * table_bytes <= TABLE_BUDGET_BYTES:
-        return log_psi_table(obj_position, obj_yaw, problem.reference, problem.human_yaw,
-                             theta, types=omega, density=problem.affordance_density), None
+        return normalised(problem, log_psi_table(
+            obj_position, obj_yaw, problem.reference, problem.human_yaw, theta, types=omega,
+            density=problem.affordance_density)), None
     return None, None
+
+
+def normalised(problem: GibbsProblem, rows: Tensor, objects: Tensor | None = None,
+               candidates: Tensor | None = None) -> Tensor:
+    """``rows`` (log psi of ``objects`` at ``candidates``, default all N and all C) minus
+    the problem's ``log_normaliser`` at those entries; ``rows`` itself without one."""
+    log_z = problem.log_normaliser
+    if log_z is None:
+        return rows
+    if objects is not None:
+        log_z = log_z[objects]
+    if candidates is not None:
+        log_z = log_z[:, candidates]
+    return rows - log_z.to(rows)
 
 
 def has_no_table(state: GibbsState) -> bool:
@@ -74,10 +89,10 @@ def recomputed_rows(state: GibbsState, objects: Tensor, candidates: Tensor) -> T
     """``(n, Q)``: log psi of ``objects`` ``(n,)`` under their types at ``candidates`` ``(Q,)``,
     from the geometry (:func:`~ilcrf_pyro.affordances.log_psi_table`)."""
     problem = state.problem
-    return log_psi_table(state.obj_position[objects], state.obj_yaw[objects],
-                         problem.reference[candidates], problem.human_yaw[candidates],
-                         state.theta, types=state.omega[objects],
-                         density=problem.affordance_density)
+    return normalised(problem, log_psi_table(
+        state.obj_position[objects], state.obj_yaw[objects], problem.reference[candidates],
+        problem.human_yaw[candidates], state.theta, types=state.omega[objects],
+        density=problem.affordance_density), objects, candidates)
 
 
 def object_table(state: GibbsState) -> Tensor:
@@ -89,9 +104,9 @@ def object_table(state: GibbsState) -> Tensor:
         return state.log_psi
     if has_no_table(state):
         problem = state.problem
-        return log_psi_table(state.obj_position, state.obj_yaw, problem.reference,
-                             problem.human_yaw, state.theta, types=state.omega,
-                             density=problem.affordance_density)
+        return normalised(problem, log_psi_table(
+            state.obj_position, state.obj_yaw, problem.reference, problem.human_yaw,
+            state.theta, types=state.omega, density=problem.affordance_density))
     return _flat_type_tables(state).index_select(0, _type_rows(state))
 
 
@@ -132,8 +147,12 @@ def psi_at_humans(state: GibbsState) -> Tensor:
     if state.log_psi is not None:
         return state.log_psi.gather(1, candidate[:, None]).squeeze(1)
     if has_no_table(state):
-        return affordance_log_density(human_features(state), state.theta, types=state.omega,
-                                      density=state.problem.affordance_density)
+        values = affordance_log_density(human_features(state), state.theta,
+                                        types=state.omega,
+                                        density=state.problem.affordance_density)
+        log_z = state.problem.log_normaliser
+        return values if log_z is None else values - log_z.gather(
+            1, candidate[:, None]).squeeze(1).to(values)
     return _flat_type_tables(state)[_type_rows(state), candidate]
 
 
@@ -264,9 +283,10 @@ def moved_rows(state: GibbsState, movable: Tensor, position: Tensor, yaw: Tensor
     if has_no_table(state):
         return None, None
     if type_tables is None:
-        return table.index_copy(0, movable, log_psi_table(
+        return table.index_copy(0, movable, normalised(problem, log_psi_table(
             position[movable], yaw[movable], problem.reference, problem.human_yaw,
-            state.theta, types=state.omega[movable], density=problem.affordance_density)), None
+            state.theta, types=state.omega[movable], density=problem.affordance_density),
+            movable)), None
     type_tables = type_tables.clone()
     type_tables[:, movable] = log_psi_table(position[movable], yaw[movable], problem.reference,
                                             problem.human_yaw, state.theta,
@@ -276,6 +296,6 @@ def moved_rows(state: GibbsState, movable: Tensor, position: Tensor, yaw: Tensor
 
 
 __all__ = ["SUMS_BUDGET_BYTES", "TABLE_BUDGET_BYTES", "build_tables", "has_no_table",
-           "human_row_sums", "human_sums_at", "moved_rows", "object_entries", "object_table",
-           "psi_at_humans", "recomputed_rows", "sample_summed_rows", "sums_chunk",
-           "table_columns"]
+           "human_row_sums", "human_sums_at", "moved_rows", "normalised", "object_entries",
+           "object_table", "psi_at_humans", "recomputed_rows", "sample_summed_rows",
+           "sums_chunk", "table_columns"]

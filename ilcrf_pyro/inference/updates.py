@@ -254,6 +254,9 @@ def update_theta(state: GibbsState, generator: torch.Generator) -> tuple[GibbsSt
     deterministic) and kept for the common signature.
     """
     del generator
+    if state.problem.log_normaliser is not None:
+        raise ValueError("update_theta: the problem's log_normaliser was computed under the "
+                         "current Theta; a chain that updates Theta cannot keep it")
     theta = map_theta(state.problem.prior, [human_features(state)], [state.omega],
                       state.theta.num_types)
     return with_theta(state, theta), StepInfo(num_types=state.num_types)
@@ -445,6 +448,8 @@ def update_zy(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState
                                          problem.human_yaw[known][:, None])
             rows = affordance_log_density(features, state.theta, types=state.omega[i],
                                           density=problem.affordance_density)
+            if problem.log_normaliser is not None:
+                rows = rows - problem.log_normaliser[i, known][:, None].to(rows)
             if integrated:
                 rows = torch.cat([rows, marginals[i][None]])
             log_w = log_prior[:, None] + rows + log_w[None]
@@ -549,6 +554,8 @@ def new_human_log_marginal(state: GibbsState, objects: Tensor) -> Tensor:
                                   placements.yaw[i, start:stop], problem.reference,
                                   problem.human_yaw, state.theta, types=types[:stop - start],
                                   density=problem.affordance_density)
+            if problem.log_normaliser is not None:
+                table = table - problem.log_normaliser[i].to(table)
             out[i, start:stop] = torch.logsumexp(table + log_base.to(table), 1)
         out[i] = out[i].masked_fill(~placements.valid[i], -math.inf)
         done.append(i)
@@ -570,6 +577,8 @@ def _new_human_given(state: GibbsState, i: int, y: int, generator: torch.Generat
     log_w = log_psi_table(placements.position[i, y][None], placements.yaw[i, y][None],
                           problem.reference, problem.human_yaw, state.theta,
                           types=state.omega[i][None], density=problem.affordance_density)
+    if problem.log_normaliser is not None:
+        log_w = log_w - problem.log_normaliser[i].to(log_w)
     if problem.log_base is not None:
         log_w = log_w + problem.log_base.to(log_w)
     return int(sample_rows(log_w, generator)[0])
@@ -585,6 +594,8 @@ def placement_log_weights(state: GibbsState, objects: Tensor) -> Tensor:
                                  problem.reference[candidate], problem.human_yaw[candidate])
     log_w = affordance_log_density(features, state.theta, types=state.omega[objects][:, None],
                                    density=problem.affordance_density)
+    if problem.log_normaliser is not None:
+        log_w = log_w - problem.log_normaliser[objects].gather(1, candidate).to(log_w)
     return log_w.masked_fill(~placements.valid[objects], -math.inf)
 
 

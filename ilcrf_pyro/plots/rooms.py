@@ -232,7 +232,7 @@ def plot_arrangement(scene: Scene, result, ax=None, *, humans: HumanCandidates |
     ``scene`` (furniture, the objects already there), then per placed object its
     placement heatmap in its category colour (opacity ~ density) and its answer as a
     star, then (given ``humans``, the candidate set the chain used:
-    ``human_candidates(scene, human_grid_step, num_yaws)`` with :func:`arrange`'s
+    ``human_candidates(scene, human_grid_step, human_num_yaws)`` with :func:`arrange`'s
     arguments) the sampled humans (:func:`plot_sampled_humans`). Returns the Axes.
     """
     _check_result(result)
