@@ -203,6 +203,22 @@ def test_psi_normalised_over_the_rooms_placements(model, living_room):
     for i in range(len(categories)):
         np.testing.assert_array_equal(a.density[i], b.density[i])
         assert not np.allclose(a.density[i], default.density[i])
+    # a fixed category that the room offers no support surface: its objects' own places
+    bare = dataclasses.replace(living_room, furniture=tuple(
+        f for f in living_room.furniture if f.category not in {"shelf", "side_table"}))
+    books = [o for o in bare.objects if o.category == "book"]
+    assert books and not set(normed.support.support_types("book")) & {
+        f.category for f in bare.furniture}
+    laptop = [placement_candidates(bare, "laptop", normed.support,
+                                   grid_step=settings.grid_step, num_yaws=settings.num_yaws)]
+    nodes = chain_nodes(ArrangementTask(bare, ["laptop"], laptop, normed), normed.context)
+    row = nodes.categories.index("book")
+    table = log_psi_table(torch.tensor([o.position for o in books], dtype=torch.float32),
+                          torch.tensor([o.yaw for o in books], dtype=torch.float32),
+                          nodes.problem.reference, nodes.problem.human_yaw, nodes.theta,
+                          nodes.omega[row].expand(len(books)))
+    torch.testing.assert_close(nodes.problem.log_normaliser[row],
+                               torch.logsumexp(table.double(), 0).float(), rtol=1e-5, atol=1e-4)
     with pytest.raises(ValueError, match="psi_normaliser must be one of"):
         model.with_settings(psi_normaliser="floor")
     with pytest.raises(ValueError, match="psi_normaliser = 'placements' is an option of the "
