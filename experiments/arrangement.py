@@ -21,9 +21,12 @@ atomically:
 * ``DIR/table3.json``: ``{"partially_filled": {name: {"location_m", "location_std",
   "height_m", "height_std", "per_fold"}}, "empty": {...}, "settings": {...},
   "variants": {name: every setting of its model}, "folds": [...], "categories": {...},
-  "ratios": {...}, "seconds": ...}``;
+  "ratios": {...}, "per_category": {scenario: {name: {category: {"location_m",
+  "height_m", "objects"}}}}, "seconds": ...}`` (per category: the mean over its predicted
+  objects, each against the nearest true instance of its type);
 * ``DIR/table3.md``: the table in the paper's layout, our numbers first and the
-  paper's (their synthetic rooms) in a second block;
+  paper's (their synthetic rooms) in a second block, then the location error per
+  category;
 * ``DIR/table3.png``: location and height errors per variant and scenario;
 * ``DIR/predictions.json``: per variant, every task's room, fold, categories,
   predicted and true positions and errors;
@@ -79,6 +82,7 @@ from ilcrf_pyro.arrangement.evaluation import (
     HumanTermsChosen,
     OracleHumans,
     Tuned,
+    category_errors,
     cross_validate,
     paired_comparison,
 )
@@ -204,7 +208,8 @@ def run(args: argparse.Namespace) -> dict:
     table = result["table"]
     paired = (paired_comparison(result["predictions"], "ilcrf")
               if "ilcrf" in result["predictions"] else {})
-    summary = {**table, "ratios": ratios(table), "paired": paired, "seconds": round(seconds, 1),
+    summary = {**table, "ratios": ratios(table), "paired": paired,
+               "per_category": per_category(result["predictions"]), "seconds": round(seconds, 1),
                "settings": {**experiment, "workers": args.workers,
                             "scheduler": args.scheduler or os.environ.get(SCHEDULER_ENV)},
                "variants": {v.name: variant_settings(v) for v in variants},
@@ -295,6 +300,42 @@ def ratios(table: dict) -> dict:
     return out
 
 
+def per_category(predictions: dict) -> dict:
+    """``{scenario: {model: {category: {"location_m", "height_m", "objects"}}}}``: each
+    model's errors per category, the mean over its predicted objects
+    (:func:`~ilcrf_pyro.arrangement.evaluation.category_errors`)."""
+    out: dict = {}
+    for scenario in SCENARIOS:
+        for name, rows in predictions.items():
+            errors = category_errors([row for row in rows if row["scenario"] == scenario])
+            out.setdefault(scenario, {})[name] = {
+                cat: {"location_m": location / count, "height_m": height / count,
+                      "objects": count}
+                for cat, (location, height, count) in sorted(errors.items())}
+    return out
+
+
+def category_markdown(rows: dict) -> list[str]:
+    """The location error per category (rows) and model (columns), per scenario."""
+    lines = []
+    for scenario, models in rows.items():
+        names = list(models)
+        categories = sorted({cat for errors in models.values() for cat in errors})
+        if not categories:
+            continue
+        lines += [f"## Location error (m) per category, {scenario.replace('_', ' ')}", "",
+                  "Mean over the category's predicted objects (objects in brackets).", "",
+                  "| category | " + " | ".join(names) + " |",
+                  "|---|" + "---|" * len(names)]
+        for cat in categories:
+            cells = [f"{models[n][cat]['location_m']:.2f}" if cat in models[n] else "n/a"
+                     for n in names]
+            count = next(models[n][cat]["objects"] for n in names if cat in models[n])
+            lines.append(f"| {cat} ({count}) | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
 def markdown(summary: dict) -> str:
     s = summary["settings"]
     lines = [f"# Table 3: arrangement ({s['dataset']}, {s['rooms']} rooms, {s['num_rooms']} "
@@ -322,7 +363,8 @@ def markdown(summary: dict) -> str:
     for name, (partial, empty) in PAPER_TABLE3.items():
         lines.append(f"| {name} | {partial[0]:.2f} / {partial[1]:.2f} | "
                      f"{empty[0]:.2f} / {empty[1]:.2f} |")
-    lines += ["", f"Run time: {summary['seconds']} s."]
+    lines += ["", *category_markdown(summary.get("per_category", {})),
+              f"Run time: {summary['seconds']} s."]
     return "\n".join(lines) + "\n"
 
 

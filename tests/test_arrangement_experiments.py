@@ -148,11 +148,26 @@ def test_table3_quick_on_thor_is_complete_and_finite(tmp_path):
         assert set(summary["paired"][scenario]) == set(PAPER_VARIANTS) - {"ilcrf"}
         for row in summary["paired"][scenario].values():
             assert row["n"] > 0 and 0.0 <= row["p_location"] <= 1.0
+    predictions = json.loads((tmp_path / "predictions.json").read_text())
+    for scenario in SCENARIOS:  # per category: the mean over its predicted objects
+        assert list(summary["per_category"][scenario]) == list(PAPER_VARIANTS)
+        rows = [r for r in predictions["ilcrf"] if r["scenario"] == scenario]
+        errors = summary["per_category"][scenario]["ilcrf"]
+        assert sum(e["objects"] for e in errors.values()) == sum(
+            len(r["categories"]) for r in rows)
+    # a partially filled task places one category: its error is that category's mean
+    rows = [r for r in predictions["ilcrf"] if r["scenario"] == "partially_filled"]
+    for cat, error in summary["per_category"]["partially_filled"]["ilcrf"].items():
+        tasks = [r for r in rows if r["categories"][0] == cat]
+        assert error["objects"] == sum(len(r["categories"]) for r in tasks)
+        assert error["location_m"] == pytest.approx(  # the rows' positions are rounded
+            sum(r["location_m"] * len(r["categories"]) for r in tasks) / error["objects"],
+            abs=1e-3)
     markdown = (tmp_path / "table3.md").read_text()
     assert "| ilcrf |" in markdown and "1.33 / 0.09" in markdown  # ours, then the paper's
+    assert "## Location error (m) per category, partially filled" in markdown
     assert "ILCRF against each variant, task by task" in markdown
     assert (tmp_path / "table3.png").read_bytes()[:4] == b"\x89PNG"
-    predictions = json.loads((tmp_path / "predictions.json").read_text())
     assert set(predictions) == set(PAPER_VARIANTS)
     for row in predictions["ilcrf"]:
         assert len(row["predicted"]) == len(row["truth"]) == len(row["categories"])
