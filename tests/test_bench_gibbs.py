@@ -166,15 +166,20 @@ def test_sample_summed_rows_draws_softmax_of_the_sums(bench, monkeypatch, storag
                                / expected[keep].sum()).pvalue > 1e-4, row
 
 
-@pytest.mark.parametrize("omega_mode", ["types", "fixed"])
-def test_chain_without_tables_equals_the_chain_with_them(bench, monkeypatch, omega_mode):
+@pytest.mark.parametrize(("omega_mode", "normalised"),
+                         [("types", False), ("fixed", False), ("fixed", True)])
+def test_chain_without_tables_equals_the_chain_with_them(bench, monkeypatch, omega_mode,
+                                                         normalised):
     """Beyond TABLE_BUDGET_BYTES the state keeps no table and recomputes rows: same seed,
-    same chain (z, h, omega, log joint) as with the stored tables."""
+    same chain (z, h, omega, log joint) as with the stored tables, with a normaliser of
+    psi (``GibbsProblem.log_normaliser``) too."""
     from dataclasses import replace
 
     def run():
         problem, position, yaw, theta, omega = bench.make_problem(20, 5000, seed=1)
-        problem = replace(problem, omega_mode=omega_mode)
+        log_z = (torch.rand(20, 5000, generator=torch.Generator().manual_seed(4),
+                            dtype=position.dtype) * 3.0 if normalised else None)
+        problem = replace(problem, omega_mode=omega_mode, log_normaliser=log_z)
         generator = torch.Generator().manual_seed(1)
         state = chain.init_state(problem, position, yaw, theta, omega, generator)
         out = []
