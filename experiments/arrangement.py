@@ -28,6 +28,7 @@ atomically:
   paper's (their synthetic rooms) in a second block, then the location error per
   category;
 * ``DIR/table3.png``: location and height errors per variant and scenario;
+* ``DIR/per_category.png``: the location error per category and variant, per scenario;
 * ``DIR/predictions.json``: per variant, every task's room, fold, categories,
   predicted and true positions and errors;
 * ``DIR/tasks/<fold, model, seed>.json``: each task's result (for ``--resume``).
@@ -221,6 +222,7 @@ def run(args: argparse.Namespace) -> dict:
     atomic_write_text(out / "table3.md", markdown(summary))
     atomic_write_text(out / "predictions.json", json.dumps(result["predictions"]) + "\n")
     save_figure(figure(table), out / "table3.png")
+    save_figure(category_figure(summary["per_category"]), out / "per_category.png")
     return summary
 
 
@@ -428,6 +430,32 @@ def figure(table: dict):
         ax.set_ylabel(label)
     axes[0].legend()
     fig.suptitle("Arrangement errors per variant (mean and std over folds)")
+    return fig
+
+
+def category_figure(rows: dict):
+    """Heatmaps of the location error per category (rows) and model (columns), one per
+    scenario, each cell annotated (m); a category a model did not place is blank."""
+    fig, axes = plt.subplots(1, len(rows), figsize=(6.5 * len(rows), 7.5), squeeze=False)
+    top = max([e["location_m"] for models in rows.values() for errors in models.values()
+               for e in errors.values()], default=1.0)
+    for ax, (scenario, models) in zip(axes[0], rows.items(), strict=True):
+        names = list(models)
+        categories = sorted({cat for errors in models.values() for cat in errors})
+        grid = np.array([[models[n][cat]["location_m"] if cat in models[n] else np.nan
+                          for n in names] for cat in categories]).reshape(len(categories),
+                                                                          len(names))
+        image = ax.imshow(grid, cmap="viridis_r", vmin=0.0, vmax=top, aspect="auto")
+        for (r, c), value in np.ndenumerate(grid):
+            if np.isfinite(value):
+                ax.text(c, r, f"{value:.2f}", ha="center", va="center", fontsize=6,
+                        color="white" if value > 0.5 * top else "black")
+        ax.set_xticks(range(len(names)), names, rotation=60, ha="right", fontsize=7)
+        ax.set_yticks(range(len(categories)), categories, fontsize=8)
+        ax.set_title(scenario.replace("_", " "))
+        fig.colorbar(image, ax=ax, shrink=0.6, label="location error (m)")
+    fig.suptitle("Location error per category (mean over the category's objects)")
+    fig.tight_layout()
     return fig
 
 

@@ -168,6 +168,7 @@ def test_table3_quick_on_thor_is_complete_and_finite(tmp_path):
     assert "## Location error (m) per category, partially filled" in markdown
     assert "ILCRF against each variant, task by task" in markdown
     assert (tmp_path / "table3.png").read_bytes()[:4] == b"\x89PNG"
+    assert (tmp_path / "per_category.png").read_bytes()[:4] == b"\x89PNG"
     assert set(predictions) == set(PAPER_VARIANTS)
     for row in predictions["ilcrf"]:
         assert len(row["predicted"]) == len(row["truth"]) == len(row["categories"])
