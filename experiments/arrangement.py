@@ -4,7 +4,7 @@
         [--models chance,obj,...] [--folds 5] [--rooms main|apartments] [--types paper|all]
         [--workers N | --serial | --scheduler tcp://HOST:PORT] [--resume] [--seed S] [--quick]
         [--no-oracle] [--set KEY=VALUE ...] [--tune KEY=V1,V2 ...] [--tune-models ilcrf_h,ilcrf]
-        [--choose-human-terms ilcrf,...]
+        [--choose-human-terms ilcrf,...] [--seeds S1,S2,... [--seed-learning]]
 
 Cross-validates every variant of ``models/`` (default: the paper's nine) by room
 (:func:`ilcrf_pyro.arrangement.evaluation.cross_validate`) in the two scenarios,
@@ -59,6 +59,13 @@ THOR rooms: ``main`` = the living rooms, bedrooms and kitchens; ``apartments`` =
 RoboTHOR apartments. ``--types paper`` arranges the paper's 19 categories;
 ``all`` every small-object type with at least 20 instances in the rooms.
 ``--quick``: a few rooms, 2 folds, short chains (under 2 minutes).
+
+``--seeds S1,S2,...``: replicates, one task per (fold, model, seed); a fold's errors are
+the mean over the seeds (``per_seed`` in each row of ``table3.json``, a table in
+``table3.md``), and the paired tests pair each task's errors averaged over the seeds.
+The seeds seed the arrangement chains; with ``--seed-learning`` they seed the learning
+chains too (``[learning] seed``), so that a replicate is a whole fit. The folds are cut
+with ``--seed`` either way.
 """
 
 from __future__ import annotations
@@ -190,8 +197,10 @@ def run(args: argparse.Namespace) -> dict:
         variants = [HumanTermsChosen(v) if v.name in chosen else v for v in variants]
     types = evaluated_types(rooms, args.types)
     folds = 2 if args.quick else args.folds
+    seeds = replicate_seeds(args.seeds, args.seed)
     experiment = {"dataset": args.dataset, "rooms": args.rooms, "types": args.types,
                   "num_rooms": len(rooms), "folds": folds, "seed": args.seed,
+                  "seeds": seeds, "seed_learning": args.seed_learning,
                   "quick": args.quick, **settings,
                   **({"tune": {"grid": grid, "models": tuned, "inner_folds": Tuned.inner_folds}}
                      if grid else {}),
@@ -203,6 +212,7 @@ def run(args: argparse.Namespace) -> dict:
                            resume=args.resume)
     start = time.perf_counter()
     result = cross_validate(variants, rooms, num_folds=folds, types=types, seed=args.seed,
+                            seeds=seeds, seed_learning=args.seed_learning,
                             workers=args.workers, scheduler=args.scheduler,
                             results_dir=tasks, resume=args.resume, progress=not args.quick)
     seconds = time.perf_counter() - start
@@ -224,6 +234,19 @@ def run(args: argparse.Namespace) -> dict:
     save_figure(figure(table), out / "table3.png")
     save_figure(category_figure(summary["per_category"]), out / "per_category.png")
     return summary
+
+
+def replicate_seeds(text: str | None, seed: int) -> list[int]:
+    """The seeds of ``--seeds`` (comma-separated integers), or ``[seed]``."""
+    if text is None:
+        return [seed]
+    try:
+        seeds = [int(value) for value in text.split(",")]
+    except ValueError:
+        raise ValueError(f"--seeds must be comma-separated integers, got {text!r}") from None
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds must be distinct, got {text!r}")
+    return seeds
 
 
 def variant_settings(variant) -> dict:
@@ -351,10 +374,12 @@ def markdown(summary: dict) -> str:
         cells = []
         for scenario in SCENARIOS:
             r = {k: ("n/a" if v is None else f"{v:.2f}")
-                 for k, v in summary[scenario][name].items() if k != "per_fold"}
+                 for k, v in summary[scenario][name].items()
+                 if k not in ("per_fold", "per_seed")}
             cells.append(f"{r['location_m']} +- {r['location_std']} / "
                          f"{r['height_m']} +- {r['height_std']}")
         lines.append(f"| {name} | {cells[0]} | {cells[1]} |")
+    lines += seed_markdown(summary)
     lines += ["", "Ratios (ours): " + json.dumps(
         {k: {a: (round(b, 3) if isinstance(b, float) else b) for a, b in v.items()}
          for k, v in summary["ratios"].items()}), "",
@@ -368,6 +393,24 @@ def markdown(summary: dict) -> str:
     lines += ["", *category_markdown(summary.get("per_category", {})),
               f"Run time: {summary['seconds']} s."]
     return "\n".join(lines) + "\n"
+
+
+def seed_markdown(summary: dict) -> list[str]:
+    """With several seeds, each variant's location error per seed (a replicate)."""
+    seeds, learned = summary["settings"]["seeds"], summary["settings"]["seed_learning"]
+    if len(seeds) < 2:
+        return []
+    lines = ["", f"## Per seed ({'chains and learning' if learned else 'chains'} seeded; "
+             "location m, partially filled / empty, mean over folds)", "",
+             "| model | " + " | ".join(str(s) for s in seeds) + " |",
+             "|---|" + "---|" * len(seeds)]
+    for name in summary["partially_filled"]:
+        cells = [" / ".join("n/a" if v is None else f"{v:.2f}" for v in pair)
+                 for pair in zip(*(
+                     [row[0] for row in summary[scenario][name].get("per_seed", [])]
+                     for scenario in SCENARIOS), strict=True)]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def paired_markdown(paired: dict) -> list[str]:
@@ -467,7 +510,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--folds", type=int, default=5)
     parser.add_argument("--rooms", choices=("main", "apartments"), default="main")
     parser.add_argument("--types", choices=("paper", "all"), default="paper")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the folds and (without --seeds) of the chains")
+    parser.add_argument("--seeds", default=None, metavar="S1,S2,...",
+                        help="replicates: one task per seed of the chains (default: --seed); "
+                             "a fold's errors are averaged over them, and the paired tests "
+                             "pair each task's mean over the seeds")
+    parser.add_argument("--seed-learning", action="store_true",
+                        help="each seed of --seeds also seeds the learning ([learning] seed)")
     parser.add_argument("--quick", action="store_true", help="few rooms, short chains")
     parser.add_argument("--no-oracle", action="store_true",
                         help="synthetic: skip the rows with the occupants as the humans")

@@ -26,12 +26,14 @@ from ilcrf_pyro.arrangement.evaluation import (
     Tuned,
     category_errors,
     cross_validate,
+    evaluate_fold,
     fold_means,
     folds,
     paired_comparison,
     placement_errors,
     score,
     tasks,
+    with_learning_seed,
 )
 from ilcrf_pyro.data import make_synthetic
 from ilcrf_pyro.data.synthetic import make_synthetic_rooms
@@ -177,6 +179,31 @@ def test_table3_quick_on_thor_is_complete_and_finite(tmp_path):
     assert {row["room"] for row in predictions["ilcrf"]} <= test_rooms
 
 
+def test_table3_seeds_are_replicates(tmp_path):
+    """--seeds runs every (fold, model) once per seed and reports each seed's row;
+    --seed-learning is recorded; a bad list is a one-line error."""
+    done, _ = run_script("arrangement.py", "--dataset", "synthetic", "--out", str(tmp_path),
+                         "--quick", "--models", "chance,crf", "--seeds", "0,4",
+                         "--seed-learning", "--workers", "1")
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((tmp_path / "table3.json").read_text())
+    assert summary["settings"]["seeds"] == [0, 4] and summary["settings"]["seed_learning"]
+    for scenario in SCENARIOS:
+        row = summary[scenario]["crf"]
+        assert len(row["per_seed"]) == 2
+        assert row["location_m"] == pytest.approx(
+            sum(loc for loc, _ in row["per_seed"]) / 2, abs=1e-4)
+    predictions = json.loads((tmp_path / "predictions.json").read_text())
+    assert {r["seed"] for r in predictions["crf"]} == {0, 4}
+    markdown = (tmp_path / "table3.md").read_text()
+    assert "## Per seed (chains and learning seeded" in markdown and "| crf | " in markdown
+    done, _ = run_script("arrangement.py", "--dataset", "synthetic", "--out", str(tmp_path),
+                         "--quick", "--seeds", "0,x")
+    assert done.returncode == 2
+    assert "--seeds must be comma-separated integers" in done.stderr
+    assert "Traceback" not in done.stderr
+
+
 def test_table3_bad_model_name_is_one_line(tmp_path):
     done, _ = run_script("arrangement.py", "--dataset", "synthetic", "--out", str(tmp_path),
                          "--quick", "--models", "chance,unicorn")
@@ -236,6 +263,56 @@ def test_paired_comparison_pairs_tasks_and_tests_them():
                                       "reference_better_location": None}
     with pytest.raises(ValueError, match="no predictions of 'ilcrf'"):
         paired_comparison({"crf": worse}, "ilcrf")
+    # a task run under several seeds is one pair of the errors averaged over the seeds
+    ours2 = ours + [row(0, f"r{k}", "partially_filled", ["tv"], 1.2 + 0.1 * k, 0.4, seed=1)
+                    for k in range(8)]
+    worse2 = worse[:8] + [row(0, f"r{k}", "partially_filled", ["tv"], 1.1 + 0.3 * k, 0.4,
+                              seed=1) for k in range(8)]
+    twice = paired_comparison({"ilcrf": ours2, "crf": worse2}, "ilcrf")["partially_filled"]
+    mean_diff = np.array([(b0["location_m"] + b1["location_m"] - a0["location_m"]
+                           - a1["location_m"]) / 2 for a0, a1, b0, b1 in zip(
+                              ours2[:8], ours2[8:], worse2[:8], worse2[8:], strict=True)])
+    assert twice["crf"]["n"] == 8
+    assert twice["crf"]["mean_diff_location"] == pytest.approx(mean_diff.mean())
+    assert twice["crf"]["p_location"] == pytest.approx(stats.wilcoxon(mean_diff).pvalue)
+    # only the seeds both variants have count
+    once = paired_comparison({"ilcrf": ours2, "crf": worse[:8]}, "ilcrf")["partially_filled"]
+    assert once["crf"]["mean_diff_location"] == pytest.approx(diff.mean())
+
+
+def test_seeds_with_learning_are_replicates_of_the_whole_fit():
+    """seed_learning: task seed s fits with [learning] seed = s and arranges with chain
+    seed s (evaluate_fold with that seed alone); without it the learning seed stays the
+    variant's. with_learning_seed reaches through every wrapper."""
+    rooms = make_synthetic(4, seed=1)
+    spec = load_model("ilcrf_h", num_sweeps=3, burn_in=1, grid_step=0.4, num_yaws=2,
+                      human_grid_step=0.6, num_iterations=1)
+    seeded = cross_validate([spec], rooms, num_folds=2, seeds=[3],
+                            scenarios=("partially_filled",), progress=False,
+                            seed_learning=True)
+    plain = cross_validate([spec], rooms, num_folds=2, seeds=[3],
+                           scenarios=("partially_filled",), progress=False)
+    assert seeded["seed_learning"] and not plain["seed_learning"]
+    part = folds(rooms, 2, 0)[0]
+    test = [rooms[i] for i in part]
+    train = [room for i, room in enumerate(rooms) if i not in set(part)]
+    known = seeded["categories"][0]
+    direct = evaluate_fold(spec.with_settings(learning={"seed": 3}), train, test,
+                           ["partially_filled"], None, known=known, seed=3)["rows"]
+    first = [{k: v for k, v in r.items() if k not in ("fold", "seed")}
+             for r in seeded["predictions"]["ilcrf_h"] if r["fold"] == 0]
+    assert first == direct
+    assert [r["predicted"] for r in plain["predictions"]["ilcrf_h"]] != \
+        [r["predicted"] for r in seeded["predictions"]["ilcrf_h"]]
+    sets = {room.id: None for room in rooms}
+    for wrapped in (OracleHumans(spec, sets, True), Tuned(spec, ({"alpha_h": 1.0},)),
+                    HumanTermsChosen(spec), Tuned(OracleHumans(spec, sets, False),
+                                                  ({"alpha_h": 1.0},))):
+        inner = with_learning_seed(wrapped, 5)
+        while not isinstance(inner, ModelSpec):
+            inner = inner.spec if isinstance(inner, OracleHumans) else inner.variant
+        assert inner.learning.seed == 5 and type(with_learning_seed(wrapped, 5)) is type(
+            wrapped)
 
 
 def test_oracle_humans_are_given_in_learning_and_at_test(monkeypatch):

@@ -306,7 +306,8 @@ def score(categories: list[str], predicted: np.ndarray, truth: np.ndarray,
 def evaluate_fold(variant: ModelSpec | OracleHumans | Tuned | HumanTermsChosen,
                   train: Sequence[Scene],
                   test: Sequence[Scene], scenarios: Sequence[str], types: Iterable[str] | None,
-                  *, known: Sequence[str] | None = None, seed: int = 0) -> dict:
+                  *, known: Sequence[str] | None = None, seed: int = 0,
+                  learning_seed: int | None = None) -> dict:
     """Fit ``variant`` on ``train``; arrange every task of ``test``.
 
     Args:
@@ -315,6 +316,8 @@ def evaluate_fold(variant: ModelSpec | OracleHumans | Tuned | HumanTermsChosen,
             :class:`HumanTermsChosen`).
         known: the types to evaluate (default: those the fitted variant can place,
             within ``types``).
+        seed: the arrangement chains' seed; learning_seed: the seed of the learning
+            chains (:func:`with_learning_seed`), or None: the variant's own.
 
     Returns ``{"categories": [...], "rows": [{"room", "scenario", "categories",
     "predicted", "truth", "location_m", "height_m"}, ...]}``, for a :class:`Tuned` or
@@ -322,6 +325,8 @@ def evaluate_fold(variant: ModelSpec | OracleHumans | Tuned | HumanTermsChosen,
     "validation": ...}`` (their ``select``).
     """
     torch.set_num_threads(1)
+    if learning_seed is not None:
+        variant = with_learning_seed(variant, learning_seed)
     if isinstance(variant, (Tuned, HumanTermsChosen)):
         chosen, validation = variant.select(train, scenarios, types, known, seed)
         output = evaluate_fold(variant.candidate(chosen), train, test, scenarios, types,
@@ -334,6 +339,16 @@ def evaluate_fold(variant: ModelSpec | OracleHumans | Tuned | HumanTermsChosen,
     evaluated = _evaluated(fitted, types, known)
     return {"categories": sorted(evaluated),
             "rows": arranged_rows(fitted, test, scenarios, evaluated, seed=seed, oracle=oracle)}
+
+
+def with_learning_seed(variant: ModelSpec | OracleHumans | Tuned | HumanTermsChosen,
+                       seed: int) -> ModelSpec | OracleHumans | Tuned | HumanTermsChosen:
+    """``variant`` with ``[learning] seed = seed`` (inside its wrappers too)."""
+    if isinstance(variant, ModelSpec):
+        return variant.with_settings(learning={"seed": seed})
+    if isinstance(variant, OracleHumans):
+        return dataclasses.replace(variant, spec=with_learning_seed(variant.spec, seed))
+    return dataclasses.replace(variant, variant=with_learning_seed(variant.variant, seed))
 
 
 def _evaluated(fitted: FittedModel, types: Iterable[str] | None,
@@ -411,7 +426,8 @@ def cross_validate(variants: Sequence[ModelSpec | OracleHumans | Tuned | HumanTe
                    scheduler: str | None = None,
                    results_dir: str | os.PathLike | None = None, resume: bool = False,
                    progress: bool = True,
-                   common: Callable[[int], Sequence[str]] | None = None) -> dict:
+                   common: Callable[[int], Sequence[str]] | None = None,
+                   seed_learning: bool = False) -> dict:
     """Cross-validate every variant (module docstring).
 
     Args:
@@ -421,6 +437,8 @@ def cross_validate(variants: Sequence[ModelSpec | OracleHumans | Tuned | HumanTe
         types: the types that may be evaluated (default: any placeable).
         seeds: the arrangement chains' seeds, one task per seed (default: ``[seed]``); a
             fold's errors are averaged over them.
+        seed_learning: each task's seed also seeds its learning (``[learning] seed``), so
+            that the seeds are replicates of the whole fit, not of the test chains only.
         common: ``fold -> types`` to evaluate in that fold (default: the types that a
             support model fitted on the fold's training rooms knows, within ``types``);
             the same set for every variant, so that their numbers are comparable.
@@ -454,7 +472,8 @@ def cross_validate(variants: Sequence[ModelSpec | OracleHumans | Tuned | HumanTe
         train = [room for i, room in enumerate(rooms) if i not in set(test_index)]
         known = _common_types(train, types) if common is None else list(common(f))
         jobs += [Task({"fold": f, "model": v.name, "seed": s},
-                      (v, train, test, list(scenarios), types), {"known": known, "seed": s})
+                      (v, train, test, list(scenarios), types),
+                      {"known": known, "seed": s, "learning_seed": s if seed_learning else None})
                  for v in variants for s in seeds]
     report = run_tasks(jobs, evaluate_fold, scheduler=scheduler, workers=workers,
                        results_dir=results_dir, resume=resume, progress=progress,
@@ -488,7 +507,7 @@ def cross_validate(variants: Sequence[ModelSpec | OracleHumans | Tuned | HumanTe
     failures = [{**failure.key, "error": failure.error} for failure in report.failures]
     return {"table": table, "folds": [[rooms[i].id for i in part] for part in parts],
             "categories": categories, "predictions": predictions, "seeds": seeds,
-            "selection": selection, "failures": failures}
+            "seed_learning": seed_learning, "selection": selection, "failures": failures}
 
 
 def paired_comparison(predictions: dict[str, list[dict]], reference: str,
@@ -507,24 +526,36 @@ def paired_comparison(predictions: dict[str, list[dict]], reference: str,
         have, the two-sided Wilcoxon signed-rank p-values (ties at zero dropped; 1.0
         when every pair ties), the mean of other minus reference (positive: the
         reference has the lower error) and the share of tasks where the reference's
-        location error is strictly lower.
+        location error is strictly lower. A task run under several seeds is one pair:
+        each variant's errors averaged over the seeds both variants have.
     """
     def key(row: dict) -> tuple:
-        return (row["fold"], row["seed"], row["room"], row["scenario"],
-                tuple(row["categories"]))
+        return (row["fold"], row["room"], row["scenario"], tuple(row["categories"]))
+
+    def by_task(rows: list[dict]) -> dict:
+        out: dict = {}
+        for row in rows:
+            out.setdefault(key(row), {})[row["seed"]] = row
+        return out
 
     if reference not in predictions:
         raise ValueError(f"paired_comparison: no predictions of {reference!r}; have "
                          f"{sorted(predictions)}")
-    ours = {key(row): row for row in predictions[reference]}
+    ours = by_task(predictions[reference])
     out: dict = {}
     for scenario in scenarios:
         out[scenario] = {}
         for name, rows in predictions.items():
             if name == reference:
                 continue
-            pairs = [(ours[key(row)], row) for row in rows
-                     if row["scenario"] == scenario and key(row) in ours]
+            pairs = []
+            for task, theirs in by_task(rows).items():
+                seeds = sorted(set(theirs) & set(ours.get(task, {})))
+                if theirs[next(iter(theirs))]["scenario"] == scenario and seeds:
+                    pairs.append(tuple({f"{metric}_m": float(np.mean(
+                        [side[s][f"{metric}_m"] for s in seeds]))
+                        for metric in ("location", "height")}
+                        for side in (ours[task], theirs)))
             entry: dict = {"n": len(pairs)}
             for metric in ("location", "height"):
                 diff = np.array([b[f"{metric}_m"] - a[f"{metric}_m"] for a, b in pairs])
