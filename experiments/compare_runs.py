@@ -7,7 +7,9 @@ Usage::
 ``RUN_A`` and ``RUN_B`` are ``experiments/arrangement.py`` output folders on the same rooms
 (same dataset, folds and seed), e.g. one with the defaults and one with ``--set KEY=VALUE``
 (an ablation). For every variant both runs have (``--models``: a subset), the tasks they
-share (fold, seed, room, scenario, requested categories) are paired with
+share (fold, room, scenario, requested categories; a task run under several seeds,
+``arrangement.py --seeds``, is one pair of its errors averaged over the seeds both runs
+have) are paired with
 :func:`~ilcrf_pyro.arrangement.evaluation.paired_comparison`: the mean of B minus A per
 task (positive: A has the lower error) and the two-sided Wilcoxon signed-rank p-value,
 per scenario, for the location and the height errors. It prints one line per variant and
