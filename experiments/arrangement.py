@@ -405,10 +405,10 @@ def seed_markdown(summary: dict) -> list[str]:
              "| model | " + " | ".join(str(s) for s in seeds) + " |",
              "|---|" + "---|" * len(seeds)]
     for name in summary["partially_filled"]:
-        cells = [" / ".join("n/a" if v is None else f"{v:.2f}" for v in pair)
-                 for pair in zip(*(
-                     [row[0] for row in summary[scenario][name].get("per_seed", [])]
-                     for scenario in SCENARIOS), strict=True)]
+        cells = []
+        for k in range(len(seeds)):  # per_seed rows are [location, height]
+            values = [summary[scenario][name]["per_seed"][k][0] for scenario in SCENARIOS]
+            cells.append(" / ".join("n/a" if v is None else f"{v:.2f}" for v in values))
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return lines
 

@@ -129,7 +129,7 @@ def chain_nodes(task: ArrangementTask, context: ObjectContext | None) -> ChainNo
     theta = theta.to(device)
     log_normaliser = None
     if settings.psi_normaliser == "placements" and humans.has_humans:
-        log_normaliser = placement_normaliser(task, fixed, omega, humans_set, theta)
+        log_normaliser = placement_normaliser(task, node_categories, omega, humans_set, theta)
     problem = GibbsProblem(humans_set, prior=prior.to(device, dtype), humans=humans,
                            alpha_psi=1.0, omega_mode="fixed", placements=placements,
                            affordance_density=model.spec.affordance_density,
@@ -137,11 +137,12 @@ def chain_nodes(task: ArrangementTask, context: ObjectContext | None) -> ChainNo
     return ChainNodes(problem, position, yaw, omega, theta, node_categories)
 
 
-def placement_normaliser(task: ArrangementTask, fixed: list, omega: torch.Tensor,
+def placement_normaliser(task: ArrangementTask, categories: list[str], omega: torch.Tensor,
                          humans: HumanCandidates, theta: AffordanceParams) -> torch.Tensor:
     """``(N, C)``: log Z_i(c), the log of psi_{omega_i}'s mass on the placements that the
-    room offers node i's category, at every candidate human c
-    (``psi_normaliser = "placements"``; :func:`~ilcrf_pyro.affordances.log_psi_mass`).
+    room offers node i's category (``categories`` ``(N,)``, the chain's nodes), at every
+    candidate human c (``psi_normaliser = "placements"``;
+    :func:`~ilcrf_pyro.affordances.log_psi_mass`).
 
     A requested category's places are its candidates of the task (for its fixed objects
     too); another fixed object's category's are its candidates in the room without that
@@ -150,7 +151,6 @@ def placement_normaliser(task: ArrangementTask, fixed: list, omega: torch.Tensor
     """
     settings, reference, yaw = task.settings, humans.reference_points(), humans.yaw
     dtype, density = reference.dtype, task.model.spec.affordance_density
-    categories = [obj.category for obj in fixed] + task.categories
     rows: dict[str, torch.Tensor] = {}
     for i, category in enumerate(categories):
         if category in rows:
@@ -159,7 +159,7 @@ def placement_normaliser(task: ArrangementTask, fixed: list, omega: torch.Tensor
             places = task.candidates[task.categories.index(category)]
             position, place_yaw = places.position, places.yaw
         else:
-            own = [obj for obj in fixed if obj.category == category]
+            own = [obj for obj in task.scene.objects if obj.category == category]
             try:
                 places = placement_candidates(
                     task.scene, category, task.model.support, grid_step=settings.grid_step,

@@ -529,33 +529,32 @@ def paired_comparison(predictions: dict[str, list[dict]], reference: str,
         location error is strictly lower. A task run under several seeds is one pair:
         each variant's errors averaged over the seeds both variants have.
     """
-    def key(row: dict) -> tuple:
-        return (row["fold"], row["room"], row["scenario"], tuple(row["categories"]))
-
     def by_task(rows: list[dict]) -> dict:
+        """``{(scenario, fold, room, categories): {seed: row}}``."""
         out: dict = {}
         for row in rows:
-            out.setdefault(key(row), {})[row["seed"]] = row
+            task = (row["scenario"], row["fold"], row["room"], tuple(row["categories"]))
+            out.setdefault(task, {})[row["seed"]] = row
         return out
+
+    def seed_mean(runs: dict, seeds: list) -> dict:
+        return {f"{m}_m": float(np.mean([runs[s][f"{m}_m"] for s in seeds]))
+                for m in ("location", "height")}
 
     if reference not in predictions:
         raise ValueError(f"paired_comparison: no predictions of {reference!r}; have "
                          f"{sorted(predictions)}")
     ours = by_task(predictions[reference])
+    others = {name: by_task(rows) for name, rows in predictions.items() if name != reference}
     out: dict = {}
     for scenario in scenarios:
         out[scenario] = {}
-        for name, rows in predictions.items():
-            if name == reference:
-                continue
+        for name, tasks in others.items():
             pairs = []
-            for task, theirs in by_task(rows).items():
+            for task, theirs in tasks.items():
                 seeds = sorted(set(theirs) & set(ours.get(task, {})))
-                if theirs[next(iter(theirs))]["scenario"] == scenario and seeds:
-                    pairs.append(tuple({f"{metric}_m": float(np.mean(
-                        [side[s][f"{metric}_m"] for s in seeds]))
-                        for metric in ("location", "height")}
-                        for side in (ours[task], theirs)))
+                if task[0] == scenario and seeds:
+                    pairs.append((seed_mean(ours[task], seeds), seed_mean(theirs, seeds)))
             entry: dict = {"n": len(pairs)}
             for metric in ("location", "height"):
                 diff = np.array([b[f"{metric}_m"] - a[f"{metric}_m"] for a, b in pairs])
