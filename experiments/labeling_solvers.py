@@ -3,14 +3,15 @@ local-polytope LP), decoded with BP + ICM, the rounded LP or the exact integer p
 
     python experiments/labeling_solvers.py --out DIR [--training approximate,qpbo[,lp]]
         [--decoders approximate,lp[,mip]] [--loss micro|macro|graph]
+        [--solvers bcfw[,one_slack]] [--epsilon 0.01]
         [--C 30] [--edge-C 1] [--epochs 60]
         [--workers N | --serial | --scheduler tcp://HOST:PORT] [--resume] [--quick]
 
 (:mod:`ilcrf_pyro.labeling.cornell_solvers`.) Writes, atomically, ``DIR/solvers.json``
 (the dict of :func:`~ilcrf_pyro.labeling.cornell_solvers.solver_comparison`, per-fold
 validation scores and the chosen pair included) and ``DIR/solvers.md`` (the rows, the
-choices, the paired tests against the first pair). Each finished (fold, training solver) task
-is written to ``DIR/tasks/`` (``--resume`` reruns only the missing ones). ``--quick``: one
+choices, the paired tests against the first pair). Each finished (fold, training solver,
+optimiser) task is written to ``DIR/tasks/`` (``--resume`` reruns only the missing ones). ``--quick``: one
 fold, two inner folds, 1 pass.
 """
 
@@ -27,7 +28,7 @@ from ilcrf_pyro.data.cornell import load_cornell
 from ilcrf_pyro.distributed import add_task_options, report_failures, results_folder
 from ilcrf_pyro.io import atomic_write_text
 from ilcrf_pyro.labeling.cornell_solvers import DECODERS, DEFAULTS, TRAINING, solver_comparison
-from ilcrf_pyro.labeling.crf import LOSSES
+from ilcrf_pyro.labeling.crf import LOSSES, SOLVERS
 from ilcrf_pyro.labeling.metrics import MEASURES
 
 QUICK = {"folds": [0], "inner_folds": 2, "epochs": 1}
@@ -38,8 +39,9 @@ def markdown(result: dict) -> str:
     choices and the paired tests."""
     s = result["settings"]
     lines = ["# Cornell home context: training and decoding solvers", "",
-             f"C = {s['C']}, edge_C = {s['edge_C']}, {s['epochs']} passes per fit, "
-             f"{s['loss']} loss, "
+             f"C = {s['C']}, edge_C = {s['edge_C']}, at most {s['epochs']} passes per fit, "
+             f"{s['loss']} loss, optimisers {', '.join(s['solvers'])} (one-slack stop "
+             f"epsilon = {s['epsilon']}), "
              f"folds {s['folds']}; the pair is chosen per fold on {s['inner_folds']} inner "
              "folds of the training scenes.", "",
              "| training / decoding | micro | macro P | macro R |", "|---|---|---|---|"]
@@ -58,8 +60,9 @@ def markdown(result: dict) -> str:
                      + ", ".join(f"{m} {diff[m]:+.2f} (bootstrap p {boot[m]['p']:.3f})"
                                  for m in MEASURES)
                      + f"; McNemar p {test['mcnemar']['p']:.2g}")
-    for solver, seconds in result["seconds"].items():
-        lines.append(f"- training with {solver}: {seconds} s per fold task")
+    for fit, seconds in result["seconds"].items():
+        lines.append(f"- training with {fit}: {seconds} s per fold task, "
+                     f"{result['iterations'][fit]} passes in the final fits")
     return "\n".join(lines) + "\n"
 
 
@@ -76,10 +79,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--loss", default=DEFAULTS["loss"], choices=LOSSES,
                         help="Hamming loss of training: per segment (micro), per class "
                              "(macro) or per scene (graph, Koppula et al.'s)")
+    parser.add_argument("--solvers", default=",".join(DEFAULTS["solvers"]),
+                        help=f"optimisers of the structured hinge, comma-separated, from "
+                             f"{','.join(SOLVERS)} (one_slack: svm-struct's cutting plane)")
+    parser.add_argument("--epsilon", type=float, default=DEFAULTS["epsilon"],
+                        help="one_slack's stop: duality gap below C * epsilon")
     parser.add_argument("--C", type=float, default=DEFAULTS["C"])
     parser.add_argument("--edge-C", type=float, default=DEFAULTS["edge_C"])
     parser.add_argument("--epochs", type=int, default=DEFAULTS["epochs"],
-                        help="labeler passes of every fit")
+                        help="labeler passes of every fit (one_slack: at most)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1,
                         help="torch intra-op threads of each task")
@@ -95,7 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     settings = {"C": args.C, "edge_C": args.edge_C, "epochs": args.epochs,
                 "inner_folds": DEFAULTS["inner_folds"], "folds": None,
                 "training": [t for t in args.training.split(",") if t],
-                "decoders": [d for d in args.decoders.split(",") if d], "loss": args.loss}
+                "decoders": [d for d in args.decoders.split(",") if d], "loss": args.loss,
+                "solvers": [o for o in args.solvers.split(",") if o], "epsilon": args.epsilon}
     if args.quick:
         settings.update(QUICK)
     try:

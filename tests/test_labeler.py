@@ -259,6 +259,8 @@ def test_unknown_classes_are_named():
     ({"loss": "hamming"}, "loss must be one of"),
     ({"C": 0.0}, "C must be"),
     ({"max_epochs": 0}, "max_epochs"),
+    ({"solver": "cutting_plane"}, "solver must be one of"),
+    ({"solver": "one_slack", "epsilon": 0.0}, "epsilon must be"),
     ({"context": "parsimonious"}, "needs same_object"),
 ])
 def test_bad_settings_are_reported(settings, match):
@@ -381,3 +383,63 @@ def test_the_graph_loss_is_the_micro_loss_where_every_graph_has_one_size():
     fits = [CRFLabeler(loss=loss, C=3.0, max_epochs=20, dtype="float64").fit(unequal)
             for loss in ("micro", "graph")]
     assert not torch.allclose(fits[0].weights_["node"], fits[1].weights_["node"])
+
+
+# ------------------------------------------------------------ the one-slack cutting plane
+def _objective(labeler, graphs):
+    """J = 1/2 ||W||^2 + C / n sum_g hinge_g of a fitted labeler's ``weights_`` (micro
+    loss, exact decoding), from the documented weight shapes."""
+    hinge, count = 0.0, 0
+    k = len(labeler.classes_)
+    for graph in graphs:
+        nodes = torch.as_tensor(np.hstack([graph.node_features, np.ones((graph.num_nodes, 1))]))
+        unary = nodes @ labeler.weights_["node"]
+        if "edge" in labeler.weights_:
+            edges = torch.tensor(graph.edges)
+            pairwise = (torch.tensor(graph.edge_features)
+                        @ labeler.weights_["edge"]).reshape(-1, k, k)
+        else:  # node-only: the edges do not count
+            edges, pairwise = torch.zeros(0, 2, dtype=torch.long), unary.new_zeros(0, k, k)
+        labels = torch.tensor(graph.labels)
+        hinge += float(structured_hinge(unary, pairwise, edges, labels,
+                                        torch.ones(len(labels), dtype=unary.dtype)))
+        count += len(labels)
+    norm = sum(float((w ** 2).sum()) for w in labeler.weights_.values())
+    return 0.5 * norm + labeler.C / count * hinge
+
+
+@pytest.mark.parametrize("context, inference", [("none", "exact"), ("full", "exact"),
+                                                ("full", "approximate")])
+def test_one_slack_reaches_the_objective_of_block_frank_wolfe(context, inference):
+    """Both solvers minimise one J: the cutting plane, run to a tight stop, ends at least
+    as low as 400 BCFW passes, within 0.1 % of them, in a few iterations, and labels alike."""
+    train = _context_toy(np.random.default_rng(30), 8)
+    settings = dict(num_classes=2, C=10.0, inference=inference, dtype="float64")
+    bcfw = CRFLabeler(context, max_epochs=400, tolerance=1e-6, **settings).fit(train)
+    one_slack = CRFLabeler(context, solver="one_slack", epsilon=1e-6, max_epochs=400,
+                           **settings).fit(train)
+    reached, reference = _objective(one_slack, train), _objective(bcfw, train)
+    assert reference - 1e-3 * reference <= reached <= reference + 1e-9
+    assert len(one_slack.objective_trace_) < 50
+    assert one_slack.duality_gap_trace_[-1] <= 10.0 * 1e-6
+    if inference == "exact":  # its trace is J at its own weights
+        assert one_slack.objective_trace_[-1] == pytest.approx(reached, rel=1e-9)
+    test = _context_toy(np.random.default_rng(31), 8)
+    for a, b in zip(bcfw.predict(test), one_slack.predict(test), strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_one_slack_stops_at_its_epsilon_and_is_deterministic():
+    train = _separable(np.random.default_rng(32))
+    loose = CRFLabeler("none", C=10.0, solver="one_slack", epsilon=0.05).fit(train)
+    tight = CRFLabeler("none", C=10.0, solver="one_slack", epsilon=1e-5).fit(train)
+    # the stop: the last pass's duality gap is below C * epsilon, the ones before are not
+    assert loose.duality_gap_trace_[-1] <= 10.0 * 0.05 < min(loose.duality_gap_trace_[:-1])
+    assert len(loose.objective_trace_) < len(tight.objective_trace_) <= 100
+    # the working set's dual lower-bounds the optimum, so the gaps are never negative
+    # with exact decoding, and J at the stop is within the gap of the tight run's
+    assert min(tight.duality_gap_trace_) >= -1e-6
+    assert loose.objective_trace_[-1] - loose.duality_gap_trace_[-1] <= (
+        tight.objective_trace_[-1] + 1e-6)
+    again = CRFLabeler("none", C=10.0, solver="one_slack", epsilon=0.05).fit(train)
+    assert all(torch.equal(loose.weights_[k], again.weights_[k]) for k in loose.weights_)

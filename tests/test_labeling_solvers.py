@@ -36,7 +36,8 @@ def test_quick_run_writes_every_pair_and_chooses_on_validation(tmp_path):
     assert set(result["paired"]) == {f"{n}_vs_{names[0]}" for n in [*names[1:], "chosen"]}
     assert result["settings"] == {"C": 30.0, "edge_C": 1.0, "epochs": 1, "inner_folds": 2,
                                   "training": ["approximate", "qpbo"],
-                                  "decoders": ["approximate", "lp"], "loss": "micro", "seed": 0,
+                                  "decoders": ["approximate", "lp"], "loss": "micro",
+                                  "solvers": ["bcfw"], "epsilon": 0.01, "seed": 0,
                                   "folds": [0],
                                   "selected_by": "micro on the inner validation folds"}
     assert "chose" in (tmp_path / "solvers.md").read_text()
@@ -103,3 +104,53 @@ def test_the_exact_decoder_and_the_per_scene_loss_reach_the_fits(monkeypatch):
         cornell_solvers.solver_comparison(home, decoders=["icm"], progress=False)
     with pytest.raises(ValueError, match="loss"):
         cornell_solvers.solver_comparison(home, loss="scene", progress=False)
+
+
+@pytest.mark.cornell
+def test_the_one_slack_optimiser_is_a_row_of_its_own(tmp_path):
+    """``--solvers bcfw,one_slack`` fits every training solver with each optimiser: their
+    rows, per-fold passes and paired tests are in the JSON, and an unknown optimiser is
+    named."""
+    done = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--serial", "--out",
+                           str(tmp_path), "--training", "qpbo", "--decoders", "approximate",
+                           "--solvers", "bcfw,one_slack", "--epsilon", "0.05"],
+                          capture_output=True, text=True, cwd=tmp_path, timeout=600)
+    assert done.returncode == 0, done.stderr
+    result = json.loads((tmp_path / "solvers.json").read_text())
+    names = [cornell_solvers.pair_name("qpbo", "approximate"),
+             cornell_solvers.pair_name("qpbo", "approximate", "one_slack")]
+    assert names[1] == "train_qpbo+one_slack/decode_approximate"
+    assert list(result["rows"]) == [*names, "chosen"]
+    assert set(result["paired"]) == {f"{n}_vs_{names[0]}" for n in (names[1], "chosen")}
+    assert result["iterations"] == {"qpbo": [1], "qpbo+one_slack": [1]}  # --quick: 1 pass
+    assert (result["settings"]["solvers"], result["settings"]["epsilon"]) == (
+        ["bcfw", "one_slack"], 0.05)
+    assert "qpbo+one_slack" in (tmp_path / "solvers.md").read_text()
+    with pytest.raises(ValueError, match=r"unknown optimisers \['sgd'\]"):
+        cornell_solvers.solver_comparison(load_cornell("home"), solvers=["sgd"],
+                                          progress=False)
+
+
+@pytest.mark.cornell
+def test_the_one_slack_fits_stop_at_their_epsilon(monkeypatch):
+    """The optimiser and its stop reach every fit of a task; on four small training scenes
+    the cutting plane stops before its pass limit, its last duality gap under C epsilon."""
+    home = load_cornell("home")
+    scenes = {s.scene: s for s in home.scenes}
+    train, test = [scenes[i] for i in (21, 25, 26, 27)], [scenes[14]]
+    fits = []
+    real = cornell_solvers.fit_row
+
+    def recording(*args, **kwargs):
+        labeler, graphs = real(*args, **kwargs)
+        fits.append(labeler)
+        return labeler, graphs
+
+    monkeypatch.setattr(cornell_solvers, "fit_row", recording)
+    result = cornell_solvers.solver_fold("approximate", train, test, home.same_object, C=30.0,
+                                         edge_C=1.0, epochs=200, inner_folds=2, seed=0,
+                                         decoders=("approximate",), solver="one_slack",
+                                         epsilon=0.05)
+    assert [(f.solver, f.epsilon) for f in fits] == [("one_slack", 0.05)] * 3
+    assert all(f.duality_gap_trace_[-1] <= 30.0 * 0.05 for f in fits)
+    assert result["iterations"] == len(fits[-1].objective_trace_) < 200

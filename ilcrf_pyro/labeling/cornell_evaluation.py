@@ -446,18 +446,19 @@ def run_row(row: str, room: str, train: list[CornellScene], test: list[CornellSc
 
 def fit_row(row: str, room: str, train: list[CornellScene], test: list[CornellScene],
             same_object: np.ndarray, C: float, edge_C: float | None, epochs: dict[str, int],
-            seed: int, inference: str = "approximate", loss: str = "micro"
+            seed: int, inference: str = "approximate", loss: str = "micro",
+            solver: str = "bcfw", epsilon: float = 0.01
             ) -> tuple[CRFLabeler, list[SegmentGraph]]:
     """A labeler row (not majority) fitted on ``train`` with ``inference`` in its
-    loss-augmented decoding and the Hamming ``loss``
-    (:class:`~ilcrf_pyro.labeling.crf.CRFLabeler`), and the ``test`` scenes as graphs of
-    the row's features."""
+    loss-augmented decoding, the Hamming ``loss`` and the training ``solver`` (its stop
+    ``epsilon``; :class:`~ilcrf_pyro.labeling.crf.CRFLabeler`), and the ``test`` scenes as
+    graphs of the row's features."""
     train_graphs, test_graphs = _features(row, room, train, test)
     context = "parsimonious" if row == "context" else "none"
     labeler = CRFLabeler(context, num_classes=NUM_CLASSES, C=C, edge_C=edge_C,
                          max_epochs=epochs[context], seed=seed, dtype=DTYPE,
                          same_object=same_object, num_assoc=train[0].num_assoc or 0,
-                         inference=inference, loss=loss)
+                         inference=inference, loss=loss, solver=solver, epsilon=epsilon)
     return labeler.fit(train_graphs), test_graphs
 
 

@@ -11,10 +11,13 @@ with each training solver asked for (:data:`TRAINING`: ``"approximate"``, BP + I
 scenes with each decoder asked for (:data:`DECODERS`: BP + ICM; the LP rounded by argmax
 and ICM; ``"mip"``, the exact MAP by an integer program, Koppula et al.'s decoding).
 ``loss="graph"`` trains on Koppula et al.'s per-scene loss instead of the per-segment
-one (:func:`~ilcrf_pyro.labeling.crf.hamming_weights`).
+one (:func:`~ilcrf_pyro.labeling.crf.hamming_weights`). Every training solver runs with
+each optimiser asked for (:data:`~ilcrf_pyro.labeling.crf.SOLVERS`: ``"bcfw"``,
+block-coordinate Frank-Wolfe; ``"one_slack"``, svm-struct's one-slack cutting plane, the
+published run's, stopped at ``epsilon``).
 
-The (training, decoding) pair is a setting, so it is **chosen on inner folds of the
-training scenes** (:func:`~ilcrf_pyro.labeling.cornell_evaluation.inner_splits`): every
+The (training, optimiser, decoding) triple is a setting, so it is **chosen on inner folds
+of the training scenes** (:func:`~ilcrf_pyro.labeling.cornell_evaluation.inner_splits`): every
 training solver is fitted on the inner fit scenes and scored, with each decoder, on the
 held-out ones; the pair with the best pooled validation micro (ties: the first, BP +
 ICM for both) is the fold's ``"chosen"`` row. The test folds only report.
@@ -22,7 +25,8 @@ ICM for both) is the fold's ``"chosen"`` row. The test folds only report.
 C and edge_C are fixed (arguments, recorded), not chosen here: the comparison is of the
 solvers at one setting, and every fit, inner and final, gets the same passes.
 
-Each (fold, training solver) is a task of :func:`~ilcrf_pyro.distributed.run_tasks`.
+Each (fold, training solver, optimiser) is a task of
+:func:`~ilcrf_pyro.distributed.run_tasks`.
 """
 
 from __future__ import annotations
@@ -42,7 +46,7 @@ from ilcrf_pyro.labeling.cornell_evaluation import (
     fit_row,
     inner_splits,
 )
-from ilcrf_pyro.labeling.crf import LOSSES
+from ilcrf_pyro.labeling.crf import LOSSES, SOLVERS
 from ilcrf_pyro.labeling.metrics import (
     fold_statistics,
     labeling_metrics,
@@ -59,27 +63,30 @@ DECODERS = ("approximate", "lp", "mip")
 #: the training solvers of a default run (an LP pass costs about twenty BP + ICM ones).
 DEFAULTS = {"C": 30.0, "edge_C": 1.0, "epochs": 60, "inner_folds": 3,
             "training": ("approximate", "qpbo"), "decoders": ("approximate", "lp"),
-            "loss": "micro"}
+            "loss": "micro", "solvers": ("bcfw",), "epsilon": 0.01}
 
 
-def pair_name(training: str, decoding: str) -> str:
-    """``"train_<training>/decode_<decoding>"``, a row's key."""
-    return f"train_{training}/decode_{decoding}"
+def pair_name(training: str, decoding: str, solver: str = "bcfw") -> str:
+    """``"train_<training>/decode_<decoding>"``, a row's key (``"train_<training>+<solver>/
+    decode_<decoding>"`` for an optimiser other than BCFW)."""
+    return f"train_{_fit_name(training, solver)}/decode_{decoding}"
 
 
 def solver_fold(training: str, train: list[CornellScene], test: list[CornellScene],
                 same_object: np.ndarray, *, C: float, edge_C: float, epochs: int,
                 inner_folds: int, seed: int, threads: int = 1,
                 decoders: Sequence[str] = DEFAULTS["decoders"],
-                loss: str = DEFAULTS["loss"]) -> dict:
-    """One task: the context labeler trained with ``training`` (and ``loss``) on each
-    inner split of ``train`` and on all of it, each fit decoded with every decoder of
-    ``decoders``.
+                loss: str = DEFAULTS["loss"], solver: str = "bcfw",
+                epsilon: float = DEFAULTS["epsilon"]) -> dict:
+    """One task: the context labeler trained with ``training`` (and ``loss``, the optimiser
+    ``solver`` stopped at ``epsilon``) on each inner split of ``train`` and on all of it,
+    each fit decoded with every decoder of ``decoders``.
 
     Returns JSON values: ``"validation"`` (decoder -> ``{"truth", "predicted"}`` pooled
     over the inner validation folds), ``"test"`` (decoder -> predicted classes of the
     evaluated test segments), ``"truth"``, ``"scene"``, ``"objective"`` (the final
-    fit's last relaxed or approximate training objective) and ``"seconds"``.
+    fit's last relaxed or approximate training objective), ``"iterations"`` (its passes)
+    and ``"seconds"``.
     """
     start = time.perf_counter()
     torch.set_num_threads(threads)
@@ -87,7 +94,8 @@ def solver_fold(training: str, train: list[CornellScene], test: list[CornellScen
     validation = {decode: {"truth": [], "predicted": []} for decode in decoders}
     for fit_scenes, held_out in inner_splits(train, inner_folds):
         labeler, graphs = fit_row("context", "home", fit_scenes, held_out, same_object, C,
-                                  edge_C, passes, seed, inference=training, loss=loss)
+                                  edge_C, passes, seed, inference=training, loss=loss,
+                                  solver=solver, epsilon=epsilon)
         truth = np.concatenate([s.labels[s.evaluated] for s in held_out])
         for decode in decoders:
             labeler.set_params(inference=decode)
@@ -95,7 +103,8 @@ def solver_fold(training: str, train: list[CornellScene], test: list[CornellScen
             validation[decode]["predicted"] += evaluated_predictions(
                 labeler, graphs, held_out).tolist()
     labeler, graphs = fit_row("context", "home", train, test, same_object, C, edge_C,
-                              passes, seed, inference=training, loss=loss)
+                              passes, seed, inference=training, loss=loss, solver=solver,
+                              epsilon=epsilon)
     objective = labeler.objective_trace_[-1]
     predicted = {}
     for decode in decoders:
@@ -104,7 +113,8 @@ def solver_fold(training: str, train: list[CornellScene], test: list[CornellScen
     return {"validation": validation, "test": predicted,
             "truth": np.concatenate([s.labels[s.evaluated] for s in test]).tolist(),
             "scene": np.concatenate([np.full(s.num_evaluated, s.scene) for s in test]).tolist(),
-            "objective": objective, "seconds": time.perf_counter() - start}
+            "objective": objective, "iterations": len(labeler.objective_trace_),
+            "seconds": time.perf_counter() - start}
 
 
 def solver_comparison(dataset: CornellDataset, *, C: float = DEFAULTS["C"],
@@ -112,89 +122,109 @@ def solver_comparison(dataset: CornellDataset, *, C: float = DEFAULTS["C"],
                       inner_folds: int = DEFAULTS["inner_folds"],
                       training: Sequence[str] = DEFAULTS["training"],
                       decoders: Sequence[str] = DEFAULTS["decoders"],
-                      loss: str = DEFAULTS["loss"], seed: int = 0,
+                      loss: str = DEFAULTS["loss"],
+                      solvers: Sequence[str] = DEFAULTS["solvers"],
+                      epsilon: float = DEFAULTS["epsilon"], seed: int = 0,
                       folds: Sequence[int] | None = None, threads: int = 1,
                       workers: int | None = 1, scheduler: str | None = None,
                       results_dir: str | os.PathLike | None = None, resume: bool = False,
                       progress: bool = True) -> dict:
-    """Every (training solver of ``training``, decoder of ``decoders``) pair, all trained
-    with ``loss``, and the chosen one on the home ``folds`` (default all 4); a JSON-ready
-    dict.
+    """Every (training solver of ``training``, optimiser of ``solvers``, decoder of
+    ``decoders``) triple, all trained with ``loss``, and the chosen one on the home
+    ``folds`` (default all 4); a JSON-ready dict.
 
     Keys: ``"rows"`` (:func:`pair_name` and ``"chosen"`` -> ``{"micro",
     "macro_precision", "macro_recall", "fold_mean", "fold_se", "per_fold"}``),
-    ``"selection"`` (per fold ``{"validation_micro": {pair: ..}, "chosen": pair}``),
-    ``"paired"`` (every other row against the first pair, BP + ICM for both by default:
-    :func:`~ilcrf_pyro.labeling.metrics.paired_comparison`), ``"objective"`` and
-    ``"seconds"`` (training solver -> per fold), ``"settings"``, ``"failures"``.
+    ``"selection"`` (per fold ``{"validation_micro": {row: ..}, "chosen": row}``),
+    ``"paired"`` (every other row against the first triple, BP + ICM and BCFW by default:
+    :func:`~ilcrf_pyro.labeling.metrics.paired_comparison`), ``"objective"``,
+    ``"iterations"`` and ``"seconds"`` (training solver, or ``<training>+<optimiser>``
+    for an optimiser other than BCFW -> per fold), ``"settings"``, ``"failures"``.
 
     Raises:
         ValueError: the dataset has no svm-struct edges (office), ``training`` names a
-            solver not in :data:`TRAINING`, ``decoders`` one not in :data:`DECODERS`, or
-            ``loss`` is not one of :data:`~ilcrf_pyro.labeling.crf.LOSSES`.
+            solver not in :data:`TRAINING`, ``decoders`` one not in :data:`DECODERS`,
+            ``solvers`` one not in :data:`~ilcrf_pyro.labeling.crf.SOLVERS`, or ``loss``
+            is not one of :data:`~ilcrf_pyro.labeling.crf.LOSSES`.
     """
-    training, decoders = list(training), list(decoders)
+    training, decoders, solvers = list(training), list(decoders), list(solvers)
     for what, given, allowed in (("training solvers", training, TRAINING),
-                                 ("decoders", decoders, DECODERS)):
+                                 ("decoders", decoders, DECODERS),
+                                 ("optimisers", solvers, SOLVERS)):
         unknown = sorted(set(given) - set(allowed)) or ([] if given else ["(none)"])
         if unknown:
             raise ValueError(f"solver_comparison: unknown {what} {unknown}; choose from "
                              f"{allowed}")
     check_choice("loss", loss, LOSSES)
-    pairs = [(train, decode) for train in training for decode in decoders]
+    fits = [(train, solver) for solver in solvers for train in training]
+    rows = [(train, solver, decode) for train, solver in fits for decode in decoders]
     if dataset.scenes[0].edges is None:
         raise ValueError(f"solver_comparison: room {dataset.room!r} has no edge graph; the "
                          "context row needs the home svm-struct files")
     folds = list(range(NUM_FOLDS)) if folds is None else list(folds)
     settings = {"C": C, "edge_C": edge_C, "epochs": epochs, "inner_folds": inner_folds,
-                "training": training, "decoders": decoders, "loss": loss, "seed": seed,
-                "folds": folds,
+                "training": training, "decoders": decoders, "loss": loss,
+                "solvers": solvers, "epsilon": epsilon, "seed": seed, "folds": folds,
                 "selected_by": "micro on the inner validation folds"}
-    jobs = [Task({"fold": fold, "training": solver, "seed": seed},
-                 (solver, *dataset.split(fold), dataset.same_object),
+    jobs = [Task({"fold": fold, "training": train, "solver": solver, "seed": seed},
+                 (train, *dataset.split(fold), dataset.same_object),
                  {"C": C, "edge_C": edge_C, "epochs": epochs, "inner_folds": inner_folds,
-                  "seed": seed, "threads": threads, "decoders": decoders, "loss": loss})
-            for solver in sorted(training, key=lambda t: t != "lp") for fold in folds]
+                  "seed": seed, "threads": threads, "decoders": decoders, "loss": loss,
+                  "solver": solver, "epsilon": epsilon})
+            for train, solver in sorted(fits, key=lambda fit: fit[0] != "lp") for fold in folds]
     # (the slow LP tasks first)
     report = run_tasks(jobs, solver_fold, scheduler=scheduler, workers=workers,
                        results_dir=results_dir, resume=resume, progress=progress,
                        description="home folds x training solvers")
-    out = {(job.key["fold"], job.key["training"]): result
+    out = {(job.key["fold"], job.key["training"], job.key["solver"]): result
            for job, result in zip(jobs, report.results, strict=True)}
-    complete = [f for f in folds if all(out[f, t] is not None for t in training)]
+
+    def per_fold(name: str) -> dict[str, list]:
+        return {_fit_name(*fit): [None if out[(f, *fit)] is None else out[(f, *fit)][name]
+                                  for f in folds] for fit in fits}
+
+    complete = [f for f in folds if all(out[(f, *fit)] is not None for fit in fits)]
+    seconds = {fit: [None if s is None else round(s, 1) for s in times]
+               for fit, times in per_fold("seconds").items()}
     result = {"room": dataset.room, "settings": settings, "rows": {}, "selection": [],
               "paired": {}, "failures": [{**f.key, "error": f.error} for f in report.failures],
-              "objective": {t: [None if out[f, t] is None else out[f, t]["objective"]
-                                for f in folds] for t in training},
-              "seconds": {t: [None if out[f, t] is None else round(out[f, t]["seconds"], 1)
-                              for f in folds] for t in training}}
+              "objective": per_fold("objective"), "iterations": per_fold("iterations"),
+              "seconds": seconds}
     if not complete:
         return result
-    predictions = {pair_name(*pair): [out[f, pair[0]]["test"][pair[1]] for f in complete]
-                   for pair in pairs}
+    predictions = {pair_name(train, decode, solver): [out[f, train, solver]["test"][decode]
+                                                      for f in complete]
+                   for train, solver, decode in rows}
     chosen = []
     for f in complete:
-        scores = {pair_name(*pair): _micro(out[f, pair[0]]["validation"][pair[1]])
-                  for pair in pairs}
+        scores = {pair_name(train, decode, solver):
+                  _micro(out[f, train, solver]["validation"][decode])
+                  for train, solver, decode in rows}
         best = max(scores, key=lambda name: (scores[name], -list(scores).index(name)))
         result["selection"].append({"fold": f, "validation_micro": scores, "chosen": best})
         chosen.append(predictions[best][len(chosen)])
     predictions["chosen"] = chosen
-    truth = [out[f, training[0]]["truth"] for f in complete]
-    scene = np.concatenate([out[f, training[0]]["scene"] for f in complete])
-    for name, per_fold in predictions.items():
-        pooled = labeling_metrics(np.concatenate(truth), np.concatenate(per_fold), NUM_CLASSES)
+    truth = [out[(f, *fits[0])]["truth"] for f in complete]
+    scene = np.concatenate([out[(f, *fits[0])]["scene"] for f in complete])
+    for name, predicted in predictions.items():
+        pooled = labeling_metrics(np.concatenate(truth), np.concatenate(predicted), NUM_CLASSES)
         fold_measures = [summary(labeling_metrics(t, p, NUM_CLASSES))
-                         for t, p in zip(truth, per_fold, strict=True)]
+                         for t, p in zip(truth, predicted, strict=True)]
         result["rows"][name] = {**summary(pooled), **fold_statistics(fold_measures),
                                 "per_fold": fold_measures}
-    reference = pair_name(*pairs[0])
+    first = rows[0]
+    reference = pair_name(first[0], first[2], first[1])
     for name in predictions:
         if name != reference:
             result["paired"][f"{name}_vs_{reference}"] = paired_comparison(
                 np.concatenate(truth), np.concatenate(predictions[name]),
                 np.concatenate(predictions[reference]), scene, NUM_CLASSES, seed=seed)
     return result
+
+
+def _fit_name(training: str, solver: str) -> str:
+    """The key of a (training solver, optimiser) fit in the per-fold records."""
+    return training if solver == "bcfw" else f"{training}+{solver}"
 
 
 def _micro(pooled: dict) -> float:

@@ -46,9 +46,18 @@ class indicators (the Hamming loss on one-hot labelings); it gives no labeling, 
 prediction uses BP + ICM. ``inference="mip"`` finds the exact MAP by an integer program
 (:func:`~ilcrf_pyro.labeling.relaxation.mip_map`, Koppula et al.'s decoding) in training
 and prediction; it costs seconds per Cornell scene, so it is mostly a decoder.
-Unlabeled segments
-(label ``UNLABELED``) are removed from the training graphs with their edges; they are
-still labelled by :meth:`CRFLabeler.predict`.
+``solver="one_slack"`` solves the same problem by svm-struct's one-slack cutting plane
+(Joachims, Finley & Yu, MLJ 2009), the solver of Koppula et al.'s published run: each
+iteration decodes every graph's loss-augmented argmax once, adds their sum as one
+constraint of the one-slack primal (a single slack for all graphs), and solves the dual
+over the constraints so far exactly (Clarabel's interior point); it stops when the
+duality gap, the most violated constraint's excess over the working set's slack, is
+below ``C * epsilon`` (``epsilon`` in units of the mean per-segment loss, as svm-struct's
+stop ``-e`` is in units of its per-graph averaged loss), or after ``max_epochs``
+iterations.
+
+Unlabeled segments (label ``UNLABELED``) are removed from the training graphs with their
+edges; they are still labelled by :meth:`CRFLabeler.predict`.
 
 Everything random (ICM restarts) is seeded by ``seed``; the same graphs and settings
 give the same weights.
@@ -63,8 +72,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import clarabel
 import numpy as np
 import torch
+from scipy import sparse
 from sklearn.base import BaseEstimator
 from torch import Tensor
 from tqdm.auto import tqdm
@@ -81,6 +92,9 @@ from ilcrf_pyro.labeling.inference import (
 from ilcrf_pyro.labeling.relaxation import local_polytope_lp, lp_map, mip_map, roof_dual
 
 CONTEXTS = ("none", "full", "parsimonious")
+#: Training solvers of the structured hinge (module docstring): block-coordinate
+#: Frank-Wolfe on the n-slack dual, or the one-slack cutting plane of svm-struct.
+SOLVERS = ("bcfw", "one_slack")
 LOSSES = ("micro", "macro", "graph")
 INFERENCES = ("approximate", "exact", "lp", "qpbo", "mip")
 _FORMAT = "ilcrf_pyro.CRFLabeler"
@@ -201,6 +215,32 @@ def hamming_augmented(unary: Tensor, labels: Tensor, loss_weights: Tensor) -> Te
         1.0 - torch.nn.functional.one_hot(labels, unary.shape[1]).to(unary.dtype))
 
 
+def _unflatten(flat: Tensor, names: list[str], shapes: list, sizes: list[int]
+               ) -> dict[str, Tensor]:
+    """The flat weight vector ``flat`` as the named blocks of ``shapes``."""
+    return {name: block.reshape(shape) for name, block, shape in
+            zip(names, flat.split(sizes), shapes, strict=True)}
+
+
+def _one_slack_dual(psis: Tensor, deltas: np.ndarray, bound: float) -> np.ndarray:
+    """The one-slack dual over a working set of J constraints: ``(J,)`` a >= 0 with
+    sum a <= ``bound`` maximising a . deltas - 1/2 ||a @ psis||^2 (``psis`` ``(J, P)``,
+    ``deltas`` ``(J,)``), by Clarabel's interior point, solved for b = a / bound."""
+    gram = bound * (psis @ psis.T).to(torch.float64).cpu().numpy()
+    count = len(deltas)
+    constraints = sparse.csc_matrix(np.vstack([-np.eye(count), np.ones((1, count))]))
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    solver = clarabel.DefaultSolver(sparse.triu(sparse.csc_matrix(gram)).tocsc(),
+                                    -np.asarray(deltas, dtype=float), constraints,
+                                    np.append(np.zeros(count), 1.0),
+                                    [clarabel.NonnegativeConeT(count + 1)], settings)
+    solution = solver.solve()
+    if str(solution.status) not in ("Solved", "AlmostSolved"):
+        raise RuntimeError(f"one-slack dual: Clarabel stopped with {solution.status}")
+    return bound * np.clip(np.asarray(solution.x), 0.0, None)
+
+
 def _argmax(unary: Tensor, pairwise: Tensor, edges: Tensor, inference: str,
             colours: Tensor | None, node_graph: Tensor | None, num_graphs: int,
             seed: int, **approximate) -> Tensor:
@@ -235,8 +275,14 @@ class CRFLabeler(BaseEstimator):
             1/2 ||W_node||^2 + 1/2 (C / edge_C) ||W_edge||^2, so ``edge_C < C`` shrinks
             the many edge weights (K^2 per edge feature) more than the node weights.
         loss: ``"micro"``, ``"macro"`` or ``"graph"`` Hamming loss weights.
-        max_epochs: passes over the training graphs (each decodes every graph once).
-        tolerance: stop when the duality gap is below ``tolerance`` times the objective.
+        max_epochs: passes over the training graphs (each decodes every graph once;
+            with ``solver="one_slack"``, its cutting-plane iterations).
+        tolerance: (``"bcfw"``) stop when the duality gap is below ``tolerance`` times
+            the objective.
+        solver: ``"bcfw"`` (block-coordinate Frank-Wolfe) or ``"one_slack"`` (the
+            cutting plane of svm-struct; module docstring).
+        epsilon: (``"one_slack"``) stop when the duality gap is below ``C * epsilon``,
+            > 0.
         inference: ``"approximate"`` (BP + ICM), ``"exact"`` (enumeration; tiny graphs),
             ``"lp"`` (the LP relaxation in training, the rounded LP in prediction),
             ``"qpbo"`` (the roof dual in training, BP + ICM in prediction) or ``"mip"``
@@ -251,14 +297,16 @@ class CRFLabeler(BaseEstimator):
         weights_: ``{"node": (D + 1, K), "edge": (F - A, K K), "assoc": (A, K K)}``
             (the last row of ``"node"`` is the bias; edge tensors absent for node-only).
         objective_trace_: J at the start of each pass (from that pass's decodings).
-        duality_gap_trace_: the duality gap of each pass, in units of J.
+        duality_gap_trace_: the duality gap of each pass, in units of J (one-slack: J at
+            the pass's weights minus the working set's dual optimum).
     """
 
     def __init__(self, context: str = "none", *, num_classes: int | None = None,
                  same_object=None, num_assoc: int = 0, C: float = 1.0,
                  edge_C: float | None = None, loss: str = "micro",
-                 max_epochs: int = 100, tolerance: float = 1e-3,
-                 inference: str = "approximate", seed: int = 0, progress: bool = False,
+                 max_epochs: int = 100, tolerance: float = 1e-3, solver: str = "bcfw",
+                 epsilon: float = 0.01, inference: str = "approximate", seed: int = 0,
+                 progress: bool = False,
                  dtype: str = "float32", device: str | None = None):
         self.context = context
         self.num_classes = num_classes
@@ -269,6 +317,8 @@ class CRFLabeler(BaseEstimator):
         self.loss = loss
         self.max_epochs = max_epochs
         self.tolerance = tolerance
+        self.solver = solver
+        self.epsilon = epsilon
         self.inference = inference
         self.seed = seed
         self.progress = progress
@@ -312,7 +362,10 @@ class CRFLabeler(BaseEstimator):
         weights = hamming_weights([b.labels for b in batches], self.loss, num_classes,
                                   dtype=dtype)
         self.weights_ = self._initial_weights(num_node, num_edge, num_classes)
-        self._block_frank_wolfe(batches, list(weights))
+        if self.solver == "bcfw":
+            self._block_frank_wolfe(batches, list(weights))
+        else:
+            self._one_slack(batches, list(weights))
         for name in ("edge", "assoc"):
             if name in self.weights_:
                 self.weights_[name] = self.weights_[name] * scale
@@ -330,8 +383,7 @@ class CRFLabeler(BaseEstimator):
         sizes = [int(np.prod(shape)) for shape in shapes]
 
         def unflatten(flat: Tensor) -> dict[str, Tensor]:
-            return {name: block.reshape(shape) for name, block, shape in
-                    zip(names, flat.split(sizes), shapes, strict=True)}
+            return _unflatten(flat, names, shapes, sizes)
 
         n = len(batches)
         total = float(sum(len(w) for w in loss_weights))
@@ -366,6 +418,52 @@ class CRFLabeler(BaseEstimator):
             bar.set_postfix(objective=f"{objectives[-1]:.4f}", gap=f"{gaps[-1]:.2e}")
             if gaps[-1] <= self.tolerance * max(objectives[-1], 1e-12):
                 break
+        self.weights_ = {name: block.clone() for name, block in unflatten(w).items()}
+        self.objective_trace_, self.duality_gap_trace_ = objectives, gaps
+
+    def _one_slack(self, batches: list[GraphBatch], loss_weights: list[Tensor]) -> None:
+        """Minimise J by the one-slack cutting plane (module docstring); sets ``weights_``
+        and the traces.
+
+        J = 1/2 ||w||^2 + (C / n) xi with one slack xi >= sum_g [Delta_g - w . dPsi_g]
+        for every joint labeling of the graphs (n the total Hamming weight), dPsi_g the
+        joint features of the truth minus those of the labeling. The dual over the
+        working set, max_a a . Delta - 1/2 ||sum_j a_j dPsi_j||^2 with a >= 0 and
+        sum_j a_j <= C / n, is solved after each new constraint; w = sum_j a_j dPsi_j.
+        """
+        names = list(self.weights_)
+        shapes = [self.weights_[name].shape for name in names]
+        sizes = [int(np.prod(shape)) for shape in shapes]
+
+        def unflatten(flat: Tensor) -> dict[str, Tensor]:
+            return _unflatten(flat, names, shapes, sizes)
+
+        total = float(sum(float(w.sum()) for w in loss_weights))
+        bound = self.C / total
+        w = torch.zeros(sum(sizes), dtype=self._torch_dtype(), device=self._device())
+        psis, deltas, slack = [], [], 0.0
+        objectives, gaps = [], []
+        bar = tqdm(range(self.max_epochs), desc="training labeler", disable=not self.progress)
+        for _ in bar:
+            self.weights_ = unflatten(w)
+            psi, delta = torch.zeros_like(w), 0.0
+            for batch, weights in zip(batches, loss_weights, strict=True):
+                *worst, loss = self._loss_augmented(batch, weights)
+                psi += (self._joint_features(batch, *self._indicators(batch))
+                        - self._joint_features(batch, *worst))
+                delta += float(loss)
+            hinge = delta - float(psi @ w)
+            objectives.append(0.5 * float(w @ w) + bound * max(hinge, 0.0))
+            gaps.append(bound * (hinge - slack))
+            bar.set_postfix(objective=f"{objectives[-1]:.4f}", gap=f"{gaps[-1]:.2e}")
+            if gaps[-1] <= self.C * self.epsilon:
+                break
+            psis.append(psi)
+            deltas.append(delta)
+            stacked = torch.stack(psis)
+            alpha = _one_slack_dual(stacked, np.asarray(deltas), bound)
+            w = torch.as_tensor(alpha, dtype=w.dtype, device=w.device) @ stacked
+            slack = max(0.0, float((stacked.new_tensor(deltas) - stacked @ w).max()))
         self.weights_ = {name: block.clone() for name, block in unflatten(w).items()}
         self.objective_trace_, self.duality_gap_trace_ = objectives, gaps
 
@@ -486,12 +584,12 @@ class CRFLabeler(BaseEstimator):
         return torch.as_tensor(mask, device=self._device())
 
     def _check_settings(self, num_edge: int) -> None:
-        for name, allowed in (("context", CONTEXTS), ("loss", LOSSES),
+        for name, allowed in (("context", CONTEXTS), ("loss", LOSSES), ("solver", SOLVERS),
                               ("inference", INFERENCES), ("dtype", ("float32", "float64"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"CRFLabeler: {name} must be one of {allowed}, got "
                                  f"{getattr(self, name)!r}")
-        for name in ("C", "edge_C"):
+        for name in ("C", "edge_C", "epsilon"):
             value = getattr(self, name)
             if name == "edge_C" and value is None:
                 continue
