@@ -11,8 +11,8 @@ local-polytope LP), decoded with BP + ICM, the rounded LP or the exact integer p
 (the dict of :func:`~ilcrf_pyro.labeling.cornell_solvers.solver_comparison`, per-fold
 validation scores and the chosen pair included) and ``DIR/solvers.md`` (the rows, the
 choices, the paired tests against the first pair). Each finished (fold, training solver,
-optimiser) task is written to ``DIR/tasks/`` (``--resume`` reruns only the missing ones). ``--quick``: one
-fold, two inner folds, 1 pass.
+optimiser) task is written to ``DIR/tasks/`` (``--resume`` reruns only the missing ones).
+``--quick``: one fold, two inner folds, 1 pass.
 """
 
 from __future__ import annotations

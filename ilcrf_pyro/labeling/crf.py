@@ -50,7 +50,7 @@ and prediction; it costs seconds per Cornell scene, so it is mostly a decoder.
 (Joachims, Finley & Yu, MLJ 2009), the solver of Koppula et al.'s published run: each
 iteration decodes every graph's loss-augmented argmax once, adds their sum as one
 constraint of the one-slack primal (a single slack for all graphs), and solves the dual
-over the constraints so far exactly (Clarabel's interior point); it stops when the
+over the constraints so far (Clarabel's interior point); it stops when the
 duality gap, the most violated constraint's excess over the working set's slack, is
 below ``C * epsilon`` (``epsilon`` in units of the mean per-segment loss, as svm-struct's
 stop ``-e`` is in units of its per-graph averaged loss), or after ``max_epochs``
@@ -68,7 +68,7 @@ from __future__ import annotations
 import math
 import os
 import pickle
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -213,13 +213,6 @@ def hamming_augmented(unary: Tensor, labels: Tensor, loss_weights: Tensor) -> Te
     """``(N, K)`` unary potentials plus the Hamming loss: ``unary[i, k] + w_i [k != y_i]``."""
     return unary + loss_weights[:, None] * (
         1.0 - torch.nn.functional.one_hot(labels, unary.shape[1]).to(unary.dtype))
-
-
-def _unflatten(flat: Tensor, names: list[str], shapes: list, sizes: list[int]
-               ) -> dict[str, Tensor]:
-    """The flat weight vector ``flat`` as the named blocks of ``shapes``."""
-    return {name: block.reshape(shape) for name, block, shape in
-            zip(names, flat.split(sizes), shapes, strict=True)}
 
 
 def _one_slack_dual(psis: Tensor, deltas: np.ndarray, bound: float) -> np.ndarray:
@@ -378,18 +371,12 @@ class CRFLabeler(BaseEstimator):
         of graphs, N the labeled segments and lambda = N / (C n); each graph keeps its
         share ``w_g`` of ``w = sum_g w_g`` and ``l_g`` of the loss term.
         """
-        names = list(self.weights_)
-        shapes = [self.weights_[name].shape for name in names]
-        sizes = [int(np.prod(shape)) for shape in shapes]
-
-        def unflatten(flat: Tensor) -> dict[str, Tensor]:
-            return _unflatten(flat, names, shapes, sizes)
-
+        size, unflatten = self._flat_layout()
         n = len(batches)
         total = float(sum(len(w) for w in loss_weights))
         lam = total / (self.C * n)
         to_j = self.C * n / total
-        w = torch.zeros(sum(sizes), dtype=self._torch_dtype(), device=self._device())
+        w = torch.zeros(size, dtype=self._torch_dtype(), device=self._device())
         w_g = torch.zeros(n, len(w), dtype=w.dtype, device=w.device)
         loss_g = torch.zeros(n, dtype=w.dtype, device=w.device)
         rng = np.random.default_rng(self.seed)
@@ -421,6 +408,19 @@ class CRFLabeler(BaseEstimator):
         self.weights_ = {name: block.clone() for name, block in unflatten(w).items()}
         self.objective_trace_, self.duality_gap_trace_ = objectives, gaps
 
+    def _flat_layout(self) -> tuple[int, Callable[[Tensor], dict[str, Tensor]]]:
+        """The solvers' flat weight vector: its length and the map back to the named
+        blocks of ``weights_``."""
+        names = list(self.weights_)
+        shapes = [self.weights_[name].shape for name in names]
+        sizes = [int(np.prod(shape)) for shape in shapes]
+
+        def unflatten(flat: Tensor) -> dict[str, Tensor]:
+            return {name: block.reshape(shape) for name, block, shape in
+                    zip(names, flat.split(sizes), shapes, strict=True)}
+
+        return sum(sizes), unflatten
+
     def _one_slack(self, batches: list[GraphBatch], loss_weights: list[Tensor]) -> None:
         """Minimise J by the one-slack cutting plane (module docstring); sets ``weights_``
         and the traces.
@@ -431,16 +431,10 @@ class CRFLabeler(BaseEstimator):
         working set, max_a a . Delta - 1/2 ||sum_j a_j dPsi_j||^2 with a >= 0 and
         sum_j a_j <= C / n, is solved after each new constraint; w = sum_j a_j dPsi_j.
         """
-        names = list(self.weights_)
-        shapes = [self.weights_[name].shape for name in names]
-        sizes = [int(np.prod(shape)) for shape in shapes]
-
-        def unflatten(flat: Tensor) -> dict[str, Tensor]:
-            return _unflatten(flat, names, shapes, sizes)
-
+        size, unflatten = self._flat_layout()
         total = float(sum(float(w.sum()) for w in loss_weights))
         bound = self.C / total
-        w = torch.zeros(sum(sizes), dtype=self._torch_dtype(), device=self._device())
+        w = torch.zeros(size, dtype=self._torch_dtype(), device=self._device())
         psis, deltas, slack = [], [], 0.0
         objectives, gaps = [], []
         bar = tqdm(range(self.max_epochs), desc="training labeler", disable=not self.progress)
