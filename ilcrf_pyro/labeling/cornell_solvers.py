@@ -212,8 +212,8 @@ def solver_comparison(dataset: CornellDataset, *, C: float = DEFAULTS["C"],
                          for t, p in zip(truth, predicted, strict=True)]
         result["rows"][name] = {**summary(pooled), **fold_statistics(fold_measures),
                                 "per_fold": fold_measures}
-    first = rows[0]
-    reference = pair_name(first[0], first[2], first[1])
+    train, solver, decode = rows[0]
+    reference = pair_name(train, decode, solver)
     for name in predictions:
         if name != reference:
             result["paired"][f"{name}_vs_{reference}"] = paired_comparison(

@@ -355,17 +355,21 @@ class CRFLabeler(BaseEstimator):
         weights = hamming_weights([b.labels for b in batches], self.loss, num_classes,
                                   dtype=dtype)
         self.weights_ = self._initial_weights(num_node, num_edge, num_classes)
+        # the joint features of the true labels do not change with the weights
+        truth = [self._joint_features(batch, *self._indicators(batch)) for batch in batches]
         if self.solver == "bcfw":
-            self._block_frank_wolfe(batches, list(weights))
+            self._block_frank_wolfe(batches, truth, list(weights))
         else:
-            self._one_slack(batches, list(weights))
+            self._one_slack(batches, truth, list(weights))
         for name in ("edge", "assoc"):
             if name in self.weights_:
                 self.weights_[name] = self.weights_[name] * scale
         return self
 
-    def _block_frank_wolfe(self, batches: list[GraphBatch], loss_weights: list[Tensor]) -> None:
+    def _block_frank_wolfe(self, batches: list[GraphBatch], truth: list[Tensor],
+                           loss_weights: list[Tensor]) -> None:
         """Minimise J by BCFW (module docstring); sets ``weights_`` and the traces.
+        ``truth``: per graph, the ``(P,)`` joint features of its true labels.
 
         In BCFW's form J / (C n / N) = lambda/2 ||w||^2 + 1/n sum_g H_g(w), n the number
         of graphs, N the labeled segments and lambda = N / (C n); each graph keeps its
@@ -387,8 +391,7 @@ class CRFLabeler(BaseEstimator):
             for g in rng.permutation(n):
                 self.weights_ = unflatten(w)
                 *worst, loss = self._loss_augmented(batches[g], loss_weights[g])
-                psi = (self._joint_features(batches[g], *self._indicators(batches[g]))
-                       - self._joint_features(batches[g], *worst))
+                psi = truth[g] - self._joint_features(batches[g], *worst)
                 w_s, loss_s = psi / (lam * n), loss / n
                 hinge_sum += float(loss - psi @ w)
                 difference = w_g[g] - w_s
@@ -421,7 +424,8 @@ class CRFLabeler(BaseEstimator):
 
         return sum(sizes), unflatten
 
-    def _one_slack(self, batches: list[GraphBatch], loss_weights: list[Tensor]) -> None:
+    def _one_slack(self, batches: list[GraphBatch], truth: list[Tensor],
+                   loss_weights: list[Tensor]) -> None:
         """Minimise J by the one-slack cutting plane (module docstring); sets ``weights_``
         and the traces.
 
@@ -430,6 +434,7 @@ class CRFLabeler(BaseEstimator):
         joint features of the truth minus those of the labeling. The dual over the
         working set, max_a a . Delta - 1/2 ||sum_j a_j dPsi_j||^2 with a >= 0 and
         sum_j a_j <= C / n, is solved after each new constraint; w = sum_j a_j dPsi_j.
+        ``truth``: per graph, the ``(P,)`` joint features of its true labels.
         """
         size, unflatten = self._flat_layout()
         total = float(sum(float(w.sum()) for w in loss_weights))
@@ -441,10 +446,9 @@ class CRFLabeler(BaseEstimator):
         for _ in bar:
             self.weights_ = unflatten(w)
             psi, delta = torch.zeros_like(w), 0.0
-            for batch, weights in zip(batches, loss_weights, strict=True):
+            for batch, features, weights in zip(batches, truth, loss_weights, strict=True):
                 *worst, loss = self._loss_augmented(batch, weights)
-                psi += (self._joint_features(batch, *self._indicators(batch))
-                        - self._joint_features(batch, *worst))
+                psi += features - self._joint_features(batch, *worst)
                 delta += float(loss)
             hinge = delta - float(psi @ w)
             objectives.append(0.5 * float(w @ w) + bound * max(hinge, 0.0))
