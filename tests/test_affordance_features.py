@@ -90,6 +90,78 @@ def test_one_segment_one_human_matches_the_exact_conditional():
     np.testing.assert_allclose(histogram[0], expected, atol=0.03)
 
 
+def test_conditional_estimate_is_the_exact_conditional_after_one_sweep():
+    """With N = 1 and C = 1 the Rao-Blackwellised estimate of one sweep is already
+    p(m) ∝ (0 + a_m) psi_m(x, h), to rounding."""
+    affordances = learned([0.0, 0.3, 0.6], sigma_v=0.3)
+    candidates = HumanCandidates.from_tensors([[1.0, 1.0]], [0.0], [0.5], [0])
+    position = np.array([[1.6, 1.3, 1.2]])
+    theta = flat_orientation(affordances.theta)
+    estimate = omega_histogram(position, np.zeros(1), candidates, theta, affordances.prior,
+                               num_sweeps=1, burn_in=0, seed=1, type_concentration=2.0,
+                               estimator="conditional")
+    features = relative_features(torch.tensor(position, dtype=torch.float32), torch.zeros(1),
+                                 candidates.reference_points(), candidates.yaw)
+    log_w = affordance_log_density(features, theta)[0].double() + math.log(2.0)
+    np.testing.assert_allclose(estimate[0], torch.softmax(log_w, 0).numpy(), rtol=1e-5)
+
+
+def exact_omega_marginals(positions, candidates, theta, alpha_h, concentration):
+    """p(omega_i = m | x) of two segments by enumeration: z (together or apart, the CRP
+    prior), each human's candidate under a uniform B_h, and omega under the
+    Dirichlet-categorical with a_m = ``concentration``."""
+    x = torch.tensor(positions, dtype=torch.float32)
+    ref, yaw = candidates.reference_points(), candidates.yaw
+    features = relative_features(x[:, None, :], torch.zeros(2, 1), ref[None], yaw[None])
+    psi = affordance_log_density(features, theta).double().exp()  # (2, C, M)
+    num_c, num_m = psi.shape[1], psi.shape[2]
+    a = torch.full((num_m,), concentration, dtype=torch.float64)
+    joint = torch.zeros(num_m, num_m, dtype=torch.float64)
+    for m in range(num_m):
+        for k in range(num_m):
+            types = a[m] / a.sum() * (a[k] + (m == k)) / (a.sum() + 1)
+            together = (psi[0, :, m] * psi[1, :, k]).sum() / num_c / (1 + alpha_h)
+            apart = psi[0, :, m].mean() * psi[1, :, k].mean() * alpha_h / (1 + alpha_h)
+            joint[m, k] = types * (together + apart)
+    joint /= joint.sum()
+    return np.stack([joint.sum(1).numpy(), joint.sum(0).numpy()])
+
+
+@pytest.mark.parametrize(("estimator", "tolerance"), [("samples", 0.04), ("conditional", 0.02)])
+def test_both_estimates_converge_to_the_enumerated_posterior(estimator, tolerance):
+    """Two segments, two candidate humans at different floor heights, two types: the
+    chain's long-run estimate of each omega_i's marginal against exact enumeration of z,
+    h and omega (errors at six seeds: <= 0.026 for the histogram, <= 0.011 for the
+    conditionals; alpha_h = 0.1 instead of 1 would move the truth by 0.08)."""
+    affordances = learned([-0.5, 0.2], sigma_v=0.35)
+    candidates = HumanCandidates.from_tensors([[1.0, 1.0], [2.5, 2.0]], [0.0, 0.5],
+                                              [0.5, 2.5], [0, 0])
+    positions = np.array([[1.6, 1.3, 0.9], [2.0, 2.6, 1.3]])
+    theta = flat_orientation(affordances.theta)
+    exact = exact_omega_marginals(positions, candidates, theta, alpha_h=1.0,
+                                  concentration=1.0)
+    other_alpha = exact_omega_marginals(positions, candidates, theta, alpha_h=0.1,
+                                        concentration=1.0)
+    assert np.abs(other_alpha - exact).max() > 2 * tolerance  # z and h matter here
+    estimate = omega_histogram(positions, np.zeros(2), candidates, theta, affordances.prior,
+                               num_sweeps=2000, burn_in=50, seed=3, estimator=estimator)
+    np.testing.assert_allclose(estimate, exact, atol=tolerance)
+
+
+def test_conditional_estimate_varies_less_over_seeds_than_the_histogram():
+    affordances = learned([-0.9, -0.3, 0.4], sigma_v=0.5)  # overlapping types
+    room = boxes_room([0.2, 0.8, 1.5, 0.3, 1.6])
+    spread = {}
+    for estimator in ("samples", "conditional"):
+        runs = np.stack([affordance_features(room, affordances, num_sweeps=12, burn_in=2,
+                                             seed=seed, estimator=estimator)
+                         for seed in range(8)])
+        spread[estimator] = runs.std(0).mean()
+        np.testing.assert_allclose(runs.sum(-1), 1.0)
+    assert spread["samples"] > 0.02  # the histogram does vary with the seed here
+    assert spread["conditional"] < 0.8 * spread["samples"]
+
+
 def test_orientation_is_flattened_unless_asked_for():
     affordances = learned([0.0, 0.3])
     flat = flat_orientation(affordances.theta)
@@ -149,6 +221,7 @@ def test_a_forty_segment_room_takes_about_a_second():
     ({"num_sweeps": 5, "burn_in": 5}, "burn_in"),
     ({"num_sweeps": 0}, "num_sweeps"),
     ({"type_concentration": 0.0}, "type_concentration"),
+    ({"estimator": "mean"}, "estimator"),
 ])
 def test_bad_settings_are_named(kwargs, match):
     with pytest.raises(ValueError, match=match):

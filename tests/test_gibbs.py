@@ -36,6 +36,7 @@ from ilcrf_pyro.inference import (
     human_features,
     init_state,
     map_theta,
+    omega_conditional,
     resolve_updates,
     sweep,
     update_h,
@@ -541,6 +542,37 @@ def test_omega_chain_with_fixed_types_matches_exact_enumeration():
     np.testing.assert_allclose(object_table(state).numpy(), log_psi_table(
         state.obj_position, state.obj_yaw, problem.reference, problem.human_yaw, theta,
         types=state.omega).numpy())
+
+
+def test_omega_conditional_is_the_enumerated_full_conditional():
+    """p(omega_i | rest) from the joint over all label vectors with the others held at
+    the state's, for every object; other omega modes are refused."""
+    n, c, m = 4, 5, 3
+    candidates = make_candidates(c, seed=3)
+    position, yaw = make_objects(n, seed=3)
+    theta = sharp_theta(m)
+    problem = GibbsProblem(candidates, prior=PRIOR, alpha_psi=1.5, omega_mode="types")
+    state = init_state(problem, position, yaw, theta, torch.tensor([0, 2, 2, 1]),
+                       torch.Generator().manual_seed(5), z=torch.tensor([0, 0, 1, 2]))
+    slot_log_psi = affordance_log_density(human_features(state), theta).double()
+    concentration = torch.full((m,), problem.alpha_psi / m, dtype=DT)
+    conditional = omega_conditional(state)
+    assert conditional.shape == (n, m) and conditional.dtype == torch.float64
+    for i in range(n):
+        log_p = []
+        for label in range(m):
+            labels = state.omega.clone()
+            labels[i] = label
+            counts = torch.bincount(labels, minlength=m)
+            log_p.append(float(log_dirichlet_categorical(counts, concentration))
+                         + float(slot_log_psi[torch.arange(n), labels].sum()))
+        np.testing.assert_allclose(conditional[i].numpy(),
+                                   torch.softmax(torch.tensor(log_p, dtype=DT), 0).numpy(),
+                                   rtol=1e-9)
+    fixed = init_state(GibbsProblem(candidates, prior=PRIOR), position, yaw, theta,
+                       torch.zeros(n, dtype=torch.long), torch.Generator().manual_seed(5))
+    with pytest.raises(ValueError, match="omega_mode"):
+        omega_conditional(fixed)
 
 
 def crp_labels(n: int, alpha: float, rng: np.random.Generator) -> np.ndarray:

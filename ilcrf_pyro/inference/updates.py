@@ -247,6 +247,29 @@ def type_concentration(state: GibbsState) -> Tensor:
     return given.to(device=device, dtype=torch.float64)
 
 
+def omega_conditional(state: GibbsState) -> Tensor:
+    """``(N, S)`` float64 p(omega_i = m | everything else) of every object under
+    ``omega_mode="types"``: Eq. 15's Dirichlet-categorical weights
+    (n_{-i,m} + a_m) psi_m(x_i, h_{z_i}), normalised per row (the conditional that
+    :func:`update_omega` draws omega_i from, here all at the current state at once).
+
+    Averaged over a chain's sweeps it is the Rao-Blackwellised estimate of each
+    omega_i's posterior marginal: the same expectation as the histogram of the sampled
+    omega_i, a lower variance.
+
+    Raises:
+        ValueError: the problem's ``omega_mode`` is not ``"types"``.
+    """
+    if state.problem.omega_mode != "types":
+        raise ValueError(f"omega_conditional: omega_mode={state.problem.omega_mode!r} has no "
+                         f"fixed types (it needs 'types')")
+    log_psi = affordance_log_density(human_features(state), state.theta,
+                                     density=state.problem.affordance_density).double()
+    own = torch.nn.functional.one_hot(state.omega, state.theta.num_types).double()
+    others = state.type_counts.double()[None, :] - own  # n_{-i,m}
+    return torch.softmax((others + type_concentration(state)[None, :]).log() + log_psi, 1)
+
+
 def update_theta(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState, StepInfo]:
     """MAP of every type's Theta from its objects' features relative to their humans.
 

@@ -23,6 +23,12 @@ Choices (where the paper is silent):
 * The floor segment is included like any other: the floor is a class of the label set
   (as in the paper's), its affordance is learned from its segment (the floor's centroid,
   at z = 0) like every class's, and every segment gets the same feature columns.
+* The estimate (``estimator``, :data:`ESTIMATORS`): ``"samples"`` counts the sampled
+  omega_i of the kept sweeps (Algorithm 1 as written); ``"conditional"`` averages, over
+  the same sweeps, each omega_i's full conditional p(omega_i = m | rest)
+  (:func:`~ilcrf_pyro.inference.omega_conditional`, the weights the omega-update draws
+  from): the Rao-Blackwellised histogram, with the same expectation and a lower variance,
+  and no zero where a type is possible but was not drawn.
 * All sampling draws from one ``torch.Generator`` seeded with ``seed``: same seed, same
   histogram.
 """
@@ -44,9 +50,10 @@ from ilcrf_pyro.affordances import (
     AffordanceParams,
     AffordancePrior,
 )
+from ilcrf_pyro.checks import check_choice
 from ilcrf_pyro.human_priors import DirichletProcess
 from ilcrf_pyro.humans import HumanCandidates, human_candidates
-from ilcrf_pyro.inference import PHASES, ChainSetup, GibbsProblem
+from ilcrf_pyro.inference import PHASES, ChainSetup, GibbsProblem, omega_conditional
 from ilcrf_pyro.learning import LearnedAffordances, fit_affordances
 from ilcrf_pyro.scene import Scene
 
@@ -56,6 +63,9 @@ TEST_UPDATES = PHASES[("labeling", "testing")]
 #: LabelingChains` takes the same): human candidates on a 0.3 m grid with 8 yaws, the
 #: humans' DP concentration alpha_h, m auxiliary humans, a_m of every type.
 GRID_STEP, NUM_YAWS, ALPHA_H, NUM_AUX, TYPE_CONCENTRATION = 0.3, 8, 1.0, 3, 1.0
+#: How the kept sweeps become a segment's proportions (module docstring): the histogram of
+#: the sampled omega_i, or the mean of its full conditional (Rao-Blackwellised).
+ESTIMATORS = ("samples", "conditional")
 
 
 class SceneSegments(Protocol):
@@ -85,8 +95,10 @@ def affordance_features(scene_segments: SceneSegments, affordances: LearnedAffor
                         grid_step: float = GRID_STEP, num_yaws: int = NUM_YAWS,
                         alpha_h: float = ALPHA_H, num_aux: int = NUM_AUX,
                         use_orientation: bool = False,
-                        type_concentration: float = TYPE_CONCENTRATION) -> np.ndarray:
-    """Each segment's histogram of sampled affordance types, ``(S, M)`` float64.
+                        type_concentration: float = TYPE_CONCENTRATION,
+                        estimator: str = ESTIMATORS[0]) -> np.ndarray:
+    """Each segment's histogram of its affordance type over the kept sweeps, ``(S, M)``
+    float64.
 
     Args:
         scene_segments: positions ``(S, 3)``, the label-free ``scene`` (B_h's candidates
@@ -121,7 +133,7 @@ def affordance_features(scene_segments: SceneSegments, affordances: LearnedAffor
     return omega_histogram(positions, yaws, candidates, theta, affordances.prior,
                            num_sweeps=num_sweeps, burn_in=burn_in, seed=seed, alpha_h=alpha_h,
                            num_aux=num_aux, type_concentration=type_concentration,
-                           affordance_density=affordances.density)
+                           affordance_density=affordances.density, estimator=estimator)
 
 
 def omega_histogram(positions: np.ndarray, yaws: np.ndarray, candidates: HumanCandidates,
@@ -129,8 +141,10 @@ def omega_histogram(positions: np.ndarray, yaws: np.ndarray, candidates: HumanCa
                     burn_in: int = 10, seed: int = 0, alpha_h: float = ALPHA_H,
                     num_aux: int = NUM_AUX,
                     type_concentration: float = TYPE_CONCENTRATION,
-                    affordance_density: str = DEFAULT_DENSITY) -> np.ndarray:
-    """Algorithm 1 on given candidates: ``(S, M)`` fractions of the kept omega samples.
+                    affordance_density: str = DEFAULT_DENSITY,
+                    estimator: str = ESTIMATORS[0]) -> np.ndarray:
+    """Algorithm 1 on given candidates: ``(S, M)``, each row the kept sweeps' mean of a
+    segment's omega, as samples (fractions) or as conditionals.
 
     Args:
         positions: ``(S, 3)``; yaws: ``(S,)`` the segments.
@@ -141,7 +155,10 @@ def omega_histogram(positions: np.ndarray, yaws: np.ndarray, candidates: HumanCa
         alpha_h: the humans' DP concentration; num_aux: m auxiliary humans (Eq. 13).
         type_concentration: a_m > 0 of every type (module docstring).
         affordance_density: the form of psi_ho Theta was learned with.
+        estimator: ``"samples"`` (the sampled omega_i's histogram) or ``"conditional"``
+            (the mean of its full conditional); module docstring.
     """
+    check_choice("estimator", estimator, ESTIMATORS)
     for name, value, low in (("num_sweeps", num_sweeps, 1), ("burn_in", burn_in, 0)):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
@@ -157,7 +174,11 @@ def omega_histogram(positions: np.ndarray, yaws: np.ndarray, candidates: HumanCa
     counts = torch.zeros(n, num_types, dtype=torch.float64)
     rows = torch.arange(n)
     for s, _info in enumerate(chain.run(num_sweeps)):
-        if s >= burn_in:
+        if s < burn_in:
+            continue
+        if estimator == "conditional":
+            counts += omega_conditional(chain.state).cpu()
+        else:
             counts[rows, chain.state.omega] += 1.0
     return (counts / (num_sweeps - burn_in)).numpy()
 
@@ -244,6 +265,7 @@ def _positions(value, where: str) -> np.ndarray:
 
 
 __all__ = [
+    "ESTIMATORS",
     "TEST_UPDATES",
     "SceneSegments",
     "affordance_feature_names",
