@@ -101,10 +101,17 @@ def test_cornell_quick_run_writes_table2(tmp_path):
     assert len(list((tmp_path / "tasks" / "cornell_home").glob("room-home_*.json"))) == 8
 
 
-def test_thor_quick_run_writes_its_table(tmp_path):
-    done = _run("--dataset", "thor", "--quick", "--serial", "--out", str(tmp_path),
-                cwd=tmp_path)
+@pytest.fixture(scope="module")
+def thor_quick_run(tmp_path_factory) -> Path:
+    """The output folder of one ``labeling.py --dataset thor --quick`` run (defaults)."""
+    out = tmp_path_factory.mktemp("thor_quick")
+    done = _run("--dataset", "thor", "--quick", "--serial", "--out", str(out), cwd=out)
     assert done.returncode == 0, done.stderr
+    return out
+
+
+def test_thor_quick_run_writes_its_table(thor_quick_run):
+    tmp_path = thor_quick_run
     result = json.loads((tmp_path / "table2_thor.json").read_text())
     assert {"chance", "appearance", "appearance_context", "ilcrf"} <= set(result["rows"])
     for name in ("ilcrf", "appearance_context"):
@@ -123,6 +130,45 @@ def test_thor_set_reaches_the_settings_and_is_checked(tmp_path):
                           (("--dataset", "thor", "--set", "sitting_share"), "KEY=VALUE"),
                           (("--dataset", "cornell", "--set", "C=3"), "thor only")):
         done = _run(*args, "--quick", "--serial", "--out", str(tmp_path / "bad"), cwd=tmp_path)
+        assert done.returncode == 2 and message in done.stderr, done.stderr
+        assert "Traceback" not in done.stderr
+
+
+def _compare(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(EXPERIMENTS / "compare_labeling.py"), *args],
+                          capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+def test_compare_labeling_pairs_two_runs_segment_by_segment(thor_quick_run, tmp_path):
+    """The defaults against the conditional estimator: rows without affordance features
+    are the same segment for segment (no discordant pair), the others' differences are
+    their tables' differences; runs on other segments are refused by name."""
+    other = tmp_path / "conditional"
+    done = _run("--dataset", "thor", "--quick", "--serial", "--out", str(other),
+                "--set", "affordance_estimator=conditional", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    done = _compare(str(thor_quick_run), str(other), "--out", str(tmp_path / "c.json"),
+                    cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    result = json.loads((tmp_path / "c.json").read_text())
+    a = json.loads((thor_quick_run / "table2_thor.json").read_text())
+    b = json.loads((other / "table2_thor.json").read_text())
+    assert set(result["rows"]) == set(a["rows"]) and result["num_segments"] == a["num_segments"]
+    for row in ("chance", "max_class", "appearance", "appearance_context"):
+        entry = result["rows"][row]
+        assert entry["mcnemar"]["a_only"] == entry["mcnemar"]["b_only"] == 0, row
+        assert all(entry["difference"][m] == 0.0 for m in MEASURES), row
+    for row, entry in result["rows"].items():
+        for m in MEASURES:
+            assert entry["difference"][m] == pytest.approx(b["rows"][row][m] - a["rows"][row][m])
+        assert 0.0 <= entry["mcnemar"]["p"] <= 1.0
+    assert f"{'ilcrf':24s} B - A micro" in done.stdout
+    b["seed"] = 7
+    (tmp_path / "other_seed").mkdir()
+    (tmp_path / "other_seed" / "table2_thor.json").write_text(json.dumps(b))
+    for bad, message in ((tmp_path / "other_seed", "differ in ['seed']"),
+                         (tmp_path / "missing", "not a labeling.py")):
+        done = _compare(str(thor_quick_run), str(bad), cwd=tmp_path)
         assert done.returncode == 2 and message in done.stderr, done.stderr
         assert "Traceback" not in done.stderr
 

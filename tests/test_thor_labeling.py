@@ -7,6 +7,7 @@ import pytest
 
 from ilcrf_pyro.data.thor import balanced_subset, main_thor_rooms
 from ilcrf_pyro.labeling import thor_evaluation
+from ilcrf_pyro.labeling.graphs import UNLABELED
 from ilcrf_pyro.labeling.thor_evaluation import (
     COMPARISONS,
     DEFAULTS,
@@ -51,6 +52,21 @@ def test_quick_has_every_row_with_metrics_in_range(quick):
         assert sum(f["num_segments"] for f in entry["per_fold"]) == quick["num_segments"]
     assert quick["settings"] == {**DEFAULTS, **QUICK}
     json.dumps(quick)  # JSON-ready
+
+
+def test_segments_are_the_scored_test_segments_of_every_row(quick):
+    """``segments`` holds each scored segment once, in its test room, and the rows' pooled
+    micro accuracy follows from its predictions."""
+    segments = quick["segments"]
+    n = quick["num_segments"]
+    assert len(segments["room"]) == len(segments["truth"]) == n
+    assert set(segments["room"]) == {room for fold in quick["folds"] for room in fold}
+    assert UNLABELED not in segments["truth"]
+    truth = np.asarray(segments["truth"])
+    for row in ROWS:
+        predicted = np.asarray(segments["predicted"][row])
+        assert predicted.shape == (n,)
+        assert 100.0 * (predicted == truth).mean() == pytest.approx(quick["rows"][row]["micro"])
 
 
 def test_chance_and_max_class_are_at_their_levels(quick):
@@ -154,3 +170,30 @@ def test_the_human_prior_of_learning_is_a_setting(rooms, monkeypatch):
                       ({"seat_yaws": "sideways"}, "seat_yaws")):
         with pytest.raises(ValueError, match=name):
             thor_labeling_cv(rooms, settings={**TINY, **bad}, progress=False)
+
+
+def test_the_affordance_estimator_is_a_setting(rooms, monkeypatch):
+    """affordance_estimator reaches Algorithm 1 of every fold, its features are the
+    conditionals' means (rows summing to 1, not multiples of 1 / kept sweeps), and a bad
+    value is refused before any fold."""
+    seen = []
+    features = thor_evaluation.dataset_affordance_features
+
+    def spy(rooms, learned, **settings):
+        out = features(rooms, learned, **settings)
+        seen.append((settings["estimator"], out))
+        return out
+
+    monkeypatch.setattr(thor_evaluation, "dataset_affordance_features", spy)
+    result = thor_labeling_cv(rooms, num_folds=2, seed=3, progress=False,
+                              settings={**TINY, "affordance_estimator": "conditional"})
+    assert not result["failures"] and result["settings"]["affordance_estimator"] == "conditional"
+    assert [estimator for estimator, _ in seen] == ["conditional"] * 2
+    kept = TINY["num_sweeps"] - TINY["burn_in"]
+    for _, per_room in seen:
+        stacked = np.concatenate(per_room)
+        np.testing.assert_allclose(stacked.sum(1), 1.0)
+        assert ((stacked * kept) % 1 > 1e-6).any()  # not a histogram of samples
+    with pytest.raises(ValueError, match="affordance_estimator"):
+        thor_labeling_cv(rooms, settings={**TINY, "affordance_estimator": "mode"},
+                         progress=False)

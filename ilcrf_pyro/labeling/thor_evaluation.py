@@ -27,7 +27,9 @@ Per fold (nothing from the test rooms' labels enters training):
    Algorithm 1 then reads from the affordances;
 4. Algorithm 1 (:func:`affordance_features`) runs with that fold's affordances on the
    training rooms *and* the test rooms, label-free both times, so the labeler is trained
-   on features produced exactly as at test time;
+   on features produced exactly as at test time; ``affordance_estimator`` says whether a
+   segment's proportions count its sampled types or average their full conditionals
+   (:data:`~ilcrf_pyro.labeling.affordance_features.ESTIMATORS`);
 5. the affordance columns follow the global class list; a class not learned in the fold
    gets a zero column, so every fold has the same columns.
 
@@ -77,6 +79,7 @@ from ilcrf_pyro.data.thor import balanced_subset
 from ilcrf_pyro.distributed import Task, run_tasks
 from ilcrf_pyro.humans import SEAT_YAWS
 from ilcrf_pyro.labeling.affordance_features import (
+    ESTIMATORS,
     dataset_affordance_features,
     fit_room_affordances,
 )
@@ -129,6 +132,7 @@ DEFAULTS: dict = {
     "num_sweeps": 30,
     "burn_in": 10,
     "feature_grid_step": 0.3,
+    "affordance_estimator": ESTIMATORS[0],  # "samples"; "conditional": Rao-Blackwellised
     # the CRF labelers
     "C": 10.0,
     "edge_C": 1.0,            # edge weights regularised 10x more (as on Cornell)
@@ -149,6 +153,7 @@ QUICK: dict = {
     "num_sweeps": 4,
     "burn_in": 1,
     "feature_grid_step": 0.6,
+    "affordance_estimator": ESTIMATORS[0],
     "C": 10.0,
     "edge_C": 1.0,
     "max_epochs": 4,
@@ -197,6 +202,9 @@ def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int =
         :func:`~ilcrf_pyro.labeling.metrics.paired_comparison` for the
         :data:`COMPARISONS`; empty if a fold failed), ``classes``, ``num_rooms``,
         ``num_segments`` (labeled segments scored), ``settings``, ``folds`` (room ids),
+        ``segments`` (every scored test segment, fold after fold: its ``room``, its
+        ``truth`` and each row's ``predicted`` class; what
+        ``experiments/compare_labeling.py`` pairs two runs on),
         ``confusion`` (for ``appearance_context`` and ``ilcrf``), ``per_class``,
         ``helped_classes`` / ``hurt_classes`` (largest recall changes of ILCRF against
         appearance + context), ``most_confused`` (ILCRF), ``timings`` (seconds; the
@@ -211,6 +219,8 @@ def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int =
     knobs = {**DEFAULTS, **(settings or {})}
     check_share("sitting_share", knobs["sitting_share"], "thor_labeling_cv")
     check_choice("seat_yaws", knobs["seat_yaws"], SEAT_YAWS, "thor_labeling_cv")
+    check_choice("affordance_estimator", knobs["affordance_estimator"], ESTIMATORS,
+                 "thor_labeling_cv")
     start = time.perf_counter()
     timings: dict = {}
     scenes = balanced_subset(scenes, knobs["num_rooms"])
@@ -274,6 +284,10 @@ def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int =
         "num_segments": pooled["ilcrf"]["num_segments"] if pooled else 0,
         "settings": knobs,
         "folds": [[scenes[i].id for i in part] for part in parts],
+        "segments": ({"room": np.concatenate(room_of).tolist(),
+                      "truth": np.concatenate(truth_all["ilcrf"]).tolist(),
+                      "predicted": {row: np.concatenate(pred_all[row]).tolist()
+                                    for row in ROWS}} if pooled else None),
         "confusion": {row: pooled[row]["confusion"] if pooled else None
                       for row in ("appearance_context", "ilcrf")},
         "per_class": _per_class(pooled, classes) if pooled else None,
@@ -351,7 +365,8 @@ def _run_fold(train: list[RoomSegments], test: list[RoomSegments], classes: tupl
         train + test, learned, classes=classes, progress=progress,
         seeds=[derived_seed(fold_seed, j) % (2 ** 31) for j in range(len(train + test))],
         num_sweeps=knobs["num_sweeps"], burn_in=knobs["burn_in"],
-        grid_step=knobs["feature_grid_step"], num_yaws=knobs["num_yaws"])
+        grid_step=knobs["feature_grid_step"], num_yaws=knobs["num_yaws"],
+        estimator=knobs["affordance_estimator"])
     afford_train, afford_test = features[:len(train)], features[len(train):]
     _add(timings, "affordance_features_s", tick)
 
