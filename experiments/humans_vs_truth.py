@@ -27,8 +27,10 @@ learning and in the sampling (``ModelSpec.seat_yaws``; default ``any``).
 
 Outputs (atomic): ``DIR/humans.json`` with ``{density: {"object_share", "occupant_share",
 "human_precision", counts, "per_category": {category: {"object_share", "num_objects"}},
-"theta_vs_occupants": {"distance_m", "bearing_deg", "orientation_deg", "per_fold",
-"per_class"}}}`` (the gaps' means over the folds),
+"theta_vs_occupants": {"distance_m", "bearing_deg", "orientation_deg",
+"log10_kappa_r_ratio", "log10_kappa_o_ratio", "log10_sigma_d_ratio", "per_fold",
+"per_class"}}}`` (the gaps' and the spread ratios' means over the folds,
+:func:`~ilcrf_pyro.human_recovery.theta_agreement`),
 ``"settings"`` and ``"seconds"``; ``DIR/humans.png``, one held-out room per density: its
 furniture, its occupants (circles: standing, squares: sitting) and the sampled humans.
 ``--quick``: 8 rooms, 2 folds, 3 learning iterations on a coarse grid (the tests).
@@ -57,7 +59,9 @@ from ilcrf_pyro.arrangement.evaluation import folds
 from ilcrf_pyro.checks import check_share
 from ilcrf_pyro.data.synthetic import make_synthetic_rooms
 from ilcrf_pyro.human_recovery import (
+    GAPS,
     RADIUS,
+    RATIOS,
     humans_vs_occupants,
     occupant_candidates,
     recovery_summary,
@@ -134,7 +138,7 @@ def run(args: argparse.Namespace) -> dict:
 def pooled_agreement(agreements: list[dict]) -> dict:
     """The folds' :func:`~ilcrf_pyro.human_recovery.theta_agreement`: each gap's mean over
     the folds, per fold, and per class (its mean over the folds that learned it)."""
-    keys = ("distance_m", "bearing_deg", "orientation_deg")
+    keys = (*GAPS, *RATIOS)
     classes = sorted({name for agreement in agreements for name in agreement["per_class"]})
     found = {key: [a[key] for a in agreements if a[key] is not None] for key in keys}
     return {**{key: float(np.mean(values)) if values else None
@@ -194,7 +198,10 @@ def main(argv: list[str] | None = None) -> int:
         gaps = row["theta_vs_occupants"]
         theta = ("no class with enough objects to compare Theta" if gaps["distance_m"] is None
                  else f"Theta against the occupants' {gaps['distance_m']:.2f} m, mu_r "
-                      f"{gaps['bearing_deg']:.0f} deg, mu_o {gaps['orientation_deg']:.0f} deg")
+                      f"{gaps['bearing_deg']:.0f} deg, mu_o {gaps['orientation_deg']:.0f} deg, "
+                      f"kappa_r x{10 ** gaps['log10_kappa_r_ratio']:.1f}, kappa_o "
+                      f"x{10 ** gaps['log10_kappa_o_ratio']:.1f}, sigma_d "
+                      f"x{10 ** gaps['log10_sigma_d_ratio']:.2f} (geometric means)")
         print(f"{density:9s} object share {row['object_share']:.3f} ({row['num_objects']} "
               f"objects), occupant share {row['occupant_share']:.3f} ({row['num_occupants']} "
               f"occupants), human precision {row['human_precision']:.3f}; {theta}")

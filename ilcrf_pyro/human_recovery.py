@@ -205,22 +205,32 @@ def occupant_candidates(room) -> HumanCandidates:
     return HumanCandidates.from_tensors(xy, z, yaw, pose, dtype=torch.float32)
 
 
+#: The gaps of :func:`theta_agreement`: median distance (m), mu_r and mu_o (degrees).
+GAPS = ("distance_m", "bearing_deg", "orientation_deg")
+#: Its spread ratios: log10 of learned over reference, for the concentrations kappa_r and
+#: kappa_o and the distance spread sigma_d (+1: ten times tighter / wider).
+RATIOS = ("log10_kappa_r_ratio", "log10_kappa_o_ratio", "log10_sigma_d_ratio")
+
+
 def theta_agreement(learned, reference, min_count: int = 5) -> dict:
     """How close ``learned``'s Theta is to ``reference``'s (both
     :class:`~ilcrf_pyro.learning.LearnedAffordances`, e.g. from hidden humans and from the
     occupants of the same rooms).
 
     Over the classes both learned from at least ``min_count`` objects each:
-    ``{"per_class": {class: {"distance_m", "bearing_deg", "orientation_deg"}},
-    "distance_m", "bearing_deg", "orientation_deg", "num_classes"}``; a gap is
+    ``{"per_class": {class: {key: value}}, key: mean over the classes, ...,
+    "num_classes"}`` for the keys of :data:`GAPS` and :data:`RATIOS`. A gap is
     ``|exp(mu_d) - exp(mu_d')|`` in metres or the absolute wrapped angle between the two
-    mu_r (mu_o) in degrees, and the top-level values are their means over the classes
-    (None if no class qualifies).
+    mu_r (mu_o) in degrees; a ratio is ``log10(kappa / kappa')`` (``sigma_d /
+    sigma_d'``), so that hidden humans fitted to their objects' bearings show as
+    concentrations above the reference's. The top-level values are the means over the
+    classes (None if no class qualifies).
     """
     def rows(affordances) -> dict:
         theta = affordances.theta
         return {name: (math.exp(float(theta.mu_d[m])), float(theta.mu_r[m]),
-                       float(theta.mu_o[m]))
+                       float(theta.mu_o[m]), float(theta.kappa_r[m]),
+                       float(theta.kappa_o[m]), float(theta.sigma_d[m]))
                 for m, name in enumerate(affordances.classes)
                 if int(affordances.counts[m]) >= min_count}
 
@@ -228,15 +238,19 @@ def theta_agreement(learned, reference, min_count: int = 5) -> dict:
         return abs(math.degrees(wrap_angle(a - b)))
 
     ours, theirs = rows(learned), rows(reference)
-    per_class = {name: {"distance_m": abs(ours[name][0] - theirs[name][0]),
-                        "bearing_deg": angle(ours[name][1], theirs[name][1]),
-                        "orientation_deg": angle(ours[name][2], theirs[name][2])}
-                 for name in sorted(set(ours) & set(theirs))}
+    per_class = {}
+    for name in sorted(set(ours) & set(theirs)):
+        (d, r, o, *spreads), (d_ref, r_ref, o_ref, *spreads_ref) = ours[name], theirs[name]
+        per_class[name] = {
+            "distance_m": abs(d - d_ref), "bearing_deg": angle(r, r_ref),
+            "orientation_deg": angle(o, o_ref),
+            **{key: math.log10(a / b)
+               for key, a, b in zip(RATIOS, spreads, spreads_ref, strict=True)}}
     means = {key: (float(np.mean([row[key] for row in per_class.values()]))
                    if per_class else None)
-             for key in ("distance_m", "bearing_deg", "orientation_deg")}
+             for key in (*GAPS, *RATIOS)}
     return {"per_class": per_class, **means, "num_classes": len(per_class)}
 
 
-__all__ = ["RADIUS", "HumanSamples", "RoomRecovery", "humans_vs_occupants",
+__all__ = ["GAPS", "RADIUS", "RATIOS", "HumanSamples", "RoomRecovery", "humans_vs_occupants",
            "occupant_candidates", "recovery_summary", "sample_humans", "theta_agreement"]

@@ -17,6 +17,8 @@ import pytest
 from ilcrf_pyro.affordances import AffordanceParams, wrap_angles
 from ilcrf_pyro.data.synthetic import make_synthetic_rooms
 from ilcrf_pyro.human_recovery import (
+    GAPS,
+    RATIOS,
     HumanSamples,
     humans_vs_occupants,
     occupant_candidates,
@@ -164,16 +166,17 @@ def test_quick_script_writes_both_densities(tmp_path):
 
 def test_theta_agreement_measures_the_gaps_per_class(learned):
     """Theta against itself: no gap; against a copy with every mu_r turned by 170 degrees,
-    mu_o by -100 degrees and the median distance doubled: exactly those gaps (wrapped),
-    over the classes with enough objects."""
+    mu_o by -100 degrees, the median distance doubled, kappa_r ten times and kappa_o a
+    hundred times smaller and sigma_d halved: exactly those gaps (wrapped) and log10
+    ratios, over the classes with enough objects."""
     same = theta_agreement(learned, learned, min_count=1)
     assert same["num_classes"] == len(learned.classes)
-    assert same["distance_m"] == same["bearing_deg"] == same["orientation_deg"] == 0.0
+    assert all(same[key] == 0.0 for key in (*GAPS, *RATIOS))
     theta = learned.theta
     turned = dataclasses.replace(learned, theta=AffordanceParams.from_constrained(
-        mu_d=theta.mu_d + math.log(2.0), sigma_d=theta.sigma_d,
-        mu_r=wrap_angles(theta.mu_r + math.radians(170.0)), kappa_r=theta.kappa_r,
-        mu_o=wrap_angles(theta.mu_o - math.radians(100.0)), kappa_o=theta.kappa_o,
+        mu_d=theta.mu_d + math.log(2.0), sigma_d=theta.sigma_d / 2,
+        mu_r=wrap_angles(theta.mu_r + math.radians(170.0)), kappa_r=theta.kappa_r / 10,
+        mu_o=wrap_angles(theta.mu_o - math.radians(100.0)), kappa_o=theta.kappa_o / 100,
         mu_v=theta.mu_v, sigma_v=theta.sigma_v))
     gaps = theta_agreement(learned, turned, min_count=5)
     kept = [name for name, n in zip(learned.classes, learned.counts, strict=True) if n >= 5]
@@ -183,6 +186,10 @@ def test_theta_agreement_measures_the_gaps_per_class(learned):
         assert row["distance_m"] == pytest.approx(medians[name], rel=1e-5)
         assert row["bearing_deg"] == pytest.approx(170.0, abs=1e-3)
         assert row["orientation_deg"] == pytest.approx(100.0, abs=1e-3)
+        assert (row["log10_kappa_r_ratio"], row["log10_kappa_o_ratio"],
+                row["log10_sigma_d_ratio"]) == pytest.approx((1.0, 2.0, math.log10(2.0)),
+                                                             abs=1e-4)
+    assert gaps["log10_kappa_o_ratio"] == pytest.approx(2.0, abs=1e-4)
     assert theta_agreement(learned, turned, min_count=10 ** 6)["distance_m"] is None
 
 
@@ -192,16 +199,16 @@ def test_pooled_agreement_leaves_out_folds_without_a_comparable_class():
     spec = importlib.util.spec_from_file_location("humans_vs_truth_script", SCRIPT)
     script = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(script)
-    empty = {"per_class": {}, "distance_m": None, "bearing_deg": None,
-             "orientation_deg": None, "num_classes": 0}
-    one = {"per_class": {"laptop": {"distance_m": 0.5, "bearing_deg": 10.0,
-                                    "orientation_deg": 30.0}},
-           "distance_m": 0.5, "bearing_deg": 10.0, "orientation_deg": 30.0, "num_classes": 1}
-    two = {"per_class": {"laptop": {"distance_m": 0.1, "bearing_deg": 20.0,
-                                    "orientation_deg": 10.0}},
-           "distance_m": 0.1, "bearing_deg": 20.0, "orientation_deg": 10.0, "num_classes": 1}
+    ratios = dict.fromkeys(RATIOS, 1.0)
+    empty = {"per_class": {}, **dict.fromkeys((*GAPS, *RATIOS)), "num_classes": 0}
+    gaps_one = {"distance_m": 0.5, "bearing_deg": 10.0, "orientation_deg": 30.0, **ratios}
+    one = {"per_class": {"laptop": gaps_one}, **gaps_one, "num_classes": 1}
+    gaps_two = {"distance_m": 0.1, "bearing_deg": 20.0, "orientation_deg": 10.0,
+                **dict.fromkeys(RATIOS, 0.0)}
+    two = {"per_class": {"laptop": gaps_two}, **gaps_two, "num_classes": 1}
     pooled = script.pooled_agreement([one, empty, two])
     assert pooled["distance_m"] == pytest.approx(0.3) and pooled["bearing_deg"] == 15.0
+    assert pooled["log10_kappa_r_ratio"] == 0.5
     assert pooled["per_class"]["laptop"]["orientation_deg"] == 20.0
     assert [f["num_classes"] for f in pooled["per_fold"]] == [1, 0, 1]
     nothing = script.pooled_agreement([empty])
