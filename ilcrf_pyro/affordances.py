@@ -127,8 +127,10 @@ in log kappa, started at Banerjee et al. (2005), kappa0 = Rbar (2 - Rbar^2) /
 (1 - Rbar^2) with Rbar = |(C, S)| / W, alternating with mu(kappa). f is not
 concave in t for kappa < R, so a step with f_tt >= 0 goes uphill by the step
 limit :data:`MAX_LOG_STEP` instead; every step is clipped to that limit and
-projected onto [log :data:`KAPPA_MIN`, log :data:`KAPPA_MAX`]: identical angles
-(Rbar = 1) give kappa = 1e4, uniform ones (Rbar ~ 0) a small positive kappa.
+projected onto [log :data:`KAPPA_MIN`, log ``kappa_max``] (default :data:`KAPPA_MAX`):
+identical angles (Rbar = 1) give kappa = 1e4, uniform ones (Rbar ~ 0) a small positive
+kappa. f is concave in t wherever kappa >= R, so with a smaller ``kappa_max`` the
+projection gives the MAP under the constraint kappa <= ``kappa_max``.
 
 A type with no objects (W = 0) gets the prior mode a (to rounding) from the same
 formulas: m(s) = a_m, f_s = -(s - a_s) / tau_s^2, mu = atan2(sin a_mu, cos a_mu).
@@ -492,6 +494,16 @@ def check_density(density: str) -> str:
     return check_choice("affordance_density", density, DENSITIES)
 
 
+def check_kappa_max(kappa_max) -> float:
+    """``kappa_max`` if it is a number in (:data:`KAPPA_MIN`, :data:`KAPPA_MAX`], else a
+    ``ValueError`` naming it."""
+    if isinstance(kappa_max, bool) or not isinstance(kappa_max, (int, float)) or not (
+            KAPPA_MIN < kappa_max <= KAPPA_MAX):
+        raise ValueError(f"kappa_max must be a number in ({KAPPA_MIN}, {KAPPA_MAX}], got "
+                         f"{kappa_max!r}")
+    return float(kappa_max)
+
+
 def affordance_log_density(features: RelativeFeatures, params: AffordanceParams,
                            types: Tensor | None = None, *,
                            density: str = DEFAULT_DENSITY) -> Tensor:
@@ -753,8 +765,8 @@ def _sample_von_mises(loc: Tensor, concentration: Tensor, num: int,
 
 
 def map_update(features: RelativeFeatures, prior: AffordancePrior, weights: Tensor | None = None,
-               *, newton_steps: int = NEWTON_STEPS,
-               sigma_min: float = SIGMA_MIN) -> AffordanceParams:
+               *, newton_steps: int = NEWTON_STEPS, sigma_min: float = SIGMA_MIN,
+               kappa_max: float = KAPPA_MAX) -> AffordanceParams:
     """MAP Theta of ONE type from the features of the objects assigned to it (Eq. 16).
 
     Args:
@@ -764,19 +776,21 @@ def map_update(features: RelativeFeatures, prior: AffordancePrior, weights: Tens
         weights: optional non-negative per-object weights (same shape), default 1.
         newton_steps: alternating Newton iterations (module docstring).
         sigma_min: lower bound of sigma_d and sigma_v.
+        kappa_max: upper bound of kappa_r and kappa_o, in (KAPPA_MIN, KAPPA_MAX].
 
     Returns:
         Theta of one type, in the features' dtype and on their device.
     """
     assignment = torch.zeros(features.shape.numel(), dtype=torch.long, device=features.d.device)
     return map_update_batched(features, assignment, 1, prior, weights,
-                              newton_steps=newton_steps, sigma_min=sigma_min)
+                              newton_steps=newton_steps, sigma_min=sigma_min,
+                              kappa_max=kappa_max)
 
 
 def map_update_batched(features: RelativeFeatures, assignment: Tensor, num_types: int,
                        prior: AffordancePrior, weights: Tensor | None = None, *,
-                       newton_steps: int = NEWTON_STEPS,
-                       sigma_min: float = SIGMA_MIN) -> AffordanceParams:
+                       newton_steps: int = NEWTON_STEPS, sigma_min: float = SIGMA_MIN,
+                       kappa_max: float = KAPPA_MAX) -> AffordanceParams:
     """MAP Theta of every type at once; types without objects get the prior mode.
 
     Args:
@@ -784,7 +798,7 @@ def map_update_batched(features: RelativeFeatures, assignment: Tensor, num_types
         assignment: type index of each object, same number of elements, in
             ``[0, num_types)``.
         num_types: M.
-        prior, weights, newton_steps, sigma_min: as in :func:`map_update`.
+        prior, weights, newton_steps, sigma_min, kappa_max: as in :func:`map_update`.
 
     Returns:
         Theta of M types, in the features' dtype and on their device.
@@ -803,6 +817,7 @@ def map_update_batched(features: RelativeFeatures, assignment: Tensor, num_types
             raise ValueError("weights must be finite, non-negative, one per object")
     if not sigma_min > 0.0:
         raise ValueError(f"sigma_min must be positive, got {sigma_min}")
+    check_kappa_max(kappa_max)
     loc = prior.loc.to(d.device, torch.float64)
     scale = prior.scale.to(d.device, torch.float64)
 
@@ -823,7 +838,8 @@ def map_update_batched(features: RelativeFeatures, assignment: Tensor, num_types
 
     def von_mises(cos_sum, sin_sum, loc_column, kappa_column):
         return _map_von_mises(total, cos_sum, sin_sum, loc[loc_column], scale[loc_column],
-                              loc[kappa_column], scale[kappa_column], newton_steps)
+                              loc[kappa_column], scale[kappa_column], newton_steps,
+                              math.log(kappa_max))
 
     mu_d, log_sigma_d = normal(mean_log_d, scatter_log_d, MU_D, LOG_SIGMA_D)
     mu_r, log_kappa_r = von_mises(cos_r, sin_r, MU_R, LOG_KAPPA_R)
@@ -861,11 +877,12 @@ def _map_normal(total: Tensor, mean: Tensor, scatter: Tensor, loc_m: Tensor, sca
 
 
 def _map_von_mises(total: Tensor, cos_sum: Tensor, sin_sum: Tensor, loc_mu: Tensor,
-                   scale_mu: Tensor, loc_t: Tensor, scale_t: Tensor,
-                   steps: int) -> tuple[Tensor, Tensor]:
-    """Joint MAP (mu, t = log kappa) of a von Mises from per-type weighted sums (``(M,)``)."""
+                   scale_mu: Tensor, loc_t: Tensor, scale_t: Tensor, steps: int,
+                   log_kappa_max: float) -> tuple[Tensor, Tensor]:
+    """Joint MAP (mu, t = log kappa <= ``log_kappa_max``) of a von Mises from per-type
+    weighted sums (``(M,)``)."""
     prior_kappa, precision_t = scale_mu.pow(-2), scale_t.pow(-2)
-    log_kappa_min, log_kappa_max = math.log(KAPPA_MIN), math.log(KAPPA_MAX)
+    log_kappa_min = math.log(KAPPA_MIN)
     safe_total = total.clamp_min(torch.finfo(torch.float64).tiny)
 
     def direction(kappa):

@@ -79,6 +79,7 @@ from tqdm.auto import tqdm
 from ilcrf_pyro.affordances import (
     DEFAULT_DENSITY,
     FIELDS,
+    KAPPA_MAX,
     KAPPA_MIN,
     LOG_BACKGROUND,
     LOG_KAPPA_O,
@@ -86,6 +87,7 @@ from ilcrf_pyro.affordances import (
     AffordancePrior,
     affordance_log_density,
     check_density,
+    check_kappa_max,
 )
 from ilcrf_pyro.checks import (
     check_choice,
@@ -135,6 +137,12 @@ class LearningSettings:
             other objects only (``held_out=True`` there).
         background: learn each class's background share eps (module docstring): psi_ho
             mixed with a density that no human shapes.
+        kappa_max: the largest kappa_r and kappa_o that the pooled MAP may give (the MAP
+            under that constraint, :func:`~ilcrf_pyro.affordances.map_update`; default
+            :data:`~ilcrf_pyro.affordances.KAPPA_MAX`, no constraint in practice).
+            Hidden humans can take the place and yaw that fit their objects' bearings,
+            and learn bearings several times more concentrated than the people who used
+            the objects (``experiments/humans_vs_truth.py``'s spread ratios).
     """
 
     num_iterations: int = 10
@@ -146,6 +154,7 @@ class LearningSettings:
     min_count: int = 1
     theta_step: str = "sampled"
     background: bool = False
+    kappa_max: float = KAPPA_MAX
 
     def __post_init__(self) -> None:
         check_int("num_iterations", self.num_iterations, 0)
@@ -157,6 +166,7 @@ class LearningSettings:
         check_choice("theta_step", self.theta_step, THETA_STEPS)
         if not isinstance(self.background, bool):
             raise ValueError(f"background must be true or false, got {self.background!r}")
+        object.__setattr__(self, "kappa_max", check_kappa_max(self.kappa_max))
 
 
 #: The forms of the pooled Theta update of :func:`fit_affordances`.
@@ -337,6 +347,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
                     num_yaws: int | None = None, num_aux: int | None = None,
                     seed: int | None = None, min_count: int | None = None,
                     theta_step: str | None = None, background: bool | None = None,
+                    kappa_max: float | None = None,
                     humans: HumanPrior | None = None,
                     prior: AffordancePrior | None = None,
                     affordance_density: str | None = None,
@@ -354,7 +365,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
         scenes: the training scenes; only their furniture (for C) and small objects
             (``category``, ``position``, ``yaw``) are read.
         num_iterations, sweeps_per_iteration, grid_step, num_yaws, num_aux, seed,
-            min_count, theta_step, background: the :class:`LearningSettings` (None: its
+            min_count, theta_step, background, kappa_max: the :class:`LearningSettings` (None: its
             default, or with ``resume`` the saved run's); ``num_iterations`` are the
             iterations to run now.
         humans: the human prior of each scene (:mod:`ilcrf_pyro.human_priors`; default
@@ -396,6 +407,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
     given = {"sweeps_per_iteration": sweeps_per_iteration, "grid_step": grid_step,
              "num_yaws": num_yaws, "num_aux": num_aux, "seed": seed, "min_count": min_count,
              "theta_step": theta_step, "background": background,
+             "kappa_max": None if kappa_max is None else check_kappa_max(kappa_max),
              "dtype": None if dtype is None else _dtype_name(dtype),
              **({} if humans is None else _humans_settings(humans)),
              "affordance_density": (None if affordance_density is None
@@ -420,7 +432,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
     bar = tqdm(range(num_iterations), desc="learning affordances", disable=not progress)
     for _ in bar:
         chains = _iterate(chains, settings["sweeps_per_iteration"], settings["theta_step"],
-                          settings["background"], generator)
+                          settings["background"], settings["kappa_max"], generator)
         log_joints.append(sum(float(log_joint(chain.state)) for chain in chains))
         num_humans.append(sum(chain.state.num_humans for chain in chains))
         thetas.append(chains[0].state.theta.unconstrained.detach().to("cpu").clone())
@@ -435,16 +447,16 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
 
 
 def _iterate(chains: list[_Chain], sweeps: int, theta_step: str, background: bool,
-             generator: torch.Generator) -> list[_Chain]:
+             kappa_max: float, generator: torch.Generator) -> list[_Chain]:
     """One iteration: ``sweeps`` z/h sweeps per scene, then one pooled MAP Theta for all."""
     swept = [Chain(chain.state, generator, SCENE_UPDATES).advance(sweeps) for chain in chains]
-    theta = _pooled_map(swept, theta_step, background)
+    theta = _pooled_map(swept, theta_step, background, kappa_max)
     return [_Chain(chain.scene_id, chain.object_ids, with_theta(state, theta))
             for chain, state in zip(chains, swept, strict=True)]
 
 
-def _pooled_map(states: Sequence[GibbsState], theta_step: str,
-                background: bool) -> AffordanceParams:
+def _pooled_map(states: Sequence[GibbsState], theta_step: str, background: bool,
+                kappa_max: float) -> AffordanceParams:
     """Eq. 16 over the objects of all scenes, each relative to its own sampled human
     (``"sampled"``) or to its human's likeliest candidates, weighted (``"expected"``,
     ``"held_out"``); with the background's EM step where ``background``."""
@@ -460,7 +472,8 @@ def _pooled_map(states: Sequence[GibbsState], theta_step: str,
     if background:
         shares, weights = background_step(first.theta, features, omegas, weights,
                                           first.problem.affordance_density)
-    theta = map_theta(first.problem.prior, features, omegas, first.theta.num_types, weights)
+    theta = map_theta(first.problem.prior, features, omegas, first.theta.num_types, weights,
+                      kappa_max=kappa_max)
     return theta.with_background(shares) if background else theta
 
 
@@ -643,7 +656,7 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
         settings = {**_humans_settings(DirichletProcess()),
                     "affordance_density": LEGACY_DENSITY, "theta_step": "sampled",
                     "background": False, "sitting_share": None, "seat_yaws": SEAT_YAWS[0],
-                    **resume.settings}
+                    "kappa_max": KAPPA_MAX, **resume.settings}
         for key, value in given.items():
             if value is not None and value != settings.get(key):
                 raise ValueError(f"resume: {key}={value!r} differs from the saved run's "
@@ -658,7 +671,7 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
 #: The order of the keys of :attr:`LearnedAffordances.settings` (then classes, prior).
 _SETTINGS_ORDER = ("sweeps_per_iteration", "grid_step", "num_yaws", "alpha_h", "num_aux", "seed",
                    "min_count", "dtype", "human_prior", "num_humans", "affordance_density",
-                   "theta_step", "background", "sitting_share", "seat_yaws")
+                   "theta_step", "background", "sitting_share", "seat_yaws", "kappa_max")
 #: The form of psi_ho of runs saved before it was a setting.
 LEGACY_DENSITY = "features"
 

@@ -641,6 +641,31 @@ def test_map_is_a_local_maximum_of_the_log_posterior(prior, weighted):
                 assert perturbed <= value + 1e-9
 
 
+def test_kappa_max_gives_the_constrained_map():
+    """With kappa_r = 4 and kappa_o = 20 in the data and kappa_max = 2, both concentrations
+    sit on the bound, every other coordinate is the unconstrained MAP's (the means mu_r
+    and mu_o up to the prior's pull, which weighs more against a smaller kappa), and the
+    bound is
+    the best kappa on a grid below it (the log posterior in log kappa is concave there);
+    a bound above both leaves the MAP as it is."""
+    prior = AffordancePrior(dtype=torch.float64)
+    features = sample_features(THETA, 200, seed=18)
+    free = map_update(features, prior).unconstrained[0]
+    capped = map_update(features, prior, kappa_max=2.0).unconstrained[0]
+    kappa_columns = [3, 5]  # log kappa_r, log kappa_o
+    torch.testing.assert_close(capped[kappa_columns], torch.full((2,), math.log(2.0),
+                                                                dtype=torch.float64))
+    others = [c for c in range(8) if c not in kappa_columns]
+    torch.testing.assert_close(capped[others], free[others], atol=1e-4, rtol=0)
+    for column in kappa_columns:
+        grid = capped.repeat(50, 1)
+        grid[:, column] = torch.linspace(math.log(0.05), math.log(2.0), 50)
+        values = torch.stack([log_posterior(row, features, prior) for row in grid])
+        assert int(values.argmax()) == 49
+    loose = map_update(features, prior, kappa_max=1e3).unconstrained[0]
+    torch.testing.assert_close(loose, free)
+
+
 def test_parameter_recovery_from_5000_samples():
     features = sample_features(THETA, 5000, seed=17)
     fit = map_update(RelativeFeatures(*(t.float() for t in features)), AffordancePrior())
@@ -734,3 +759,6 @@ def test_map_update_validates_inputs():
         map_update(features, AffordancePrior(), torch.tensor([1.0, -1.0, 1.0, 1.0, 1.0]))
     with pytest.raises(ValueError, match="entries"):
         map_update_batched(features, torch.zeros(4, dtype=torch.long), 1, AffordancePrior())
+    for bad in (0.0, 1e5, True, "2"):
+        with pytest.raises(ValueError, match="kappa_max must be a number"):
+            map_update(features, AffordancePrior(), kappa_max=bad)

@@ -14,7 +14,9 @@ from matplotlib.path import Path as MplPath
 
 from ilcrf_pyro.affordances import (
     FIELDS,
+    KAPPA_MAX,
     LOG_BACKGROUND,
+    AffordanceParams,
     AffordancePrior,
     affordance_log_density,
     relative_features,
@@ -28,6 +30,7 @@ from ilcrf_pyro.learning import (
     BACKGROUND_START,
     AffordanceLearner,
     LearnedAffordances,
+    LearningSettings,
     background_step,
     fit_affordances,
 )
@@ -314,6 +317,27 @@ def test_sitting_share_is_a_setting_of_the_run(rooms, tmp_path):
         small_fit(rooms, num_iterations=1, resume=loaded, sitting_share=0.5)
     with pytest.raises(ValueError, match="sitting_share must be None or a number in"):
         small_fit(rooms, num_iterations=1, sitting_share=1)
+
+
+def test_kappa_max_bounds_the_learned_concentrations(rooms, tmp_path):
+    """kappa_max caps every class's kappa_r and kappa_o after every iteration (where the
+    free run learns some above it), is saved and resumed exactly, and a resume with
+    another bound or a bound out of range is refused by name."""
+    free = small_fit(rooms, num_iterations=3, seed=2)
+    assert float(torch.cat([free.theta.kappa_r, free.theta.kappa_o]).max()) > 2.0
+    capped = small_fit(rooms, num_iterations=3, seed=2, kappa_max=2.0)
+    assert capped.settings["kappa_max"] == 2.0 and free.settings["kappa_max"] == KAPPA_MAX
+    for theta in (capped.theta, *(AffordanceParams(u) for u in capped.theta_trace)):
+        assert float(torch.cat([theta.kappa_r, theta.kappa_o]).max()) <= 2.0 * (1 + 1e-6)
+    half = small_fit(rooms, num_iterations=2, seed=2, kappa_max=2.0)
+    loaded = LearnedAffordances.load(half.save(tmp_path / "half.pt"))
+    assert same(capped, small_fit(rooms, num_iterations=1, resume=loaded))
+    with pytest.raises(ValueError, match=r"resume: kappa_max=5\.0 differs"):
+        small_fit(rooms, num_iterations=1, resume=loaded, kappa_max=5.0)
+    with pytest.raises(ValueError, match="kappa_max must be a number"):
+        small_fit(rooms, num_iterations=1, kappa_max=0.0)
+    with pytest.raises(ValueError, match="kappa_max must be a number"):
+        LearningSettings(kappa_max=2e4)
 
 
 def _seat_turns(scene: Scene, candidates, index) -> list[float]:

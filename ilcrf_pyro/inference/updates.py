@@ -45,6 +45,7 @@ import torch
 from torch import Tensor
 
 from ilcrf_pyro.affordances import (
+    KAPPA_MAX,
     TABLE_CHUNK_ELEMENTS,
     AffordanceParams,
     AffordancePrior,
@@ -286,7 +287,8 @@ def update_theta(state: GibbsState, generator: torch.Generator) -> tuple[GibbsSt
 
 
 def map_theta(prior: AffordancePrior, features: Sequence, omegas: Sequence[Tensor],
-              num_types: int, weights: Sequence[Tensor] | None = None) -> AffordanceParams:
+              num_types: int, weights: Sequence[Tensor] | None = None, *,
+              kappa_max: float = KAPPA_MAX) -> AffordanceParams:
     """Pooled MAP Theta (Eq. 16) over several scenes' objects.
 
     Args:
@@ -296,6 +298,8 @@ def map_theta(prior: AffordancePrior, features: Sequence, omegas: Sequence[Tenso
         omegas: per scene, ``(N_s,)`` type of each object.
         num_types: the number of type slots S.
         weights: per scene, the ``(N_s, T)`` weights of the candidates (None: one each).
+        kappa_max: the largest kappa_r and kappa_o
+            (:func:`~ilcrf_pyro.affordances.map_update`).
     """
     pooled = type(features[0])(*(torch.cat([getattr(f, name).reshape(-1) for f in features])
                                  for name in features[0]._fields))
@@ -304,7 +308,8 @@ def map_theta(prior: AffordancePrior, features: Sequence, omegas: Sequence[Tenso
         for omega, f in zip(omegas, features, strict=True)])
     pooled_weights = None if weights is None else torch.cat([w.reshape(-1) for w in weights])
     return map_update_batched(pooled, assignment, num_types,
-                              prior.to(assignment.device, pooled.d.dtype), pooled_weights)
+                              prior.to(assignment.device, pooled.d.dtype), pooled_weights,
+                              kappa_max=kappa_max)
 
 
 def expected_human_features(state: GibbsState, num_candidates: int = EXPECTED_CANDIDATES,
