@@ -738,7 +738,7 @@ class AffordanceLearner(BaseEstimator):
                  num_yaws: int | None = None, num_aux: int | None = None,
                  seed: int | None = None, min_count: int | None = None,
                  theta_step: str | None = None, background: bool | None = None,
-                 humans: HumanPrior | None = None,
+                 kappa_max: float | None = None, humans: HumanPrior | None = None,
                  prior: AffordancePrior | None = None, affordance_density: str | None = None,
                  sitting_share: float | None = None, seat_yaws: str | None = None,
                  classes: Sequence[str] | None = None,
@@ -754,6 +754,7 @@ class AffordanceLearner(BaseEstimator):
         self.min_count = min_count
         self.theta_step = theta_step
         self.background = background
+        self.kappa_max = kappa_max
         self.humans = humans
         self.prior = prior
         self.affordance_density = affordance_density
