@@ -40,8 +40,8 @@ def read_run(folder: Path) -> dict:
                          f"({error})") from error
     if not result.get("segments"):
         raise ValueError(f"{folder}: table2_thor.json has no per-segment predictions "
-                         f"('segments'; written since this script exists, and only when "
-                         f"no fold failed)")
+                         f"('segments': written by labeling.py since this script exists, "
+                         f"None where every fold failed)")
     return result
 
 

@@ -202,8 +202,8 @@ def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int =
         :func:`~ilcrf_pyro.labeling.metrics.paired_comparison` for the
         :data:`COMPARISONS`; empty if a fold failed), ``classes``, ``num_rooms``,
         ``num_segments`` (labeled segments scored), ``settings``, ``folds`` (room ids),
-        ``segments`` (every scored test segment, fold after fold: its ``room``, its
-        ``truth`` and each row's ``predicted`` class; what
+        ``segments`` (every scored test segment of the folds that did not fail, fold
+        after fold: its ``room``, its ``truth`` and each row's ``predicted`` class; what
         ``experiments/compare_labeling.py`` pairs two runs on),
         ``confusion`` (for ``appearance_context`` and ``ilcrf``), ``per_class``,
         ``helped_classes`` / ``hurt_classes`` (largest recall changes of ILCRF against
