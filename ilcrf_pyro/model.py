@@ -24,6 +24,9 @@ Sites in order, with the paper's counterpart:
 * ``psi_ho``, plate ``objects``: factor ``log psi_{omega_i}(x_i, h_{z_i})``
   (Eq. 2-7), the human-object edges.
 * ``psi_oo``: factor ``object_potentials(x, yaw)``, optional (Eq. 1, 7, 17).
+* ``sharing``: factor sum over the pairs of objects with one human of
+  A[omega_i, omega_j], optional, with a fixed omega (class-aware sharing of humans, an
+  extension of the paper: :mod:`ilcrf_pyro.sharing`).
 
 Chinese restaurant process instead of stick breaking
 ----------------------------------------------------
@@ -110,6 +113,7 @@ from ilcrf_pyro.affordances import (
     relative_features,
 )
 from ilcrf_pyro.humans import HumanCandidates
+from ilcrf_pyro.sharing import check_affinity, sharing_log_factor
 
 #: Signature of the object-object potential hook: ``(obj_position (N, 3), obj_yaw (N,))``
 #: -> a scalar or ``(N, N)`` log potential (module docstring).
@@ -437,7 +441,8 @@ def ilcrf_model(obj_position: Tensor, obj_yaw: Tensor, candidates: HumanCandidat
                 num_types: int | None = None,
                 object_potentials: ObjectPotentials | None = None,
                 type_concentration: Tensor | None = None,
-                affordance_density: str = DEFAULT_DENSITY) -> ILCRFState:
+                affordance_density: str = DEFAULT_DENSITY,
+                sharing: Tensor | None = None) -> ILCRFState:
     """The ILCRF of one scene (Definition 3; module docstring for the sites and choices).
 
     Args:
@@ -463,6 +468,10 @@ def ilcrf_model(obj_position: Tensor, obj_yaw: Tensor, candidates: HumanCandidat
         affordance_density: the form of psi_ho: ``"location"``, a density over the
             object's relative location (the model), or ``"features"`` (an ablation);
             :mod:`ilcrf_pyro.affordances`.
+        sharing: ``(M, M)`` symmetric affinity A of class-aware sharing
+            (:mod:`ilcrf_pyro.sharing`): the factor ``sharing``, sum over the pairs of
+            objects with one human of A[omega_i, omega_j]; needs a fixed ``omega`` (the
+            classes). Default None: no such factor.
 
     Returns:
         The :class:`ILCRFState` of the run (prior draw, or the conditioned values).
@@ -474,6 +483,10 @@ def ilcrf_model(obj_position: Tensor, obj_yaw: Tensor, candidates: HumanCandidat
                            finite_types=type_concentration is not None)
     num_objects = obj_position.shape[0]
     reference, human_yaw = _candidate_geometry(candidates, obj_position.dtype)
+    if sharing is not None:
+        if omega is None:
+            raise ValueError("sharing needs a fixed omega (the classes of the objects)")
+        check_affinity(sharing, inputs.num_types)
 
     z = pyro.sample("z", CRPPartition(inputs.alpha_h, num_objects))
     if z.dim() != 1:
@@ -494,6 +507,8 @@ def ilcrf_model(obj_position: Tensor, obj_yaw: Tensor, candidates: HumanCandidat
                                   *((None, None) if theta is None
                                     else (theta.weight, theta.background)))
 
+    if sharing is not None:
+        pyro.factor("sharing", sharing_log_factor(z, omega, sharing.to(reference)))
     human = h[z]
     features = relative_features(obj_position, obj_yaw, reference[human], human_yaw[human])
     with pyro.plate("objects", num_objects):
@@ -509,7 +524,8 @@ def log_joint(state: ILCRFState, obj_position: Tensor, obj_yaw: Tensor,
               omega_fixed: bool = False,
               object_potentials: ObjectPotentials | None = None,
               type_concentration: Tensor | None = None,
-              affordance_density: str = DEFAULT_DENSITY) -> Tensor:
+              affordance_density: str = DEFAULT_DENSITY,
+              sharing: Tensor | None = None) -> Tensor:
     """Log joint of a full state, by tracing :func:`ilcrf_model` conditioned on it.
 
     Args:
@@ -535,7 +551,7 @@ def log_joint(state: ILCRFState, obj_position: Tensor, obj_yaw: Tensor,
         obj_position, obj_yaw, candidates, alpha_h=alpha_h, alpha_psi=alpha_psi, prior=prior,
         theta=state.theta, omega=omega, num_types=state.theta.num_types,
         object_potentials=object_potentials, type_concentration=type_concentration,
-        affordance_density=affordance_density)
+        affordance_density=affordance_density, sharing=sharing)
     return trace.log_prob_sum()
 
 
@@ -544,9 +560,10 @@ def log_joint_direct(state: ILCRFState, obj_position: Tensor, obj_yaw: Tensor,
                      omega_fixed: bool = False,
                      object_potentials: ObjectPotentials | None = None,
                      type_concentration: Tensor | None = None,
-                     affordance_density: str = DEFAULT_DENSITY) -> Tensor:
+                     affordance_density: str = DEFAULT_DENSITY,
+                     sharing: Tensor | None = None) -> Tensor:
     """:func:`log_joint` in plain torch: EPPF(z) + EPPF(omega) + sum_k log B_h(h_k) + sum log B_psi
-    + sum_i log psi_{omega_i}(x_i, h_{z_i}) + psi_oo.
+    + sum_i log psi_{omega_i}(x_i, h_{z_i}) + psi_oo (+ the sharing factor).
 
     The psi terms come from :func:`~ilcrf_pyro.affordances.log_psi_table` (the
     kernels' table) of the objects against the N human slots, ``(N, N)``; arguments
@@ -562,6 +579,11 @@ def log_joint_direct(state: ILCRFState, obj_position: Tensor, obj_yaw: Tensor,
     reference, human_yaw = _candidate_geometry(candidates, obj_position.dtype)
 
     total = log_eppf(torch.bincount(state.z, minlength=num_objects), inputs.alpha_h)
+    if sharing is not None:
+        if not omega_fixed:
+            raise ValueError("sharing needs a fixed omega (omega_fixed=True: the classes)")
+        check_affinity(sharing, inputs.num_types)
+        total = total + sharing_log_factor(state.z, state.omega, sharing.to(reference))
     total = total + candidates.log_base().to(reference)[state.h].sum()
     if type_concentration is not None and not omega_fixed:
         total = total + log_dirichlet_categorical(

@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from collections import Counter
@@ -90,6 +91,8 @@ def model_kwargs(problem: GibbsProblem, omega_mode: str, num_types: int) -> dict
     if omega_mode == "types":
         kwargs["type_concentration"] = torch.full((num_types,), problem.alpha_psi / num_types,
                                                   dtype=DT)
+    if problem.sharing is not None:
+        kwargs["sharing"] = problem.sharing
     return kwargs
 
 
@@ -100,7 +103,8 @@ def trace_log_joint(state_like: ILCRFState, position, yaw, problem, omega_mode):
 
 
 def random_state(seed: int, omega_mode: str, num_objects: int = 5, num_candidates: int = 7,
-                 sweeps: int = 3, density: str = "location", sitting_share: float | None = None):
+                 sweeps: int = 3, density: str = "location", sitting_share: float | None = None,
+                 sharing: torch.Tensor | None = None):
     generator = torch.Generator().manual_seed(seed)
     candidates = make_candidates(num_candidates, seed).with_sitting_share(sitting_share)
     position, yaw = make_objects(num_objects, seed)
@@ -110,7 +114,8 @@ def random_state(seed: int, omega_mode: str, num_objects: int = 5, num_candidate
     if omega_mode == "dp":
         omega = canonicalize(omega)[0]
     problem = GibbsProblem(candidates, prior=PRIOR, humans=DirichletProcess(0.8), alpha_psi=1.3,
-                           num_aux=1, omega_mode=omega_mode, affordance_density=density)
+                           num_aux=1, omega_mode=omega_mode, affordance_density=density,
+                           sharing=sharing)
     state = init_state(problem, position, yaw, theta, omega, generator)
     updates = ("z", "h") + (("omega",) if omega_mode != "fixed" else ())
     for _ in range(sweeps):
@@ -220,6 +225,42 @@ def test_z_conditional_is_the_log_joint_difference(omega_mode, seed, density):
         targets = [_moved(state, i, int(k)) for k in slots] + [_moved(state, i, free, new_h)]
         joint = np.array([trace_log_joint(t, state.obj_position, state.obj_yaw, problem,
                                           omega_mode) for t in targets])
+        np.testing.assert_allclose(log_w - log_w[0], joint - joint[0], atol=1e-8)
+
+
+#: A sharing affinity over random_state's three fixed types.
+SHARING_3 = torch.tensor([[0.9, -1.2, 0.3], [-1.2, -0.4, 0.7], [0.3, 0.7, 0.0]], dtype=DT)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_sharing_log_joint_and_z_conditional_match_the_pyro_model(seed):
+    """Class-aware sharing: the kernels' log joint equals the Pyro trace with the
+    ``sharing`` factor, which is the plain one plus the pairs written out, and every
+    object's z weights (``z_log_weights``, what ``update_z`` draws from) are log joint
+    differences of the model with the factor."""
+    state, generator = random_state(seed, "fixed", num_objects=6, sharing=SHARING_3)
+    problem, n = state.problem, state.num_objects
+    model_state = ILCRFState(state.z, state.h, state.omega, state.theta)
+    expected = trace_log_joint(model_state, state.obj_position, state.obj_yaw, problem, "fixed")
+    assert float(inference.log_joint(state)) == pytest.approx(expected, abs=1e-8)
+    plain = dataclasses.replace(problem, sharing=None)
+    pairs = pair_sharing(state.z.tolist(), state.omega.tolist(), SHARING_3)
+    assert pairs != 0.0
+    assert expected - trace_log_joint(model_state, state.obj_position, state.obj_yaw, plain,
+                                      "fixed") == pytest.approx(pairs, abs=1e-8)
+    assert state.num_humans < n  # some objects share a human, so the factor is in play
+    for i in range(n):
+        aux = torch.randint(problem.num_candidates, (1,), generator=generator)
+        log_w = inference.z_log_weights(state, i, aux).numpy()
+        counts = state.human_counts.clone()
+        old = int(state.z[i])
+        counts[old] -= 1
+        slots = torch.nonzero(counts).squeeze(1).tolist()
+        free = old if int(counts[old]) == 0 else int(torch.nonzero(counts == 0)[0])
+        new_h = int(state.h[old]) if int(counts[old]) == 0 else int(aux[0])
+        targets = [_moved(state, i, k) for k in slots] + [_moved(state, i, free, new_h)]
+        joint = np.array([trace_log_joint(t, state.obj_position, state.obj_yaw, problem,
+                                          "fixed") for t in targets])
         np.testing.assert_allclose(log_w - log_w[0], joint - joint[0], atol=1e-8)
 
 
@@ -452,15 +493,27 @@ def set_partitions(n: int):
     yield from extend([0], 0)
 
 
-def exact_z_h_posterior(table: np.ndarray, alpha: float, log_base: np.ndarray | None = None):
+def pair_sharing(labels, classes, affinity) -> float:
+    """The sharing factor written out: sum over pairs i < j with one human of A[c_i, c_j]."""
+    if affinity is None:
+        return 0.0
+    n = len(labels)
+    return sum(float(affinity[classes[i], classes[j]]) for i in range(n)
+               for j in range(i + 1, n) if labels[i] == labels[j])
+
+
+def exact_z_h_posterior(table: np.ndarray, alpha: float, log_base: np.ndarray | None = None,
+                        sharing=None, classes=None):
     """p(partition, humans of its tables) ∝ EPPF * prod_k B_h(h_k) * prod psi, by
-    enumeration (``log_base`` ``(C,)``; default uniform, C^-K)."""
+    enumeration (``log_base`` ``(C,)``; default uniform, C^-K); with ``sharing`` (A) the
+    pairwise factor of the objects' ``classes`` too."""
     n, c = table.shape
     log_base = np.full(c, -math.log(c)) if log_base is None else log_base
     states, log_p = [], []
     for labels in set_partitions(n):
         counts = torch.bincount(torch.tensor(labels), minlength=n)
-        prior = float(log_eppf(counts, torch.tensor(alpha, dtype=DT)))
+        prior = float(log_eppf(counts, torch.tensor(alpha, dtype=DT))) + pair_sharing(
+            labels, classes, sharing)
         for humans in itertools.product(range(c), repeat=max(labels) + 1):
             states.append((labels, humans))
             log_p.append(prior + sum(log_base[list(humans)])
@@ -483,20 +536,33 @@ def marginal(joint: dict, key) -> dict:
     return out
 
 
-@pytest.mark.parametrize(("num_aux", "sitting_share"), [(1, None), (3, None), (3, 0.85)])
-def test_z_and_h_chain_matches_exact_enumeration(num_aux, sitting_share):
+#: A sharing affinity for two classes strong enough to move the tiny posteriors.
+SHARING = torch.tensor([[1.1, -1.6], [-1.6, 0.4]], dtype=DT)
+
+
+@pytest.mark.parametrize(("num_aux", "sitting_share", "sharing"),
+                         [(1, None, None), (3, None, None), (3, 0.85, None), (1, None, SHARING),
+                          (3, 0.85, SHARING)])
+def test_z_and_h_chain_matches_exact_enumeration(num_aux, sitting_share, sharing):
     """With B_h uniform, and with most of its mass on the one sitting candidate (the
-    auxiliary humans and the unoccupied slots are then drawn from it too)."""
+    auxiliary humans and the unoccupied slots are then drawn from it too); with the
+    class-aware sharing factor on z."""
     n, c = 3, 3
     candidates = make_candidates(c, seed=7).with_sitting_share(sitting_share)
     assert candidates.is_sitting.tolist() == [True, False, False]
     position, yaw = make_objects(n, seed=7)
     theta, omega = sharp_theta(2), torch.tensor([0, 1, 0])
-    problem = GibbsProblem(candidates, prior=PRIOR, humans=DirichletProcess(1.2), num_aux=num_aux)
+    problem = GibbsProblem(candidates, prior=PRIOR, humans=DirichletProcess(1.2), num_aux=num_aux,
+                           sharing=sharing)
     generator = torch.Generator().manual_seed(11)
     state = init_state(problem, position, yaw, theta, omega, generator)
     exact = exact_z_h_posterior(state.log_psi.numpy(), problem.humans.alpha,
-                                candidates.log_base().numpy())
+                                candidates.log_base().numpy(), sharing, omega.tolist())
+    if sharing is not None:  # the factor moves the partition's posterior by far more than 0.03
+        plain = exact_z_h_posterior(state.log_psi.numpy(), problem.humans.alpha,
+                                    candidates.log_base().numpy())
+        partitions = [marginal(joint, lambda s: s[0]) for joint in (plain, exact)]
+        assert 0.5 * sum(abs(partitions[0][k] - partitions[1][k]) for k in partitions[0]) > 0.1
     samples = []
     for step in range(24_000):
         state, _ = update_z(state, generator)

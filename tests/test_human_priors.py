@@ -19,10 +19,12 @@ import torch
 from test_gibbs import (
     DT,
     PRIOR,
+    SHARING,
     exact_z_h_posterior,
     make_candidates,
     make_objects,
     marginal,
+    pair_sharing,
     sharp_theta,
     total_variation,
 )
@@ -61,7 +63,7 @@ def pair_log_potential(i, positions, yaws, obj_position, obj_yaw):
 
 
 def tiny(name: str, num_humans: int | None = None, context: bool = True, num_aux=2,
-         new_humans: str = "auxiliary", normalised: bool = False):
+         new_humans: str = "auxiliary", normalised: bool = False, shared: bool = False):
     candidates = make_candidates(C, seed=3)
     position, yaw = make_objects(N, seed=3)
     places, place_yaw = make_objects(P, seed=4)
@@ -80,7 +82,7 @@ def tiny(name: str, num_humans: int | None = None, context: bool = True, num_aux
     problem = GibbsProblem(candidates, prior=PRIOR,
                            humans=human_prior(name, num_humans=num_humans, alpha_h=alpha),
                            num_aux=num_aux, placements=placements, new_humans=new_humans,
-                           log_normaliser=log_normaliser)
+                           log_normaliser=log_normaliser, sharing=SHARING if shared else None)
     return problem, position, yaw, sharp_theta(2), torch.tensor([0, 1, 0])
 
 
@@ -106,13 +108,15 @@ def tables_by_placement(problem, position, yaw, theta, omega):
 
 
 def exact_joint(problem, position, yaw, theta, omega) -> dict:
-    """p(state key, y) by enumeration; the key depends on the human prior."""
+    """p(state key, y) by enumeration; the key depends on the human prior (with the
+    sharing factor of ``problem.sharing`` on z)."""
     joint, name = {}, problem.humans.name
     alpha = problem.humans.alpha if problem.humans.has_concentration else None
+    classes = omega.tolist()
     for y, (table, pair) in tables_by_placement(problem, position, yaw, theta, omega).items():
-        if name == "dp":
-            part = exact_z_h_posterior(table, alpha)  # normalised per y: undo with its mass
-            mass = _dp_mass(table, alpha)
+        if name == "dp":  # normalised per y: undo with its mass
+            part = exact_z_h_posterior(table, alpha, sharing=problem.sharing, classes=classes)
+            mass = _dp_mass(table, alpha, problem.sharing, classes)
             for key, p in part.items():
                 joint[(key, y)] = p * mass * math.exp(pair)
         elif name == "fixed":
@@ -120,7 +124,8 @@ def exact_joint(problem, position, yaw, theta, omega) -> dict:
             for z in itertools.product(range(k), repeat=N):
                 counts = torch.bincount(torch.tensor(z), minlength=k)
                 prior = float(log_dirichlet_categorical(counts, torch.full((k,), alpha / k,
-                                                                           dtype=DT)))
+                                                                           dtype=DT))) \
+                    + pair_sharing(z, classes, problem.sharing)
                 for h in itertools.product(range(C), repeat=k):
                     log_p = prior - k * math.log(C) + sum(table[i, h[z[i]]] for i in range(N))
                     joint[((z, h), y)] = math.exp(log_p + pair)
@@ -134,15 +139,17 @@ def exact_joint(problem, position, yaw, theta, omega) -> dict:
     return {key: p / total for key, p in joint.items()}
 
 
-def _dp_mass(table: np.ndarray, alpha: float) -> float:
-    """sum over (partition, humans) of EPPF C^-K prod psi (the normaliser per y)."""
+def _dp_mass(table: np.ndarray, alpha: float, sharing=None, classes=None) -> float:
+    """sum over (partition, humans) of EPPF C^-K prod psi (the normaliser per y), times
+    the sharing factor where given."""
     from test_gibbs import set_partitions
 
     total = 0.0
     for labels in set_partitions(N):
         k = max(labels) + 1
         counts = torch.bincount(torch.tensor(labels), minlength=N)
-        prior = float(log_eppf(counts, torch.tensor(alpha, dtype=DT))) - k * math.log(C)
+        prior = float(log_eppf(counts, torch.tensor(alpha, dtype=DT))) - k * math.log(C) \
+            + pair_sharing(labels, classes, sharing)
         for humans in itertools.product(range(C), repeat=k):
             total += math.exp(prior + sum(table[i, humans[labels[i]]] for i in range(N)))
     return total
@@ -161,22 +168,28 @@ def state_key(state) -> tuple:
     return ((), int(state.y[2]))
 
 
-CASES = [("dp", None, 1, "auxiliary", False), ("dp", None, 3, "auxiliary", False),
-         ("fixed", 2, 2, "auxiliary", False), ("per_object", None, 2, "auxiliary", False),
-         ("none", None, 2, "auxiliary", False), ("dp", None, 2, "integrated", False),
-         ("per_object", None, 2, "integrated", False), ("fixed", 2, 2, "integrated", False),
-         ("dp", None, 2, "auxiliary", True), ("dp", None, 2, "integrated", True)]
+CASES = [("dp", None, 1, "auxiliary", False, False), ("dp", None, 3, "auxiliary", False, False),
+         ("fixed", 2, 2, "auxiliary", False, False),
+         ("per_object", None, 2, "auxiliary", False, False),
+         ("none", None, 2, "auxiliary", False, False), ("dp", None, 2, "integrated", False, False),
+         ("per_object", None, 2, "integrated", False, False),
+         ("fixed", 2, 2, "integrated", False, False), ("dp", None, 2, "auxiliary", True, False),
+         ("dp", None, 2, "integrated", True, False), ("dp", None, 2, "auxiliary", False, True),
+         ("dp", None, 2, "integrated", False, True), ("fixed", 2, 2, "auxiliary", False, True)]
 
 
-@pytest.mark.parametrize(("name", "num_humans", "num_aux", "new_humans", "normalised"), CASES)
+@pytest.mark.parametrize(("name", "num_humans", "num_aux", "new_humans", "normalised",
+                          "shared"), CASES)
 def test_arrangement_chain_matches_exact_enumeration(name, num_humans, num_aux, new_humans,
-                                                     normalised):
+                                                     normalised, shared):
     """z, h and the blocked (z, y) update leave the exact posterior invariant (and the
     Rao-Blackwellised placement density averages to its y marginal), with the new human
-    of the (z, y) update from m auxiliaries or integrated over C, and with psi divided by
-    a normaliser Z_i(c) (``GibbsProblem.log_normaliser``) in every update."""
+    of the (z, y) update from m auxiliaries or integrated over C, with psi divided by a
+    normaliser Z_i(c) (``GibbsProblem.log_normaliser``) in every update, and with the
+    class-aware sharing factor on z (``GibbsProblem.sharing``)."""
     problem, position, yaw, theta, omega = tiny(name, num_humans, num_aux=num_aux,
-                                                new_humans=new_humans, normalised=normalised)
+                                                new_humans=new_humans, normalised=normalised,
+                                                shared=shared)
     exact = exact_joint(problem, position, yaw, theta, omega)
     generator = torch.Generator().manual_seed(5)
     state = init_state(problem, position, yaw, theta, omega, generator)

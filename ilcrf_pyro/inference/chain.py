@@ -40,6 +40,7 @@ from ilcrf_pyro.inference.sampling import random_valid
 from ilcrf_pyro.inference.tables import build_tables, psi_at_humans
 from ilcrf_pyro.inference.updates import UPDATES, type_concentration
 from ilcrf_pyro.model import log_dirichlet_categorical, log_eppf
+from ilcrf_pyro.sharing import sharing_log_factor
 
 #: Which variables each phase samples (the notes' Table 1); ``theta`` is a MAP step.
 PHASES: dict[tuple[str, str], tuple[str, ...]] = {
@@ -88,6 +89,9 @@ def init_state(problem: GibbsProblem, obj_position: Tensor, obj_yaw: Tensor, the
                          f"got {theta.num_types}")
     if int(omega.min()) < 0 or int(omega.max()) >= theta.num_types:
         raise ValueError(f"init_state: omega must lie in [0, {theta.num_types})")
+    if problem.sharing is not None and problem.sharing.shape[0] != theta.num_types:
+        raise ValueError(f"init_state: sharing is {tuple(problem.sharing.shape)}, theta has "
+                         f"{theta.num_types} types (one row and column per type)")
     device, humans = problem.device, problem.humans
     slots = humans.num_slots(n)
     z = humans.initial_assignment(n, generator, device) if z is None else z.to(device)
@@ -135,13 +139,17 @@ def log_joint(state: GibbsState) -> Tensor:
     the EPPF for the DP) + sum over the human slots of log B_h(h_k) (-log C each for a
     uniform B_h) + [omega prior] + sum log
     B_psi(Theta) + sum_i log psi[i, h_{z_i}]; the omega prior is the EPPF (``"dp"``),
-    the Dirichlet-categorical (``"types"``) or absent (``"fixed"``). Without humans there
-    is no psi term. psi_oo factors (arrangement) are not included.
+    the Dirichlet-categorical (``"types"``) or absent (``"fixed"``); with
+    ``problem.sharing``, the pairwise factor on z
+    (:func:`~ilcrf_pyro.sharing.sharing_log_factor`). Without humans there is no psi
+    term. psi_oo factors (arrangement) are not included.
     """
     problem = state.problem
     dtype = state.theta.dtype
     humans = problem.humans
     total = humans.log_prior(state.human_counts, state.num_objects, dtype)
+    if problem.sharing is not None:
+        total = total + sharing_log_factor(state.z, state.omega, problem.sharing).to(dtype)
     if humans.has_humans:
         total = total + (state.h.numel() * -math.log(problem.num_candidates)
                          if problem.log_base is None

@@ -38,6 +38,7 @@ from ilcrf_pyro.checks import check_choice
 from ilcrf_pyro.human_priors import DirichletProcess, HumanPrior
 from ilcrf_pyro.humans import HumanCandidates
 from ilcrf_pyro.model import ILCRFState
+from ilcrf_pyro.sharing import check_affinity
 
 OMEGA_MODES = ("fixed", "types", "dp")
 
@@ -117,6 +118,10 @@ class GibbsProblem:
             psi_{omega_i}(y | c) over the placements y that the room offers object i's
             category, so that psi is a distribution over those placements; Theta must
             then stay fixed (``omega_mode = "fixed"``, no Theta update).
+        sharing: ``(S, S)`` symmetric affinity A over the types (the classes: it needs
+            ``omega_mode = "fixed"``), the pairwise factor exp(sum over pairs of objects
+            with one human of A[omega_i, omega_j]) on z (:mod:`ilcrf_pyro.sharing`), or
+            None (the plain prior). Only a prior that resamples z can take it.
     """
 
     candidates: HumanCandidates
@@ -131,6 +136,7 @@ class GibbsProblem:
     affordance_density: str = DEFAULT_DENSITY
     new_humans: str = NEW_HUMANS[0]
     log_normaliser: Tensor | None = None
+    sharing: Tensor | None = None
     reference: Tensor = field(init=False, repr=False)
     human_yaw: Tensor = field(init=False, repr=False)
     log_base: Tensor | None = field(init=False, repr=False)
@@ -157,6 +163,15 @@ class GibbsProblem:
             if self.omega_mode != "fixed":
                 raise ValueError(f"log_normaliser needs omega_mode='fixed' (its rows are "
                                  f"per object under its type), got {self.omega_mode!r}")
+        if self.sharing is not None:
+            check_affinity(self.sharing)
+            if self.omega_mode != "fixed":
+                raise ValueError(f"sharing needs omega_mode='fixed' (its rows are the "
+                                 f"objects' classes), got {self.omega_mode!r}")
+            if not self.humans.resamples_assignments:
+                raise ValueError(f"sharing: humans={self.humans.name!r} does not resample "
+                                 f"z, so there is no seating for it to weigh")
+            object.__setattr__(self, "sharing", self.sharing.to(self.reference))
         object.__setattr__(self, "human_yaw", self.candidates.yaw)
         # ``(C,)`` log B_h where it is not uniform; None: uniform (it cancels in every
         # conditional, and the log joint adds -log C per human slot)

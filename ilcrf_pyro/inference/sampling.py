@@ -27,6 +27,10 @@ from torch import Tensor
 #: Columns per block of the samplers' envelopes and block masses (:func:`sample_rows`).
 SAMPLE_BLOCK = 64
 
+#: ``(classes (N,), A (M, M))``: each item's class and the symmetric affinity of the
+#: pairwise sharing factor (:mod:`ilcrf_pyro.sharing`), for the sequential passes.
+Affinity = tuple[np.ndarray, np.ndarray]
+
 
 def sample_rows(logits: Tensor, generator: torch.Generator) -> Tensor:
     """One categorical draw per row of ``logits`` ``(K, C)``, exact. Returns ``(K,)``.
@@ -109,7 +113,8 @@ def categorical(log_w, uniform: float) -> int:
 
 def crp_pass(labels: np.ndarray, counts: np.ndarray, columns: np.ndarray,
               column_of_slot: np.ndarray, aux_columns: np.ndarray, log_aux_weight: float,
-              uniforms: np.ndarray, fetch: Callable[[int], np.ndarray] | None = None
+              uniforms: np.ndarray, fetch: Callable[[int], np.ndarray] | None = None,
+              affinity: Affinity | None = None
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One Algorithm 8 pass over items (objects) for a CRP over slots.
 
@@ -125,6 +130,9 @@ def crp_pass(labels: np.ndarray, counts: np.ndarray, columns: np.ndarray,
             hold the columns of the occupied slots and each item's own auxiliaries, and
             an auxiliary's column is fetched (written into ``columns``) when an item takes
             it as a new slot's value.
+        affinity: optional ``(classes, A)``: the pairwise sharing factor
+            (:mod:`ilcrf_pyro.sharing`): an occupied slot's log weight gains
+            sum over its other items j of A[classes[i], classes[j]].
 
     Returns:
         ``(labels, column_of_slot, counts)`` after the pass.
@@ -139,15 +147,18 @@ def crp_pass(labels: np.ndarray, counts: np.ndarray, columns: np.ndarray,
     uniforms = uniforms.tolist()
     occupied = [slot for slot, count in enumerate(counts) if count]
     fetched = {column_of_slot[slot] for slot in occupied}
+    shared = _SlotClasses(labels, len(counts), affinity)
     for i, row in enumerate(columns):
         old = labels[i]
         counts[old] -= 1
+        shared.remove(i, old)
         aux = aux_columns[i]
         if counts[old] == 0:  # Neal: a singleton's own value is the first auxiliary
             aux = [column_of_slot[old], *aux[1:]]
             occupied.remove(old)
         k = len(occupied)
-        log_w = alg8_log_weights(occupied, counts, row, column_of_slot, aux, log_aux_weight)
+        log_w = shared.add(i, occupied, alg8_log_weights(occupied, counts, row,
+                                                         column_of_slot, aux, log_aux_weight))
         choice = categorical(log_w, uniforms[i])
         if choice < k:
             new = occupied[choice]
@@ -163,6 +174,7 @@ def crp_pass(labels: np.ndarray, counts: np.ndarray, columns: np.ndarray,
             occupied.insert(position, new)
         labels[i] = new
         counts[new] += 1
+        shared.insert(i, new)
     return (np.asarray(labels, dtype=np.int64), np.asarray(column_of_slot, dtype=np.int64),
             np.asarray(counts, dtype=np.int64))
 
@@ -189,20 +201,57 @@ def alg8_log_weights(occupied: list[int], counts: list[int], row: np.ndarray,
 
 
 def dirichlet_pass(labels: np.ndarray, counts: np.ndarray, log_psi: np.ndarray,
-                    concentration: np.ndarray, uniforms: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Sequential Dirichlet-categorical Gibbs over fixed types: weights (n_{-i,m} + a_m) psi_m.
+                    concentration: np.ndarray, uniforms: np.ndarray,
+                    affinity: Affinity | None = None) -> tuple[np.ndarray, ...]:
+    """Sequential Dirichlet-categorical Gibbs over fixed types: weights (n_{-i,m} + a_m) psi_m,
+    times the sharing factor's term where ``affinity`` is given (as in :func:`crp_pass`).
 
     Like :func:`crp_pass`, each step is scalar Python on short lists (M types).
     """
     labels, counts, uniforms = labels.tolist(), counts.tolist(), uniforms.tolist()
     concentration, rows = concentration.tolist(), log_psi.tolist()
+    shared = _SlotClasses(labels, len(counts), affinity)
+    every = list(range(len(counts)))
     for i, row in enumerate(rows):
         counts[labels[i]] -= 1
-        log_w = [math.log(n + a) + value for n, a, value in zip(counts, concentration, row,
-                                                                 strict=True)]
+        shared.remove(i, labels[i])
+        log_w = shared.add(i, every, [math.log(n + a) + value for n, a, value in
+                                      zip(counts, concentration, row, strict=True)])
         labels[i] = categorical(log_w, uniforms[i])
         counts[labels[i]] += 1
+        shared.insert(i, labels[i])
     return np.asarray(labels, dtype=np.int64), np.asarray(counts, dtype=np.int64)
+
+
+class _SlotClasses:
+    """The sharing factor's running sums for a sequential pass: row k holds
+    sum_{j in slot k} A[classes[j]], so item i's term for slot k is one read, and moving an
+    item changes one row. With no affinity every method is a no-op."""
+
+    def __init__(self, labels: list[int], num_slots: int, affinity: Affinity | None) -> None:
+        self.affinity = affinity
+        if affinity is None:
+            return
+        classes, matrix = affinity
+        self.classes = classes.tolist()
+        self.rows = matrix[self.classes]  # (N, M): A[classes[i]]
+        self.sums = np.zeros((num_slots, matrix.shape[0]))
+        np.add.at(self.sums, labels, self.rows)
+
+    def remove(self, i: int, slot: int) -> None:
+        if self.affinity is not None:
+            self.sums[slot] -= self.rows[i]
+
+    def insert(self, i: int, slot: int) -> None:
+        if self.affinity is not None:
+            self.sums[slot] += self.rows[i]
+
+    def add(self, i: int, slots: list[int], log_w: list[float]) -> list[float]:
+        """``log_w`` with item i's term added to its first ``len(slots)`` entries."""
+        if self.affinity is None or not slots:
+            return log_w
+        terms = self.sums[slots, self.classes[i]].tolist()
+        return [w + t for w, t in zip(log_w, terms, strict=False)] + log_w[len(slots):]
 
 
 def random_valid(valid: Tensor, generator: torch.Generator) -> Tensor:

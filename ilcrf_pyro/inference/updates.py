@@ -10,7 +10,9 @@ Every update has the form ``update(state, generator) -> (state, info)``: it read
   humans drawn from B_h (:func:`z_log_weights`: existing human k has weight n_{-i,k} psi,
   each auxiliary (alpha_h / m) psi; when object i was alone, its human is the first
   auxiliary), or the Dirichlet-categorical over a fixed number of slots, as the human
-  prior says. Sequential over objects by nature, so each step is a few scalar operations
+  prior says; with ``GibbsProblem.sharing`` an existing human's weight also carries the
+  pairwise sharing factor's term (:mod:`ilcrf_pyro.sharing`), here and in
+  :func:`update_zy`. Sequential over objects by nature, so each step is a few scalar operations
   on short Python lists, from columns of the table gathered once per pass.
 * :func:`update_h` (Eq. 14): an exact draw of every occupied human from
   B_h(h) prod_{i: z_i = k} psi(x_i, h) over all C candidates: the table's rows are summed
@@ -63,6 +65,7 @@ from ilcrf_pyro.inference.problem import (
     theta_log_prior,
 )
 from ilcrf_pyro.inference.sampling import (
+    Affinity,
     alg8_log_weights,
     crp_pass,
     dirichlet_pass,
@@ -77,6 +80,7 @@ from ilcrf_pyro.inference.tables import (
     sums_chunk,
     table_columns,
 )
+from ilcrf_pyro.sharing import slot_affinity
 
 #: Candidates per human kept by :func:`expected_human_features` (its posterior's top mass).
 EXPECTED_CANDIDATES = 64
@@ -102,7 +106,8 @@ def update_z(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState,
         z, counts = dirichlet_pass(
             state.z.cpu().numpy(), state.human_counts.cpu().numpy(),
             table_columns(state, state.h).cpu().numpy().astype(np.float64),
-            np.full(k, humans.slot_concentration), uniforms.cpu().numpy())
+            np.full(k, humans.slot_concentration), uniforms.cpu().numpy(),
+            affinity=_pass_affinity(state))
         new = state.replace(z=_long(z, problem), human_counts=_long(counts, problem))
         return new, StepInfo(num_humans=new.num_humans)
     aux = problem.candidates.draw((n, m), generator)
@@ -128,7 +133,7 @@ def update_z(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState,
         columns=columns, column_of_slot=np.arange(n),
         aux_columns=n + np.arange(n * m).reshape(n, m),
         log_aux_weight=humans.new_slot_log_weight(m), uniforms=uniforms.cpu().numpy(),
-        fetch=column)
+        fetch=column, affinity=_pass_affinity(state))
     h = values[torch.as_tensor(column_of_slot, device=problem.device)]
     new = state.replace(z=_long(z, problem), h=h, human_counts=_long(counts, problem))
     return new, StepInfo(num_humans=new.num_humans)
@@ -163,9 +168,22 @@ def z_log_weights(state: GibbsState, i: int, aux: Tensor) -> Tensor:
     if counts[old] == 0:
         aux_columns[0] = old
     row = table_columns(state, torch.cat([state.h, aux.to(state.h.device)]))[i]
-    log_w = alg8_log_weights(occupied, counts, row.cpu().numpy().astype(np.float64),
-                             list(range(n)), aux_columns, humans.new_slot_log_weight(m))
-    return torch.tensor(log_w, dtype=torch.float64)
+    log_w = torch.tensor(alg8_log_weights(occupied, counts,
+                                          row.cpu().numpy().astype(np.float64),
+                                          list(range(n)), aux_columns,
+                                          humans.new_slot_log_weight(m)), dtype=torch.float64)
+    if state.problem.sharing is not None:
+        log_w[:len(occupied)] += slot_affinity(state.problem.sharing, state.z, state.omega, i,
+                                               n)[occupied].cpu().double()
+    return log_w
+
+
+def _pass_affinity(state: GibbsState) -> Affinity | None:
+    """The sharing factor for the sequential z passes: ``(omega, A)`` as numpy, or None."""
+    sharing = state.problem.sharing
+    if sharing is None:
+        return None
+    return state.omega.cpu().numpy(), sharing.cpu().numpy().astype(np.float64)
 
 
 def update_h(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState, StepInfo]:
@@ -466,10 +484,11 @@ def update_zy(state: GibbsState, generator: torch.Generator) -> tuple[GibbsState
         if problem.humans.has_humans:
             counts[z[i]] -= 1
             if integrated:
-                slot_of_option, human, log_prior = integrated_options(problem, z, h, counts, i)
+                slot_of_option, human, log_prior = integrated_options(problem, z, h, counts, i,
+                                                                      state.omega)
             else:
                 slot_of_option, human, log_prior = human_options(problem, z, h, counts, i,
-                                                                 generator)
+                                                                 state.omega, generator)
             known = human[:-1] if integrated else human  # integrated: the new one is last
             features = relative_features(placements.position[i][None], placements.yaw[i][None],
                                          problem.reference[known][:, None],
@@ -517,9 +536,12 @@ def _object_terms(placements: Placements, i: int, position: Tensor, yaw: Tensor)
 
 
 def human_options(problem: GibbsProblem, z: Tensor, h: Tensor, counts: Tensor, i: int,
-                  generator: torch.Generator) -> tuple[list[int], Tensor, Tensor]:
+                  omega: Tensor, generator: torch.Generator
+                  ) -> tuple[list[int], Tensor, Tensor]:
     """Human options of object i (removed from ``counts``) for :func:`update_zy`, by the
-    human prior (:func:`update_zy`'s docstring); m auxiliary humans are drawn first.
+    human prior (:func:`update_zy`'s docstring); m auxiliary humans are drawn first. With
+    ``problem.sharing`` an existing human's weight gains the sharing factor's term of
+    object i (classes ``omega``, :func:`~ilcrf_pyro.sharing.slot_affinity`).
 
     Returns the slot of each option (-1: an auxiliary human, which takes a free slot), the
     options' candidate indices ``(Q,)`` and their log prior weights ``(Q,)``.
@@ -530,19 +552,21 @@ def human_options(problem: GibbsProblem, z: Tensor, h: Tensor, counts: Tensor, i
         aux[0] = h[z[i]]
         return [int(z[i])] * m, aux, torch.zeros(m, dtype=dtype, device=problem.device)
     if not humans.opens_slots:
-        weight = counts.to(dtype) + humans.slot_concentration
-        return list(range(h.numel())), h, weight.log()
+        weight = (counts.to(dtype) + humans.slot_concentration).log()
+        if problem.sharing is not None:
+            weight = weight + slot_affinity(problem.sharing, z, omega, i, h.numel()).to(dtype)
+        return list(range(h.numel())), h, weight
     occupied = torch.nonzero(counts > 0).squeeze(1)
     if int(counts[z[i]]) == 0:  # Neal: a singleton's own human is the first auxiliary
         aux[0] = h[z[i]]
-    log_prior = torch.cat([counts[occupied].to(dtype).log(),
+    log_prior = torch.cat([_occupied_log_weights(problem, z, counts, occupied, i, omega),
                            torch.full((m,), humans.new_slot_log_weight(m), dtype=dtype,
                                       device=problem.device)])
     return occupied.tolist() + [-1] * m, torch.cat([h[occupied], aux]), log_prior
 
 
 def integrated_options(problem: GibbsProblem, z: Tensor, h: Tensor, counts: Tensor,
-                       i: int) -> tuple[list[int], Tensor, Tensor]:
+                       i: int, omega: Tensor) -> tuple[list[int], Tensor, Tensor]:
     """:func:`human_options` with the new human integrated over C (``new_humans =
     "integrated"``): the occupied humans (DP; ILCRF-NSH has none) and, last, the new
     human, candidate index -1, weight alpha (ILCRF-NSH: object i's own slot, weight 1)."""
@@ -551,10 +575,20 @@ def integrated_options(problem: GibbsProblem, z: Tensor, h: Tensor, counts: Tens
     if not humans.resamples_assignments:
         return [int(z[i])], new, torch.zeros(1, dtype=dtype, device=problem.device)
     occupied = torch.nonzero(counts > 0).squeeze(1)
-    log_prior = torch.cat([counts[occupied].to(dtype).log(),
+    log_prior = torch.cat([_occupied_log_weights(problem, z, counts, occupied, i, omega),
                            torch.full((1,), humans.new_slot_log_weight(1), dtype=dtype,
                                       device=problem.device)])
     return [*occupied.tolist(), -1], torch.cat([h[occupied], new]), log_prior
+
+
+def _occupied_log_weights(problem: GibbsProblem, z: Tensor, counts: Tensor,
+                          occupied: Tensor, i: int, omega: Tensor) -> Tensor:
+    """``(K,)`` log n_{-i,k} of the occupied humans, plus the sharing factor's term."""
+    log_w = counts[occupied].to(problem.reference.dtype).log()
+    if problem.sharing is None:
+        return log_w
+    return log_w + slot_affinity(problem.sharing, z, omega, i, counts.numel())[occupied].to(
+        log_w.dtype)
 
 
 def new_human_log_marginal(state: GibbsState, objects: Tensor) -> Tensor:
