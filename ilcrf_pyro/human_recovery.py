@@ -91,7 +91,9 @@ def sample_humans(scene: Scene, affordances: LearnedAffordances, *, num_sweeps: 
         seed: of the chain's generator.
         grid_step, num_yaws: the candidate set C (default: the learning run's; B_h is
             always the run's, and so are the seat yaws: ``affordances.candidate_options``).
-        humans: the human prior (default: the learning run's).
+        humans: the human prior (default: the learning run's). The z-updates carry the
+            run's class-aware sharing factor where it learned one
+            (``affordances.sharing``).
 
     Raises:
         ValueError: no object of a learned class in ``scene`` (naming it), bad counts.
@@ -111,7 +113,8 @@ def sample_humans(scene: Scene, affordances: LearnedAffordances, *, num_sweeps: 
                                   **affordances.candidate_options)
     prior = humans or settings_humans(settings)
     problem = GibbsProblem(candidates, prior=affordances.prior, humans=prior,
-                           omega_mode="fixed", affordance_density=affordances.density)
+                           omega_mode="fixed", affordance_density=affordances.density,
+                           sharing=affordances.sharing if prior.resamples_assignments else None)
     position, yaw, omega = affordances.object_tensors(objects)
     chain = ChainSetup(problem, position, yaw, theta, omega, SCENE_UPDATES).start(seed)
     object_humans, occupied = [], []

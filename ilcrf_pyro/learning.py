@@ -26,6 +26,12 @@ Theta before the step; eps of a class becomes the weighted mean of its objects' 
 each object enters the MAP of Theta with weight 1 - r_i (:func:`background_step`). The
 shares start at :data:`BACKGROUND_START`.
 
+With ``sharing`` > 0 (class-aware sharing of humans, :mod:`ilcrf_pyro.sharing`), each
+iteration starts by estimating the affinity A from the chains' current assignments
+(pooled over scenes, :func:`~ilcrf_pyro.sharing.sharing_affinity`) and its z-updates
+carry the pairwise factor under that A; the result keeps the estimate from the final
+chains (:attr:`LearnedAffordances.sharing`).
+
 The settings of a run are a :class:`LearningSettings` (the ``[learning]`` table of a
 ``models/`` file) plus the human prior (:mod:`ilcrf_pyro.human_priors`), B_psi, the
 classes and the dtype.
@@ -112,6 +118,7 @@ from ilcrf_pyro.inference import (
 )
 from ilcrf_pyro.io import atomic_output
 from ilcrf_pyro.scene import Scene, SceneObject
+from ilcrf_pyro.sharing import sharing_affinity
 
 #: The per-scene updates of the training phase; Theta is updated once, pooled, per iteration.
 SCENE_UPDATES = tuple(name for name in PHASES[("arrangement", "training")] if name != "theta")
@@ -143,6 +150,11 @@ class LearningSettings:
             Hidden humans can take the place and yaw that fit their objects' bearings,
             and learn bearings several times more concentrated than the people who used
             the objects (``experiments/humans_vs_truth.py``'s spread ratios).
+        sharing: the strength of class-aware sharing of humans (:mod:`ilcrf_pyro.sharing`),
+            >= 0; 0 (the default) is the plain DP. Above 0, after every iteration the
+            affinity A is estimated from the chains' assignments and the next
+            iteration's z-updates carry the pairwise factor; the last estimate is kept
+            (:attr:`LearnedAffordances.sharing`) for the test chains.
     """
 
     num_iterations: int = 10
@@ -155,6 +167,7 @@ class LearningSettings:
     theta_step: str = "sampled"
     background: bool = False
     kappa_max: float = KAPPA_MAX
+    sharing: float = 0.0
 
     def __post_init__(self) -> None:
         check_int("num_iterations", self.num_iterations, 0)
@@ -167,6 +180,17 @@ class LearningSettings:
         if not isinstance(self.background, bool):
             raise ValueError(f"background must be true or false, got {self.background!r}")
         object.__setattr__(self, "kappa_max", check_kappa_max(self.kappa_max))
+        object.__setattr__(self, "sharing", check_sharing_strength(self.sharing))
+
+
+def check_sharing_strength(value) -> float:
+    """``value`` as a float if it is a finite number >= 0 (a sharing strength); else a
+    ``ValueError`` naming ``sharing``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+            math.isfinite(value) and value >= 0):
+        raise ValueError(f"sharing must be a finite number >= 0 (0: the plain DP), "
+                         f"got {value!r}")
+    return float(value)
 
 
 #: The forms of the pooled Theta update of :func:`fit_affordances`.
@@ -206,6 +230,9 @@ class LearnedAffordances:
             run's ``grid_step`` and ``num_yaws``, or into its set of ``human_sets``) of the
             occupied humans of each chain after the iteration. Empty for files saved before
             it was recorded.
+        sharing: ``(M, M)`` float64 affinity A of class-aware sharing (rows and columns
+            as ``classes``) from the last iteration's chains, or None (``sharing`` 0, and
+            files saved before it was a setting).
         chains: per trained scene, ``{"scene_id", "object_ids", "z" (N,), "h" (N,),
             "sitting" (N,) bool}``: the final chain state (z, h as in
             :class:`~ilcrf_pyro.inference.problem.GibbsState`) and whether each object's
@@ -223,6 +250,7 @@ class LearnedAffordances:
     generator_state: Tensor | None = None
     theta_trace: list[Tensor] = field(default_factory=list)
     humans_trace: list[dict[str, Tensor]] = field(default_factory=list)
+    sharing: Tensor | None = None
 
     def object_tensors(self, objects: Sequence[SceneObject],
                        device: torch.device | str | None = None) -> tuple[Tensor, Tensor, Tensor]:
@@ -285,6 +313,7 @@ class LearnedAffordances:
             "theta_trace": [theta.cpu() for theta in self.theta_trace],
             "humans_trace": [{scene: index.cpu() for scene, index in humans.items()}
                              for humans in self.humans_trace],
+            "sharing": None if self.sharing is None else self.sharing.cpu(),
         }
 
     def save(self, path: str | os.PathLike) -> Path:
@@ -327,7 +356,8 @@ class LearnedAffordances:
                        num_humans_trace=list(data["num_humans_trace"]),
                        chains=list(data["chains"]), generator_state=data["generator_state"],
                        theta_trace=list(data.get("theta_trace", [])),
-                       humans_trace=[dict(h) for h in data.get("humans_trace", [])])
+                       humans_trace=[dict(h) for h in data.get("humans_trace", [])],
+                       sharing=data.get("sharing"))
         except (KeyError, TypeError, ValueError) as error:
             raise ValueError(f"{source}: corrupt learned affordances "
                              f"({type(error).__name__}: {error})") from error
@@ -347,7 +377,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
                     num_yaws: int | None = None, num_aux: int | None = None,
                     seed: int | None = None, min_count: int | None = None,
                     theta_step: str | None = None, background: bool | None = None,
-                    kappa_max: float | None = None,
+                    kappa_max: float | None = None, sharing: float | None = None,
                     humans: HumanPrior | None = None,
                     prior: AffordancePrior | None = None,
                     affordance_density: str | None = None,
@@ -365,9 +395,9 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
         scenes: the training scenes; only their furniture (for C) and small objects
             (``category``, ``position``, ``yaw``) are read.
         num_iterations, sweeps_per_iteration, grid_step, num_yaws, num_aux, seed,
-            min_count, theta_step, background, kappa_max: the :class:`LearningSettings` (None: its
-            default, or with ``resume`` the saved run's); ``num_iterations`` are the
-            iterations to run now.
+            min_count, theta_step, background, kappa_max, sharing: the
+            :class:`LearningSettings` (None: its default, or with ``resume`` the saved
+            run's); ``num_iterations`` are the iterations to run now.
         humans: the human prior of each scene (:mod:`ilcrf_pyro.human_priors`; default
             the DP with alpha_h = 1; :class:`~ilcrf_pyro.human_priors.FixedHumans` is the
             FLCRF, :class:`~ilcrf_pyro.human_priors.PerObjectHumans` the ILCRF-NSH; a
@@ -408,6 +438,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
              "num_yaws": num_yaws, "num_aux": num_aux, "seed": seed, "min_count": min_count,
              "theta_step": theta_step, "background": background,
              "kappa_max": None if kappa_max is None else check_kappa_max(kappa_max),
+             "sharing": None if sharing is None else check_sharing_strength(sharing),
              "dtype": None if dtype is None else _dtype_name(dtype),
              **({} if humans is None else _humans_settings(humans)),
              "affordance_density": (None if affordance_density is None
@@ -431,6 +462,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
     humans = [] if resume is None else list(resume.humans_trace)
     bar = tqdm(range(num_iterations), desc="learning affordances", disable=not progress)
     for _ in bar:
+        chains = _with_sharing(chains, settings["sharing"])
         chains = _iterate(chains, settings["sweeps_per_iteration"], settings["theta_step"],
                           settings["background"], settings["kappa_max"], generator)
         log_joints.append(sum(float(log_joint(chain.state)) for chain in chains))
@@ -443,7 +475,8 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
         classes=learned, theta=chains[0].state.theta.to("cpu"), counts=counts,
         settings=settings, log_joint_trace=log_joints, num_humans_trace=num_humans,
         chains=[_chain_record(chain) for chain in chains],
-        generator_state=generator.get_state(), theta_trace=thetas, humans_trace=humans)
+        generator_state=generator.get_state(), theta_trace=thetas, humans_trace=humans,
+        sharing=_sharing_estimate(chains, settings["sharing"]))
 
 
 def _iterate(chains: list[_Chain], sweeps: int, theta_step: str, background: bool,
@@ -453,6 +486,27 @@ def _iterate(chains: list[_Chain], sweeps: int, theta_step: str, background: boo
     theta = _pooled_map(swept, theta_step, background, kappa_max)
     return [_Chain(chain.scene_id, chain.object_ids, with_theta(state, theta))
             for chain, state in zip(chains, swept, strict=True)]
+
+
+def _sharing_estimate(chains: list[_Chain], strength: float) -> Tensor | None:
+    """A from the chains' assignments and classes (:func:`~ilcrf_pyro.sharing.
+    sharing_affinity`), or None where ``strength`` is 0 (the plain DP)."""
+    if strength == 0:
+        return None
+    return sharing_affinity([chain.state.z for chain in chains],
+                            [chain.state.omega for chain in chains],
+                            chains[0].state.theta.num_types, strength)
+
+
+def _with_sharing(chains: list[_Chain], strength: float) -> list[_Chain]:
+    """The chains with their z-updates under the A of their current assignments (as they
+    are where ``strength`` is 0, or the human prior does not resample z)."""
+    affinity = _sharing_estimate(chains, strength)
+    if affinity is None or not chains[0].state.problem.humans.resamples_assignments:
+        return chains
+    return [_Chain(chain.scene_id, chain.object_ids, chain.state.replace(
+        problem=dataclasses.replace(chain.state.problem, sharing=affinity)))
+        for chain in chains]
 
 
 def _pooled_map(states: Sequence[GibbsState], theta_step: str, background: bool,
@@ -656,7 +710,7 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
         settings = {**_humans_settings(DirichletProcess()),
                     "affordance_density": LEGACY_DENSITY, "theta_step": "sampled",
                     "background": False, "sitting_share": None, "seat_yaws": SEAT_YAWS[0],
-                    "kappa_max": KAPPA_MAX, **resume.settings}
+                    "kappa_max": KAPPA_MAX, "sharing": 0.0, **resume.settings}
         for key, value in given.items():
             if value is not None and value != settings.get(key):
                 raise ValueError(f"resume: {key}={value!r} differs from the saved run's "
@@ -671,7 +725,8 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
 #: The order of the keys of :attr:`LearnedAffordances.settings` (then classes, prior).
 _SETTINGS_ORDER = ("sweeps_per_iteration", "grid_step", "num_yaws", "alpha_h", "num_aux", "seed",
                    "min_count", "dtype", "human_prior", "num_humans", "affordance_density",
-                   "theta_step", "background", "sitting_share", "seat_yaws", "kappa_max")
+                   "theta_step", "background", "sitting_share", "seat_yaws", "kappa_max",
+                   "sharing")
 #: The form of psi_ho of runs saved before it was a setting.
 LEGACY_DENSITY = "features"
 
@@ -738,7 +793,8 @@ class AffordanceLearner(BaseEstimator):
                  num_yaws: int | None = None, num_aux: int | None = None,
                  seed: int | None = None, min_count: int | None = None,
                  theta_step: str | None = None, background: bool | None = None,
-                 kappa_max: float | None = None, humans: HumanPrior | None = None,
+                 kappa_max: float | None = None, sharing: float | None = None,
+                 humans: HumanPrior | None = None,
                  prior: AffordancePrior | None = None, affordance_density: str | None = None,
                  sitting_share: float | None = None, seat_yaws: str | None = None,
                  classes: Sequence[str] | None = None,
@@ -755,6 +811,7 @@ class AffordanceLearner(BaseEstimator):
         self.theta_step = theta_step
         self.background = background
         self.kappa_max = kappa_max
+        self.sharing = sharing
         self.humans = humans
         self.prior = prior
         self.affordance_density = affordance_density

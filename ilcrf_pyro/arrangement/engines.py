@@ -130,10 +130,13 @@ def chain_nodes(task: ArrangementTask, context: ObjectContext | None) -> ChainNo
     log_normaliser = None
     if settings.psi_normaliser == "placements" and humans.has_humans:
         log_normaliser = placement_normaliser(task, node_categories, omega, humans_set, theta)
+    sharing = (model.affordances.sharing
+               if humans.has_humans and humans.resamples_assignments else None)
     problem = GibbsProblem(humans_set, prior=prior.to(device, dtype), humans=humans,
                            alpha_psi=1.0, omega_mode="fixed", placements=placements,
                            affordance_density=model.spec.affordance_density,
-                           new_humans=settings.new_humans, log_normaliser=log_normaliser)
+                           new_humans=settings.new_humans, log_normaliser=log_normaliser,
+                           sharing=sharing)
     return ChainNodes(problem, position, yaw, omega, theta, node_categories)
 
 
@@ -394,6 +397,11 @@ class _Stock(Engine):
             raise ValueError(f"engine {self.name!r}: psi_normaliser = "
                              f"{spec.arrangement.psi_normaliser!r} is an option of the chain "
                              "engines (gibbs, mix) only")
+        if spec.learning.sharing:
+            raise ValueError(f"engine {self.name!r}: [learning] sharing = "
+                             f"{spec.learning.sharing!r} couples the objects' z, which this "
+                             "engine enumerates one object at a time; it is an option of "
+                             "the chain engines (gibbs, mix) only")
 
     def problem(self, task: ArrangementTask) -> StockProblem:
         """The task as the stock model sees it."""
