@@ -3,7 +3,7 @@ held-out synthetic rooms, under each psi_ho form.
 
     python experiments/humans_vs_truth.py --out DIR [--rooms 40] [--folds 4]
         [--densities location,features] [--sitting-share S] [--seat-yaws any|facing|front]
-        [--seed S] [--quick]
+        [--sharing S] [--seed S] [--quick]
 
 The synthetic rooms are arranged by personas around imagined people
 (:func:`~ilcrf_pyro.data.synthetic.make_synthetic_rooms`: the occupants, and the occupant
@@ -23,7 +23,10 @@ in median distance, bearing mu_r and orientation mu_o per class). ``--sitting-sh
 gives B_h mass S on the sitting configurations in learning and in the sampling
 (``ModelSpec.sitting_share``; default: uniform over the candidates); ``--seat-yaws
 facing`` sits people on a seat facing its front (``front``: exactly along it), in
-learning and in the sampling (``ModelSpec.seat_yaws``; default ``any``).
+learning and in the sampling (``ModelSpec.seat_yaws``; default ``any``). ``--sharing S``
+learns with class-aware sharing of humans of strength S and samples the held-out rooms'
+humans under the learned affinity (``[learning] sharing``, :mod:`ilcrf_pyro.sharing`;
+default 0, the plain DP); the occupants' Theta is learned without it.
 
 Outputs (atomic): ``DIR/humans.json`` with ``{density: {"object_share", "occupant_share",
 "human_precision", counts, "per_category": {category: {"object_share", "num_objects"}},
@@ -70,7 +73,7 @@ from ilcrf_pyro.human_recovery import (
 )
 from ilcrf_pyro.humans import SEAT_YAWS
 from ilcrf_pyro.io import atomic_write_text
-from ilcrf_pyro.learning import LearningSettings, fit_affordances
+from ilcrf_pyro.learning import LearningSettings, check_sharing_strength, fit_affordances
 
 #: Rooms, folds, learning settings and chain lengths of the full and the quick runs.
 FULL = {"rooms": 40, "folds": 4, "learning": LearningSettings(), "num_sweeps": 60,
@@ -85,7 +88,7 @@ def run(args: argparse.Namespace) -> dict:
     config = dict(QUICK if args.quick else FULL)
     num_rooms = args.rooms or config["rooms"]
     num_folds = args.folds or config["folds"]
-    learning = dataclasses.replace(config["learning"], seed=args.seed)
+    learning = dataclasses.replace(config["learning"], seed=args.seed, sharing=args.sharing)
     rooms = make_synthetic_rooms(num_rooms, seed=args.seed)
     parts = folds([room.scene for room in rooms], num_folds, args.seed)
     start = time.perf_counter()
@@ -100,7 +103,8 @@ def run(args: argparse.Namespace) -> dict:
                                       sitting_share=args.sitting_share,
                                       seat_yaws=args.seat_yaws, progress=False)
             from_occupants = fit_affordances(
-                train, **dataclasses.asdict(learning), affordance_density=density,
+                train, **{**dataclasses.asdict(learning), "sharing": 0.0},
+                affordance_density=density,
                 human_sets={room.scene.id: occupant_candidates(room) for room in train_rooms},
                 progress=False)
             agreements.append(theta_agreement(learned, from_occupants))
@@ -130,8 +134,8 @@ def run(args: argparse.Namespace) -> dict:
                             "densities": list(args.densities)}}
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out / "humans.json", json.dumps(summary, indent=2) + "\n")
-    plots.save_figure(figure(shown, results, args.sitting_share, args.seat_yaws),
-                      args.out / "humans.png")
+    plots.save_figure(figure(shown, results, args.sitting_share, args.seat_yaws,
+                             args.sharing), args.out / "humans.png")
     return summary
 
 
@@ -151,10 +155,11 @@ def pooled_agreement(agreements: list[dict]) -> dict:
 
 
 def figure(shown: dict, results: dict, sitting_share: float | None = None,
-           seat_yaws: str = SEAT_YAWS[0]):
+           seat_yaws: str = SEAT_YAWS[0], sharing: float = 0.0):
     """One held-out room per density: furniture, occupants and the sampled humans."""
     base = "" if sitting_share is None else f", B_h {sitting_share:.0%} sitting"
     base += "" if seat_yaws == SEAT_YAWS[0] else f", seats {seat_yaws}"
+    base += f", sharing {sharing:g}" if sharing else ""
     fig, axes = plt.subplots(1, len(shown), figsize=(6.5 * len(shown), 6.5), squeeze=False)
     for ax, (density, (room, samples)) in zip(axes[0], shown.items(), strict=True):
         humans = np.concatenate(samples.occupied)
@@ -182,11 +187,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seat-yaws", choices=SEAT_YAWS, default=SEAT_YAWS[0],
                         help="the sitters' yaws: every yaw, or facing the seat's front "
                              "(default: %(default)s)")
+    parser.add_argument("--sharing", type=float, default=0.0,
+                        help="class-aware sharing strength in learning and sampling "
+                             "(default 0: the plain DP)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="8 rooms, 2 folds, short runs")
     args = parser.parse_args(argv)
     try:
         check_share("--sitting-share", args.sitting_share)
+        check_sharing_strength(args.sharing)
     except ValueError as error:
         parser.error(str(error))
     args.densities = tuple(d.strip() for d in args.densities.split(",") if d.strip())

@@ -138,7 +138,7 @@ def test_sample_humans_shapes_determinism_and_errors(rooms, learned):
 
 def test_quick_script_writes_both_densities(tmp_path):
     done = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path),
-                           "--sitting-share", "0.8", "--seat-yaws", "facing"],
+                           "--sitting-share", "0.8", "--seat-yaws", "facing", "--sharing", "1.5"],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     result = json.loads((tmp_path / "humans.json").read_text())
@@ -156,12 +156,16 @@ def test_quick_script_writes_both_densities(tmp_path):
     assert result["settings"]["quick"] and result["settings"]["radius_m"] == 0.5
     assert result["settings"]["sitting_share"] == 0.8
     assert result["settings"]["seat_yaws"] == "facing"
+    assert result["settings"]["learning"]["sharing"] == 1.5
     assert (tmp_path / "humans.png").stat().st_size > 20_000
     assert "object share" in done.stdout
     bad = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path / "x"),
                           "--sitting-share", "1.5"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--sitting-share must be None or a number in (0, 1)" \
         in bad.stderr and not (tmp_path / "x").exists()
+    bad = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path / "x"),
+                          "--sharing", "-1"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "sharing must be a finite number >= 0" in bad.stderr
 
 
 def test_theta_agreement_measures_the_gaps_per_class(learned):
