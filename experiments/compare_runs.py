@@ -2,7 +2,7 @@
 
 Usage::
 
-    python experiments/compare_runs.py RUN_A RUN_B [--models a,b] [--out FILE.json]
+    python experiments/compare_runs.py RUN_A RUN_B [--models a,b,x:y] [--out FILE.json]
 
 ``RUN_A`` and ``RUN_B`` are ``experiments/arrangement.py`` output folders on the same rooms
 (same dataset, folds and seed), e.g. one with the defaults and one with ``--set KEY=VALUE``
@@ -12,9 +12,12 @@ share (fold, room, scenario, requested categories; a task run under several seed
 have) are paired with
 :func:`~ilcrf_pyro.arrangement.evaluation.paired_comparison`: the mean of B minus A per
 task (positive: A has the lower error) and the two-sided Wilcoxon signed-rank p-value,
-per scenario, for the location and the height errors. It prints one line per variant and
-scenario and writes the JSON (atomically) with ``--out``. A pair of runs on other rooms,
-folds or seeds, or a variant with no shared task, is an error naming it.
+per scenario, for the location and the height errors. A ``--models`` entry ``x:y`` pairs
+variant x of RUN_A with variant y of RUN_B (e.g. ``crf:ilcrf``: the baseline of one run
+against the model of another, both on the same tasks), reported as ``x:y``. It prints
+one line per pair and scenario and writes the JSON (atomically) with ``--out``. A pair
+of runs on other rooms, folds or seeds, or a variant with no shared task, is an error
+naming it.
 """
 
 from __future__ import annotations
@@ -53,9 +56,12 @@ def compare(run_a: Path, run_b: Path, models: list[str] | None = None) -> dict:
     models = shared if models is None else models
     out: dict = {"a": str(run_a), "b": str(run_b), "models": {}}
     for name in models:
-        if name not in shared:
-            raise ValueError(f"model {name!r} is not in both runs; both have {shared}")
-        paired = paired_comparison({"a": pred_a[name], "b": pred_b[name]}, "a")
+        name_a, _, name_b = name.partition(":")
+        name_b = name_b or name_a
+        if name_a not in pred_a or name_b not in pred_b:
+            raise ValueError(f"model {name!r} is not in both runs; both have {shared} "
+                             f"(A has {list(pred_a)}, B has {list(pred_b)})")
+        paired = paired_comparison({"a": pred_a[name_a], "b": pred_b[name_b]}, "a")
         if all(paired[s]["b"]["n"] == 0 for s in SCENARIOS):
             raise ValueError(f"model {name!r}: the two runs share no task")
         out["models"][name] = {
@@ -69,7 +75,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_a", type=Path)
     parser.add_argument("run_b", type=Path)
-    parser.add_argument("--models", help="comma-separated variants (default: all shared)")
+    parser.add_argument("--models", help="comma-separated variants, or A_VARIANT:B_VARIANT "
+                                         "pairs (default: every variant both runs have)")
     parser.add_argument("--out", type=Path, help="write the comparison as JSON")
     args = parser.parse_args(argv)
     try:

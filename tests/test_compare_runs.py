@@ -47,6 +47,19 @@ def test_pairs_the_shared_tasks(tmp_path):
     assert "ilcrf        partially_filled tasks    6  B - A location +0.250 m" in done.stdout
 
 
+def test_pairs_one_runs_variant_with_anothers(tmp_path):
+    """``--models crf:ilcrf``: A's crf against B's ilcrf on their shared tasks."""
+    a = _run(tmp_path / "a", 0.0, models=("crf",))
+    b = _run(tmp_path / "b", -0.1, models=("ilcrf",))
+    done = _compare(a, b, "--models", "crf:ilcrf", "--out", tmp_path / "c.json")
+    assert done.returncode == 0, done.stderr
+    row = json.loads((tmp_path / "c.json").read_text())["models"]["crf:ilcrf"]["empty"]
+    assert row["n"] == 2 and row["mean_diff_location"] == pytest.approx(-0.1)
+    assert "crf:ilcrf    partially_filled tasks    6  B - A location -0.100 m" in done.stdout
+    done = _compare(a, b, "--models", "ilcrf:crf")
+    assert done.returncode == 2 and "model 'ilcrf:crf' is not in both runs" in done.stderr
+
+
 def test_refuses_runs_on_other_tasks_and_unknown_models(tmp_path):
     a, b = _run(tmp_path / "a", 0.0), _run(tmp_path / "b", 0.1, seed=3)
     done = _compare(a, b)
