@@ -59,7 +59,7 @@ import torch
 from ilcrf_pyro import plots
 from ilcrf_pyro.affordances import DENSITIES
 from ilcrf_pyro.arrangement.evaluation import folds
-from ilcrf_pyro.checks import check_share
+from ilcrf_pyro.checks import check_nonnegative, check_share
 from ilcrf_pyro.data.synthetic import make_synthetic_rooms
 from ilcrf_pyro.human_recovery import (
     GAPS,
@@ -73,7 +73,7 @@ from ilcrf_pyro.human_recovery import (
 )
 from ilcrf_pyro.humans import SEAT_YAWS
 from ilcrf_pyro.io import atomic_write_text
-from ilcrf_pyro.learning import LearningSettings, check_sharing_strength, fit_affordances
+from ilcrf_pyro.learning import LearningSettings, fit_affordances
 
 #: Rooms, folds, learning settings and chain lengths of the full and the quick runs.
 FULL = {"rooms": 40, "folds": 4, "learning": LearningSettings(), "num_sweeps": 60,
@@ -195,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         check_share("--sitting-share", args.sitting_share)
-        check_sharing_strength(args.sharing)
+        check_nonnegative("--sharing", args.sharing)
     except ValueError as error:
         parser.error(str(error))
     args.densities = tuple(d.strip() for d in args.densities.split(",") if d.strip())

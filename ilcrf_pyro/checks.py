@@ -33,6 +33,14 @@ def check_positive(name: str, value, where: str = "") -> float:
     return value
 
 
+def check_nonnegative(name: str, value, where: str = "") -> float:
+    """``value`` as a float if it is a finite number (not a bool) >= 0."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value) or value < 0:
+        raise ValueError(f"{_prefix(where)}{name} must be a finite number >= 0, got {value!r}")
+    return float(value)
+
+
 def check_fraction(name: str, value, where: str = "") -> float:
     """``value`` if it is a number (not a bool) in [0, 1]."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:

@@ -99,6 +99,7 @@ from ilcrf_pyro.checks import (
     check_choice,
     check_device,
     check_int,
+    check_nonnegative,
     check_positive,
     check_share,
 )
@@ -180,17 +181,7 @@ class LearningSettings:
         if not isinstance(self.background, bool):
             raise ValueError(f"background must be true or false, got {self.background!r}")
         object.__setattr__(self, "kappa_max", check_kappa_max(self.kappa_max))
-        object.__setattr__(self, "sharing", check_sharing_strength(self.sharing))
-
-
-def check_sharing_strength(value) -> float:
-    """``value`` as a float if it is a finite number >= 0 (a sharing strength); else a
-    ``ValueError`` naming ``sharing``."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-            math.isfinite(value) and value >= 0):
-        raise ValueError(f"sharing must be a finite number >= 0 (0: the plain DP), "
-                         f"got {value!r}")
-    return float(value)
+        object.__setattr__(self, "sharing", check_nonnegative("sharing", self.sharing))
 
 
 #: The forms of the pooled Theta update of :func:`fit_affordances`.
@@ -438,7 +429,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
              "num_yaws": num_yaws, "num_aux": num_aux, "seed": seed, "min_count": min_count,
              "theta_step": theta_step, "background": background,
              "kappa_max": None if kappa_max is None else check_kappa_max(kappa_max),
-             "sharing": None if sharing is None else check_sharing_strength(sharing),
+             "sharing": None if sharing is None else check_nonnegative("sharing", sharing),
              "dtype": None if dtype is None else _dtype_name(dtype),
              **({} if humans is None else _humans_settings(humans)),
              "affordance_density": (None if affordance_density is None
