@@ -480,8 +480,9 @@ def _iterate(chains: list[_Chain], sweeps: int, theta_step: str, background: boo
 
 
 def _sharing_estimate(chains: list[_Chain], strength: float) -> Tensor | None:
-    """A from the chains' assignments and classes (:func:`~ilcrf_pyro.sharing.
-    sharing_affinity`), or None where ``strength`` is 0 (the plain DP)."""
+    """A from the chains' assignments and classes
+    (:func:`~ilcrf_pyro.sharing.sharing_affinity`), or None where ``strength`` is 0 (the
+    plain DP)."""
     if strength == 0:
         return None
     return sharing_affinity([chain.state.z for chain in chains],
@@ -492,8 +493,10 @@ def _sharing_estimate(chains: list[_Chain], strength: float) -> Tensor | None:
 def _with_sharing(chains: list[_Chain], strength: float) -> list[_Chain]:
     """The chains with their z-updates under the A of their current assignments (as they
     are where ``strength`` is 0, or the human prior does not resample z)."""
+    if not chains[0].state.problem.humans.resamples_assignments:
+        return chains
     affinity = _sharing_estimate(chains, strength)
-    if affinity is None or not chains[0].state.problem.humans.resamples_assignments:
+    if affinity is None:
         return chains
     return [_Chain(chain.scene_id, chain.object_ids, chain.state.replace(
         problem=dataclasses.replace(chain.state.problem, sharing=affinity)))

@@ -83,17 +83,17 @@ def sharing_affinity(assignments: Sequence[Tensor], classes: Sequence[Tensor],
         ``(M, M)`` float64 symmetric A on the CPU; all zeros where no two objects of any
         room share a human (nothing to learn from) or ``strength`` is 0.
     """
-    shared = torch.zeros(num_classes, num_classes, dtype=torch.float64)
+    cells = num_classes * num_classes
+    shared = torch.zeros(cells, dtype=torch.float64)
     total = torch.zeros_like(shared)
     for z, omega in zip(assignments, classes, strict=True):
         z, omega = z.cpu(), omega.cpu()
         distinct = ~torch.eye(z.numel(), dtype=torch.bool)
         pair = omega[:, None] * num_classes + omega[None, :]
-        total.view(-1).index_add_(0, pair[distinct], torch.ones(int(distinct.sum()),
-                                                                dtype=torch.float64))
         same = (z[:, None] == z[None, :]) & distinct
-        shared.view(-1).index_add_(0, pair[same], torch.ones(int(same.sum()),
-                                                             dtype=torch.float64))
+        total += torch.bincount(pair[distinct], minlength=cells)
+        shared += torch.bincount(pair[same], minlength=cells)
+    shared, total = shared.view(num_classes, num_classes), total.view(num_classes, num_classes)
     if strength == 0 or float(shared.sum()) == 0:
         return torch.zeros_like(shared)
     rate = float(shared.sum() / total.sum())
