@@ -27,6 +27,8 @@ A ``models/`` file names settings of the one ILCRF (no model code lives in it)::
                                     # "reference" (the tightest partner type only) or
                                     # "precision" (partner types weighed by tightness)
     context_prior = 30.0            # psi_oo covariances' pseudo-samples of the pooled one
+    context_furniture = false       # psi_oo: the furniture as fixed partners too,
+    context_furniture_prior = 3.0   # their covariances' pseudo-samples of the pooled one
     engine = "gibbs"                # gibbs | mix | svi | nuts | chance | obj
     num_crfs = 5                    # the engine's options: num_crfs, num_chains (gibbs,
                                     # mix), mix_weight (mix), truncation (svi, nuts),
@@ -73,6 +75,7 @@ from ilcrf_pyro.affordances import DEFAULT_DENSITY, check_density
 from ilcrf_pyro.arrangement.algorithm import ArrangementSettings
 from ilcrf_pyro.arrangement.context import (
     FORMS,
+    FURNITURE_PRIOR_STRENGTH,
     PRIOR_STRENGTH,
     check_form,
     check_prior_strength,
@@ -103,7 +106,7 @@ _HUMAN_KEYS = ("humans", "num_humans", "alpha_h")
 #: Top-level settings of the model's densities (psi_ho's form, B_h's sitting share and
 #: seat yaws, psi_oo's form and covariance prior).
 _MODEL_KEYS = ("affordance_density", "sitting_share", "seat_yaws", "context_form",
-               "context_prior")
+               "context_prior", "context_furniture", "context_furniture_prior")
 _TABLES = {"learning": LearningSettings, "arrangement": ArrangementSettings}
 
 
@@ -148,6 +151,14 @@ class ModelSpec:
         context_prior: pseudo-samples of the pooled covariance in each psi_oo Gaussian's
             covariance (>= 0; 0: maximum likelihood, which leaves edges fitted on a few
             samples a few centimetres wide).
+        context_furniture: the room's furniture joins psi_oo as fixed partners, a
+            Gaussian of each object's pose in its nearest piece's frame per (category,
+            furniture category) edge (:class:`~ilcrf_pyro.arrangement.context.
+            ObjectContext`); False: the small objects only. Models without object
+            context ignore it.
+        context_furniture_prior: pseudo-samples of the furniture edges' pooled covariance
+            in each of their covariances (>= 0; :data:`~ilcrf_pyro.arrangement.context.
+            FURNITURE_PRIOR_STRENGTH`).
         engine: the arrangement engine with its options.
         learning: the training phase's settings.
         arrangement: :func:`~ilcrf_pyro.arrangement.algorithm.arrange`'s settings.
@@ -169,6 +180,8 @@ class ModelSpec:
     seat_yaws: str = SEAT_YAWS[0]
     context_form: str = FORMS[0]
     context_prior: float = PRIOR_STRENGTH
+    context_furniture: bool = False
+    context_furniture_prior: float = FURNITURE_PRIOR_STRENGTH
     engine: Engine = field(default_factory=Gibbs)
     learning: LearningSettings = field(default_factory=LearningSettings)
     arrangement: ArrangementSettings = field(default_factory=ArrangementSettings)
@@ -189,7 +202,7 @@ class ModelSpec:
             if not isinstance(getattr(self, key), kind):
                 raise ValueError(f"{where}: {key} must be a {kind.__name__}, got "
                                  f"{getattr(self, key)!r}")
-        for key in _FLAGS:
+        for key in (*_FLAGS, "context_furniture"):
             check_bool(key, getattr(self, key), where)
         try:
             check_density(self.affordance_density)
@@ -197,6 +210,8 @@ class ModelSpec:
             check_choice("seat_yaws", self.seat_yaws, SEAT_YAWS)
             check_form(self.context_form)
             object.__setattr__(self, "context_prior", check_prior_strength(self.context_prior))
+            object.__setattr__(self, "context_furniture_prior", check_prior_strength(
+                self.context_furniture_prior, "context_furniture_prior"))
             self.engine.check(self)
         except ValueError as error:
             raise ValueError(f"{where}: {error}") from error
@@ -227,7 +242,10 @@ class ModelSpec:
                 "affordance_density": self.affordance_density,
                 "sitting_share": self.sitting_share, "seat_yaws": self.seat_yaws,
                 "context_form": self.context_form,
-                "context_prior": self.context_prior, "engine": self.engine.name,
+                "context_prior": self.context_prior,
+                "context_furniture": self.context_furniture,
+                "context_furniture_prior": self.context_furniture_prior,
+                "engine": self.engine.name,
                 **options, "learning": dataclasses.asdict(self.learning),
                 "arrangement": {**dataclasses.asdict(self.arrangement),
                                 "human_weights": dict(self.arrangement.human_weights)}}
@@ -286,6 +304,9 @@ class ModelSpec:
                 seat_yaws=data.get("seat_yaws", SEAT_YAWS[0]),
                 context_form=data.get("context_form", FORMS[0]),
                 context_prior=data.get("context_prior", PRIOR_STRENGTH),
+                context_furniture=data.get("context_furniture", False),
+                context_furniture_prior=data.get("context_furniture_prior",
+                                                 FURNITURE_PRIOR_STRENGTH),
                 engine=ENGINES[engine_name](**given),
                 learning=LearningSettings(**tables["learning"]),
                 arrangement=ArrangementSettings(**tables["arrangement"]), source=source,

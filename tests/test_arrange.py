@@ -341,3 +341,33 @@ def test_a_model_without_humans_ignores_the_sitting_share():
     for a, b in zip(first.sample_density, second.sample_density, strict=True):
         assert np.array_equal(a["position"], b["position"])
         assert np.array_equal(a["count"], b["count"])
+
+
+def test_furniture_partners_join_each_placements_prior(living_room):
+    """context_furniture = true: each requested object's placement prior in the chain is
+    psi_o plus phi^F from the room's furniture; the default chain's is psi_o alone; and a
+    fitted model refuses a spec whose furniture setting its context was not fitted with."""
+    rooms = make_synthetic(12, seed=0)
+    crf = load_model("crf", context_furniture=True, grid_step=0.3, num_yaws=2).fit(rooms)
+    plain = load_model("crf", grid_step=0.3, num_yaws=2).fit(rooms)
+    assert crf.context.furniture and crf.context.furniture_edges_
+    categories = ["tv", "laptop"]
+    candidates = [placement_candidates(living_room, cat, crf.support, grid_step=0.3,
+                                       num_yaws=2) for cat in categories]
+    priors = {}
+    for name, fitted in (("furniture", crf), ("plain", plain)):
+        nodes = chain_nodes(ArrangementTask(living_room, categories, candidates, fitted),
+                            fitted.context)
+        priors[name] = nodes.problem.placements.log_prior[-len(categories):]
+    for k, (cat, cands) in enumerate(zip(categories, candidates, strict=True)):
+        p = len(cands)
+        phi = crf.context.furniture_log_prior(cat, living_room, torch.as_tensor(cands.position),
+                                              torch.as_tensor(cands.yaw))
+        assert phi.abs().max() > 1.0  # the room's furniture says something about it
+        torch.testing.assert_close(priors["furniture"][k, :p],
+                                   (priors["plain"][k, :p].double() + phi).float())
+    result = arrange(living_room, categories, crf, seed=0, num_sweeps=6, burn_in=2)
+    assert [p.category for p in result.placements] == categories
+    with pytest.raises(ValueError, match="its object context has context_furniture = True; "
+                                         "the model says context_furniture = False"):
+        FittedModel(plain.spec, crf.support, None, crf.context)

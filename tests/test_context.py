@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -11,7 +12,7 @@ import torch
 
 from ilcrf_pyro.affordances import AffordanceParams, AffordancePrior
 from ilcrf_pyro.arrangement import ObjectContext, SupportModel, placement_candidates, to_placements
-from ilcrf_pyro.arrangement.context import FORMS, relative_pose
+from ilcrf_pyro.arrangement.context import FORMS, FURNITURE_PRIOR_STRENGTH, relative_pose
 from ilcrf_pyro.data import make_synthetic
 from ilcrf_pyro.human_priors import DirichletProcess
 from ilcrf_pyro.humans import HumanCandidates
@@ -336,3 +337,109 @@ def test_nearest_prefers_one_instance_pairwise_their_centroid():
         values = context.pair_log_potential_fn(categories)(3, poses, torch.zeros(2, dtype=DT),
                                                           positions, yaw)
         assert int(values.argmax()) == best, (form, values)
+
+
+# ------------------------------------------------------------------ furniture partners
+def furnished_scene(seed: int, yaw: float | None = None) -> Scene:
+    """A desk at a random pose with a laptop always 0.2 m in front of its centre and 0.1 m
+    to its left (in the desk's frame), facing the desk's way; a sofa anywhere."""
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(1.0, 3.0, 2)
+    yaw = float(rng.uniform(-math.pi, math.pi)) if yaw is None else yaw
+    c, s = math.cos(yaw), math.sin(yaw)
+    laptop_xy = xy + np.array([0.2 * c - 0.1 * s, 0.2 * s + 0.1 * c])
+    furniture = (SceneObject("desk", "desk", (*xy, 0.38), yaw, (0.6, 1.2, 0.76)),
+                 SceneObject("sofa", "sofa", (*rng.uniform(0.5, 3.5, 2), 0.4),
+                             float(rng.uniform(-math.pi, math.pi)), (0.9, 2.0, 0.8)))
+    objects = (SceneObject("laptop", "laptop", (*laptop_xy, 0.78), yaw, (0.3, 0.35, 0.03)),)
+    return Scene(f"furnished_{seed}", "office", ((0, 0), (4, 0), (4, 4), (0, 4)),
+                 furniture=furniture, objects=objects)
+
+
+def test_furniture_partners_are_fitted_in_the_furnitures_frame():
+    scenes = [furnished_scene(seed) for seed in range(20)]
+    plain = ObjectContext(prior_strength=0).fit(scenes)
+    context = ObjectContext(prior_strength=0, furniture=True, furniture_prior=0).fit(scenes)
+    assert plain.furniture_edges_ == {} and context.pairs_ == plain.pairs_
+    assert sorted(context.furniture_edges_) == [("laptop", "desk"), ("laptop", "sofa")]
+    num_samples, mean, cov = context.furniture_edges_["laptop", "desk"]
+    assert num_samples == 20
+    np.testing.assert_allclose(mean.numpy(), [0.2, 0.1, 0.40, 1.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(cov.numpy(), 1e-3 * np.eye(5), atol=1e-12)
+    assert cov[:3, :3].trace() < context.furniture_edges_["laptop", "sofa"][2][:3, :3].trace()
+    # the furniture edges shrink by their own pseudo-samples, not by the object edges'
+    shrunk = ObjectContext(prior_strength=0, furniture=True, furniture_prior=20).fit(scenes)
+    assert shrunk.furniture_edges_["laptop", "desk"][2][:3, :3].trace() > 100 * cov[:3, :3].trace()
+    assert ObjectContext(prior_strength=20, furniture=True, furniture_prior=0).fit(
+        scenes).furniture_edges_["laptop", "desk"][2].allclose(cov)
+    # in a new room, the planted spot in the desk's frame scores best, whatever the yaw
+    for yaw in (0.0, 2.0):
+        room = furnished_scene(99, yaw=yaw)
+        truth = room.objects[0]
+        poses = torch.tensor([truth.position, (truth.position[0] + 0.3, *truth.position[1:]),
+                              (truth.position[0], truth.position[1] - 0.3, truth.position[2])],
+                             dtype=DT)
+        values = context.furniture_log_prior("laptop", room, poses,
+                                             torch.full((3,), yaw, dtype=DT))
+        assert values.shape == (3,) and values.dtype == DT
+        assert int(values.argmax()) == 0 and bool((values[0] - values[1:] > 10).all())
+        # no furniture partners: zeros
+        torch.testing.assert_close(plain.furniture_log_prior("laptop", room, poses,
+                                                             torch.zeros(3, dtype=DT)),
+                                   torch.zeros(3, dtype=DT))
+        torch.testing.assert_close(context.furniture_log_prior("mug", room, poses,
+                                                               torch.zeros(3, dtype=DT)),
+                                   torch.zeros(3, dtype=DT))
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_furniture_factor_is_the_forms_mixture_over_instances(form):
+    """phi^F by hand: per furniture category the log of the mean psi_of over its pieces,
+    weighed over the categories as the form says."""
+    scenes = [furnished_scene(seed) for seed in range(20)]
+    context = ObjectContext(ridge=1e-2, form=form, furniture=True).fit(scenes)
+    room = furnished_scene(7)
+    second = dataclasses.replace(room.furniture[0], id="desk_2", position=(0.5, 3.0, 0.38))
+    room = dataclasses.replace(room, furniture=(*room.furniture, second))
+    poses, yaws = _scene_tensors(6, 3)
+    terms, variance = {}, {}
+    for f in ("desk", "sofa"):
+        pieces = [p for p in room.furniture if p.category == f]
+        dist = context.furniture_distributions_["laptop", f]
+        log_psi = torch.stack([dist.log_prob(relative_pose(
+            torch.tensor(p.position, dtype=DT), torch.tensor(p.yaw, dtype=DT), poses, yaws))
+            for p in pieces])
+        terms[f] = torch.logsumexp(log_psi, 0) - math.log(len(pieces))
+        variance[f] = float(context.furniture_edges_["laptop", f][2][:3, :3].trace())
+    if form == "reference":
+        expected = terms[min(variance, key=variance.get)]
+    elif form == "precision":
+        total = sum(1 / v for v in variance.values())
+        expected = sum(terms[f] / variance[f] / total for f in terms)
+    else:
+        expected = 0.5 * (terms["desk"] + terms["sofa"])
+    torch.testing.assert_close(context.furniture_log_prior("laptop", room, poses, yaws),
+                               expected)
+
+
+def test_furniture_partners_are_saved_and_bad_input_is_refused():
+    scenes = [furnished_scene(seed) for seed in range(6)]
+    context = ObjectContext(furniture=True).fit(scenes)
+    restored = ObjectContext.from_dict(context.to_dict())
+    assert restored.furniture and sorted(restored.furniture_edges_) == sorted(
+        context.furniture_edges_)
+    room, poses, yaws = furnished_scene(9), *_scene_tensors(4, 0)
+    torch.testing.assert_close(restored.furniture_log_prior("laptop", room, poses, yaws),
+                               context.furniture_log_prior("laptop", room, poses, yaws))
+    old = {k: v for k, v in context.to_dict().items()
+           if k not in ("furniture", "furniture_prior", "furniture_edges")}
+    assert not ObjectContext.from_dict(old).furniture
+    assert ObjectContext.from_dict(old).furniture_edges_ == {}
+    with pytest.raises(ValueError, match="context_furniture must be true or false"):
+        ObjectContext(furniture="yes")
+    with pytest.raises(ValueError, match="context_furniture_prior must be a finite number"):
+        ObjectContext(furniture=True, furniture_prior=-1)
+    assert ObjectContext.from_dict(old).furniture_prior == FURNITURE_PRIOR_STRENGTH == 3.0
+    with pytest.raises(ValueError, match=r"scene 'furnished_9', category 'laptop': "
+                                         r"furniture_log_prior needs positions \(P, 3\)"):
+        context.furniture_log_prior("laptop", room, poses[:, :2], yaws)

@@ -99,6 +99,8 @@ def test_the_defaults_are_the_full_ilcrf():
     assert load_model("ilcrf", affordance_density="features").affordance_density == "features"
     assert (spec.context_form, spec.context_prior) == ("nearest", 30.0)
     assert load_model("crf", context_form="pairwise", context_prior=0).context_prior == 0.0
+    assert (spec.context_furniture, spec.context_furniture_prior) == (False, 3.0)
+    assert load_model("crf", context_furniture=True).to_dict()["context_furniture"] is True
     assert (spec.learning.num_iterations, spec.arrangement.num_sweeps,
             spec.arrangement.burn_in) == (10, 40, 10)
     assert spec.uses_humans and spec.uses_context
@@ -221,6 +223,8 @@ def test_unknown_override_is_named():
     (dict(affordance_density="volume"), "affordance_density must be one of"),
     (dict(context_form="closest"), "context_form must be one of"),
     (dict(context_prior=-1.0), "context_prior must be a finite number >= 0"),
+    (dict(context_furniture="yes"), "context_furniture must be true or false"),
+    (dict(context_furniture_prior=-3), "context_furniture_prior must be a finite number"),
     (dict(humans="none"), None),  # the full ILCRF without humans is the CRF: valid
     (dict(humans="none", object_context=False), "a chain with no humans and no object "
                                                 "context scores nothing"),
@@ -279,6 +283,7 @@ def test_missing_path_is_an_error(tmp_path):
     ('seat_yaws = "sideways"\n', "seat_yaws must be one of ('any', 'facing', 'front')"),
     ('context_form = 3\n', "context_form must be one of"),
     ('context_prior = "strong"\n', "context_prior"),
+    ('context_furniture = 1\n', "context_furniture must be true or false"),
 ])
 def test_bad_file_names_path_and_key(tmp_path, text, key):
     path = _write(tmp_path, "broken", text)

@@ -350,7 +350,7 @@ def test_context_and_spec_agree_on_the_form_and_prior(fitted):
     ilcrf = fitted["ilcrf"]
     assert (ilcrf.context.form, ilcrf.context.prior_strength) == ("nearest", 30.0)
     with pytest.raises(ValueError, match=re.escape(
-            "its object context has context_form = 'nearest', context_prior = 30.0; the "
-            "model says 'pairwise', 30.0")):
+            "its object context has context_form = 'nearest'; the model says "
+            "context_form = 'pairwise'")):
         FittedModel(dataclasses.replace(ilcrf.spec, context_form="pairwise"), ilcrf.support,
                     ilcrf.affordances, ilcrf.context)

@@ -56,6 +56,22 @@ types that co-occur in training scenes. Choices:
   Gaussians, and on AI2-THOR rooms that made CRF and ILCRF worse than one Gaussian from
   one reference (the Obj baseline).
 
+* Furniture as fixed partners (``furniture=True``; off by default): the room's furniture
+  joins each object's context as partners that never move. An edge (c, f) joins a small
+  object category c and a furniture category f that co-occur in ``min_cooccurrence``
+  training scenes; its samples are each c instance's pose relative to its nearest f
+  instance, in the furniture's frame (a tv in front of the sofa it faces, a laptop at the
+  front edge of its desk); its Gaussian is fitted as the object edges' are, its
+  covariance shrunk towards the pooled one of the furniture edges by ``furniture_prior``
+  pseudo-samples (:data:`FURNITURE_PRIOR_STRENGTH`). An object of c at pose y scores
+  ``phi^F(y) = sum_f w_f log((1/n_f) sum_{j in f} psi_of(y | j))`` over the furniture
+  categories F of the room that have an edge with c, the same soft nearest instance as
+  ``"nearest"``, with the form's weights w_f (``"nearest"`` and ``"pairwise"``: 1/|F|;
+  ``"reference"``: the tightest edge; ``"precision"``: inverse location variances).
+  The furniture does not move, so phi^F is a unary factor of each object's placement:
+  the chain adds it to psi_o (:meth:`ObjectContext.furniture_log_prior`), in every
+  engine and in the Pyro model's placement prior alike.
+
 :meth:`ObjectContext.object_potentials_fn` (the Pyro model's ``object_potentials``
 hook) and :meth:`ObjectContext.pair_log_potential_fn` (``update_y``'s closure) are
 built from the same :meth:`ObjectContext.log_potential`, so they score the same thing.
@@ -66,16 +82,17 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Iterable, Sequence
+from itertools import product
 from typing import NamedTuple
 
 import torch
 from torch import Tensor
 from torch.distributions import MultivariateNormal
 
-from ilcrf_pyro.checks import check_choice
+from ilcrf_pyro.checks import check_bool, check_choice
 from ilcrf_pyro.inference.problem import PairLogPotential
 from ilcrf_pyro.model import ObjectPotentials
-from ilcrf_pyro.scene import Scene
+from ilcrf_pyro.scene import Scene, SceneObject
 
 #: Names of the relative-pose coordinates the Gaussians are over.
 FEATURES = ("dx", "dy", "dz", "cos_dyaw", "sin_dyaw")
@@ -83,6 +100,12 @@ FEATURES = ("dx", "dy", "dz", "cos_dyaw", "sin_dyaw")
 FORMS = ("nearest", "pairwise", "reference", "precision")
 #: The default ``prior_strength`` (pseudo-samples of the pooled covariance).
 PRIOR_STRENGTH = 30.0
+#: The default ``furniture_prior``: the furniture edges' pseudo-samples of their pooled
+#: covariance. Most (category, furniture) pairs of a room are unrelated (a book and the
+#: fridge), so their pooled covariance is metres wide, and the object edges' 30
+#: pseudo-samples of it leave no furniture edge tighter than about 1.6 m; 3 was the best of
+#: 0, 3 and 30 for CRF on the development rooms (``--dataset synthetic --seed 1``).
+FURNITURE_PRIOR_STRENGTH = 3.0
 #: The form of a context saved before :data:`FORMS` existed.
 LEGACY_FORM = "pairwise"
 
@@ -92,11 +115,12 @@ def check_form(form: str) -> str:
     return check_choice("context_form", form, FORMS)
 
 
-def check_prior_strength(value: float) -> float:
-    """``value`` as a float if it is a finite number >= 0, else a ``ValueError``."""
+def check_prior_strength(value: float, name: str = "context_prior") -> float:
+    """``value`` as a float if it is a finite number >= 0, else a ``ValueError`` naming
+    the setting ``name``."""
     if isinstance(value, bool) or not isinstance(value, int | float) \
             or not math.isfinite(value) or value < 0:
-        raise ValueError(f"context_prior must be a finite number >= 0, got {value!r}")
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
     return float(value)
 
 
@@ -123,6 +147,8 @@ class ObjectContext:
         prior_strength: n0, pseudo-samples of the pooled covariance in each edge's
             (module docstring); 0: maximum likelihood.
         form: how a scene is scored, one of :data:`FORMS` (module docstring).
+        furniture: the room's furniture as fixed partners (module docstring).
+        furniture_prior: the pseudo-samples of the furniture edges' pooled covariance.
 
     Learned attributes:
         cooccurrence_: ``{(a, b): number of training scenes with both}`` (a <= b).
@@ -130,22 +156,31 @@ class ObjectContext:
         num_samples_: ``{(a, b): samples}``; mean_ ``{(a, b): (5,)}``;
         covariance_ ``{(a, b): (5, 5)}`` (float64 tensors, shrinkage and ridge included);
         distributions_: ``{(a, b): MultivariateNormal}``.
+        furniture_edges_: ``{(c, f): (samples, mean (5,), covariance (5, 5))}``, the
+            edges of small-object category c with furniture category f (empty unless
+            ``furniture``); furniture_distributions_: ``{(c, f): MultivariateNormal}``
+            of the object's pose in the furniture's frame.
     """
 
     def __init__(self, min_cooccurrence: int = 2, min_samples: int = 3, ridge: float = 1e-3,
-                 prior_strength: float = PRIOR_STRENGTH, form: str = FORMS[0]):
+                 prior_strength: float = PRIOR_STRENGTH, form: str = FORMS[0],
+                 furniture: bool = False, furniture_prior: float = FURNITURE_PRIOR_STRENGTH):
         self.min_cooccurrence = min_cooccurrence
         self.min_samples = min_samples
         self.ridge = ridge
         self.prior_strength = check_prior_strength(prior_strength)
         self.form = check_form(form)
+        self.furniture = check_bool("context_furniture", furniture)
+        self.furniture_prior = check_prior_strength(furniture_prior, "context_furniture_prior")
 
     def fit(self, train_scenes: Iterable[Scene]) -> ObjectContext:
-        """Find E_Y and fit a Gaussian per edge from ``train_scenes``; return self."""
+        """Find E_Y and fit a Gaussian per edge from ``train_scenes`` (and the furniture
+        edges, if ``furniture``); return self."""
+        train_scenes = list(train_scenes)
         cooccurrence: Counter = Counter()
         samples: dict[tuple[str, str], list[Tensor]] = {}
         for scene in train_scenes:
-            groups = _groups(scene)
+            groups = _groups(scene.objects)
             cats = sorted(groups)
             for k, a in enumerate(cats):
                 for b in cats[k:]:
@@ -156,24 +191,50 @@ class ObjectContext:
                                                                          same=a == b))
         self.cooccurrence_ = dict(sorted(cooccurrence.items()))
         self.num_samples_, self.mean_, self.covariance_, self.distributions_ = {}, {}, {}, {}
-        cooccurring = {pair: torch.cat(samples[pair])
-                       for pair, count in self.cooccurrence_.items()
-                       if count >= self.min_cooccurrence}
-        kept = {pair: data for pair, data in cooccurring.items()
-                if len(data) >= self.min_samples}
+        for pair, (num_samples, mean, cov) in self._gaussians(cooccurrence, samples).items():
+            self._add_edge(pair, num_samples, mean, cov)
+        self.pairs_ = sorted(self.distributions_)
+        furniture_cooccurrence: Counter = Counter()
+        furniture_samples: dict[tuple[str, str], list[Tensor]] = {}
+        for scene in train_scenes if self.furniture else ():
+            objects, pieces = _groups(scene.objects), _groups(scene.furniture)
+            for pair in product(sorted(objects), sorted(pieces)):
+                furniture_cooccurrence[pair] += 1
+                furniture_samples.setdefault(pair, []).append(
+                    _in_nearest_frame(objects[pair[0]], pieces[pair[1]]))
+        self._set_furniture_edges(self._gaussians(furniture_cooccurrence, furniture_samples,
+                                                  self.furniture_prior))
+        return self
+
+    def _gaussians(self, cooccurrence: Counter, samples: dict[tuple[str, str], list[Tensor]],
+                   prior_strength: float | None = None
+                   ) -> dict[tuple[str, str], tuple[int, Tensor, Tensor]]:
+        """``{pair: (samples, mean (5,), covariance (5, 5))}`` of the pairs seen in
+        ``min_cooccurrence`` scenes with ``min_samples`` samples, each covariance shrunk
+        towards the pooled one of these pairs by ``prior_strength`` pseudo-samples (default
+        :attr:`prior_strength`; module docstring)."""
+        n0 = self.prior_strength if prior_strength is None else prior_strength
+        kept = {pair: torch.cat(samples[pair]) for pair, count in sorted(cooccurrence.items())
+                if count >= self.min_cooccurrence}
+        kept = {pair: data for pair, data in kept.items() if len(data) >= self.min_samples}
         centred = {pair: data - data.mean(0) for pair, data in kept.items()}
         eye = torch.eye(len(FEATURES), dtype=torch.float64)
         pooled = torch.zeros_like(eye)
         if centred:
             everything = torch.cat(list(centred.values()))
             pooled = everything.T @ everything / len(everything)
+        out = {}
         for pair, data in kept.items():
             scatter = centred[pair].T @ centred[pair]
-            cov = ((scatter + self.prior_strength * pooled) / (len(data) + self.prior_strength)
-                   + self.ridge * eye)
-            self._add_edge(pair, len(data), data.mean(0), cov)
-        self.pairs_ = sorted(self.distributions_)
-        return self
+            cov = (scatter + n0 * pooled) / (len(data) + n0) + self.ridge * eye
+            out[pair] = (len(data), data.mean(0), cov)
+        return out
+
+    def _set_furniture_edges(self, edges: dict) -> None:
+        self.furniture_edges_ = edges
+        self.furniture_distributions_ = {
+            pair: MultivariateNormal(mean, covariance_matrix=cov)
+            for pair, (_, mean, cov) in edges.items()}
 
     def _add_edge(self, pair: tuple[str, str], num_samples: int, mean: Tensor,
                   cov: Tensor) -> None:
@@ -187,19 +248,27 @@ class ObjectContext:
                 "ridge": self.ridge, "prior_strength": self.prior_strength, "form": self.form,
                 "cooccurrence": [[a, b, n] for (a, b), n in self.cooccurrence_.items()],
                 "edges": [[a, b, self.num_samples_[a, b], self.mean_[a, b],
-                           self.covariance_[a, b]] for a, b in self.pairs_]}
+                           self.covariance_[a, b]] for a, b in self.pairs_],
+                "furniture": self.furniture, "furniture_prior": self.furniture_prior,
+                "furniture_edges": [[c, f, *edge]
+                                    for (c, f), edge in self.furniture_edges_.items()]}
 
     @classmethod
     def from_dict(cls, data: dict) -> ObjectContext:
         """The model that :meth:`to_dict` described (a dict written before the shrinkage and
-        the forms existed is the maximum-likelihood, pairwise context it was)."""
+        the forms existed is the maximum-likelihood, pairwise context it was; one written
+        before the furniture partners, a context without them)."""
         model = cls(data["min_cooccurrence"], data["min_samples"], data["ridge"],
-                    data.get("prior_strength", 0.0), data.get("form", LEGACY_FORM))
+                    data.get("prior_strength", 0.0), data.get("form", LEGACY_FORM),
+                    data.get("furniture", False),
+                    data.get("furniture_prior", FURNITURE_PRIOR_STRENGTH))
         model.cooccurrence_ = {(a, b): n for a, b, n in data["cooccurrence"]}
         model.num_samples_, model.mean_, model.covariance_, model.distributions_ = {}, {}, {}, {}
         for a, b, num_samples, mean, cov in data["edges"]:
             model._add_edge((a, b), num_samples, mean, cov)
         model.pairs_ = sorted(model.distributions_)
+        model._set_furniture_edges({(c, f): (num_samples, mean, cov) for c, f, num_samples,
+                                    mean, cov in data.get("furniture_edges", [])})
         return model
 
     def has_edge(self, cat_a: str, cat_b: str) -> bool:
@@ -237,6 +306,33 @@ class ObjectContext:
         if key not in self.covariance_:
             raise ValueError(f"({cat_a!r}, {cat_b!r}) is not an edge of E_Y")
         return float(self.covariance_[key][:3, :3].trace())
+
+    def furniture_log_prior(self, category: str, scene: Scene, positions: Tensor,
+                            yaws: Tensor) -> Tensor:
+        """phi^F of an object of ``category`` at each of P poses in ``scene`` (module
+        docstring): ``positions`` ``(P, 3)``, ``yaws`` ``(P,)`` in; ``(P,)`` float64 out,
+        zeros where the room has no furniture with an edge to ``category`` (or the context
+        has no furniture partners)."""
+        positions, yaws = _f64(positions, yaws)
+        if positions.ndim != 2 or positions.shape[1] != 3 or yaws.shape != positions.shape[:1]:
+            raise ValueError(f"scene {scene.id!r}, category {category!r}: furniture_log_prior "
+                             f"needs positions (P, 3) and yaws (P,), got "
+                             f"{tuple(positions.shape)} and {tuple(yaws.shape)}")
+        pieces = _groups(scene.furniture)
+        present = [f for f in sorted(pieces) if (category, f) in self.furniture_edges_]
+        if not present:
+            return positions.new_zeros(len(yaws))
+        terms = []
+        for f in present:
+            pos_f, yaw_f = pieces[f]
+            pose = relative_pose(pos_f[:, None], yaw_f[:, None], positions[None], yaws[None])
+            log_psi = self.furniture_distributions_[category, f].log_prob(pose)  # (n_f, P)
+            terms.append(torch.logsumexp(log_psi, 0) - math.log(len(yaw_f)))
+        variance = {f: float(self.furniture_edges_[category, f][2][:3, :3].trace())
+                    for f in present}
+        weights = self._category_weights(variance)
+        return torch.tensor([weights[f] for f in present], dtype=torch.float64) @ torch.stack(
+            terms)
 
     def edge_weights(self, categories: Sequence[str]) -> Tensor:
         """``(N, N)`` float64 edge weights w_ij (module docstring); 0 off E_Y and on the
@@ -338,14 +434,22 @@ class ObjectContext:
         weights = []
         for i, index in enumerate(partners):
             present = sorted({categories[j] for j in index.tolist()})
-            variance = {c: self.variance(categories[i], c) for c in present}
-            if self.form == "reference":
-                kept = min(present, key=lambda c: (variance[c], c), default=None)
-                weights.append({c: float(c == kept) for c in present})
-            else:
-                total = sum(1.0 / v for v in variance.values())
-                weights.append({c: 1.0 / v / total for c, v in variance.items()})
+            weights.append(self._category_weights(
+                {c: self.variance(categories[i], c) for c in present}))
         return _NearestFactors(categories, partners, weights)
+
+    def _category_weights(self, variance: dict[str, float]) -> dict[str, float]:
+        """The form's weight of each partner category in an object's factor, from the
+        location ``variance`` of its edge (module docstring): 1/|B| (``"nearest"``,
+        ``"pairwise"``), 1 on the smallest variance (``"reference"``; ties: the first
+        name) or proportional to 1 / variance (``"precision"``)."""
+        if self.form == "reference":
+            kept = min(variance, key=lambda c: (variance[c], c), default=None)
+            return {c: float(c == kept) for c in variance}
+        if self.form == "precision":
+            total = sum(1.0 / v for v in variance.values())
+            return {c: 1.0 / v / total for c, v in variance.items()}
+        return {c: 1.0 / len(variance) for c in variance}
 
     def _stack(self, rows: list) -> tuple:
         """``rows`` of ``(index, edge key, scale)`` (at least one) as stacked tensors: the
@@ -485,10 +589,11 @@ def _f64(*tensors) -> list[Tensor]:
     return [torch.as_tensor(t).to("cpu", torch.float64) for t in tensors]
 
 
-def _groups(scene: Scene) -> dict[str, tuple[Tensor, Tensor]]:
-    """``{category: (positions (n, 3), yaws (n,))}`` of the scene's small objects."""
+def _groups(objects: Iterable[SceneObject]) -> dict[str, tuple[Tensor, Tensor]]:
+    """``{category: (positions (n, 3), yaws (n,))}`` of ``objects`` (a scene's small
+    objects or its furniture)."""
     out: dict[str, tuple[list, list]] = {}
-    for obj in scene.objects:
+    for obj in objects:
         pos, yaw = out.setdefault(obj.category, ([], []))
         pos.append(obj.position)
         yaw.append(obj.yaw)
@@ -507,4 +612,12 @@ def _nearest_pairs(group_a: tuple[Tensor, Tensor], group_b: tuple[Tensor, Tensor
     return relative_pose(pos_a, yaw_a, pos_b[j], yaw_b[j])
 
 
-__all__ = ["FEATURES", "ObjectContext", "relative_pose"]
+def _in_nearest_frame(objects: tuple[Tensor, Tensor], pieces: tuple[Tensor, Tensor]) -> Tensor:
+    """Pose ``(n, 5)`` of each object relative to its nearest (horizontal distance) piece
+    of furniture, in the piece's frame."""
+    (pos_o, yaw_o), (pos_f, yaw_f) = objects, pieces
+    j = torch.cdist(pos_o[:, :2], pos_f[:, :2]).argmin(1)
+    return relative_pose(pos_f[j], yaw_f[j], pos_o, yaw_o)
+
+
+__all__ = ["FEATURES", "FURNITURE_PRIOR_STRENGTH", "ObjectContext", "relative_pose"]

@@ -117,6 +117,12 @@ def chain_nodes(task: ArrangementTask, context: ObjectContext | None) -> ChainNo
     pair = None if context is None else context.pair_log_potential_fn(node_categories)
     log_priors = [model.support.log_prior(cat, cands) if model.spec.support_prior else None
                   for cat, cands in zip(categories, task.candidates, strict=True)]
+    if context is not None and context.furniture:  # phi^F: a unary factor of each placement
+        log_priors = [(0.0 if prior is None else prior) + context.furniture_log_prior(
+                          cat, scene, torch.as_tensor(cands.position),
+                          torch.as_tensor(cands.yaw)).numpy()
+                      for prior, cat, cands in zip(log_priors, categories, task.candidates,
+                                                   strict=True)]
     placements = to_placements([None] * len(fixed) + task.candidates,
                                [False] * len(fixed) + [True] * len(categories),
                                pair_log_potential=pair, log_priors=[None] * len(fixed)

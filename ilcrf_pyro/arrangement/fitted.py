@@ -79,12 +79,18 @@ class FittedModel:
         if spec.uses_context and self.context is None:
             raise ValueError(f"model {spec.name!r}: engine {spec.engine.name!r} with "
                              f"object_context = {spec.object_context} needs an ObjectContext")
-        if spec.uses_context and (self.context.form, self.context.prior_strength) != (
-                spec.context_form, spec.context_prior):
-            raise ValueError(f"model {spec.name!r}: its object context has context_form = "
-                             f"{self.context.form!r}, context_prior = "
-                             f"{self.context.prior_strength!r}; the model says "
-                             f"{spec.context_form!r}, {spec.context_prior!r}")
+        if spec.uses_context:
+            fitted = {"context_form": self.context.form,
+                      "context_prior": self.context.prior_strength,
+                      "context_furniture": self.context.furniture,
+                      "context_furniture_prior": self.context.furniture_prior}
+            changed = {key: value for key, value in fitted.items()
+                       if value != getattr(spec, key)}
+            if changed:
+                raise ValueError(f"model {spec.name!r}: its object context has " + ", ".join(
+                    f"{key} = {value!r}" for key, value in changed.items())
+                    + "; the model says " + ", ".join(
+                        f"{key} = {getattr(spec, key)!r}" for key in changed))
 
     @classmethod
     def fit(cls, spec: ModelSpec, train_scenes: Sequence[Scene], *, progress: bool = False,
@@ -112,7 +118,9 @@ class FittedModel:
                                           human_sets=human_sets, progress=progress,
                                           device=spec.device)
         return cls(spec, SupportModel().fit(train_scenes), affordances,
-                   ObjectContext(prior_strength=spec.context_prior, form=spec.context_form)
+                   ObjectContext(prior_strength=spec.context_prior, form=spec.context_form,
+                                 furniture=spec.context_furniture,
+                                 furniture_prior=spec.context_furniture_prior)
                    .fit(train_scenes) if spec.uses_context else None)
 
     @property
