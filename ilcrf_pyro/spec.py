@@ -104,7 +104,7 @@ ENGINE_VARIANTS = ("ilcrf_svi", "ilcrf_nuts")
 _FLAGS = ("object_context", "shared_affordance", "support_prior")
 _HUMAN_KEYS = ("humans", "num_humans", "alpha_h")
 #: Top-level settings of the model's densities (psi_ho's form, B_h's sitting share and
-#: seat yaws, psi_oo's form and covariance prior).
+#: seat yaws, psi_oo's form, covariance prior and furniture partners).
 _MODEL_KEYS = ("affordance_density", "sitting_share", "seat_yaws", "context_form",
                "context_prior", "context_furniture", "context_furniture_prior")
 _TABLES = {"learning": LearningSettings, "arrangement": ArrangementSettings}
