@@ -101,12 +101,13 @@ PAPER_VARIANTS = ("chance", "obj", "crf", "ilcrf_h", "human_obj", "ilcrf_aff", "
 #: ILCRF under Pyro's stock engines (:mod:`ilcrf_pyro.inference.stock`).
 ENGINE_VARIANTS = ("ilcrf_svi", "ilcrf_nuts")
 
-_FLAGS = ("object_context", "shared_affordance", "support_prior")
+#: The model's on / off switches (checked as booleans, read and written as they are).
+_FLAGS = ("object_context", "shared_affordance", "support_prior", "context_furniture")
 _HUMAN_KEYS = ("humans", "num_humans", "alpha_h")
 #: Top-level settings of the model's densities (psi_ho's form, B_h's sitting share and
-#: seat yaws, psi_oo's form, covariance prior and furniture partners).
+#: seat yaws, psi_oo's form, covariance prior and its furniture edges' prior).
 _MODEL_KEYS = ("affordance_density", "sitting_share", "seat_yaws", "context_form",
-               "context_prior", "context_furniture", "context_furniture_prior")
+               "context_prior", "context_furniture_prior")
 _TABLES = {"learning": LearningSettings, "arrangement": ArrangementSettings}
 
 
@@ -202,7 +203,7 @@ class ModelSpec:
             if not isinstance(getattr(self, key), kind):
                 raise ValueError(f"{where}: {key} must be a {kind.__name__}, got "
                                  f"{getattr(self, key)!r}")
-        for key in (*_FLAGS, "context_furniture"):
+        for key in _FLAGS:
             check_bool(key, getattr(self, key), where)
         try:
             check_density(self.affordance_density)
@@ -243,7 +244,6 @@ class ModelSpec:
                 "sitting_share": self.sitting_share, "seat_yaws": self.seat_yaws,
                 "context_form": self.context_form,
                 "context_prior": self.context_prior,
-                "context_furniture": self.context_furniture,
                 "context_furniture_prior": self.context_furniture_prior,
                 "engine": self.engine.name,
                 **options, "learning": dataclasses.asdict(self.learning),
@@ -304,7 +304,6 @@ class ModelSpec:
                 seat_yaws=data.get("seat_yaws", SEAT_YAWS[0]),
                 context_form=data.get("context_form", FORMS[0]),
                 context_prior=data.get("context_prior", PRIOR_STRENGTH),
-                context_furniture=data.get("context_furniture", False),
                 context_furniture_prior=data.get("context_furniture_prior",
                                                  FURNITURE_PRIOR_STRENGTH),
                 engine=ENGINES[engine_name](**given),
