@@ -305,7 +305,7 @@ class ObjectContext:
         key = _key(cat_a, cat_b)
         if key not in self.covariance_:
             raise ValueError(f"({cat_a!r}, {cat_b!r}) is not an edge of E_Y")
-        return float(self.covariance_[key][:3, :3].trace())
+        return _location_variance(self.covariance_[key])
 
     def furniture_log_prior(self, category: str, scene: Scene, positions: Tensor,
                             yaws: Tensor) -> Tensor:
@@ -328,7 +328,7 @@ class ObjectContext:
             pose = relative_pose(pos_f[:, None], yaw_f[:, None], positions[None], yaws[None])
             log_psi = self.furniture_distributions_[category, f].log_prob(pose)  # (n_f, P)
             terms.append(torch.logsumexp(log_psi, 0) - math.log(len(yaw_f)))
-        variance = {f: float(self.furniture_edges_[category, f][2][:3, :3].trace())
+        variance = {f: _location_variance(self.furniture_edges_[category, f][2])
                     for f in present}
         weights = self._category_weights(variance)
         return torch.tensor([weights[f] for f in present], dtype=torch.float64) @ torch.stack(
@@ -577,6 +577,11 @@ def _partner_indices(weight: Tensor) -> list[Tensor]:
     """Per object, ``(J_i,)`` the other objects its category shares an edge with, in
     order: the nonzero entries of its row of :meth:`ObjectContext.edge_weights`."""
     return [torch.nonzero(row).squeeze(1) for row in weight > 0]
+
+
+def _location_variance(cov: Tensor) -> float:
+    """An edge's location spread: the trace of its (dx, dy, dz) covariance block (m^2)."""
+    return float(cov[:3, :3].trace())
 
 
 def _key(cat_a: str, cat_b: str) -> tuple[str, str]:
