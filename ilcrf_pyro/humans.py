@@ -309,6 +309,9 @@ class HumanCandidates:
         sitting_share: B_h's mass on the sitting candidates, in (0, 1), the rest on
             the standing ones, uniform within each (:meth:`log_base`); None: B_h is
             uniform over C.
+        weights: ``(C,)`` positive, B_h proportional to them (a B_h of one's own, e.g.
+            :func:`~ilcrf_pyro.human_recovery.occupant_places`); None: uniform, or by
+            ``sitting_share`` (at most one of the two is given).
 
     ``xy``, ``z`` and ``yaw`` share one floating dtype; all four share a device.
     Construction validates shapes, finiteness, the pose range and the share
@@ -321,18 +324,21 @@ class HumanCandidates:
     yaw: torch.Tensor
     pose: torch.Tensor
     sitting_share: float | None = None
+    weights: torch.Tensor | None = None
 
     def __post_init__(self) -> None:
         _validate_fields(self.xy, self.z, self.yaw, self.pose)
         check_share("sitting_share", self.sitting_share)
+        if self.weights is not None:
+            _validate_weights(self.weights, self.xy, self.sitting_share)
 
     @classmethod
     def from_tensors(cls, xy, z, yaw, pose, *, device=None, dtype=None,
-                     sitting_share: float | None = None) -> HumanCandidates:
+                     sitting_share: float | None = None, weights=None) -> HumanCandidates:
         """An explicit candidate set from tensors, arrays or lists (e.g. a hand-built C).
 
         ``dtype`` (default: ``xy``'s floating dtype, else the default dtype)
-        applies to ``xy``, ``z`` and ``yaw``; ``pose`` must hold integers.
+        applies to ``xy``, ``z``, ``yaw`` and ``weights``; ``pose`` must hold integers.
         Raises ``ValueError`` naming the field for a wrong shape (including
         C = 0), dtype or device, a non-finite value or a pose id outside [0, 6).
         """
@@ -340,7 +346,13 @@ class HumanCandidates:
         if dtype is None:
             dtype = xy_t.dtype if xy_t.is_floating_point() else torch.get_default_dtype()
         floats = [torch.as_tensor(v, device=xy_t.device).to(dtype) for v in (xy_t, z, yaw)]
-        return cls(*floats, _pose_tensor(pose, xy_t.device, "field").long(), sitting_share)
+        if weights is not None:
+            try:
+                weights = torch.as_tensor(weights, device=xy_t.device).to(dtype)
+            except (TypeError, ValueError, RuntimeError) as error:
+                raise ValueError(f"field 'weights' must be numbers, got {weights!r}") from error
+        return cls(*floats, _pose_tensor(pose, xy_t.device, "field").long(), sitting_share,
+                   weights)
 
     def __len__(self) -> int:
         return self.xy.shape[0]
@@ -348,6 +360,7 @@ class HumanCandidates:
     def __repr__(self) -> str:
         sitting = int(self.is_sitting.sum())
         share = "" if self.sitting_share is None else f", sitting_share={self.sitting_share}"
+        share += "" if self.weights is None else ", weighted"
         return (f"HumanCandidates(C={len(self)}, standing={len(self) - sitting}, "
                 f"sitting={sitting}{share}, dtype={self.xy.dtype}, device={self.device})")
 
@@ -372,27 +385,33 @@ class HumanCandidates:
 
     def subset(self, index) -> HumanCandidates:
         """The candidates selected by ``index`` (integer indices, a bool mask or a slice),
-        with the same ``sitting_share`` (B_h renormalised over them)."""
+        with the same ``sitting_share`` or their ``weights`` (B_h renormalised over them)."""
         if isinstance(index, torch.Tensor):
             index = index.to(self.device)
         elif not isinstance(index, slice):
             index = torch.as_tensor(index, device=self.device)
         return HumanCandidates(self.xy[index], self.z[index], self.yaw[index], self.pose[index],
-                               self.sitting_share)
+                               self.sitting_share,
+                               None if self.weights is None else self.weights[index])
 
     def to(self, device=None, dtype=None) -> HumanCandidates:
         """A copy on ``device`` with float fields in ``dtype`` (``pose`` stays long)."""
         return HumanCandidates(*(t.to(device=device, dtype=dtype) for t in
                                  (self.xy, self.z, self.yaw)), self.pose.to(device),
-                               self.sitting_share)
+                               self.sitting_share, None if self.weights is None
+                               else self.weights.to(device=device, dtype=dtype))
 
     def with_sitting_share(self, sitting_share: float | None) -> HumanCandidates:
-        """The same candidates under another B_h (``sitting_share`` as the attribute)."""
-        return replace(self, sitting_share=sitting_share)
+        """The same candidates under another B_h (``sitting_share`` as the attribute, no
+        ``weights``)."""
+        return replace(self, sitting_share=sitting_share, weights=None)
 
     @cached_property
     def is_uniform(self) -> bool:
-        """B_h is uniform over C: no share, or a set with only one posture."""
+        """B_h is uniform over C: no weights and no share, or a share over a set with
+        only one posture."""
+        if self.weights is not None:
+            return False
         if self.sitting_share is None:
             return True
         sitting = int(self.is_sitting.sum())
@@ -400,13 +419,16 @@ class HumanCandidates:
 
     def log_base(self) -> torch.Tensor:
         """``(C,)`` log B_h of every candidate, in the dtype of ``xy`` (sums to 1 in
-        probability): ``-log C`` each when :attr:`is_uniform`, else ``log(s / C_sit)``
-        on the sitting candidates and ``log((1 - s) / C_stand)`` on the standing ones."""
+        probability): ``-log C`` each when :attr:`is_uniform`, ``log(w_c / sum w)`` with
+        ``weights``, else ``log(s / C_sit)`` on the sitting candidates and ``log((1 - s) /
+        C_stand)`` on the standing ones."""
         return self._log_base.clone()
 
     @cached_property
     def _log_base(self) -> torch.Tensor:
         count = len(self)
+        if self.weights is not None:
+            return (self.weights / self.weights.sum()).log()
         if self.is_uniform:
             return self.xy.new_full((count,), -math.log(count))
         sitting = self.is_sitting
@@ -429,6 +451,23 @@ class HumanCandidates:
             return torch.zeros(shape, dtype=torch.long, device=self.device)
         return torch.multinomial(self._base_probs, total, replacement=True,
                                  generator=generator).reshape(shape)
+
+
+def _validate_weights(weights, xy: torch.Tensor, sitting_share: float | None) -> None:
+    """Raise ``ValueError`` naming ``weights`` unless it is a positive, finite ``(C,)``
+    tensor in ``xy``'s dtype and on its device, given without a ``sitting_share``."""
+    if sitting_share is not None:
+        raise ValueError("field 'weights': give sitting_share or weights, not both")
+    if not isinstance(weights, torch.Tensor):
+        raise ValueError(f"field 'weights' must be a torch.Tensor, got {type(weights).__name__}")
+    if tuple(weights.shape) != (xy.shape[0],):
+        raise ValueError(f"field 'weights' must have shape ({xy.shape[0]},) to match 'xy', "
+                         f"got {tuple(weights.shape)}")
+    if weights.dtype != xy.dtype or weights.device != xy.device:
+        raise ValueError(f"field 'weights' must have the dtype and device of 'xy' "
+                         f"({xy.dtype}, {xy.device}), got {weights.dtype}, {weights.device}")
+    if not bool((torch.isfinite(weights) & (weights > 0)).all()):
+        raise ValueError("field 'weights' must be finite and > 0 everywhere")
 
 
 def _validate_fields(xy, z, yaw, pose) -> None:

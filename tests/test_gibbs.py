@@ -102,11 +102,19 @@ def trace_log_joint(state_like: ILCRFState, position, yaw, problem, omega_mode):
                            problem.candidates, **kwargs))
 
 
+def with_base(candidates: HumanCandidates, base) -> HumanCandidates:
+    """``candidates`` under B_h ``base``: None (uniform), a sitting share (a float) or
+    weights (a tensor)."""
+    if isinstance(base, torch.Tensor):
+        return dataclasses.replace(candidates, weights=base.to(candidates.xy.dtype))
+    return candidates.with_sitting_share(base)
+
+
 def random_state(seed: int, omega_mode: str, num_objects: int = 5, num_candidates: int = 7,
-                 sweeps: int = 3, density: str = "location", sitting_share: float | None = None,
+                 sweeps: int = 3, density: str = "location", sitting_share=None,
                  sharing: torch.Tensor | None = None):
     generator = torch.Generator().manual_seed(seed)
-    candidates = make_candidates(num_candidates, seed).with_sitting_share(sitting_share)
+    candidates = with_base(make_candidates(num_candidates, seed), sitting_share)
     position, yaw = make_objects(num_objects, seed)
     num_types = num_objects if omega_mode == "dp" else 3
     theta = PRIOR.sample(num_types, generator) if omega_mode == "dp" else sharp_theta(3)
@@ -136,11 +144,17 @@ def test_kernel_log_joint_equals_pyro_trace(omega_mode, seed, density):
     assert float(inference.log_joint(state)) == pytest.approx(expected, abs=1e-8)
 
 
+#: A B_h of one's own over make_candidates(7, ...): candidate c has weight c + 1.
+WEIGHTS = torch.arange(1.0, 8.0, dtype=DT)
+
+
+@pytest.mark.parametrize("base", [0.8, WEIGHTS], ids=["share", "weights"])
 @pytest.mark.parametrize("omega_mode", ["fixed", "types", "dp"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_kernel_log_joint_with_sitting_share_equals_pyro_trace(omega_mode, seed):
-    """B_h with a sitting share: the kernels' log joint is still the Pyro model's."""
-    state, _ = random_state(seed, omega_mode, sitting_share=0.8)
+def test_kernel_log_joint_with_sitting_share_equals_pyro_trace(omega_mode, seed, base):
+    """B_h with a sitting share or with weights: the kernels' log joint is still the Pyro
+    model's, and B_h enters it as log B_h of each occupied human."""
+    state, _ = random_state(seed, omega_mode, sitting_share=base)
     assert not state.problem.candidates.is_uniform
     model_state = ILCRFState(state.z, state.h, state.omega, state.theta)
     expected = trace_log_joint(model_state, state.obj_position, state.obj_yaw, state.problem,
@@ -152,8 +166,8 @@ def test_kernel_log_joint_with_sitting_share_equals_pyro_trace(omega_mode, seed)
                              omega_mode)
     flat = trace_log_joint(moved, uniform.obj_position, uniform.obj_yaw, uniform.problem,
                            omega_mode)
-    base = state.problem.candidates.log_base()
-    assert shared - flat == pytest.approx(float((base[uniform.h] + math.log(7)).sum()),
+    log_base = state.problem.candidates.log_base()
+    assert shared - flat == pytest.approx(float((log_base[uniform.h] + math.log(7)).sum()),
                                           abs=1e-8)
 
 
@@ -542,13 +556,13 @@ SHARING = torch.tensor([[1.1, -1.6], [-1.6, 0.4]], dtype=DT)
 
 @pytest.mark.parametrize(("num_aux", "sitting_share", "sharing"),
                          [(1, None, None), (3, None, None), (3, 0.85, None), (1, None, SHARING),
-                          (3, 0.85, SHARING)])
+                          (3, 0.85, SHARING), (3, torch.tensor([1.0, 6.0, 0.5], dtype=DT), None)])
 def test_z_and_h_chain_matches_exact_enumeration(num_aux, sitting_share, sharing):
-    """With B_h uniform, and with most of its mass on the one sitting candidate (the
-    auxiliary humans and the unoccupied slots are then drawn from it too); with the
-    class-aware sharing factor on z."""
+    """With B_h uniform, with most of its mass on the one sitting candidate (the
+    auxiliary humans and the unoccupied slots are then drawn from it too), and with weights
+    of its own; with the class-aware sharing factor on z."""
     n, c = 3, 3
-    candidates = make_candidates(c, seed=7).with_sitting_share(sitting_share)
+    candidates = with_base(make_candidates(c, seed=7), sitting_share)
     assert candidates.is_sitting.tolist() == [True, False, False]
     position, yaw = make_objects(n, seed=7)
     theta, omega = sharp_theta(2), torch.tensor([0, 1, 0])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -409,6 +410,42 @@ def test_draws_follow_the_base(office):
     assert torch.equal(plain.draw((7,), torch.Generator().manual_seed(3)),
                        torch.randint(len(plain), (7,), generator=torch.Generator().manual_seed(3)))
     assert shared.draw((0,), torch.Generator()).shape == (0,)
+
+
+def test_weights_give_b_h_and_survive_subset_to_and_draws(office):
+    plain = human_candidates(office, dtype=torch.float64)
+    weights = torch.linspace(1.0, 3.0, len(plain), dtype=torch.float64)
+    weighted = dataclasses.replace(plain, weights=weights)
+    assert not weighted.is_uniform and "weighted" in repr(weighted)
+    torch.testing.assert_close(weighted.log_base(), (weights / weights.sum()).log())
+    part = weighted.subset(torch.tensor([0, len(plain) - 1]))
+    torch.testing.assert_close(part.log_base().exp(), torch.tensor([0.25, 0.75],
+                                                                    dtype=torch.float64))
+    moved = weighted.to(dtype=torch.float32)
+    assert moved.weights.dtype == torch.float32
+    torch.testing.assert_close(moved.log_base().exp().double(), weighted.log_base().exp(),
+                               atol=1e-6, rtol=0)
+    assert weighted.with_sitting_share(0.8).weights is None
+    draws = weighted.draw((40_000,), torch.Generator().manual_seed(0))
+    top = draws >= len(plain) // 2  # the heavier half holds 5/8 of B_h
+    expected = float(weighted.log_base().exp()[len(plain) // 2:].sum())
+    assert float(top.double().mean()) == pytest.approx(expected, abs=0.01)
+    built = HumanCandidates.from_tensors(plain.xy, plain.z, plain.yaw, plain.pose,
+                                         weights=weights.tolist())
+    torch.testing.assert_close(built.log_base(), weighted.log_base())
+
+
+@pytest.mark.parametrize(("weights", "message"), [
+    ([1.0, 0.0], "> 0"), ([1.0, float("nan")], "> 0"), ([-1.0, 1.0], "> 0"),
+    ([1.0, 1.0, 1.0], "shape"), ("ab", "weights")])
+def test_bad_weights_are_named(weights, message):
+    with pytest.raises(ValueError, match="weights") as error:
+        HumanCandidates.from_tensors([[0.0, 0.0], [1.0, 0.0]], [0.0, 0.0], [0.0, 0.0], [0, 1],
+                                     weights=weights)
+    assert message in str(error.value)
+    with pytest.raises(ValueError, match="sitting_share or weights, not both"):
+        HumanCandidates.from_tensors([[0.0, 0.0], [1.0, 0.0]], [0.0, 0.45], [0.0, 0.0], [0, 3],
+                                     weights=[1.0, 2.0], sitting_share=0.5)
 
 
 @pytest.mark.parametrize("share", [0.0, 1.0, -0.2, 1.5, True, "0.8", float("nan")])
