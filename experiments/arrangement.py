@@ -5,6 +5,7 @@
         [--workers N | --serial | --scheduler tcp://HOST:PORT] [--resume] [--seed S] [--quick]
         [--no-oracle] [--set KEY=VALUE ...] [--tune KEY=V1,V2 ...] [--tune-models ilcrf_h,ilcrf]
         [--choose-human-terms ilcrf,...] [--seeds S1,S2,... [--seed-learning]]
+        [--oracle-places SHARE]
 
 Cross-validates every variant of ``models/`` (default: the paper's nine) by room
 (:func:`ilcrf_pyro.arrangement.evaluation.cross_validate`) in the two scenarios,
@@ -39,7 +40,14 @@ run with the rooms' occupants as their humans
 (``<name>_oracle_test``), in learning too (``<name>_oracle_learning``: the ceiling of the
 human term) and in learning only (``<name>_oracle_learning_only``: Theta from the
 occupants, the test rooms' humans inferred). They are listed apart and left out of the
-ratios.
+ratios. ``--oracle-places SHARE`` adds three rows of each, with a B_h that knows where the
+people stay but not who uses what: each room's lattice plus its occupants' candidates,
+these holding SHARE of B_h (:func:`~ilcrf_pyro.human_recovery.occupant_places`), the
+humans still sampled: at test with Theta learned on the lattices
+(``<name>_oracle_places_test``), in learning and at test
+(``<name>_oracle_places_learning``), and at test with Theta from the occupants
+(``<name>_oracle_learning_places``, against ``<name>_oracle_learning_only``: how much of
+what inferring the test humans costs is B_h's).
 
 ``--set KEY=VALUE`` (repeatable; any key of a model file, e.g. ``theta_step=expected``)
 sets it in every variant, fixed in advance (an ablation, not a choice: ``--tune`` chooses).
@@ -103,7 +111,8 @@ from ilcrf_pyro.distributed import (
     report_failures,
     results_folder,
 )
-from ilcrf_pyro.human_recovery import occupant_candidates
+from ilcrf_pyro.human_recovery import occupant_candidates, occupant_places
+from ilcrf_pyro.humans import human_candidates
 from ilcrf_pyro.io import atomic_write_text
 from ilcrf_pyro.plots import save_figure
 from ilcrf_pyro.spec import PAPER_VARIANTS, load_model
@@ -170,10 +179,15 @@ def run(args: argparse.Namespace) -> dict:
     names = args.models.split(",") if args.models else list(PAPER_VARIANTS)
     variants = [load_model(name, **settings) for name in names]
     rooms, occupants = load_rooms(args.dataset, args.rooms, args.quick, args.seed)
+    if args.oracle_places is not None and (not occupants or args.no_oracle):
+        raise ValueError("--oracle-places needs the synthetic rooms' occupants "
+                         "(--dataset synthetic, without --no-oracle)")
     if occupants and not args.no_oracle:
         variants += [OracleHumans(v, occupants, in_learning, at_test)
                      for in_learning, at_test in ORACLE_MODES for v in variants
-                     if v.name in ORACLE_MODELS]
+                     if v.name in ORACLE_MODELS] + (
+            [] if args.oracle_places is None else
+            places_variants(variants, rooms, occupants, args.oracle_places))
     grid = tune_grid(args.tune)
     run_names = [v.name for v in variants]
     tuned = (args.tune_models.split(",") if args.tune_models
@@ -234,6 +248,28 @@ def run(args: argparse.Namespace) -> dict:
     save_figure(figure(table), out / "table3.png")
     save_figure(category_figure(summary["per_category"]), out / "per_category.png")
     return summary
+
+
+def places_variants(variants: list, rooms: list, occupants: dict,
+                    share: float) -> list[OracleHumans]:
+    """The ``--oracle-places`` rows of each variant of :data:`ORACLE_MODELS` (module
+    docstring): the places on the lattice of its learning and of its test chains."""
+    rows = []
+    for v in variants:
+        if v.name not in ORACLE_MODELS:
+            continue
+
+        def places(grid_step: float, num_yaws: int, spec=v) -> dict:
+            return {room.id: occupant_places(
+                human_candidates(room, grid_step, num_yaws, seat_yaws=spec.seat_yaws),
+                occupants[room.id], share) for room in rooms}
+
+        test = places(v.arrangement.human_grid_step, v.arrangement.human_num_yaws)
+        learning = places(v.learning.grid_step, v.learning.num_yaws)
+        rows += [OracleHumans(v, test, False, label="places_test"),
+                 OracleHumans(v, learning, True, test_humans=test, label="places_learning"),
+                 OracleHumans(v, occupants, True, test_humans=test, label="learning_places")]
+    return rows
 
 
 def replicate_seeds(text: str | None, seed: int) -> list[int]:
@@ -521,6 +557,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--quick", action="store_true", help="few rooms, short chains")
     parser.add_argument("--no-oracle", action="store_true",
                         help="synthetic: skip the rows with the occupants as the humans")
+    parser.add_argument("--oracle-places", type=float, default=None, metavar="SHARE",
+                        help="synthetic: also run ILCRF-H and ILCRF with B_h putting SHARE "
+                             "(in (0, 1)) on the occupants' places, the humans sampled")
     parser.add_argument("--set", action="append", metavar="KEY=VALUE",
                         help="set KEY in every variant (repeatable)")
     parser.add_argument("--tune", action="append", metavar="KEY=V1,V2",

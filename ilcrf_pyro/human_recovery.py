@@ -26,6 +26,9 @@ the sampled humans are where the people are.
   the objects and occupants of all rooms) and ``human_precision`` (mean over rooms).
 * :func:`occupant_candidates`: the occupants themselves as a candidate set C, the
   humans of an oracle (the ceiling of the human term in the arrangement evaluation).
+* :func:`occupant_places`: a room's lattice C with the occupants' candidates added,
+  holding a share of B_h: a B_h that knows where the people stay, not who uses what (how
+  much of the inferred test humans' gap to the occupants B_h accounts for).
 * :func:`theta_agreement`: affordances learned from hidden humans against those learned
   from the occupants (``fit_affordances(..., human_sets=occupant_candidates)``): per
   class the gap in median distance exp(mu_d) (m), in bearing mu_r and in relative
@@ -45,6 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from ilcrf_pyro.checks import check_share
 from ilcrf_pyro.human_priors import HumanPrior
 from ilcrf_pyro.humans import SITTING, STANDING, HumanCandidates, human_candidates
 from ilcrf_pyro.inference import ChainSetup, GibbsProblem
@@ -208,6 +212,28 @@ def occupant_candidates(room) -> HumanCandidates:
     return HumanCandidates.from_tensors(xy, z, yaw, pose, dtype=torch.float32)
 
 
+def occupant_places(lattice: HumanCandidates, occupants: HumanCandidates,
+                    share: float) -> HumanCandidates:
+    """``lattice`` (a room's C, e.g. :func:`~ilcrf_pyro.humans.human_candidates`) followed
+    by ``occupants`` (the room's :func:`occupant_candidates`), with B_h ``share`` on the
+    occupants' candidates and ``1 - share`` on the lattice, uniform within each (as
+    ``weights``; ``lattice``'s own B_h is replaced): a B_h that knows where the room's
+    people stay but not who uses what. ``(C_lattice + C_occupants,)`` candidates, in
+    ``lattice``'s dtype and on its device.
+
+    Raises:
+        ValueError: ``share`` not a number in (0, 1).
+    """
+    if share is None:
+        raise ValueError("occupant_places: share must be a number in (0, 1), got None")
+    check_share("share", share, "occupant_places")
+    occupants = occupants.to(lattice.device, lattice.xy.dtype)
+    weights = torch.cat([lattice.xy.new_full((len(lattice),), (1 - share) / len(lattice)),
+                         lattice.xy.new_full((len(occupants),), share / len(occupants))])
+    return HumanCandidates(*(torch.cat([getattr(lattice, f), getattr(occupants, f)])
+                             for f in ("xy", "z", "yaw", "pose")), weights=weights)
+
+
 #: The gaps of :func:`theta_agreement`: median distance (m), mu_r and mu_o (degrees).
 GAPS = ("distance_m", "bearing_deg", "orientation_deg")
 #: Its spread ratios: log10 of learned over reference, for the concentrations kappa_r and
@@ -256,4 +282,5 @@ def theta_agreement(learned, reference, min_count: int = 5) -> dict:
 
 
 __all__ = ["GAPS", "RADIUS", "RATIOS", "HumanSamples", "RoomRecovery", "humans_vs_occupants",
-           "occupant_candidates", "recovery_summary", "sample_humans", "theta_agreement"]
+           "occupant_candidates", "occupant_places", "recovery_summary", "sample_humans",
+           "theta_agreement"]

@@ -37,7 +37,8 @@ from ilcrf_pyro.arrangement.evaluation import (
 )
 from ilcrf_pyro.data import make_synthetic
 from ilcrf_pyro.data.synthetic import make_synthetic_rooms
-from ilcrf_pyro.human_recovery import occupant_candidates
+from ilcrf_pyro.human_recovery import occupant_candidates, occupant_places
+from ilcrf_pyro.humans import human_candidates
 from ilcrf_pyro.spec import PAPER_VARIANTS, ModelSpec, load_model
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
@@ -362,6 +363,37 @@ def test_oracle_humans_are_given_in_learning_and_at_test(monkeypatch):
         oracles[0].room_humans(dataclasses.replace(rooms[0], id="elsewhere"))
 
 
+def test_oracle_test_humans_and_labels(monkeypatch):
+    """``test_humans``: learned with one mapping, arranged with the other; ``label``
+    names the row."""
+    synthetic = make_synthetic_rooms(4, seed=4)
+    rooms = [room.scene for room in synthetic]
+    occupants = {room.scene.id: occupant_candidates(room) for room in synthetic}
+    spec = load_model("ilcrf_h", num_sweeps=3, burn_in=1, grid_step=0.4, num_yaws=2,
+                      human_grid_step=0.6, num_iterations=1)
+    places = {room.id: occupant_places(human_candidates(room, 0.6, 2), occupants[room.id],
+                                       0.5) for room in rooms}
+    learned_with, arranged_with = [], []
+    original_fit, original_arrange = fitted.fit_affordances, fitted.arrange
+    monkeypatch.setattr(fitted, "fit_affordances", lambda scenes, **kwargs: (
+        learned_with.append(kwargs["human_sets"]), original_fit(scenes, **kwargs))[1])
+    monkeypatch.setattr(fitted, "arrange", lambda scene, categories, model, **kwargs: (
+        arranged_with.append((scene.id, kwargs["humans"])),
+        original_arrange(scene, categories, model, **kwargs))[1])
+    oracle = OracleHumans(spec, occupants, True, test_humans=places, label="learning_places")
+    assert oracle.name == "ilcrf_h_oracle_learning_places"
+    result = cross_validate([oracle], rooms, num_folds=2, scenarios=("empty",),
+                            progress=False)
+    assert len(learned_with) == 2 and all(
+        all(given[i] is occupants[i] for i in given) for given in learned_with)
+    assert arranged_with and all(humans is places[i] for i, humans in arranged_with)
+    assert math.isfinite(result["table"]["empty"][oracle.name]["location_m"])
+    with pytest.raises(ValueError, match="test_humans need at_test"):
+        OracleHumans(spec, occupants, True, at_test=False, test_humans=places)
+    with pytest.raises(ValueError, match="label must be"):
+        OracleHumans(spec, occupants, True, label="Places Test")
+
+
 def test_tuned_settings_are_chosen_inside_the_training_rooms(monkeypatch):
     rooms = make_synthetic(6, seed=4)
     from ilcrf_pyro.arrangement import evaluation
@@ -530,11 +562,20 @@ def test_table3_bad_tune_is_one_line(tmp_path, tune, message):
 def test_table3_set_fixes_a_setting_in_every_variant(tmp_path):
     done, _ = run_script("arrangement.py", "--dataset", "synthetic", "--out", str(tmp_path),
                          "--quick", "--workers", "1", "--models", "ilcrf_h",
-                         "--set", "theta_step=expected", "--set", "num_sweeps=4")
+                         "--set", "theta_step=expected", "--set", "num_sweeps=4",
+                         "--oracle-places", "0.5")
     assert done.returncode == 0, done.stderr
     summary = json.loads((tmp_path / "table3.json").read_text())
     assert summary["settings"]["theta_step"] == "expected"
     assert summary["settings"]["num_sweeps"] == 4
-    assert set(summary["partially_filled"]) == {"ilcrf_h", "ilcrf_h_oracle_test",
-                                                "ilcrf_h_oracle_learning",
-                                                "ilcrf_h_oracle_learning_only"}
+    oracles = {"ilcrf_h_oracle_test", "ilcrf_h_oracle_learning", "ilcrf_h_oracle_learning_only",
+               "ilcrf_h_oracle_places_test", "ilcrf_h_oracle_places_learning",
+               "ilcrf_h_oracle_learning_places"}
+    assert set(summary["partially_filled"]) == {"ilcrf_h", *oracles}
+    assert all(math.isfinite(summary[scenario][name]["location_m"])
+               for scenario in ("partially_filled", "empty") for name in oracles)
+    refused, _ = run_script("arrangement.py", "--dataset", "synthetic", "--out",
+                            str(tmp_path / "refused"), "--quick", "--models", "ilcrf_h",
+                            "--no-oracle", "--oracle-places", "0.5")
+    assert refused.returncode == 2 and "--oracle-places needs" in refused.stderr
+    assert "Traceback" not in refused.stderr

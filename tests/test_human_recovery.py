@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from ilcrf_pyro.affordances import AffordanceParams, wrap_angles
 from ilcrf_pyro.data.synthetic import make_synthetic_rooms
@@ -22,6 +23,7 @@ from ilcrf_pyro.human_recovery import (
     HumanSamples,
     humans_vs_occupants,
     occupant_candidates,
+    occupant_places,
     recovery_summary,
     sample_humans,
     theta_agreement,
@@ -235,6 +237,27 @@ def test_occupant_candidates_are_the_occupants_in_their_postures(rooms):
     empty = dataclasses.replace(rooms[0], occupants=())
     with pytest.raises(ValueError, match=rooms[0].scene.id):
         occupant_candidates(empty)
+
+
+@pytest.mark.parametrize("share", [0.5, 0.9])
+def test_occupant_places_give_the_occupants_their_share_of_b_h(rooms, share):
+    room = rooms[0]
+    lattice = human_candidates(room.scene, 0.5, 4, dtype=torch.float64, sitting_share=0.8)
+    occupants = occupant_candidates(room)
+    places = occupant_places(lattice, occupants, share)
+    assert len(places) == len(lattice) + len(occupants) and places.xy.dtype == torch.float64
+    assert torch.equal(places.xy[:len(lattice)], lattice.xy)
+    torch.testing.assert_close(places.xy[len(lattice):], occupants.xy.double())
+    assert torch.equal(places.pose[len(lattice):], occupants.pose)
+    probs = places.log_base().exp()
+    assert float(probs.sum()) == pytest.approx(1.0, abs=1e-12)
+    assert float(probs[len(lattice):].sum()) == pytest.approx(share, abs=1e-12)
+    # uniform within each part: the lattice's sitting share gives way to the weights
+    assert torch.unique(probs[:len(lattice)]).numel() == 1
+    assert torch.unique(probs[len(lattice):]).numel() == 1
+    for bad in (0.0, 1.0, None, "0.5"):
+        with pytest.raises(ValueError, match="share"):
+            occupant_places(lattice, occupants, bad)
 
 
 def test_learning_with_occupants_samples_only_them(rooms):

@@ -41,6 +41,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -75,12 +76,19 @@ class OracleHumans:
             training rooms' lattices, as ``spec`` learns them).
         at_test: the test rooms' humans are these (else inferred on their lattices, as
             ``spec`` arranges); at least one of the two.
+        test_humans: the test rooms' sets where they differ from ``humans`` (e.g. the
+            occupants in learning and :func:`~ilcrf_pyro.human_recovery.occupant_places`
+            at test); only with ``at_test``.
+        label: the row's name is ``<spec>_oracle_<label>`` (default: from the two flags,
+            :attr:`name`).
     """
 
     spec: ModelSpec
     humans: Mapping[str, HumanCandidates]
     in_learning: bool
     at_test: bool = True
+    test_humans: Mapping[str, HumanCandidates] | None = None
+    label: str | None = None
 
     def __post_init__(self) -> None:
         if not self.spec.uses_humans:
@@ -88,20 +96,37 @@ class OracleHumans:
         if not (self.in_learning or self.at_test):
             raise ValueError(f"OracleHumans {self.spec.name!r}: oracle humans neither in "
                              f"learning nor at test is the model itself")
+        if self.test_humans is not None and not self.at_test:
+            raise ValueError(f"OracleHumans {self.spec.name!r}: test_humans need at_test")
+        if self.label is not None and not re.fullmatch(r"[a-z0-9_]+", str(self.label)):
+            raise ValueError(f"OracleHumans {self.spec.name!r}: label must be lower-case "
+                             f"letters, digits and '_', got {self.label!r}")
 
     @property
     def name(self) -> str:
-        """``<spec>_oracle_test`` (at test only), ``<spec>_oracle_learning`` (in learning
-        and at test) or ``<spec>_oracle_learning_only``."""
+        """``<spec>_oracle_<label>``; without a label ``<spec>_oracle_test`` (at test only),
+        ``<spec>_oracle_learning`` (in learning and at test) or
+        ``<spec>_oracle_learning_only``."""
+        if self.label is not None:
+            return f"{self.spec.name}_oracle_{self.label}"
         if not self.at_test:
             return f"{self.spec.name}_oracle_learning_only"
         return f"{self.spec.name}_oracle_{'learning' if self.in_learning else 'test'}"
 
     def room_humans(self, room: Scene) -> HumanCandidates:
         """The humans of ``room`` (``ValueError`` naming it if there are none)."""
-        if room.id not in self.humans:
+        return self._humans_of(room, self.humans)
+
+    def test_room_humans(self, room: Scene) -> HumanCandidates:
+        """The humans of test room ``room``: ``test_humans``' where given, else
+        :meth:`room_humans`."""
+        return self._humans_of(room, self.humans if self.test_humans is None
+                               else self.test_humans)
+
+    def _humans_of(self, room: Scene, humans: Mapping[str, HumanCandidates]) -> HumanCandidates:
+        if room.id not in humans:
             raise ValueError(f"OracleHumans {self.name!r}: no humans for scene {room.id!r}")
-        return self.humans[room.id]
+        return humans[room.id]
 
 
 @dataclass(frozen=True, eq=False)
@@ -377,7 +402,7 @@ def arranged_rows(fitted: FittedModel, test: Sequence[Scene], scenarios: Sequenc
                 result = fitted.arrange(
                     scene, categories, seed=seed + 1000 * room_index + task_index,
                     humans=None if oracle is None or not oracle.at_test
-                    else oracle.room_humans(room))
+                    else oracle.test_room_humans(room))
                 predicted = np.array([p.position for p in result.placements])
                 location, height = score(categories, predicted, truth)
                 rows.append({"room": room.id, "scenario": scenario, "categories": categories,
