@@ -258,18 +258,22 @@ def places_variants(variants: list, rooms: list, occupants: dict,
     for v in variants:
         if v.name not in ORACLE_MODELS:
             continue
-
-        def places(grid_step: float, num_yaws: int, spec=v) -> dict:
-            return {room.id: occupant_places(
-                human_candidates(room, grid_step, num_yaws, seat_yaws=spec.seat_yaws),
-                occupants[room.id], share) for room in rooms}
-
-        test = places(v.arrangement.human_grid_step, v.arrangement.human_num_yaws)
-        learning = places(v.learning.grid_step, v.learning.num_yaws)
+        test = room_places(rooms, occupants, share, v.arrangement.human_grid_step,
+                           v.arrangement.human_num_yaws, v.seat_yaws)
+        learning = room_places(rooms, occupants, share, v.learning.grid_step,
+                               v.learning.num_yaws, v.seat_yaws)
         rows += [OracleHumans(v, test, False, label="places_test"),
                  OracleHumans(v, learning, True, test_humans=test, label="places_learning"),
                  OracleHumans(v, occupants, True, test_humans=test, label="learning_places")]
     return rows
+
+
+def room_places(rooms: list, occupants: dict, share: float, grid_step: float,
+                num_yaws: int, seat_yaws: str) -> dict:
+    """``{room id: occupant_places}`` on each room's lattice of that step and yaws."""
+    return {room.id: occupant_places(human_candidates(room, grid_step, num_yaws,
+                                                      seat_yaws=seat_yaws),
+                                     occupants[room.id], share) for room in rooms}
 
 
 def replicate_seeds(text: str | None, seed: int) -> list[int]:

@@ -111,10 +111,10 @@ def with_base(candidates: HumanCandidates, base) -> HumanCandidates:
 
 
 def random_state(seed: int, omega_mode: str, num_objects: int = 5, num_candidates: int = 7,
-                 sweeps: int = 3, density: str = "location", sitting_share=None,
+                 sweeps: int = 3, density: str = "location", base=None,
                  sharing: torch.Tensor | None = None):
     generator = torch.Generator().manual_seed(seed)
-    candidates = with_base(make_candidates(num_candidates, seed), sitting_share)
+    candidates = with_base(make_candidates(num_candidates, seed), base)
     position, yaw = make_objects(num_objects, seed)
     num_types = num_objects if omega_mode == "dp" else 3
     theta = PRIOR.sample(num_types, generator) if omega_mode == "dp" else sharp_theta(3)
@@ -154,7 +154,7 @@ WEIGHTS = torch.arange(1.0, 8.0, dtype=DT)
 def test_kernel_log_joint_with_sitting_share_equals_pyro_trace(omega_mode, seed, base):
     """B_h with a sitting share or with weights: the kernels' log joint is still the Pyro
     model's, and B_h enters it as log B_h of each occupied human."""
-    state, _ = random_state(seed, omega_mode, sitting_share=base)
+    state, _ = random_state(seed, omega_mode, base=base)
     assert not state.problem.candidates.is_uniform
     model_state = ILCRFState(state.z, state.h, state.omega, state.theta)
     expected = trace_log_joint(model_state, state.obj_position, state.obj_yaw, state.problem,
@@ -283,7 +283,7 @@ def test_sharing_log_joint_and_z_conditional_match_the_pyro_model(seed):
 def test_h_conditional_is_the_log_joint_difference(seed, sitting_share):
     """Eq. 14: the logits of human k over all C candidates, log B_h(c) + the summed psi
     rows, are log joint differences."""
-    state, _ = random_state(seed, "fixed", sitting_share=sitting_share)
+    state, _ = random_state(seed, "fixed", base=sitting_share)
     base = state.problem.candidates.log_base()
     for k in torch.nonzero(state.human_counts).squeeze(1).tolist():
         logits = state.log_psi[state.z == k].sum(0) + base
@@ -420,7 +420,7 @@ def test_held_out_theta_step_weighs_each_object_by_its_human_without_it(seed, si
     in the model with object i removed (softmax of the Pyro log joint of the other objects
     over k's candidates); an object alone with its human gets weight 0 everywhere, and the
     weighted MAP is the MAP of those rows."""
-    state, _ = random_state(seed, "fixed", num_objects=8, sweeps=2, sitting_share=sitting_share)
+    state, _ = random_state(seed, "fixed", num_objects=8, sweeps=2, base=sitting_share)
     problem = state.problem
     assert (problem.log_base is None) == (sitting_share is None)
     features, weights, candidate = expected_human_features(state, held_out=True)
@@ -554,15 +554,15 @@ def marginal(joint: dict, key) -> dict:
 SHARING = torch.tensor([[1.1, -1.6], [-1.6, 0.4]], dtype=DT)
 
 
-@pytest.mark.parametrize(("num_aux", "sitting_share", "sharing"),
+@pytest.mark.parametrize(("num_aux", "base", "sharing"),
                          [(1, None, None), (3, None, None), (3, 0.85, None), (1, None, SHARING),
                           (3, 0.85, SHARING), (3, torch.tensor([1.0, 6.0, 0.5], dtype=DT), None)])
-def test_z_and_h_chain_matches_exact_enumeration(num_aux, sitting_share, sharing):
+def test_z_and_h_chain_matches_exact_enumeration(num_aux, base, sharing):
     """With B_h uniform, with most of its mass on the one sitting candidate (the
     auxiliary humans and the unoccupied slots are then drawn from it too), and with weights
     of its own; with the class-aware sharing factor on z."""
     n, c = 3, 3
-    candidates = with_base(make_candidates(c, seed=7), sitting_share)
+    candidates = with_base(make_candidates(c, seed=7), base)
     assert candidates.is_sitting.tolist() == [True, False, False]
     position, yaw = make_objects(n, seed=7)
     theta, omega = sharp_theta(2), torch.tensor([0, 1, 0])
