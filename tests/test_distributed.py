@@ -21,10 +21,11 @@ from _distributed_tasks import environment, logged_square, process_id, square
 
 from ilcrf_pyro.arrangement import evaluation
 from ilcrf_pyro.distributed import SCHEDULER_ENV, Task, results_folder, run_tasks
-from ilcrf_pyro.spec import PAPER_VARIANTS
 
 SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "arrangement.py"
 QUICK_ARGS = ["--dataset", "synthetic", "--quick"]
+#: The variants of the serial-against-Dask Table 3 run.
+MODELS = ("crf", "ilcrf_h", "ilcrf")
 
 
 @pytest.fixture(scope="module")
@@ -62,8 +63,11 @@ def comparable(folder: Path) -> tuple[dict, str]:
 
 
 def test_quick_table3_is_identical_serially_and_on_two_workers(table3, tmp_path):
-    assert table3.main([*QUICK_ARGS, "--out", str(tmp_path / "serial"), "--serial"]) == 0
-    done = subprocess.run([sys.executable, str(SCRIPT), *QUICK_ARGS, "--out",
+    """CRF, ILCRF-H and ILCRF and the oracle rows of both (every variant's quick run is
+    ``tests/test_arrangement_experiments.py``'s)."""
+    args = [*QUICK_ARGS, "--models", ",".join(MODELS)]
+    assert table3.main([*args, "--out", str(tmp_path / "serial"), "--serial"]) == 0
+    done = subprocess.run([sys.executable, str(SCRIPT), *args, "--out",
                            str(tmp_path / "dask"), "--workers", "2"], capture_output=True,
                           text=True, timeout=240, env={**os.environ, "OMP_NUM_THREADS": "1"})
     assert done.returncode == 0, done.stderr
@@ -73,7 +77,7 @@ def test_quick_table3_is_identical_serially_and_on_two_workers(table3, tmp_path)
     assert json.loads((tmp_path / "dask" / "table3.json").read_text())["settings"][
         "workers"] == 2
     # and the oracle rows
-    variants = len(PAPER_VARIANTS) + len(table3.ORACLE_MODES) * len(table3.ORACLE_MODELS)
+    variants = len(MODELS) + len(table3.ORACLE_MODES) * len(table3.ORACLE_MODELS)
     assert len(list((tmp_path / "dask" / "tasks").glob("fold-*.json"))) == 2 * variants
 
 

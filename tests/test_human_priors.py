@@ -194,7 +194,9 @@ def test_arrangement_chain_matches_exact_enumeration(name, num_humans, num_aux, 
     generator = torch.Generator().manual_seed(5)
     state = init_state(problem, position, yaw, theta, omega, generator)
     samples, density = [], torch.zeros(P, dtype=DT)
-    steps = 4000 if name == "none" else 12_000
+    # 6,000 steps: the largest total variation of the 13 cases is 0.037 (of 0.06) and of the
+    # y marginal 0.008 (of 0.03)
+    steps = 4000 if name == "none" else 6000
     for step in range(steps):
         state, _ = update_z(state, generator)
         state, _ = update_h(state, generator)

@@ -86,8 +86,10 @@ def test_cornell_script_gives_one_table_serially_on_two_workers_and_resumed(tmp_
 @pytest.mark.cornell
 def test_home_context_and_thor_folds_give_the_same_numbers_on_a_cluster(cluster, tmp_path):
     home = load_cornell("home")
+    # one C and edge_C, no inner folds: the nested choice of C on two workers is the
+    # office script test's above
     options = {"rows": ("context",), "epochs": cornell_evaluation.QUICK_EPOCHS,
-               "folds": (0,), "progress": False}
+               "folds": (0,), "C_grid": (10.0,), "edge_C_grid": (1.0,), "progress": False}
     serial = cornell_evaluation.cornell_cv(home, **options)
     remote = cornell_evaluation.cornell_cv(home, scheduler=cluster,
                                            results_dir=tmp_path / "home", **options)
