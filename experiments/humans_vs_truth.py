@@ -3,7 +3,7 @@ held-out synthetic rooms, under each psi_ho form.
 
     python experiments/humans_vs_truth.py --out DIR [--rooms 40] [--folds 4]
         [--densities location,features] [--sitting-share S] [--seat-yaws any|facing|front]
-        [--sharing S] [--seed S] [--quick]
+        [--sharing S] [--anneal W0,K] [--seed S] [--quick]
 
 The synthetic rooms are arranged by personas around imagined people
 (:func:`~ilcrf_pyro.data.synthetic.make_synthetic_rooms`: the occupants, and the occupant
@@ -26,7 +26,9 @@ facing`` sits people on a seat facing its front (``front``: exactly along it), i
 learning and in the sampling (``ModelSpec.seat_yaws``; default ``any``). ``--sharing S``
 learns with class-aware sharing of humans of strength S and samples the held-out rooms'
 humans under the learned affinity (``[learning] sharing``, :mod:`ilcrf_pyro.sharing`;
-default 0, the plain DP); the occupants' Theta is learned without it.
+default 0, the plain DP); the occupants' Theta is learned without it. ``--anneal W0,K``
+anneals the learning sweeps, psi_ho^{w_t} from w_0 = W0 to 1 over K iterations
+(``[learning] anneal_start``, ``anneal_iterations``; default none).
 
 Outputs (atomic): ``DIR/humans.json`` with ``{density: {"object_share", "occupant_share",
 "human_precision", counts, "per_category": {category: {"object_share", "num_objects"}},
@@ -78,6 +80,8 @@ from ilcrf_pyro.learning import LearningSettings, fit_affordances
 #: Rooms, folds, learning settings and chain lengths of the full and the quick runs.
 FULL = {"rooms": 40, "folds": 4, "learning": LearningSettings(), "num_sweeps": 60,
         "burn_in": 20}
+#: ``--anneal`` left out: no annealing (:class:`LearningSettings`' defaults).
+NO_ANNEALING = (LearningSettings.anneal_start, LearningSettings.anneal_iterations)
 QUICK = {"rooms": 8, "folds": 2,
          "learning": LearningSettings(num_iterations=3, grid_step=0.5, num_yaws=4),
          "num_sweeps": 12, "burn_in": 4}
@@ -88,7 +92,9 @@ def run(args: argparse.Namespace) -> dict:
     config = dict(QUICK if args.quick else FULL)
     num_rooms = args.rooms or config["rooms"]
     num_folds = args.folds or config["folds"]
-    learning = dataclasses.replace(config["learning"], seed=args.seed, sharing=args.sharing)
+    learning = dataclasses.replace(config["learning"], seed=args.seed, sharing=args.sharing,
+                                   anneal_start=args.anneal[0],
+                                   anneal_iterations=args.anneal[1])
     rooms = make_synthetic_rooms(num_rooms, seed=args.seed)
     parts = folds([room.scene for room in rooms], num_folds, args.seed)
     start = time.perf_counter()
@@ -103,7 +109,8 @@ def run(args: argparse.Namespace) -> dict:
                                       sitting_share=args.sitting_share,
                                       seat_yaws=args.seat_yaws, progress=False)
             from_occupants = fit_affordances(
-                train, **{**dataclasses.asdict(learning), "sharing": 0.0},
+                train, **{**dataclasses.asdict(learning), "sharing": 0.0,
+                          "anneal_start": 1.0, "anneal_iterations": 0},
                 affordance_density=density,
                 human_sets={room.scene.id: occupant_candidates(room) for room in train_rooms},
                 progress=False)
@@ -135,7 +142,7 @@ def run(args: argparse.Namespace) -> dict:
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out / "humans.json", json.dumps(summary, indent=2) + "\n")
     plots.save_figure(figure(shown, results, args.sitting_share, args.seat_yaws,
-                             args.sharing), args.out / "humans.png")
+                             args.sharing, args.anneal), args.out / "humans.png")
     return summary
 
 
@@ -155,11 +162,13 @@ def pooled_agreement(agreements: list[dict]) -> dict:
 
 
 def figure(shown: dict, results: dict, sitting_share: float | None = None,
-           seat_yaws: str = SEAT_YAWS[0], sharing: float = 0.0):
+           seat_yaws: str = SEAT_YAWS[0], sharing: float = 0.0,
+           anneal: tuple[float, int] = NO_ANNEALING):
     """One held-out room per density: furniture, occupants and the sampled humans."""
     base = "" if sitting_share is None else f", B_h {sitting_share:.0%} sitting"
     base += "" if seat_yaws == SEAT_YAWS[0] else f", seats {seat_yaws}"
     base += f", sharing {sharing:g}" if sharing else ""
+    base += f", annealed from {anneal[0]:g} over {anneal[1]}" if anneal[1] else ""
     fig, axes = plt.subplots(1, len(shown), figsize=(6.5 * len(shown), 6.5), squeeze=False)
     for ax, (density, (room, samples)) in zip(axes[0], shown.items(), strict=True):
         humans = np.concatenate(samples.occupied)
@@ -173,6 +182,23 @@ def figure(shown: dict, results: dict, sitting_share: float | None = None,
                        marker="s" if occupant.posture == "sitting" else "o")
     fig.tight_layout()
     return fig
+
+
+def parse_anneal(text: str | None) -> tuple[float, int]:
+    """``--anneal W0,K`` as ``(W0, K)``, checked by :class:`LearningSettings`;
+    :data:`NO_ANNEALING` for None."""
+    if text is None:
+        return NO_ANNEALING
+    parts = text.split(",")
+    try:
+        start, iterations = float(parts[0]), int(parts[1])
+    except (ValueError, IndexError):
+        raise ValueError(f"--anneal: use W0,K (a weight and a number of iterations), got "
+                         f"{text!r}") from None
+    if len(parts) != 2:
+        raise ValueError(f"--anneal: use W0,K, got {text!r}")
+    settings = LearningSettings(anneal_start=start, anneal_iterations=iterations)
+    return settings.anneal_start, settings.anneal_iterations
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -190,12 +216,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sharing", type=float, default=0.0,
                         help="class-aware sharing strength in learning and sampling "
                              "(default 0: the plain DP)")
+    parser.add_argument("--anneal", default=None, metavar="W0,K",
+                        help="anneal the learning sweeps: psi_ho^w from w = W0 in (0, 1] to 1 "
+                             "over K iterations (default: none)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="8 rooms, 2 folds, short runs")
     args = parser.parse_args(argv)
     try:
         check_share("--sitting-share", args.sitting_share)
         check_nonnegative("--sharing", args.sharing)
+        args.anneal = parse_anneal(args.anneal)
     except ValueError as error:
         parser.error(str(error))
     args.densities = tuple(d.strip() for d in args.densities.split(",") if d.strip())

@@ -156,6 +156,15 @@ class LearningSettings:
             affinity A is estimated from the chains' assignments and the next
             iteration's z-updates carry the pairwise factor; the last estimate is kept
             (:attr:`LearnedAffordances.sharing`) for the test chains.
+        anneal_start, anneal_iterations: deterministic annealing of the z/h sweeps. The
+            sweeps of iteration t (counted from the start of the run, resumed
+            iterations included) sample the humans under psi_ho^{w_t}, w_t =
+            anneal_start^(1 - t / anneal_iterations) for t < anneal_iterations and 1
+            after (:meth:`~ilcrf_pyro.affordances.AffordanceParams.with_weights`); the
+            pooled MAP and the traced log joint use psi_ho itself. anneal_start in (0, 1]
+            (1, or ``anneal_iterations = 0``, the default: no annealing). A flatter psi_ho
+            holds each hidden human less tightly at its objects' preferred offsets, so
+            that the first MAP steps do not tighten Theta around humans placed for them.
     """
 
     num_iterations: int = 10
@@ -169,6 +178,8 @@ class LearningSettings:
     background: bool = False
     kappa_max: float = KAPPA_MAX
     sharing: float = 0.0
+    anneal_start: float = 1.0
+    anneal_iterations: int = 0
 
     def __post_init__(self) -> None:
         check_int("num_iterations", self.num_iterations, 0)
@@ -182,6 +193,28 @@ class LearningSettings:
             raise ValueError(f"background must be true or false, got {self.background!r}")
         object.__setattr__(self, "kappa_max", check_kappa_max(self.kappa_max))
         object.__setattr__(self, "sharing", check_nonnegative("sharing", self.sharing))
+        object.__setattr__(self, "anneal_start", check_anneal_start(self.anneal_start))
+        check_int("anneal_iterations", self.anneal_iterations, 0)
+
+    def anneal_weight(self, iteration: int) -> float:
+        """w_t, the weight of psi_ho in the sweeps of (0-based) iteration ``iteration``."""
+        return anneal_weight(self.anneal_start, self.anneal_iterations, iteration)
+
+
+def check_anneal_start(value) -> float:
+    """``anneal_start`` as a float in (0, 1], else a ``ValueError`` naming it."""
+    if (isinstance(value, bool) or not isinstance(value, (int, float))
+            or not 0.0 < value <= 1.0):
+        raise ValueError(f"anneal_start must be a number in (0, 1], got {value!r}")
+    return float(value)
+
+
+def anneal_weight(start: float, iterations: int, iteration: int) -> float:
+    """The annealing schedule of :class:`LearningSettings`: ``start`` at iteration 0,
+    rising geometrically to 1 at ``iterations`` and 1 from there on."""
+    if iteration >= iterations:
+        return 1.0
+    return start ** (1.0 - iteration / iterations)
 
 
 #: The forms of the pooled Theta update of :func:`fit_affordances`.
@@ -369,6 +402,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
                     seed: int | None = None, min_count: int | None = None,
                     theta_step: str | None = None, background: bool | None = None,
                     kappa_max: float | None = None, sharing: float | None = None,
+                    anneal_start: float | None = None, anneal_iterations: int | None = None,
                     humans: HumanPrior | None = None,
                     prior: AffordancePrior | None = None,
                     affordance_density: str | None = None,
@@ -386,7 +420,8 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
         scenes: the training scenes; only their furniture (for C) and small objects
             (``category``, ``position``, ``yaw``) are read.
         num_iterations, sweeps_per_iteration, grid_step, num_yaws, num_aux, seed,
-            min_count, theta_step, background, kappa_max, sharing: the
+            min_count, theta_step, background, kappa_max, sharing, anneal_start,
+            anneal_iterations: the
             :class:`LearningSettings` (None: its default, or with ``resume`` the saved
             run's); ``num_iterations`` are the iterations to run now.
         humans: the human prior of each scene (:mod:`ilcrf_pyro.human_priors`; default
@@ -430,6 +465,9 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
              "theta_step": theta_step, "background": background,
              "kappa_max": None if kappa_max is None else check_kappa_max(kappa_max),
              "sharing": None if sharing is None else check_nonnegative("sharing", sharing),
+             "anneal_start": None if anneal_start is None else check_anneal_start(anneal_start),
+             "anneal_iterations": (None if anneal_iterations is None
+                                   else check_int("anneal_iterations", anneal_iterations, 0)),
              "dtype": None if dtype is None else _dtype_name(dtype),
              **({} if humans is None else _humans_settings(humans)),
              "affordance_density": (None if affordance_density is None
@@ -453,9 +491,11 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
     humans = [] if resume is None else list(resume.humans_trace)
     bar = tqdm(range(num_iterations), desc="learning affordances", disable=not progress)
     for _ in bar:
+        weight = anneal_weight(settings["anneal_start"], settings["anneal_iterations"],
+                               len(log_joints))
         chains = _with_sharing(chains, settings["sharing"])
         chains = _iterate(chains, settings["sweeps_per_iteration"], settings["theta_step"],
-                          settings["background"], settings["kappa_max"], generator)
+                          settings["background"], settings["kappa_max"], weight, generator)
         log_joints.append(sum(float(log_joint(chain.state)) for chain in chains))
         num_humans.append(sum(chain.state.num_humans for chain in chains))
         thetas.append(chains[0].state.theta.unconstrained.detach().to("cpu").clone())
@@ -471,10 +511,15 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
 
 
 def _iterate(chains: list[_Chain], sweeps: int, theta_step: str, background: bool,
-             kappa_max: float, generator: torch.Generator) -> list[_Chain]:
-    """One iteration: ``sweeps`` z/h sweeps per scene, then one pooled MAP Theta for all."""
-    swept = [Chain(chain.state, generator, SCENE_UPDATES).advance(sweeps) for chain in chains]
-    theta = _pooled_map(swept, theta_step, background, kappa_max)
+             kappa_max: float, weight: float, generator: torch.Generator) -> list[_Chain]:
+    """One iteration: ``sweeps`` z/h sweeps per scene under psi_ho^``weight``, then one
+    pooled MAP Theta for all."""
+    theta = chains[0].state.theta
+    starts = [chain.state if weight == 1.0 else with_theta(
+        chain.state, theta.with_weights([weight] * theta.num_types))
+        for chain in chains]
+    swept = [Chain(state, generator, SCENE_UPDATES).advance(sweeps) for state in starts]
+    theta = _pooled_map(swept, theta, theta_step, background, kappa_max)
     return [_Chain(chain.scene_id, chain.object_ids, with_theta(state, theta))
             for chain, state in zip(chains, swept, strict=True)]
 
@@ -503,11 +548,12 @@ def _with_sharing(chains: list[_Chain], strength: float) -> list[_Chain]:
         for chain in chains]
 
 
-def _pooled_map(states: Sequence[GibbsState], theta_step: str, background: bool,
-                kappa_max: float) -> AffordanceParams:
+def _pooled_map(states: Sequence[GibbsState], theta: AffordanceParams, theta_step: str,
+                background: bool, kappa_max: float) -> AffordanceParams:
     """Eq. 16 over the objects of all scenes, each relative to its own sampled human
-    (``"sampled"``) or to its human's likeliest candidates, weighted (``"expected"``,
-    ``"held_out"``); with the background's EM step where ``background``."""
+    (``"sampled"``) or to its human's likeliest candidates under the states' tables,
+    weighted (``"expected"``, ``"held_out"``); with the background's EM step under
+    ``theta``, the Theta before the step, where ``background``."""
     first = states[0]
     omegas = [s.omega for s in states]
     if theta_step == "sampled":
@@ -518,9 +564,9 @@ def _pooled_map(states: Sequence[GibbsState], theta_step: str, background: bool,
         features, weights, _ = (list(x) for x in zip(
             *(expected_human_features(s, held_out=held_out) for s in states), strict=True))
     if background:
-        shares, weights = background_step(first.theta, features, omegas, weights,
+        shares, weights = background_step(theta, features, omegas, weights,
                                           first.problem.affordance_density)
-    theta = map_theta(first.problem.prior, features, omegas, first.theta.num_types, weights,
+    theta = map_theta(first.problem.prior, features, omegas, theta.num_types, weights,
                       kappa_max=kappa_max)
     return theta.with_background(shares) if background else theta
 
@@ -704,7 +750,8 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
         settings = {**_humans_settings(DirichletProcess()),
                     "affordance_density": LEGACY_DENSITY, "theta_step": "sampled",
                     "background": False, "sitting_share": None, "seat_yaws": SEAT_YAWS[0],
-                    "kappa_max": KAPPA_MAX, "sharing": 0.0, **resume.settings}
+                    "kappa_max": KAPPA_MAX, "sharing": 0.0, "anneal_start": 1.0,
+                    "anneal_iterations": 0, **resume.settings}
         for key, value in given.items():
             if value is not None and value != settings.get(key):
                 raise ValueError(f"resume: {key}={value!r} differs from the saved run's "
@@ -720,7 +767,7 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
 _SETTINGS_ORDER = ("sweeps_per_iteration", "grid_step", "num_yaws", "alpha_h", "num_aux", "seed",
                    "min_count", "dtype", "human_prior", "num_humans", "affordance_density",
                    "theta_step", "background", "sitting_share", "seat_yaws", "kappa_max",
-                   "sharing")
+                   "sharing", "anneal_start", "anneal_iterations")
 #: The form of psi_ho of runs saved before it was a setting.
 LEGACY_DENSITY = "features"
 
@@ -788,6 +835,7 @@ class AffordanceLearner(BaseEstimator):
                  seed: int | None = None, min_count: int | None = None,
                  theta_step: str | None = None, background: bool | None = None,
                  kappa_max: float | None = None, sharing: float | None = None,
+                 anneal_start: float | None = None, anneal_iterations: int | None = None,
                  humans: HumanPrior | None = None,
                  prior: AffordancePrior | None = None, affordance_density: str | None = None,
                  sitting_share: float | None = None, seat_yaws: str | None = None,
@@ -806,6 +854,8 @@ class AffordanceLearner(BaseEstimator):
         self.background = background
         self.kappa_max = kappa_max
         self.sharing = sharing
+        self.anneal_start = anneal_start
+        self.anneal_iterations = anneal_iterations
         self.humans = humans
         self.prior = prior
         self.affordance_density = affordance_density

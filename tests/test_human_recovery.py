@@ -140,7 +140,8 @@ def test_sample_humans_shapes_determinism_and_errors(rooms, learned):
 
 def test_quick_script_writes_both_densities(tmp_path):
     done = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path),
-                           "--sitting-share", "0.8", "--seat-yaws", "facing", "--sharing", "1.5"],
+                           "--sitting-share", "0.8", "--seat-yaws", "facing", "--sharing", "1.5",
+                           "--anneal", "0.2,2"],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     result = json.loads((tmp_path / "humans.json").read_text())
@@ -159,6 +160,8 @@ def test_quick_script_writes_both_densities(tmp_path):
     assert result["settings"]["sitting_share"] == 0.8
     assert result["settings"]["seat_yaws"] == "facing"
     assert result["settings"]["learning"]["sharing"] == 1.5
+    assert (result["settings"]["learning"]["anneal_start"],
+            result["settings"]["learning"]["anneal_iterations"]) == (0.2, 2)
     assert (tmp_path / "humans.png").stat().st_size > 20_000
     assert "object share" in done.stdout
     bad = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path / "x"),
@@ -168,6 +171,12 @@ def test_quick_script_writes_both_densities(tmp_path):
     bad = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path / "x"),
                           "--sharing", "-1"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "sharing must be a finite number >= 0" in bad.stderr
+    for anneal, message in (("0.5", "--anneal: use W0,K"), ("0.5,2,3", "--anneal: use W0,K"),
+                            ("0,2", "anneal_start must be a number in (0, 1]")):
+        bad = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out",
+                              str(tmp_path / "x"), "--anneal", anneal],
+                             capture_output=True, text=True, timeout=60)
+        assert bad.returncode == 2 and message in bad.stderr, bad.stderr
 
 
 def test_theta_agreement_measures_the_gaps_per_class(learned):

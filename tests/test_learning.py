@@ -340,6 +340,44 @@ def test_kappa_max_bounds_the_learned_concentrations(rooms, tmp_path):
         LearningSettings(kappa_max=2e4)
 
 
+def test_anneal_schedule_rises_geometrically_to_one():
+    """w_t = start^(1 - t / K) for t < K, then 1; the bounds are checked by name."""
+    settings = LearningSettings(anneal_start=0.25, anneal_iterations=4)
+    expected = [0.25, 0.25 ** 0.75, 0.5, 0.25 ** 0.25, 1.0, 1.0]
+    assert [settings.anneal_weight(t) for t in range(6)] == pytest.approx(expected)
+    assert LearningSettings().anneal_weight(0) == 1.0
+    for bad in (0.0, 1.5, math.nan, True, "0.5"):
+        with pytest.raises(ValueError, match="anneal_start must be a number in"):
+            LearningSettings(anneal_start=bad)
+    with pytest.raises(ValueError, match="anneal_iterations must be an integer >= 0"):
+        LearningSettings(anneal_iterations=-1)
+
+
+def test_annealing_is_a_setting_of_the_run(rooms, tmp_path):
+    """The annealed sweeps run under psi_ho^{w_t}: the flatter psi_ho holds the humans less
+    tightly to their objects, so the first iterations' log joint (under psi_ho itself)
+    falls as w_0 falls, and the annealing ends at the plain sweeps; w_0 = 1 is the plain
+    run bit for bit. The setting is saved and resumed exactly mid-schedule, and a resume
+    with another schedule is refused by name."""
+    plain = small_fit(rooms, num_iterations=3, seed=2)
+    assert same(plain, small_fit(rooms, num_iterations=3, seed=2, anneal_start=1.0,
+                                 anneal_iterations=2))
+    first = {w: small_fit(rooms, num_iterations=1, seed=2, anneal_start=w,
+                          anneal_iterations=2).log_joint_trace[0] for w in (1e-3, 0.5)}
+    assert first[1e-3] < first[0.5] - 20 < plain.log_joint_trace[0] - 40
+    annealed = small_fit(rooms, num_iterations=4, seed=2, anneal_start=0.1,
+                         anneal_iterations=3)
+    assert annealed.settings["anneal_start"] == 0.1
+    assert annealed.settings["anneal_iterations"] == 3 and annealed.theta.weight is None
+    half = small_fit(rooms, num_iterations=2, seed=2, anneal_start=0.1, anneal_iterations=3)
+    loaded = LearnedAffordances.load(half.save(tmp_path / "half.pt"))
+    assert same(annealed, small_fit(rooms, num_iterations=2, resume=loaded))
+    with pytest.raises(ValueError, match=r"resume: anneal_iterations=5 differs"):
+        small_fit(rooms, num_iterations=1, resume=loaded, anneal_iterations=5)
+    with pytest.raises(ValueError, match="anneal_start must be a number in"):
+        small_fit(rooms, num_iterations=1, anneal_start=0.0)
+
+
 def _seat_turns(scene: Scene, candidates, index) -> list[float]:
     """How far (radians) each sitting candidate of ``index`` turns from the front of the
     seat it sits on (seats without a front left out)."""
