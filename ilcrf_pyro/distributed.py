@@ -293,9 +293,10 @@ def _run_on_cluster(tasks: list[Task], pending: list[int], function: Callable,
     from distributed import as_completed
 
     with _client(scheduler, min(workers or os.cpu_count() or 1, len(pending))) as client:
-        futures = {client.submit(_call, function, tasks[i].args, tasks[i].kwargs, pure=False,
+        args = _scatter_data(client, [tasks[i].args for i in pending])
+        futures = {client.submit(_call, function, a, tasks[i].kwargs, pure=False,
                                  key=f"{tasks[i].name}-{uuid.uuid4().hex[:12]}"): i
-                   for i in pending}
+                   for i, a in zip(pending, args, strict=True)}
         for future in as_completed(futures):
             index = futures.pop(future)
             try:
@@ -303,6 +304,19 @@ def _run_on_cluster(tasks: list[Task], pending: list[int], function: Callable,
             except Exception as error:  # the worker died, the task was cancelled, ...
                 outcome = False, _describe(error)
             finish(index, outcome)
+
+
+def _scatter_data(client, args: list[tuple]) -> list[tuple]:
+    """``args`` with each positional argument that is not a plain scalar replaced by a
+    future of it, each object (by identity) scattered to the cluster once: data travel
+    outside the task graphs (Dask warns of graphs over 10 MB), and data that several
+    tasks hold (a fold's scenes, which every row of the fold reads) travel once."""
+    data = {id(a): a for task_args in args for a in task_args
+            if not isinstance(a, (str, int, float, bool, type(None)))}
+    if not data:
+        return args
+    futures = dict(zip(data, client.scatter(list(data.values()), hash=False), strict=True))
+    return [tuple(futures.get(id(a), a) for a in task_args) for task_args in args]
 
 
 @contextlib.contextmanager

@@ -29,3 +29,8 @@ def process_id() -> int:
 def environment(name: str) -> str | None:
     """The worker process's value of the environment variable ``name``."""
     return os.environ.get(name)
+
+
+def shifted_length(data: bytes, shift: int) -> int:
+    """``len(data) + shift``."""
+    return len(data) + shift

@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from _distributed_tasks import environment, logged_square, process_id, square
+from _distributed_tasks import environment, logged_square, process_id, shifted_length, square
 
 from ilcrf_pyro.arrangement import evaluation
 from ilcrf_pyro.distributed import SCHEDULER_ENV, Task, results_folder, run_tasks
@@ -90,6 +90,19 @@ def test_the_local_workers_keep_glibcs_adaptive_malloc(monkeypatch):
                                                         "OMP_NUM_THREADS")]
     report = run_tasks(tasks, environment, workers=2, progress=False)
     assert report.results == [None, "1"]
+
+
+def test_data_travel_outside_the_task_graphs(cluster, recwarn):
+    """12 MB that three tasks hold, and 12 MB of a task alone, are scattered (the shared
+    object once): no task's graph is over Dask's 10 MB warning threshold ("Sending large
+    graph"), and every task sees its data."""
+    data = bytes(12_000_000)
+    tasks = [Task({"shift": k}, (data, k)) for k in range(3)]
+    tasks.append(Task({"shift": 3}, (bytes(12_000_001), 3)))
+    report = run_tasks(tasks, shifted_length, scheduler=cluster.scheduler_address,
+                       progress=False)
+    assert report.results == [12_000_000, 12_000_001, 12_000_002, 12_000_004] and report.ok
+    assert not [w for w in recwarn if "large graph" in str(w.message)]
 
 
 def test_a_failing_task_is_reported_and_the_others_complete(tmp_path):

@@ -293,11 +293,13 @@ def _fold_tasks(dataset: CornellDataset, rows: Sequence[str], folds: Sequence[in
     """One :func:`evaluate_fold_row` task per (row, fold) of ``dataset``'s split, keyed
     ``{"room", "fold_scheme", "fold", "model", "seed"}``."""
     jobs = []
+    splits = {fold: dataset.split(fold) for fold in folds}  # one object per fold's scenes,
+    # which the rows share (run_tasks sends it to a cluster once)
     # the context tasks first: each costs ~50 node-only ones, so the workers start them
     # at once and fill the rest in beside them (longest first)
     for row in sorted(rows, key=lambda r: r != "context"):
         for fold in folds:
-            train, test = dataset.split(fold)
+            train, test = splits[fold]
             jobs.append(Task({"room": dataset.room, "fold_scheme": dataset.fold_scheme,
                               "fold": fold, "model": row, "seed": options["seed"]},
                              (row, dataset.room, train, test, dataset.same_object),
