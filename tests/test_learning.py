@@ -319,6 +319,20 @@ def test_sitting_share_is_a_setting_of_the_run(rooms, tmp_path):
         small_fit(rooms, num_iterations=1, sitting_share=1)
 
 
+def assert_resumed_exactly(rooms, tmp_path, whole: LearnedAffordances, other: dict,
+                           **setting) -> None:
+    """``whole`` (``small_fit`` with seed 2 and ``setting``) equals its first half saved,
+    loaded and resumed; a resume with the ``other`` setting is refused by name."""
+    first = whole.num_iterations // 2
+    half = small_fit(rooms, num_iterations=first, seed=2, **setting)
+    loaded = LearnedAffordances.load(half.save(tmp_path / "half.pt"))
+    assert same(whole, small_fit(rooms, num_iterations=whole.num_iterations - first,
+                                 resume=loaded))
+    (key, value), = other.items()
+    with pytest.raises(ValueError, match=rf"resume: {key}={value!r} differs"):
+        small_fit(rooms, num_iterations=1, resume=loaded, **other)
+
+
 def test_kappa_max_bounds_the_learned_concentrations(rooms, tmp_path):
     """kappa_max caps every class's kappa_r and kappa_o after every iteration (where the
     free run learns some above it), is saved and resumed exactly, and a resume with
@@ -329,11 +343,7 @@ def test_kappa_max_bounds_the_learned_concentrations(rooms, tmp_path):
     assert capped.settings["kappa_max"] == 2.0 and free.settings["kappa_max"] == KAPPA_MAX
     for theta in (capped.theta, *(AffordanceParams(u) for u in capped.theta_trace)):
         assert float(torch.cat([theta.kappa_r, theta.kappa_o]).max()) <= 2.0 * (1 + 1e-6)
-    half = small_fit(rooms, num_iterations=2, seed=2, kappa_max=2.0)
-    loaded = LearnedAffordances.load(half.save(tmp_path / "half.pt"))
-    assert same(capped, small_fit(rooms, num_iterations=1, resume=loaded))
-    with pytest.raises(ValueError, match=r"resume: kappa_max=5\.0 differs"):
-        small_fit(rooms, num_iterations=1, resume=loaded, kappa_max=5.0)
+    assert_resumed_exactly(rooms, tmp_path, capped, {"kappa_max": 5.0}, kappa_max=2.0)
     with pytest.raises(ValueError, match="kappa_max must be a number"):
         small_fit(rooms, num_iterations=1, kappa_max=0.0)
     with pytest.raises(ValueError, match="kappa_max must be a number"):
@@ -369,11 +379,8 @@ def test_annealing_is_a_setting_of_the_run(rooms, tmp_path):
                          anneal_iterations=3)
     assert annealed.settings["anneal_start"] == 0.1
     assert annealed.settings["anneal_iterations"] == 3 and annealed.theta.weight is None
-    half = small_fit(rooms, num_iterations=2, seed=2, anneal_start=0.1, anneal_iterations=3)
-    loaded = LearnedAffordances.load(half.save(tmp_path / "half.pt"))
-    assert same(annealed, small_fit(rooms, num_iterations=2, resume=loaded))
-    with pytest.raises(ValueError, match=r"resume: anneal_iterations=5 differs"):
-        small_fit(rooms, num_iterations=1, resume=loaded, anneal_iterations=5)
+    assert_resumed_exactly(rooms, tmp_path, annealed, {"anneal_iterations": 5},
+                           anneal_start=0.1, anneal_iterations=3)
     with pytest.raises(ValueError, match="anneal_start must be a number in"):
         small_fit(rooms, num_iterations=1, anneal_start=0.0)
 
