@@ -164,7 +164,10 @@ class LearningSettings:
             pooled MAP and the traced log joint use psi_ho itself. anneal_start in (0, 1]
             (1, or ``anneal_iterations = 0``, the default: no annealing). A flatter psi_ho
             holds each hidden human less tightly at its objects' preferred offsets, so
-            that the first MAP steps do not tighten Theta around humans placed for them.
+            that the first MAP steps do not tighten Theta around humans placed for them;
+            measured on the synthetic rooms, it does not temper B_h, whose far floor
+            candidates then pull the humans away from their objects (the README's
+            annealing paragraph).
     """
 
     num_iterations: int = 10
