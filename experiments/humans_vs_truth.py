@@ -191,12 +191,12 @@ def parse_anneal(text: str | None) -> tuple[float, int]:
         return NO_ANNEALING
     parts = text.split(",")
     try:
+        if len(parts) != 2:
+            raise ValueError
         start, iterations = float(parts[0]), int(parts[1])
-    except (ValueError, IndexError):
+    except ValueError:
         raise ValueError(f"--anneal: use W0,K (a weight and a number of iterations), got "
                          f"{text!r}") from None
-    if len(parts) != 2:
-        raise ValueError(f"--anneal: use W0,K, got {text!r}")
     settings = LearningSettings(anneal_start=start, anneal_iterations=iterations)
     return settings.anneal_start, settings.anneal_iterations
 

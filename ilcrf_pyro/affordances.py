@@ -145,7 +145,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from ilcrf_pyro.checks import check_choice
+from ilcrf_pyro.checks import check_choice, check_in_interval
 
 #: Names of the constrained parameters, in column order.
 FIELDS = ("mu_d", "sigma_d", "mu_r", "kappa_r", "mu_o", "kappa_o", "mu_v", "sigma_v")
@@ -497,11 +497,7 @@ def check_density(density: str) -> str:
 def check_kappa_max(kappa_max) -> float:
     """``kappa_max`` if it is a number in (:data:`KAPPA_MIN`, :data:`KAPPA_MAX`], else a
     ``ValueError`` naming it."""
-    if isinstance(kappa_max, bool) or not isinstance(kappa_max, (int, float)) or not (
-            KAPPA_MIN < kappa_max <= KAPPA_MAX):
-        raise ValueError(f"kappa_max must be a number in ({KAPPA_MIN}, {KAPPA_MAX}], got "
-                         f"{kappa_max!r}")
-    return float(kappa_max)
+    return check_in_interval("kappa_max", kappa_max, KAPPA_MIN, KAPPA_MAX)
 
 
 def affordance_log_density(features: RelativeFeatures, params: AffordanceParams,

@@ -48,6 +48,15 @@ def check_fraction(name: str, value, where: str = "") -> float:
     return value
 
 
+def check_in_interval(name: str, value, low: float, high: float, where: str = "") -> float:
+    """``value`` as a float if it is a number (not a bool) in the interval (low, high]."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not low < value <= high:
+        raise ValueError(f"{_prefix(where)}{name} must be a number in ({low}, {high}], got "
+                         f"{value!r}")
+    return float(value)
+
+
 def check_share(name: str, value, where: str = ""):
     """``value`` if it is None or a number (not a bool) strictly between 0 and 1 (a
     probability that leaves mass to the alternative)."""

@@ -98,6 +98,7 @@ from ilcrf_pyro.affordances import (
 from ilcrf_pyro.checks import (
     check_choice,
     check_device,
+    check_in_interval,
     check_int,
     check_nonnegative,
     check_positive,
@@ -196,20 +197,13 @@ class LearningSettings:
             raise ValueError(f"background must be true or false, got {self.background!r}")
         object.__setattr__(self, "kappa_max", check_kappa_max(self.kappa_max))
         object.__setattr__(self, "sharing", check_nonnegative("sharing", self.sharing))
-        object.__setattr__(self, "anneal_start", check_anneal_start(self.anneal_start))
+        object.__setattr__(self, "anneal_start",
+                           check_in_interval("anneal_start", self.anneal_start, 0, 1))
         check_int("anneal_iterations", self.anneal_iterations, 0)
 
     def anneal_weight(self, iteration: int) -> float:
         """w_t, the weight of psi_ho in the sweeps of (0-based) iteration ``iteration``."""
         return anneal_weight(self.anneal_start, self.anneal_iterations, iteration)
-
-
-def check_anneal_start(value) -> float:
-    """``anneal_start`` as a float in (0, 1], else a ``ValueError`` naming it."""
-    if (isinstance(value, bool) or not isinstance(value, (int, float))
-            or not 0.0 < value <= 1.0):
-        raise ValueError(f"anneal_start must be a number in (0, 1], got {value!r}")
-    return float(value)
 
 
 def anneal_weight(start: float, iterations: int, iteration: int) -> float:
@@ -468,7 +462,8 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
              "theta_step": theta_step, "background": background,
              "kappa_max": None if kappa_max is None else check_kappa_max(kappa_max),
              "sharing": None if sharing is None else check_nonnegative("sharing", sharing),
-             "anneal_start": None if anneal_start is None else check_anneal_start(anneal_start),
+             "anneal_start": (None if anneal_start is None
+                              else check_in_interval("anneal_start", anneal_start, 0, 1)),
              "anneal_iterations": (None if anneal_iterations is None
                                    else check_int("anneal_iterations", anneal_iterations, 0)),
              "dtype": None if dtype is None else _dtype_name(dtype),
