@@ -298,6 +298,22 @@ def test_resume_equals_uninterrupted(rooms, tmp_path, theta_step):
     assert resumed.settings["theta_step"] == theta_step
 
 
+def assert_resumed_exactly(rooms, tmp_path, whole: LearnedAffordances, other: dict,
+                           **setting) -> LearnedAffordances:
+    """``whole`` (``small_fit`` with seed 2 and ``setting``) equals its first half saved,
+    loaded and resumed; a resume with the ``other`` setting is refused by name. Returns
+    the loaded half."""
+    first = whole.num_iterations // 2
+    half = small_fit(rooms, num_iterations=first, seed=2, **setting)
+    loaded = LearnedAffordances.load(half.save(tmp_path / "half.pt"))
+    assert same(whole, small_fit(rooms, num_iterations=whole.num_iterations - first,
+                                 resume=loaded))
+    (key, value), = other.items()
+    with pytest.raises(ValueError, match=rf"resume: {key}={value!r} differs"):
+        small_fit(rooms, num_iterations=1, resume=loaded, **other)
+    return loaded
+
+
 def test_sitting_share_is_a_setting_of_the_run(rooms, tmp_path):
     """B_h with most of its mass on the seats seats the training humans; the share is
     recorded, saved, resumed exactly, and a resume with another share is refused."""
@@ -309,28 +325,11 @@ def test_sitting_share_is_a_setting_of_the_run(rooms, tmp_path):
         return float(torch.cat([chain["sitting"] for chain in learned.chains]).double().mean())
 
     assert sitting(shared) > sitting(plain) + 0.1  # 0.67 against 0.50 here
-    half = small_fit(rooms, num_iterations=2, seed=2, sitting_share=0.9)
-    loaded = LearnedAffordances.load(half.save(tmp_path / "half.pt"))
+    loaded = assert_resumed_exactly(rooms, tmp_path, shared, {"sitting_share": 0.5},
+                                    sitting_share=0.9)
     assert loaded.sitting_share == 0.9
-    assert same(shared, small_fit(rooms, num_iterations=1, resume=loaded))
-    with pytest.raises(ValueError, match=r"resume: sitting_share=0\.5 differs"):
-        small_fit(rooms, num_iterations=1, resume=loaded, sitting_share=0.5)
     with pytest.raises(ValueError, match="sitting_share must be None or a number in"):
         small_fit(rooms, num_iterations=1, sitting_share=1)
-
-
-def assert_resumed_exactly(rooms, tmp_path, whole: LearnedAffordances, other: dict,
-                           **setting) -> None:
-    """``whole`` (``small_fit`` with seed 2 and ``setting``) equals its first half saved,
-    loaded and resumed; a resume with the ``other`` setting is refused by name."""
-    first = whole.num_iterations // 2
-    half = small_fit(rooms, num_iterations=first, seed=2, **setting)
-    loaded = LearnedAffordances.load(half.save(tmp_path / "half.pt"))
-    assert same(whole, small_fit(rooms, num_iterations=whole.num_iterations - first,
-                                 resume=loaded))
-    (key, value), = other.items()
-    with pytest.raises(ValueError, match=rf"resume: {key}={value!r} differs"):
-        small_fit(rooms, num_iterations=1, resume=loaded, **other)
 
 
 def test_kappa_max_bounds_the_learned_concentrations(rooms, tmp_path):
@@ -418,12 +417,9 @@ def test_seat_yaws_are_a_setting_of_the_run(rooms, tmp_path):
                                                     chain["h"][chain["z"]].tolist())
     assert turns["facing"] and max(turns["facing"]) <= SEAT_YAW_TOLERANCE + 1e-6
     assert max(turns["any"]) > SEAT_YAW_TOLERANCE  # some sat facing a backrest before
-    half = small_fit(rooms, num_iterations=1, seed=2, sitting_share=0.9, seat_yaws="facing")
-    loaded = LearnedAffordances.load(half.save(tmp_path / "half.pt"))
+    loaded = assert_resumed_exactly(rooms, tmp_path, faced, {"seat_yaws": "any"},
+                                    sitting_share=0.9, seat_yaws="facing")
     assert loaded.seat_yaws == "facing"
-    assert same(faced, small_fit(rooms, num_iterations=1, resume=loaded))
-    with pytest.raises(ValueError, match=r"resume: seat_yaws='any' differs"):
-        small_fit(rooms, num_iterations=1, resume=loaded, seat_yaws="any")
     with pytest.raises(ValueError, match="seat_yaws must be one of"):
         small_fit(rooms, num_iterations=1, seat_yaws="sideways")
 
