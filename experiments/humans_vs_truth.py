@@ -3,7 +3,7 @@ held-out synthetic rooms, under each psi_ho form.
 
     python experiments/humans_vs_truth.py --out DIR [--rooms 40] [--folds 4]
         [--densities location,features] [--sitting-share S] [--seat-yaws any|facing|front]
-        [--sharing S] [--anneal W0,K] [--seed S] [--quick]
+        [--sharing S] [--anneal W0,K] [--anneal-form spreads|psi] [--seed S] [--quick]
 
 The synthetic rooms are arranged by personas around imagined people
 (:func:`~ilcrf_pyro.data.synthetic.make_synthetic_rooms`: the occupants, and the occupant
@@ -27,8 +27,10 @@ learning and in the sampling (``ModelSpec.seat_yaws``; default ``any``). ``--sha
 learns with class-aware sharing of humans of strength S and samples the held-out rooms'
 humans under the learned affinity (``[learning] sharing``, :mod:`ilcrf_pyro.sharing`;
 default 0, the plain DP); the occupants' Theta is learned without it. ``--anneal W0,K``
-anneals the learning sweeps, psi_ho^{w_t} from w_0 = W0 to 1 over K iterations
-(``[learning] anneal_start``, ``anneal_iterations``; default none).
+anneals the learning sweeps, tempered by w_t from w_0 = W0 to 1 over K iterations
+(``[learning] anneal_start``, ``anneal_iterations``; default none), ``--anneal-form``
+saying what is tempered (``[learning] anneal_form``: ``spreads``, the default, or
+``psi``).
 
 Outputs (atomic): ``DIR/humans.json`` with ``{density: {"object_share", "occupant_share",
 "human_precision", counts, "per_category": {category: {"object_share", "num_objects"}},
@@ -75,7 +77,7 @@ from ilcrf_pyro.human_recovery import (
 )
 from ilcrf_pyro.humans import SEAT_YAWS
 from ilcrf_pyro.io import atomic_write_text
-from ilcrf_pyro.learning import LearningSettings, fit_affordances
+from ilcrf_pyro.learning import ANNEAL_FORMS, LearningSettings, fit_affordances
 
 #: Rooms, folds, learning settings and chain lengths of the full and the quick runs.
 FULL = {"rooms": 40, "folds": 4, "learning": LearningSettings(), "num_sweeps": 60,
@@ -94,7 +96,8 @@ def run(args: argparse.Namespace) -> dict:
     num_folds = args.folds or config["folds"]
     learning = dataclasses.replace(config["learning"], seed=args.seed, sharing=args.sharing,
                                    anneal_start=args.anneal[0],
-                                   anneal_iterations=args.anneal[1])
+                                   anneal_iterations=args.anneal[1],
+                                   anneal_form=args.anneal_form)
     rooms = make_synthetic_rooms(num_rooms, seed=args.seed)
     parts = folds([room.scene for room in rooms], num_folds, args.seed)
     start = time.perf_counter()
@@ -142,7 +145,8 @@ def run(args: argparse.Namespace) -> dict:
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out / "humans.json", json.dumps(summary, indent=2) + "\n")
     plots.save_figure(figure(shown, results, args.sitting_share, args.seat_yaws,
-                             args.sharing, args.anneal), args.out / "humans.png")
+                             args.sharing, args.anneal, args.anneal_form),
+                      args.out / "humans.png")
     return summary
 
 
@@ -163,12 +167,14 @@ def pooled_agreement(agreements: list[dict]) -> dict:
 
 def figure(shown: dict, results: dict, sitting_share: float | None = None,
            seat_yaws: str = SEAT_YAWS[0], sharing: float = 0.0,
-           anneal: tuple[float, int] = NO_ANNEALING):
+           anneal: tuple[float, int] = NO_ANNEALING,
+           anneal_form: str = LearningSettings.anneal_form):
     """One held-out room per density: furniture, occupants and the sampled humans."""
     base = "" if sitting_share is None else f", B_h {sitting_share:.0%} sitting"
     base += "" if seat_yaws == SEAT_YAWS[0] else f", seats {seat_yaws}"
     base += f", sharing {sharing:g}" if sharing else ""
-    base += f", annealed from {anneal[0]:g} over {anneal[1]}" if anneal[1] else ""
+    base += (f", {anneal_form} annealed from {anneal[0]:g} over {anneal[1]}" if anneal[1]
+             else "")
     fig, axes = plt.subplots(1, len(shown), figsize=(6.5 * len(shown), 6.5), squeeze=False)
     for ax, (density, (room, samples)) in zip(axes[0], shown.items(), strict=True):
         humans = np.concatenate(samples.occupied)
@@ -217,8 +223,12 @@ def main(argv: list[str] | None = None) -> int:
                         help="class-aware sharing strength in learning and sampling "
                              "(default 0: the plain DP)")
     parser.add_argument("--anneal", default=None, metavar="W0,K",
-                        help="anneal the learning sweeps: psi_ho^w from w = W0 in (0, 1] to 1 "
-                             "over K iterations (default: none)")
+                        help="anneal the learning sweeps: tempered by w from w = W0 in (0, 1] "
+                             "to 1 over K iterations (default: none)")
+    parser.add_argument("--anneal-form", choices=ANNEAL_FORMS,
+                        default=LearningSettings.anneal_form,
+                        help="what the annealing tempers: Theta's spreads (the features' "
+                             "density) or psi_ho over location (default: %(default)s)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="8 rooms, 2 folds, short runs")
     args = parser.parse_args(argv)

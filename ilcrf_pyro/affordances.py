@@ -311,6 +311,21 @@ class AffordanceParams:
                                     "finite and >= 0")
         return AffordanceParams(self.unconstrained, weight, self.background)
 
+    def tempered(self, weight: float) -> AffordanceParams:
+        """Theta whose psi_ho is, per type, proportional to psi_ho^``weight`` in the
+        features' own coordinates (log d, r, o, v), with the Jacobian to the object's
+        location whole: sigma_d and sigma_v divided by sqrt(w), kappa_r and kappa_o times
+        w, for w in (0, 1]. Per type it differs from that power by a constant factor only,
+        so it gives the humans the same conditionals (z and h); unlike
+        ``with_weights(w)``, psi_ho^w over location, it does not temper the 1/d^2 that
+        balances the floor's area element. Weights and background shares are kept.
+        """
+        weight = check_in_interval("weight", weight, 0, 1)
+        shift = self.unconstrained.new_zeros(8)
+        shift[[LOG_SIGMA_D, LOG_SIGMA_V]] = -0.5 * math.log(weight)
+        shift[[LOG_KAPPA_R, LOG_KAPPA_O]] = math.log(weight)
+        return AffordanceParams(self.unconstrained + shift, self.weight, self.background)
+
     def with_background(self, background) -> AffordanceParams:
         """The same Theta with background shares ``background`` ``(M,)`` (in [0, 1]; None:
         no background)."""

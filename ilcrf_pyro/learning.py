@@ -157,18 +157,23 @@ class LearningSettings:
             affinity A is estimated from the chains' assignments and the next
             iteration's z-updates carry the pairwise factor; the last estimate is kept
             (:attr:`LearnedAffordances.sharing`) for the test chains.
-        anneal_start, anneal_iterations: deterministic annealing of the z/h sweeps. The
-            sweeps of iteration t (counted from the start of the run, resumed
-            iterations included) sample the humans under psi_ho^{w_t}, w_t =
-            anneal_start^(1 - t / anneal_iterations) for t < anneal_iterations and 1
-            after (:meth:`~ilcrf_pyro.affordances.AffordanceParams.with_weights`); the
-            pooled MAP and the traced log joint use psi_ho itself. anneal_start in (0, 1]
-            (1, or ``anneal_iterations = 0``, the default: no annealing). A flatter psi_ho
-            holds each hidden human less tightly at its objects' preferred offsets, so
-            that the first MAP steps do not tighten Theta around humans placed for them;
-            measured on the synthetic rooms, it does not temper B_h, whose far floor
-            candidates then pull the humans away from their objects (the README's
-            annealing paragraph).
+        anneal_start, anneal_iterations, anneal_form: deterministic annealing of the z/h
+            sweeps. The sweeps of iteration t (counted from the start of the run,
+            resumed iterations included) sample the humans under a psi_ho tempered by
+            w_t = anneal_start^(1 - t / anneal_iterations) for t < anneal_iterations and
+            1 after; the pooled MAP and the traced log joint use psi_ho itself.
+            anneal_start in (0, 1] (1, or ``anneal_iterations = 0``, the default: no
+            annealing). A flatter psi_ho holds each hidden human less tightly at its
+            objects' preferred offsets, so that the first MAP steps do not tighten Theta
+            around humans placed for them. ``anneal_form`` (:data:`ANNEAL_FORMS`) says
+            what is tempered: ``"spreads"``, the density over the features, with the
+            Jacobian to the object's location whole
+            (:meth:`~ilcrf_pyro.affordances.AffordanceParams.tempered`: Theta's spreads
+            widened by 1/sqrt(w_t)); ``"psi"``, psi_ho^{w_t}, the density over location
+            (:meth:`~ilcrf_pyro.affordances.AffordanceParams.with_weights`), which tempers
+            the Jacobian's 1/d^2 too: B_h's floor candidates, which outnumber the near ones
+            as the area element grows, then pull the humans away from their objects (the
+            README's annealing paragraphs).
     """
 
     num_iterations: int = 10
@@ -184,6 +189,7 @@ class LearningSettings:
     sharing: float = 0.0
     anneal_start: float = 1.0
     anneal_iterations: int = 0
+    anneal_form: str = "spreads"
 
     def __post_init__(self) -> None:
         check_int("num_iterations", self.num_iterations, 0)
@@ -200,6 +206,7 @@ class LearningSettings:
         object.__setattr__(self, "anneal_start",
                            check_in_interval("anneal_start", self.anneal_start, 0, 1))
         check_int("anneal_iterations", self.anneal_iterations, 0)
+        check_choice("anneal_form", self.anneal_form, ANNEAL_FORMS)
 
     def anneal_weight(self, iteration: int) -> float:
         """w_t, the weight of psi_ho in the sweeps of (0-based) iteration ``iteration``."""
@@ -216,6 +223,9 @@ def anneal_weight(start: float, iterations: int, iteration: int) -> float:
 
 #: The forms of the pooled Theta update of :func:`fit_affordances`.
 THETA_STEPS = ("sampled", "expected", "held_out")
+
+#: What annealing tempers (:class:`LearningSettings`): the features' density, psi_ho itself.
+ANNEAL_FORMS = ("spreads", "psi")
 
 #: The background share eps of every class before the first EM step (``background=True``).
 BACKGROUND_START = 0.5
@@ -400,7 +410,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
                     theta_step: str | None = None, background: bool | None = None,
                     kappa_max: float | None = None, sharing: float | None = None,
                     anneal_start: float | None = None, anneal_iterations: int | None = None,
-                    humans: HumanPrior | None = None,
+                    anneal_form: str | None = None, humans: HumanPrior | None = None,
                     prior: AffordancePrior | None = None,
                     affordance_density: str | None = None,
                     sitting_share: float | None = None,
@@ -418,7 +428,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
             (``category``, ``position``, ``yaw``) are read.
         num_iterations, sweeps_per_iteration, grid_step, num_yaws, num_aux, seed,
             min_count, theta_step, background, kappa_max, sharing, anneal_start,
-            anneal_iterations: the
+            anneal_iterations, anneal_form: the
             :class:`LearningSettings` (None: its default, or with ``resume`` the saved
             run's); ``num_iterations`` are the iterations to run now.
         humans: the human prior of each scene (:mod:`ilcrf_pyro.human_priors`; default
@@ -466,6 +476,8 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
                               else check_in_interval("anneal_start", anneal_start, 0, 1)),
              "anneal_iterations": (None if anneal_iterations is None
                                    else check_int("anneal_iterations", anneal_iterations, 0)),
+             "anneal_form": (None if anneal_form is None
+                             else check_choice("anneal_form", anneal_form, ANNEAL_FORMS)),
              "dtype": None if dtype is None else _dtype_name(dtype),
              **({} if humans is None else _humans_settings(humans)),
              "affordance_density": (None if affordance_density is None
@@ -493,7 +505,8 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
                                len(log_joints))
         chains = _with_sharing(chains, settings["sharing"])
         chains = _iterate(chains, settings["sweeps_per_iteration"], settings["theta_step"],
-                          settings["background"], settings["kappa_max"], weight, generator)
+                          settings["background"], settings["kappa_max"],
+                          (weight, settings["anneal_form"]), generator)
         log_joints.append(sum(float(log_joint(chain.state)) for chain in chains))
         num_humans.append(sum(chain.state.num_humans for chain in chains))
         thetas.append(chains[0].state.theta.unconstrained.detach().to("cpu").clone())
@@ -509,13 +522,17 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
 
 
 def _iterate(chains: list[_Chain], sweeps: int, theta_step: str, background: bool,
-             kappa_max: float, weight: float, generator: torch.Generator) -> list[_Chain]:
-    """One iteration: ``sweeps`` z/h sweeps per scene under psi_ho^``weight``, then one
-    pooled MAP Theta for all."""
+             kappa_max: float, tempering: tuple[float, str],
+             generator: torch.Generator) -> list[_Chain]:
+    """One iteration: ``sweeps`` z/h sweeps per scene under psi_ho tempered by
+    ``tempering`` = (w, anneal form), then one pooled MAP Theta for all."""
     theta = chains[0].state.theta
-    starts = [chain.state if weight == 1.0 else with_theta(
-        chain.state, theta.with_weights([weight] * theta.num_types))
-        for chain in chains]
+    weight, form = tempering
+    if weight != 1.0:
+        tempered = (theta.tempered(weight) if form == "spreads"
+                    else theta.with_weights([weight] * theta.num_types))
+    starts = [chain.state if weight == 1.0 else with_theta(chain.state, tempered)
+              for chain in chains]
     swept = [Chain(state, generator, SCENE_UPDATES).advance(sweeps) for state in starts]
     theta = _pooled_map(swept, theta, theta_step, background, kappa_max)
     return [_Chain(chain.scene_id, chain.object_ids, with_theta(state, theta))
@@ -743,13 +760,14 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
         settings.update({key: value for key, value in given.items() if value is not None})
     else:
         # runs saved before the human prior, the density, the Theta step, B_h's sitting
-        # share and the seats' yaws were settings had the DP, the density over the
-        # features, the sampled step, a uniform B_h and every yaw on every seat
+        # share, the seats' yaws and the annealing's form were settings had the DP, the
+        # density over the features, the sampled step, a uniform B_h, every yaw on every
+        # seat and psi_ho^w
         settings = {**_humans_settings(DirichletProcess()),
                     "affordance_density": LEGACY_DENSITY, "theta_step": "sampled",
                     "background": False, "sitting_share": None, "seat_yaws": SEAT_YAWS[0],
                     "kappa_max": KAPPA_MAX, "sharing": 0.0, "anneal_start": 1.0,
-                    "anneal_iterations": 0, **resume.settings}
+                    "anneal_iterations": 0, "anneal_form": "psi", **resume.settings}
         for key, value in given.items():
             if value is not None and value != settings.get(key):
                 raise ValueError(f"resume: {key}={value!r} differs from the saved run's "
@@ -765,7 +783,7 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
 _SETTINGS_ORDER = ("sweeps_per_iteration", "grid_step", "num_yaws", "alpha_h", "num_aux", "seed",
                    "min_count", "dtype", "human_prior", "num_humans", "affordance_density",
                    "theta_step", "background", "sitting_share", "seat_yaws", "kappa_max",
-                   "sharing", "anneal_start", "anneal_iterations")
+                   "sharing", "anneal_start", "anneal_iterations", "anneal_form")
 #: The form of psi_ho of runs saved before it was a setting.
 LEGACY_DENSITY = "features"
 
@@ -834,7 +852,7 @@ class AffordanceLearner(BaseEstimator):
                  theta_step: str | None = None, background: bool | None = None,
                  kappa_max: float | None = None, sharing: float | None = None,
                  anneal_start: float | None = None, anneal_iterations: int | None = None,
-                 humans: HumanPrior | None = None,
+                 anneal_form: str | None = None, humans: HumanPrior | None = None,
                  prior: AffordancePrior | None = None, affordance_density: str | None = None,
                  sitting_share: float | None = None, seat_yaws: str | None = None,
                  classes: Sequence[str] | None = None,
@@ -854,6 +872,7 @@ class AffordanceLearner(BaseEstimator):
         self.sharing = sharing
         self.anneal_start = anneal_start
         self.anneal_iterations = anneal_iterations
+        self.anneal_form = anneal_form
         self.humans = humans
         self.prior = prior
         self.affordance_density = affordance_density

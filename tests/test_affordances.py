@@ -264,6 +264,38 @@ def test_factor_weights_scale_the_log_density_and_follow_the_types():
             params.with_weights(bad)
 
 
+@pytest.mark.parametrize("density", ["location", "features"])
+def test_tempered_theta_is_psi_to_the_power_w_over_the_features_with_the_jacobian_whole(
+        density):
+    """tempered(w): log psi' = w (log psi + J) - J + c_m per type, J the log Jacobian
+    (2 log d over location, log d over the features), so the same conditionals as
+    psi^w over the features; the spreads grow by 1/sqrt(w), the kappas shrink by w,
+    weights and shares are kept, w = 1 is Theta itself and w outside (0, 1] is refused."""
+    generator = torch.Generator().manual_seed(11)
+    params = random_params(3, generator)
+    features = six_objects(generator)
+    jacobian = (2.0 if density == "location" else 1.0) * features.d.log()[:, None]
+    for w in (0.05, 0.5):
+        tempered = params.tempered(w)
+        gap = (affordance_log_density(features, tempered, density=density)
+               - (w * (affordance_log_density(features, params, density=density) + jacobian)
+                  - jacobian))  # (6, 3): one constant per type
+        torch.testing.assert_close(gap, gap[:1].expand_as(gap))
+        torch.testing.assert_close(tempered.sigma_d, params.sigma_d / math.sqrt(w))
+        torch.testing.assert_close(tempered.sigma_v, params.sigma_v / math.sqrt(w))
+        torch.testing.assert_close(tempered.kappa_r, params.kappa_r * w)
+        torch.testing.assert_close(tempered.kappa_o, params.kappa_o * w)
+        for name in ("mu_d", "mu_r", "mu_o", "mu_v"):
+            assert torch.equal(getattr(tempered, name), getattr(params, name)), name
+    torch.testing.assert_close(params.tempered(1.0).unconstrained, params.unconstrained)
+    kept = params.with_weights(tensor(0.5, 1.0, 2.0)).with_background(tensor(0.1, 0.2, 0.3))
+    assert torch.equal(kept.tempered(0.5).weight, kept.weight)
+    assert torch.equal(kept.tempered(0.5).background, kept.background)
+    for bad in (0.0, 1.5, math.nan):
+        with pytest.raises(ValueError, match="weight must be a number in"):
+            params.tempered(bad)
+
+
 def test_a_background_share_mixes_psi_with_the_room_density_and_follows_the_types():
     """(1 - eps) psi + eps u per type, u = 1 / (2 pi V) (eps = 0: psi; eps = 1: u), before
     the factor weight; selection, cat, to and the state dict (what learning saves) keep

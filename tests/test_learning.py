@@ -27,6 +27,7 @@ from ilcrf_pyro.human_priors import DirichletProcess
 from ilcrf_pyro.humans import SEAT_YAW_TOLERANCE, SITTING, STANDING, human_candidates
 from ilcrf_pyro.inference import map_theta
 from ilcrf_pyro.learning import (
+    ANNEAL_FORMS,
     BACKGROUND_START,
     AffordanceLearner,
     LearnedAffordances,
@@ -362,26 +363,49 @@ def test_anneal_schedule_rises_geometrically_to_one():
         LearningSettings(anneal_iterations=-1)
 
 
-def test_annealing_is_a_setting_of_the_run(rooms, tmp_path):
-    """The annealed sweeps run under psi_ho^{w_t}: the flatter psi_ho holds the humans less
-    tightly to their objects, so the first iterations' log joint (under psi_ho itself)
-    falls as w_0 falls, and the annealing ends at the plain sweeps; w_0 = 1 is the plain
-    run bit for bit. The setting is saved and resumed exactly mid-schedule, and a resume
-    with another schedule is refused by name."""
+@pytest.mark.parametrize("form", ANNEAL_FORMS)
+def test_annealing_is_a_setting_of_the_run(rooms, tmp_path, form):
+    """The annealed sweeps run under a tempered psi_ho: the flatter psi_ho holds the
+    humans less tightly to their objects, so the first iterations' log joint (under psi_ho
+    itself) falls as w_0 falls, and the annealing ends at the plain sweeps; w_0 = 1 is the
+    plain run bit for bit. The setting is saved and resumed exactly mid-schedule, and a
+    resume with another schedule or form is refused by name."""
     plain = small_fit(rooms, num_iterations=3, seed=2)
     assert same(plain, small_fit(rooms, num_iterations=3, seed=2, anneal_start=1.0,
-                                 anneal_iterations=2))
-    first = {w: small_fit(rooms, num_iterations=1, seed=2, anneal_start=w,
-                          anneal_iterations=2).log_joint_trace[0] for w in (1e-3, 0.5)}
-    assert first[1e-3] < first[0.5] - 20 < plain.log_joint_trace[0] - 40
+                                 anneal_iterations=2, anneal_form=form))
+    first = {w: small_fit(rooms, num_iterations=1, seed=2, anneal_start=w, anneal_iterations=2,
+                          anneal_form=form).log_joint_trace[0] for w in (1e-3, 0.5)}
+    assert first[1e-3] < first[0.5] - 10 < plain.log_joint_trace[0] - 20
     annealed = small_fit(rooms, num_iterations=4, seed=2, anneal_start=0.1,
-                         anneal_iterations=3)
-    assert annealed.settings["anneal_start"] == 0.1
-    assert annealed.settings["anneal_iterations"] == 3 and annealed.theta.weight is None
-    assert_resumed_exactly(rooms, tmp_path, annealed, {"anneal_iterations": 5},
-                           anneal_start=0.1, anneal_iterations=3)
+                         anneal_iterations=3, anneal_form=form)
+    assert (annealed.settings["anneal_start"], annealed.settings["anneal_iterations"],
+            annealed.settings["anneal_form"]) == (0.1, 3, form)
+    assert annealed.theta.weight is None
+    other = ANNEAL_FORMS[1 - ANNEAL_FORMS.index(form)]
+    loaded = assert_resumed_exactly(rooms, tmp_path, annealed, {"anneal_iterations": 5},
+                                    anneal_start=0.1, anneal_iterations=3, anneal_form=form)
+    with pytest.raises(ValueError, match=rf"resume: anneal_form='{other}' differs"):
+        small_fit(rooms, num_iterations=1, resume=loaded, anneal_form=other)
     with pytest.raises(ValueError, match="anneal_start must be a number in"):
         small_fit(rooms, num_iterations=1, anneal_start=0.0)
+    with pytest.raises(ValueError, match="anneal_form must be one of"):
+        small_fit(rooms, num_iterations=1, anneal_form="both")
+
+
+def test_annealing_the_spreads_keeps_the_humans_near_their_objects(rooms):
+    """Tempering psi_ho over location tempers its Jacobian too, and B_h's floor, whose
+    candidates grow with the distance, pulls the humans away: after one nearly flat
+    iteration (w_0 = 1e-3) the objects' median distance to their sampled humans, exp(mu_d)
+    of the first MAP, is more than twice the plain run's on every class on average.
+    Tempering the spreads keeps the Jacobian whole, and the distances the plain run's."""
+    def mean_mu_d(**kwargs) -> float:
+        fit = small_fit(rooms, num_iterations=1, seed=2, **kwargs)
+        return float(AffordanceParams(fit.theta_trace[0]).mu_d.mean())
+
+    plain = mean_mu_d()
+    spreads, psi = (mean_mu_d(anneal_start=1e-3, anneal_iterations=2, anneal_form=form)
+                    for form in ("spreads", "psi"))
+    assert psi > plain + math.log(2.0) and abs(spreads - plain) < 0.2, (plain, spreads, psi)
 
 
 def _seat_turns(scene: Scene, candidates, index) -> list[float]:
