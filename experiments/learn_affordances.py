@@ -3,7 +3,8 @@ under the density over location and, beside it, the old density over the feature
 the EM Theta step.
 
     python experiments/learn_affordances.py --dataset thor|synthetic --out DIR
-        [--runs location,features,location-expected,location@0.8,location@0.8+facing]
+        [--runs location,features,location-expected,location@0.8,location@0.8+facing,
+                location~0.3_40]
         [--quick] [--seed S] [--iterations K] [--sweeps S]
 
 Runs :func:`ilcrf_pyro.learning.fit_affordances` (omega = class, sweeps over z and h
@@ -16,11 +17,13 @@ step (each object's features weighted by its human's posterior over the candidat
 configurations (``ModelSpec.sitting_share``; without it B_h is uniform over the
 candidates, where a room's seats are a few percent), and a last ``+facing`` seats people
 facing a seat's front (``+front``: exactly along it; ``ModelSpec.seat_yaws``; without
-it a seat takes every yaw).
-Default: the five runs above. It writes, atomically:
+it a seat takes every yaw); a suffix ``~W0_K`` anneals the learning sweeps from w_0 = W0 to
+1 over K iterations, tempering Theta's spreads (``LearningSettings.anneal_start``,
+``anneal_iterations``, ``anneal_form = "spreads"``; K beyond the iterations keeps them
+tempered to the end). Default: the six runs above. It writes, atomically:
 
-* ``DIR/affordances.json``: per run (its ``density``, ``theta_step``, ``sitting_share``
-  and ``seat_yaws``), per class the
+* ``DIR/affordances.json``: per run (its ``density``, ``theta_step``, ``sitting_share``,
+  ``seat_yaws`` and ``anneal``, ``[W0, K]`` or null), per class the
   constrained Theta (mu_d, sigma_d, mu_r, kappa_r, mu_o, kappa_o, mu_v, sigma_v), the
   median distance exp(mu_d), the number of training objects, the share of its objects
   whose sampled human sits, and the mean height of its objects and of their humans'
@@ -53,22 +56,34 @@ import sys
 import time
 from collections import defaultdict
 from pathlib import Path
+from typing import NamedTuple
 
 from ilcrf_pyro.affordances import DENSITIES, FIELDS, SIGMA_MIN
 from ilcrf_pyro.data import load_thor, make_synthetic
 from ilcrf_pyro.humans import SEAT_YAWS, human_candidates
 from ilcrf_pyro.io import atomic_write_text
-from ilcrf_pyro.learning import THETA_STEPS, LearnedAffordances, fit_affordances
+from ilcrf_pyro.learning import THETA_STEPS, LearnedAffordances, LearningSettings, fit_affordances
 from ilcrf_pyro.scene import Scene
+
+
+class Run(NamedTuple):
+    """One learning run of ``--runs``."""
+
+    density: str
+    theta_step: str = "sampled"
+    sitting_share: float | None = None
+    seat_yaws: str = SEAT_YAWS[0]
+    anneal: tuple[float, int] | None = None  # (W0, K) of the spreads' annealing
+
 
 #: Rooms and iterations of the full and the quick runs.
 SYNTHETIC_ROOMS, QUICK_SYNTHETIC_ROOMS = 24, 4
 QUICK_THOR_ROOMS_PER_TYPE = 2
 ITERATIONS, QUICK_ITERATIONS = 20, 3
-#: The runs of the default ``--runs``: (density, Theta step, B_h's sitting share, seat yaws).
-RUNS = (("location", "sampled", None, "any"), ("features", "sampled", None, "any"),
-        ("location", "expected", None, "any"), ("location", "sampled", 0.8, "any"),
-        ("location", "sampled", 0.8, "facing"))
+#: The runs of the default ``--runs``.
+RUNS = (Run("location"), Run("features"), Run("location", "expected"),
+        Run("location", sitting_share=0.8), Run("location", sitting_share=0.8, seat_yaws="facing"),
+        Run("location", anneal=(0.3, 40)))
 #: The checks' thresholds (module docstring).
 LAPTOP_MAX_DISTANCE, LAPTOP_MIN_SITTING = 1.0, 0.4
 TV_MARGIN, FACING_DEGREES = 0.8, 45.0
@@ -153,40 +168,52 @@ def plausibility(table: dict[str, dict]) -> dict[str, dict]:
     return checks
 
 
-def run_name(density: str, theta_step: str, sitting_share: float | None = None,
-             seat_yaws: str = SEAT_YAWS[0]) -> str:
+def run_name(run: Run) -> str:
     """A run's name: the density, with ``-<step>`` unless the step is Eq. 16's sampled one,
-    ``@<share>`` where B_h has a sitting share and ``+<seat yaws>`` unless seats take
-    every yaw."""
-    name = density if theta_step == "sampled" else f"{density}-{theta_step}"
-    name = name if sitting_share is None else f"{name}@{sitting_share:g}"
-    return name if seat_yaws == SEAT_YAWS[0] else f"{name}+{seat_yaws}"
+    ``@<share>`` where B_h has a sitting share, ``+<seat yaws>`` unless seats take every
+    yaw and ``~<W0>_<K>`` where the sweeps are annealed."""
+    name = run.density if run.theta_step == "sampled" else f"{run.density}-{run.theta_step}"
+    name = name if run.sitting_share is None else f"{name}@{run.sitting_share:g}"
+    name = name if run.seat_yaws == SEAT_YAWS[0] else f"{name}+{run.seat_yaws}"
+    return name if run.anneal is None else f"{name}~{run.anneal[0]:g}_{run.anneal[1]}"
 
 
-def parse_runs(text: str) -> tuple[tuple[str, str, float | None, str], ...]:
-    """``--runs``: comma-separated ``DENSITY[-STEP][@SHARE][+facing|+front]`` -> (density,
-    step, share, seat yaws)."""
+def parse_runs(text: str) -> tuple[Run, ...]:
+    """``--runs``: comma-separated ``DENSITY[-STEP][@SHARE][+facing|+front][~W0_K]``."""
     runs = []
     for name in (part.strip() for part in text.split(",")):
         if not name:
             continue
-        body, plus, seat_yaws = name.partition("+")
+        rest, tilde, anneal_text = name.partition("~")
+        body, plus, seat_yaws = rest.partition("+")
         head, at, share_text = body.partition("@")
         density, _, step = head.partition("-")
         try:
             share = float(share_text) if at else None
+            anneal = _parse_anneal(anneal_text) if tilde else None
+            readable = True
         except ValueError:
-            share = math.nan  # refused below
-        if density not in DENSITIES or (step or "sampled") not in THETA_STEPS \
+            share, anneal, readable = None, None, False  # refused below
+        if not readable or density not in DENSITIES or (step or "sampled") not in THETA_STEPS \
                 or (share is not None and not 0.0 < share < 1.0) \
                 or (plus and seat_yaws not in SEAT_YAWS[1:]):
-            raise ValueError(f"--runs: {name!r} is not DENSITY[-STEP][@SHARE][+SEATS] with "
-                             f"DENSITY in {DENSITIES}, STEP in {THETA_STEPS}, SHARE in "
-                             f"(0, 1) and SEATS in {SEAT_YAWS[1:]}")
-        runs.append((density, step or "sampled", share, seat_yaws if plus else SEAT_YAWS[0]))
+            raise ValueError(f"--runs: {name!r} is not DENSITY[-STEP][@SHARE][+SEATS][~W0_K] "
+                             f"with DENSITY in {DENSITIES}, STEP in {THETA_STEPS}, SHARE in "
+                             f"(0, 1), SEATS in {SEAT_YAWS[1:]}, W0 in (0, 1] and K >= 1")
+        runs.append(Run(density, step or "sampled", share, seat_yaws if plus else SEAT_YAWS[0],
+                        anneal))
     if not runs:
         raise ValueError(f"--runs: no run in {text!r}")
     return tuple(dict.fromkeys(runs))
+
+
+def _parse_anneal(text: str) -> tuple[float, int]:
+    """``W0_K`` of a run name, checked by :class:`LearningSettings` (ValueError if not)."""
+    start, iterations = text.split("_")  # ValueError unless exactly two parts
+    settings = LearningSettings(anneal_start=float(start), anneal_iterations=int(iterations))
+    if settings.anneal_iterations < 1:
+        raise ValueError("K must be >= 1")
+    return settings.anneal_start, settings.anneal_iterations
 
 
 def report_markdown(summary: dict) -> str:
@@ -197,6 +224,8 @@ def report_markdown(summary: dict) -> str:
                 else f"B_h {run['sitting_share']:.0%} sitting")
         if run.get("seat_yaws", SEAT_YAWS[0]) != SEAT_YAWS[0]:
             base += ", sitters facing the seats' fronts"
+        if run.get("anneal"):
+            base += ", spreads annealed from {:g} over {} iterations".format(*run["anneal"])
         lines += [f"## {name}: psi_ho over the {run['density']}, {run['theta_step']} "
                   f"Theta step, {base}", "",
                   f"{run['num_rooms']} rooms, {run['num_objects']} objects, "
@@ -230,20 +259,23 @@ def report_markdown(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def learn(rooms: list[Scene], density: str, theta_step: str, sitting_share: float | None,
-          seat_yaws: str, iterations: int, sweeps: int | None,
+def learn(rooms: list[Scene], run: Run, iterations: int, sweeps: int | None,
           seed: int) -> tuple[LearnedAffordances, dict]:
     """One run and its summary."""
     start = time.perf_counter()
+    anneal = {} if run.anneal is None else {"anneal_start": run.anneal[0],
+                                            "anneal_iterations": run.anneal[1],
+                                            "anneal_form": "spreads"}
     learned = fit_affordances(rooms, num_iterations=iterations, sweeps_per_iteration=sweeps,
-                              seed=seed, affordance_density=density, theta_step=theta_step,
-                              sitting_share=sitting_share, seat_yaws=seat_yaws,
-                              progress=sys.stderr.isatty())
+                              seed=seed, affordance_density=run.density,
+                              theta_step=run.theta_step, sitting_share=run.sitting_share,
+                              seat_yaws=run.seat_yaws, progress=sys.stderr.isatty(), **anneal)
     seconds = time.perf_counter() - start
     table = class_table(learned, rooms)
     return learned, {
-        "density": density, "theta_step": theta_step, "sitting_share": sitting_share,
-        "seat_yaws": seat_yaws,
+        "density": run.density, "theta_step": run.theta_step,
+        "sitting_share": run.sitting_share, "seat_yaws": run.seat_yaws,
+        "anneal": None if run.anneal is None else list(run.anneal),
         "num_rooms": len(learned.chains), "num_objects": sum(learned.counts),
         "num_iterations": learned.num_iterations,
         "sweeps_per_iteration": learned.settings["sweeps_per_iteration"],
@@ -255,16 +287,14 @@ def learn(rooms: list[Scene], density: str, theta_step: str, sitting_share: floa
 
 
 def run(dataset: str, out: Path, quick: bool, seed: int, iterations: int | None,
-        sweeps: int | None, runs: tuple[tuple[str, str, float | None, str], ...] = RUNS) -> dict:
-    """Learn in each (density, Theta step, sitting share, seat yaws) run, write the files,
-    return the summary written to the JSON."""
+        sweeps: int | None, runs: tuple[Run, ...] = RUNS) -> dict:
+    """Learn in each run, write the files, return the summary written to the JSON."""
     rooms = load_rooms(dataset, quick, seed)
     iterations = (QUICK_ITERATIONS if quick else ITERATIONS) if iterations is None else iterations
     learned, summaries = {}, {}
-    for density, theta_step, share, seat_yaws in runs:
-        name = run_name(density, theta_step, share, seat_yaws)
-        learned[name], summaries[name] = learn(rooms, density, theta_step, share, seat_yaws,
-                                               iterations, sweeps, seed)
+    for one in runs:
+        name = run_name(one)
+        learned[name], summaries[name] = learn(rooms, one, iterations, sweeps, seed)
     summary = {"dataset": dataset, "quick": quick, "seed": seed, "fields": list(FIELDS),
                "runs": summaries}
     out.mkdir(parents=True, exist_ok=True)
@@ -300,10 +330,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--iterations", type=int, default=None,
                         help=f"default {ITERATIONS} ({QUICK_ITERATIONS} with --quick)")
     parser.add_argument("--sweeps", type=int, default=None, help="z/h sweeps per iteration")
-    parser.add_argument("--runs", default=",".join(run_name(*r) for r in RUNS),
-                        help="DENSITY[-STEP][@SHARE][+facing] (Theta step, default "
+    parser.add_argument("--runs", default=",".join(run_name(r) for r in RUNS),
+                        help="DENSITY[-STEP][@SHARE][+facing][~W0_K] (Theta step, default "
                              "sampled; B_h's sitting share, default uniform; sitters facing "
-                             "the seats' fronts, default any yaw), comma-separated "
+                             "the seats' fronts, default any yaw; the spreads annealed from "
+                             "W0 over K iterations, default none), comma-separated "
                              "(default: %(default)s)")
     args = parser.parse_args(argv)
     try:

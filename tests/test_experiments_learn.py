@@ -26,16 +26,18 @@ def test_quick_run_writes_complete_finite_results(dataset, tmp_path):
     summary = json.loads((out / "affordances.json").read_text())
     assert summary["dataset"] == dataset and summary["quick"] and summary["seed"] == 1
     assert list(summary["runs"]) == ["location", "features", "location-expected",
-                                     "location@0.8", "location@0.8+facing"]
+                                     "location@0.8", "location@0.8+facing", "location~0.3_40"]
     report = (out / "report.md").read_text()
     for label, run in summary["runs"].items():
-        body, _, seat_yaws = label.partition("+")
+        rest, _, anneal = label.partition("~")
+        anneal = [float(anneal.split("_")[0]), int(anneal.split("_")[1])] if anneal else None
+        body, _, seat_yaws = rest.partition("+")
         head, _, share = body.partition("@")
         density, step = head.partition("-")[0], head.partition("-")[2] or "sampled"
         share = float(share) if share else None
         seat_yaws = seat_yaws or "any"
         assert (run["density"], run["theta_step"], run["sitting_share"],
-                run["seat_yaws"]) == (density, step, share, seat_yaws)
+                run["seat_yaws"], run["anneal"]) == (density, step, share, seat_yaws, anneal)
         assert run["classes"]
         for name, row in run["classes"].items():
             for key in (*FIELDS, "median_distance", "num_objects", "sitting_fraction"):
@@ -52,19 +54,23 @@ def test_quick_run_writes_complete_finite_results(dataset, tmp_path):
         learned = LearnedAffordances.load(out / f"affordances_{label}.pt")
         assert learned.density == density and learned.settings["theta_step"] == step
         assert learned.sitting_share == share and learned.seat_yaws == seat_yaws
+        assert ([learned.settings["anneal_start"], learned.settings["anneal_iterations"]]
+                == (anneal or [1.0, 0]))
+        assert learned.settings["anneal_form"] == "spreads"
         assert learned.classes == list(run["classes"])
         assert learned.log_joint_trace == run["log_joint_trace"]
         base = "uniform B_h" if share is None else "B_h 80% sitting"
         base += ", sitters facing the seats' fronts" if seat_yaws == "facing" else ""
+        base += ", spreads annealed from 0.3 over 40 iterations" if anneal else ""
         assert f"## {label}: psi_ho over the {density}, {step} Theta step, {base}" in report
         assert all(c in report for c in learned.classes)
     assert "## Checks" in report
     assert ("| check | location | features | location-expected | location@0.8 | "
-            "location@0.8+facing |") in report
+            "location@0.8+facing | location~0.3_40 |") in report
     assert sorted(p.name for p in out.iterdir()) == [
         "affordances.json", "affordances_features.pt", "affordances_location-expected.pt",
         "affordances_location.pt", "affordances_location@0.8+facing.pt",
-        "affordances_location@0.8.pt", "report.md"]
+        "affordances_location@0.8.pt", "affordances_location~0.3_40.pt", "report.md"]
 
 
 def test_one_run_and_bad_names(tmp_path):
@@ -77,11 +83,14 @@ def test_one_run_and_bad_names(tmp_path):
     spec = importlib.util.spec_from_file_location("learn_affordances_script", SCRIPT)
     script = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(script)
-    assert script.parse_runs("location@0.8+facing,features-expected,location+front") == (
-        ("location", "sampled", 0.8, "facing"), ("features", "expected", None, "any"),
-        ("location", "sampled", None, "front"))
+    assert script.parse_runs("location@0.8+facing,features-expected,location+front,"
+                             "location-expected@0.5~0.2_7") == (
+        ("location", "sampled", 0.8, "facing", None), ("features", "expected", None, "any", None),
+        ("location", "sampled", None, "front", None),
+        ("location", "expected", 0.5, "any", (0.2, 7)))
     for bad_runs in ("volume", "location-mean", ",", "location@1", "location@half",
-                     "location+sideways", "location+any", "location+"):
+                     "location+sideways", "location+any", "location+", "location~0.3",
+                     "location~0_5", "location~0.3_0", "location~0.3_5_1", "location~a_b"):
         with pytest.raises(ValueError, match="--runs"):
             script.parse_runs(bad_runs)
     bad = subprocess.run([sys.executable, str(SCRIPT), "--dataset", "synthetic", "--out",
