@@ -528,11 +528,11 @@ def _iterate(chains: list[_Chain], sweeps: int, theta_step: str, background: boo
     ``tempering`` = (w, anneal form), then one pooled MAP Theta for all."""
     theta = chains[0].state.theta
     weight, form = tempering
+    starts = [chain.state for chain in chains]
     if weight != 1.0:
         tempered = (theta.tempered(weight) if form == "spreads"
                     else theta.with_weights([weight] * theta.num_types))
-    starts = [chain.state if weight == 1.0 else with_theta(chain.state, tempered)
-              for chain in chains]
+        starts = [with_theta(state, tempered) for state in starts]
     swept = [Chain(state, generator, SCENE_UPDATES).advance(sweeps) for state in starts]
     theta = _pooled_map(swept, theta, theta_step, background, kappa_max)
     return [_Chain(chain.scene_id, chain.object_ids, with_theta(state, theta))
