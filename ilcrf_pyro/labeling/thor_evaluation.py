@@ -24,7 +24,9 @@ Per fold (nothing from the test rooms' labels enters training):
 3. affordances are learned by :func:`~ilcrf_pyro.learning.fit_affordances` on
    ``room.training_scene()`` of the training rooms, for the classes that have a labeled
    segment in them, with the settings' B_h (``sitting_share``, ``seat_yaws``), which
-   Algorithm 1 then reads from the affordances;
+   Algorithm 1 then reads from the affordances, and their annealing of the learning
+   sweeps (``anneal_start``, ``anneal_iterations``: the spreads tempered,
+   :class:`~ilcrf_pyro.learning.LearningSettings`; default none);
 4. Algorithm 1 (:func:`affordance_features`) runs with that fold's affordances on the
    training rooms *and* the test rooms, label-free both times, so the labeler is trained
    on features produced exactly as at test time; ``affordance_estimator`` says whether a
@@ -96,6 +98,7 @@ from ilcrf_pyro.labeling.metrics import (
     summary,
 )
 from ilcrf_pyro.labeling.segments import RoomSegments, thor_label_classes, thor_label_dataset
+from ilcrf_pyro.learning import LearningSettings
 from ilcrf_pyro.scene import Scene
 
 #: Table 2's rows, in the order they are printed.
@@ -128,6 +131,8 @@ DEFAULTS: dict = {
     "num_yaws": 8,
     "sitting_share": None,    # B_h's mass on sitting humans (None: uniform over C)
     "seat_yaws": SEAT_YAWS[0],  # "any"; "facing" / "front": sitters face a seat's front
+    "anneal_start": 1.0,      # the learning sweeps' spreads tempered from w = anneal_start
+    "anneal_iterations": 0,   # ... to 1 over this many iterations (0: no annealing)
     # Algorithm 1 (affordance_features)
     "num_sweeps": 30,
     "burn_in": 10,
@@ -150,6 +155,8 @@ QUICK: dict = {
     "num_yaws": 4,
     "sitting_share": None,
     "seat_yaws": SEAT_YAWS[0],
+    "anneal_start": 1.0,
+    "anneal_iterations": 0,
     "num_sweeps": 4,
     "burn_in": 1,
     "feature_grid_step": 0.6,
@@ -219,6 +226,8 @@ def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int =
     knobs = {**DEFAULTS, **(settings or {})}
     check_share("sitting_share", knobs["sitting_share"], "thor_labeling_cv")
     check_choice("seat_yaws", knobs["seat_yaws"], SEAT_YAWS, "thor_labeling_cv")
+    LearningSettings(anneal_start=knobs["anneal_start"],
+                     anneal_iterations=knobs["anneal_iterations"])
     check_choice("affordance_estimator", knobs["affordance_estimator"], ESTIMATORS,
                  "thor_labeling_cv")
     start = time.perf_counter()
@@ -356,7 +365,10 @@ def _run_fold(train: list[RoomSegments], test: list[RoomSegments], classes: tupl
                                    grid_step=knobs["learn_grid_step"],
                                    num_yaws=knobs["num_yaws"], seed=fold_seed % (2 ** 31),
                                    sitting_share=knobs["sitting_share"],
-                                   seat_yaws=knobs["seat_yaws"], progress=progress)
+                                   seat_yaws=knobs["seat_yaws"],
+                                   anneal_start=knobs["anneal_start"],
+                                   anneal_iterations=knobs["anneal_iterations"],
+                                   progress=progress)
     _add(timings, "learning_s", tick)
 
     # Algorithm 1 on training and test rooms alike, label-free
