@@ -78,6 +78,7 @@ from ilcrf_pyro.human_recovery import (
 from ilcrf_pyro.humans import SEAT_YAWS
 from ilcrf_pyro.io import atomic_write_text
 from ilcrf_pyro.learning import ANNEAL_FORMS, LearningSettings, fit_affordances
+from ilcrf_pyro.learning import parse_anneal as parse_schedule
 
 #: Rooms, folds, learning settings and chain lengths of the full and the quick runs.
 FULL = {"rooms": 40, "folds": 4, "learning": LearningSettings(), "num_sweeps": 60,
@@ -191,20 +192,14 @@ def figure(shown: dict, results: dict, sitting_share: float | None = None,
 
 
 def parse_anneal(text: str | None) -> tuple[float, int]:
-    """``--anneal W0,K`` as ``(W0, K)``, checked by :class:`LearningSettings`;
+    """``--anneal W0,K`` as ``(W0, K)`` (:func:`~ilcrf_pyro.learning.parse_anneal`);
     :data:`NO_ANNEALING` for None."""
     if text is None:
         return NO_ANNEALING
-    parts = text.split(",")
     try:
-        if len(parts) != 2:
-            raise ValueError
-        start, iterations = float(parts[0]), int(parts[1])
-    except ValueError:
-        raise ValueError(f"--anneal: use W0,K (a weight and a number of iterations), got "
-                         f"{text!r}") from None
-    settings = LearningSettings(anneal_start=start, anneal_iterations=iterations)
-    return settings.anneal_start, settings.anneal_iterations
+        return parse_schedule(text)
+    except ValueError as error:
+        raise ValueError(f"--anneal: {error}") from None
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -62,7 +62,7 @@ from ilcrf_pyro.affordances import DENSITIES, FIELDS, SIGMA_MIN
 from ilcrf_pyro.data import load_thor, make_synthetic
 from ilcrf_pyro.humans import SEAT_YAWS, human_candidates
 from ilcrf_pyro.io import atomic_write_text
-from ilcrf_pyro.learning import THETA_STEPS, LearnedAffordances, LearningSettings, fit_affordances
+from ilcrf_pyro.learning import THETA_STEPS, LearnedAffordances, fit_affordances, parse_anneal
 from ilcrf_pyro.scene import Scene
 
 
@@ -208,12 +208,12 @@ def parse_runs(text: str) -> tuple[Run, ...]:
 
 
 def _parse_anneal(text: str) -> tuple[float, int]:
-    """``W0_K`` of a run name, checked by :class:`LearningSettings` (ValueError if not)."""
-    start, iterations = text.split("_")  # ValueError unless exactly two parts
-    settings = LearningSettings(anneal_start=float(start), anneal_iterations=int(iterations))
-    if settings.anneal_iterations < 1:
+    """``W0_K`` of a run name (:func:`~ilcrf_pyro.learning.parse_anneal`), K >= 1 (a run
+    named ``~`` anneals); ValueError if not."""
+    start, iterations = parse_anneal(text, "_")
+    if iterations < 1:
         raise ValueError("K must be >= 1")
-    return settings.anneal_start, settings.anneal_iterations
+    return start, iterations
 
 
 def report_markdown(summary: dict) -> str:

@@ -221,6 +221,26 @@ def anneal_weight(start: float, iterations: int, iteration: int) -> float:
     return start ** (1.0 - iteration / iterations)
 
 
+def parse_anneal(text: str, separator: str = ",") -> tuple[float, int]:
+    """An annealing schedule written ``W0<separator>K`` (e.g. ``"0.3,20"``) as
+    ``(anneal_start, anneal_iterations)``, checked by :class:`LearningSettings`.
+
+    Raises:
+        ValueError: not two parts, a part that is not a number (K: an integer), or a
+            value that :class:`LearningSettings` refuses (named).
+    """
+    parts = text.split(separator)
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        start, iterations = float(parts[0]), int(parts[1])
+    except ValueError:
+        raise ValueError(f"use W0{separator}K (a weight and a number of iterations), got "
+                         f"{text!r}") from None
+    settings = LearningSettings(anneal_start=start, anneal_iterations=iterations)
+    return settings.anneal_start, settings.anneal_iterations
+
+
 #: The forms of the pooled Theta update of :func:`fit_affordances`.
 THETA_STEPS = ("sampled", "expected", "held_out")
 

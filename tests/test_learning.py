@@ -34,6 +34,7 @@ from ilcrf_pyro.learning import (
     LearningSettings,
     background_step,
     fit_affordances,
+    parse_anneal,
 )
 from ilcrf_pyro.scene import Scene, SceneObject, Surface
 
@@ -348,6 +349,19 @@ def test_kappa_max_bounds_the_learned_concentrations(rooms, tmp_path):
         small_fit(rooms, num_iterations=1, kappa_max=0.0)
     with pytest.raises(ValueError, match="kappa_max must be a number"):
         LearningSettings(kappa_max=2e4)
+
+
+def test_an_anneal_schedule_is_read_from_text():
+    """W0<sep>K -> (W0, K), checked by LearningSettings; malformed text and bad values are
+    refused with the form or the setting named."""
+    assert parse_anneal("0.3,20") == (0.3, 20) and parse_anneal("0.5_2", "_") == (0.5, 2)
+    for bad in ("0.3", "0.3,20,1", "a,2", "0.3,2.5", "0.3_20"):
+        with pytest.raises(ValueError, match="use W0,K"):
+            parse_anneal(bad)
+    with pytest.raises(ValueError, match="anneal_start must be a number in"):
+        parse_anneal("0,2")
+    with pytest.raises(ValueError, match="anneal_iterations must be an integer >= 0"):
+        parse_anneal("0.5_-1", "_")
 
 
 def test_anneal_schedule_rises_geometrically_to_one():
