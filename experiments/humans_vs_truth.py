@@ -3,7 +3,8 @@ held-out synthetic rooms, under each psi_ho form.
 
     python experiments/humans_vs_truth.py --out DIR [--rooms 40] [--folds 4]
         [--densities location,features] [--sitting-share S] [--seat-yaws any|facing|front]
-        [--sharing S] [--anneal W0,K] [--anneal-form spreads|psi] [--seed S] [--quick]
+        [--learn-sitting-share] [--sharing S] [--anneal W0,K] [--anneal-form spreads|psi]
+        [--seed S] [--quick]
 
 The synthetic rooms are arranged by personas around imagined people
 (:func:`~ilcrf_pyro.data.synthetic.make_synthetic_rooms`: the occupants, and the occupant
@@ -21,7 +22,11 @@ occupants (the humans given: ``occupant_candidates``), and the Theta learned fro
 humans is compared with it (:func:`~ilcrf_pyro.human_recovery.theta_agreement`: the gaps
 in median distance, bearing mu_r and orientation mu_o per class). ``--sitting-share S``
 gives B_h mass S on the sitting configurations in learning and in the sampling
-(``ModelSpec.sitting_share``; default: uniform over the candidates); ``--seat-yaws
+(``ModelSpec.sitting_share``; default: uniform over the candidates);
+``--learn-sitting-share`` learns that share by EM from the training rooms' hidden humans,
+starting from ``--sitting-share`` (``[learning] learn_sitting_share``), and samples the
+held-out rooms under the learned share (each fold's in ``"learned_sitting_share"``);
+``--seat-yaws
 facing`` sits people on a seat facing its front (``front``: exactly along it), in
 learning and in the sampling (``ModelSpec.seat_yaws``; default ``any``). ``--sharing S``
 learns with class-aware sharing of humans of strength S and samples the held-out rooms'
@@ -36,7 +41,8 @@ Outputs (atomic): ``DIR/humans.json`` with ``{density: {"object_share", "occupan
 "human_precision", counts, "per_category": {category: {"object_share", "num_objects"}},
 "theta_vs_occupants": {"distance_m", "bearing_deg", "orientation_deg",
 "log10_kappa_r_ratio", "log10_kappa_o_ratio", "log10_sigma_d_ratio", "per_fold",
-"per_class"}}}`` (the gaps' and the spread ratios' means over the folds,
+"per_class"}, "learned_sitting_share": [per fold] or null}}`` (the gaps' and the spread
+ratios' means over the folds,
 :func:`~ilcrf_pyro.human_recovery.theta_agreement`),
 ``"settings"`` and ``"seconds"``; ``DIR/humans.png``, one held-out room per density: its
 furniture, its occupants (circles: standing, squares: sitting) and the sampled humans.
@@ -98,13 +104,14 @@ def run(args: argparse.Namespace) -> dict:
     learning = dataclasses.replace(config["learning"], seed=args.seed, sharing=args.sharing,
                                    anneal_start=args.anneal[0],
                                    anneal_iterations=args.anneal[1],
-                                   anneal_form=args.anneal_form)
+                                   anneal_form=args.anneal_form,
+                                   learn_sitting_share=args.learn_sitting_share)
     rooms = make_synthetic_rooms(num_rooms, seed=args.seed)
     parts = folds([room.scene for room in rooms], num_folds, args.seed)
     start = time.perf_counter()
     results, shown = {}, {}
     for density in args.densities:
-        recoveries, per_category, agreements = [], defaultdict(list), []
+        recoveries, per_category, agreements, shares = [], defaultdict(list), [], []
         for f, test_index in enumerate(parts):
             train_rooms = [room for i, room in enumerate(rooms) if i not in set(test_index)]
             train = [room.scene for room in train_rooms]
@@ -114,11 +121,13 @@ def run(args: argparse.Namespace) -> dict:
                                       seat_yaws=args.seat_yaws, progress=False)
             from_occupants = fit_affordances(
                 train, **{**dataclasses.asdict(learning), "sharing": 0.0,
-                          "anneal_start": 1.0, "anneal_iterations": 0},
+                          "anneal_start": 1.0, "anneal_iterations": 0,
+                "learn_sitting_share": False},
                 affordance_density=density,
                 human_sets={room.scene.id: occupant_candidates(room) for room in train_rooms},
                 progress=False)
             agreements.append(theta_agreement(learned, from_occupants))
+            shares.append(learned.sitting_share)
             for i in test_index:
                 room = rooms[i]
                 if not any(o.category in learned.classes for o in room.scene.objects):
@@ -134,7 +143,8 @@ def run(args: argparse.Namespace) -> dict:
         results[density] = {**recovery_summary(recoveries), "per_category": {
             name: {"object_share": float(np.mean(hits)), "num_objects": len(hits)}
             for name, hits in sorted(per_category.items())},
-            "theta_vs_occupants": pooled_agreement(agreements)}
+            "theta_vs_occupants": pooled_agreement(agreements),
+            "learned_sitting_share": shares if args.learn_sitting_share else None}
     summary = {**results, "seconds": round(time.perf_counter() - start, 1),
                "settings": {"rooms": num_rooms, "folds": num_folds, "seed": args.seed,
                             "quick": args.quick, "radius_m": RADIUS,
@@ -145,8 +155,7 @@ def run(args: argparse.Namespace) -> dict:
                             "densities": list(args.densities)}}
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out / "humans.json", json.dumps(summary, indent=2) + "\n")
-    plots.save_figure(figure(shown, results, args.sitting_share, args.seat_yaws,
-                             args.sharing, args.anneal, args.anneal_form),
+    plots.save_figure(figure(shown, results, settings_label(args)),
                       args.out / "humans.png")
     return summary
 
@@ -166,16 +175,20 @@ def pooled_agreement(agreements: list[dict]) -> dict:
                                  for key in keys} for name in classes}}
 
 
-def figure(shown: dict, results: dict, sitting_share: float | None = None,
-           seat_yaws: str = SEAT_YAWS[0], sharing: float = 0.0,
-           anneal: tuple[float, int] = NO_ANNEALING,
-           anneal_form: str = LearningSettings.anneal_form):
-    """One held-out room per density: furniture, occupants and the sampled humans."""
-    base = "" if sitting_share is None else f", B_h {sitting_share:.0%} sitting"
-    base += "" if seat_yaws == SEAT_YAWS[0] else f", seats {seat_yaws}"
-    base += f", sharing {sharing:g}" if sharing else ""
-    base += (f", {anneal_form} annealed from {anneal[0]:g} over {anneal[1]}" if anneal[1]
-             else "")
+def settings_label(args: argparse.Namespace) -> str:
+    """What the run changes from the defaults, for the figure's titles ("" for none)."""
+    base = "" if args.sitting_share is None else f", B_h {args.sitting_share:.0%} sitting"
+    base += ", B_h's sitting share learned" if args.learn_sitting_share else ""
+    base += "" if args.seat_yaws == SEAT_YAWS[0] else f", seats {args.seat_yaws}"
+    base += f", sharing {args.sharing:g}" if args.sharing else ""
+    start, iterations = args.anneal
+    return base + (f", {args.anneal_form} annealed from {start:g} over {iterations}"
+                   if iterations else "")
+
+
+def figure(shown: dict, results: dict, base: str = ""):
+    """One held-out room per density: furniture, occupants and the sampled humans
+    (``base``: :func:`settings_label`)."""
     fig, axes = plt.subplots(1, len(shown), figsize=(6.5 * len(shown), 6.5), squeeze=False)
     for ax, (density, (room, samples)) in zip(axes[0], shown.items(), strict=True):
         humans = np.concatenate(samples.occupied)
@@ -211,6 +224,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="psi_ho forms, comma-separated (default: %(default)s)")
     parser.add_argument("--sitting-share", type=float, default=None,
                         help="B_h's mass on sitting humans, in (0, 1) (default: uniform)")
+    parser.add_argument("--learn-sitting-share", action="store_true",
+                        help="learn B_h's sitting share by EM, from --sitting-share")
     parser.add_argument("--seat-yaws", choices=SEAT_YAWS, default=SEAT_YAWS[0],
                         help="the sitters' yaws: every yaw, or facing the seat's front "
                              "(default: %(default)s)")
@@ -248,7 +263,10 @@ def main(argv: list[str] | None = None) -> int:
                       f"x{10 ** gaps['log10_sigma_d_ratio']:.2f} (geometric means)")
         print(f"{density:9s} object share {row['object_share']:.3f} ({row['num_objects']} "
               f"objects), occupant share {row['occupant_share']:.3f} ({row['num_occupants']} "
-              f"occupants), human precision {row['human_precision']:.3f}; {theta}")
+              f"occupants), human precision {row['human_precision']:.3f}; {theta}"
+              + ("" if row["learned_sitting_share"] is None else
+                 "; learned sitting share " + ", ".join(
+                     f"{share:.3f}" for share in row["learned_sitting_share"])))
     print(f"wrote {args.out / 'humans.json'} and {args.out / 'humans.png'} "
           f"({summary['seconds']} s)", file=sys.stderr)
     return 0

@@ -15,15 +15,17 @@ step of Eq. 16 from each object's sampled human, or ``DENSITY-expected`` with th
 step (each object's features weighted by its human's posterior over the candidates,
 ``LearningSettings.theta_step``); a suffix ``@S`` gives B_h mass S on the sitting
 configurations (``ModelSpec.sitting_share``; without it B_h is uniform over the
-candidates, where a room's seats are a few percent), and a last ``+facing`` seats people
+candidates, where a room's seats are a few percent; ``@learned``: the share learned by EM
+from uniform, ``LearningSettings.learn_sitting_share``), and a last ``+facing`` seats people
 facing a seat's front (``+front``: exactly along it; ``ModelSpec.seat_yaws``; without
 it a seat takes every yaw); a suffix ``~W0_K`` anneals the learning sweeps from w_0 = W0 to
 1 over K iterations, tempering Theta's spreads (``LearningSettings.anneal_start``,
 ``anneal_iterations``, ``anneal_form = "spreads"``; K beyond the iterations keeps them
 tempered to the end). Default: the six runs above. It writes, atomically:
 
-* ``DIR/affordances.json``: per run (its ``density``, ``theta_step``, ``sitting_share``,
-  ``seat_yaws`` and ``anneal``, ``[W0, K]`` or null), per class the
+* ``DIR/affordances.json``: per run (its ``density``, ``theta_step``, ``sitting_share``
+  (the learned one where it is learned, with ``learn_sitting_share`` and the
+  ``sitting_share_trace``), ``seat_yaws`` and ``anneal``, ``[W0, K]`` or null), per class the
   constrained Theta (mu_d, sigma_d, mu_r, kappa_r, mu_o, kappa_o, mu_v, sigma_v), the
   median distance exp(mu_d), the number of training objects, the share of its objects
   whose sampled human sits, and the mean height of its objects and of their humans'
@@ -74,6 +76,7 @@ class Run(NamedTuple):
     sitting_share: float | None = None
     seat_yaws: str = SEAT_YAWS[0]
     anneal: tuple[float, int] | None = None  # (W0, K) of the spreads' annealing
+    learn_sitting_share: bool = False  # B_h's sitting share learned (from uniform)
 
 
 #: Rooms and iterations of the full and the quick runs.
@@ -170,16 +173,18 @@ def plausibility(table: dict[str, dict]) -> dict[str, dict]:
 
 def run_name(run: Run) -> str:
     """A run's name: the density, with ``-<step>`` unless the step is Eq. 16's sampled one,
-    ``@<share>`` where B_h has a sitting share, ``+<seat yaws>`` unless seats take every
-    yaw and ``~<W0>_<K>`` where the sweeps are annealed."""
+    ``@<share>`` where B_h has a sitting share (``@learned`` where it is learned),
+    ``+<seat yaws>`` unless seats take every yaw and ``~<W0>_<K>`` where the sweeps are
+    annealed."""
     name = run.density if run.theta_step == "sampled" else f"{run.density}-{run.theta_step}"
     name = name if run.sitting_share is None else f"{name}@{run.sitting_share:g}"
+    name = f"{name}@learned" if run.learn_sitting_share else name
     name = name if run.seat_yaws == SEAT_YAWS[0] else f"{name}+{run.seat_yaws}"
     return name if run.anneal is None else f"{name}~{run.anneal[0]:g}_{run.anneal[1]}"
 
 
 def parse_runs(text: str) -> tuple[Run, ...]:
-    """``--runs``: comma-separated ``DENSITY[-STEP][@SHARE][+facing|+front][~W0_K]``."""
+    """``--runs``: comma-separated ``DENSITY[-STEP][@SHARE|@learned][+facing|+front][~W0_K]``."""
     runs = []
     for name in (part.strip() for part in text.split(",")):
         if not name:
@@ -188,8 +193,9 @@ def parse_runs(text: str) -> tuple[Run, ...]:
         body, plus, seat_yaws = rest.partition("+")
         head, at, share_text = body.partition("@")
         density, _, step = head.partition("-")
+        learn_share = share_text == "learned"
         try:
-            share = float(share_text) if at else None
+            share = float(share_text) if at and not learn_share else None
             anneal = _parse_anneal(anneal_text) if tilde else None
             readable = True
         except ValueError:
@@ -199,9 +205,10 @@ def parse_runs(text: str) -> tuple[Run, ...]:
                 or (plus and seat_yaws not in SEAT_YAWS[1:]):
             raise ValueError(f"--runs: {name!r} is not DENSITY[-STEP][@SHARE][+SEATS][~W0_K] "
                              f"with DENSITY in {DENSITIES}, STEP in {THETA_STEPS}, SHARE in "
-                             f"(0, 1), SEATS in {SEAT_YAWS[1:]}, W0 in (0, 1] and K >= 1")
+                             f"(0, 1) or 'learned', SEATS in {SEAT_YAWS[1:]}, W0 in (0, 1] and "
+                             "K >= 1")
         runs.append(Run(density, step or "sampled", share, seat_yaws if plus else SEAT_YAWS[0],
-                        anneal))
+                        anneal, learn_share))
     if not runs:
         raise ValueError(f"--runs: no run in {text!r}")
     return tuple(dict.fromkeys(runs))
@@ -222,6 +229,8 @@ def report_markdown(summary: dict) -> str:
     for name, run in summary["runs"].items():
         base = ("uniform B_h" if run.get("sitting_share") is None
                 else f"B_h {run['sitting_share']:.0%} sitting")
+        if run.get("learn_sitting_share"):
+            base = f"B_h's sitting share learned from uniform ({run['sitting_share']:.0%} last)"
         if run.get("seat_yaws", SEAT_YAWS[0]) != SEAT_YAWS[0]:
             base += ", sitters facing the seats' fronts"
         if run.get("anneal"):
@@ -269,12 +278,16 @@ def learn(rooms: list[Scene], run: Run, iterations: int, sweeps: int | None,
     learned = fit_affordances(rooms, num_iterations=iterations, sweeps_per_iteration=sweeps,
                               seed=seed, affordance_density=run.density,
                               theta_step=run.theta_step, sitting_share=run.sitting_share,
-                              seat_yaws=run.seat_yaws, progress=sys.stderr.isatty(), **anneal)
+                              seat_yaws=run.seat_yaws,
+                              learn_sitting_share=run.learn_sitting_share,
+                              progress=sys.stderr.isatty(), **anneal)
     seconds = time.perf_counter() - start
     table = class_table(learned, rooms)
     return learned, {
         "density": run.density, "theta_step": run.theta_step,
-        "sitting_share": run.sitting_share, "seat_yaws": run.seat_yaws,
+        "sitting_share": learned.sitting_share, "seat_yaws": run.seat_yaws,
+        "learn_sitting_share": run.learn_sitting_share,
+        "sitting_share_trace": learned.sitting_share_trace,
         "anneal": None if run.anneal is None else list(run.anneal),
         "num_rooms": len(learned.chains), "num_objects": sum(learned.counts),
         "num_iterations": learned.num_iterations,
@@ -332,7 +345,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sweeps", type=int, default=None, help="z/h sweeps per iteration")
     parser.add_argument("--runs", default=",".join(run_name(r) for r in RUNS),
                         help="DENSITY[-STEP][@SHARE][+facing][~W0_K] (Theta step, default "
-                             "sampled; B_h's sitting share, default uniform; sitters facing "
+                             "sampled; B_h's sitting share, default uniform, 'learned': "
+                             "learned by EM; sitters facing "
                              "the seats' fronts, default any yaw; the spreads annealed from "
                              "W0 over K iterations, default none), comma-separated "
                              "(default: %(default)s)")

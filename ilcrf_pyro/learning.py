@@ -32,6 +32,14 @@ iteration starts by estimating the affinity A from the chains' current assignmen
 carry the pairwise factor under that A; the result keeps the estimate from the final
 chains (:attr:`LearnedAffordances.sharing`).
 
+With ``learn_sitting_share`` B_h's mass s on the sitting configurations is learned too:
+the humans of the DP are draws from B_h (each occupied human's configuration, one per
+table), so given the chains s has the posterior Beta(2 + sitting, 2 + standing) under a
+Beta(2, 2) prior, pooled over the lattices of all scenes; after every iteration s
+becomes its mode, (sitting + 1) / (humans + 2) (:func:`learned_sitting_share`), and the
+next iteration's chains sample under it (sets of ``human_sets`` keep their own B_h and
+are not counted). The result keeps the last s for the test chains.
+
 The settings of a run are a :class:`LearningSettings` (the ``[learning]`` table of a
 ``models/`` file) plus the human prior (:mod:`ilcrf_pyro.human_priors`), B_psi, the
 classes and the dtype.
@@ -96,6 +104,7 @@ from ilcrf_pyro.affordances import (
     check_kappa_max,
 )
 from ilcrf_pyro.checks import (
+    check_bool,
     check_choice,
     check_device,
     check_in_interval,
@@ -174,6 +183,14 @@ class LearningSettings:
             the Jacobian's 1/d^2 too: B_h's floor candidates, which outnumber the near ones
             as the area element grows, then pull the humans away from their objects (the
             README's annealing paragraphs).
+        learn_sitting_share: learn B_h's mass on the sitting configurations (module
+            docstring): after every iteration the share s of each lattice becomes the MAP
+            of s under a Beta(2, 2) prior given the occupied humans of all chains,
+            (sitting + 1) / (humans + 2) (:func:`learned_sitting_share`), and the next
+            iteration's chains sample under it; the last one is kept
+            (:attr:`LearnedAffordances.sitting_share`) for the test chains. The run's
+            ``sitting_share`` is where s starts (None: uniform over C for the first
+            iteration). Uniform over C, the seats hold a few percent of B_h.
     """
 
     num_iterations: int = 10
@@ -190,6 +207,7 @@ class LearningSettings:
     anneal_start: float = 1.0
     anneal_iterations: int = 0
     anneal_form: str = "spreads"
+    learn_sitting_share: bool = False
 
     def __post_init__(self) -> None:
         check_int("num_iterations", self.num_iterations, 0)
@@ -199,8 +217,8 @@ class LearningSettings:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):
             raise ValueError(f"seed must be an integer, got {self.seed!r}")
         check_choice("theta_step", self.theta_step, THETA_STEPS)
-        if not isinstance(self.background, bool):
-            raise ValueError(f"background must be true or false, got {self.background!r}")
+        for key in ("background", "learn_sitting_share"):
+            check_bool(key, getattr(self, key))
         object.__setattr__(self, "kappa_max", check_kappa_max(self.kappa_max))
         object.__setattr__(self, "sharing", check_nonnegative("sharing", self.sharing))
         object.__setattr__(self, "anneal_start",
@@ -284,6 +302,10 @@ class LearnedAffordances:
         sharing: ``(M, M)`` float64 affinity A of class-aware sharing (rows and columns
             as ``classes``) from the last iteration's chains, or None (``sharing`` 0, and
             files saved before it was a setting).
+        sitting_share_trace: per iteration, B_h's learned mass on the sitting
+            configurations after it (``learn_sitting_share``; empty otherwise, in files
+            saved before it was a setting, and where every scene has a set of
+            ``human_sets``).
         chains: per trained scene, ``{"scene_id", "object_ids", "z" (N,), "h" (N,),
             "sitting" (N,) bool}``: the final chain state (z, h as in
             :class:`~ilcrf_pyro.inference.problem.GibbsState`) and whether each object's
@@ -302,6 +324,7 @@ class LearnedAffordances:
     theta_trace: list[Tensor] = field(default_factory=list)
     humans_trace: list[dict[str, Tensor]] = field(default_factory=list)
     sharing: Tensor | None = None
+    sitting_share_trace: list[float] = field(default_factory=list)
 
     def object_tensors(self, objects: Sequence[SceneObject],
                        device: torch.device | str | None = None) -> tuple[Tensor, Tensor, Tensor]:
@@ -323,9 +346,20 @@ class LearnedAffordances:
 
     @property
     def sitting_share(self) -> float | None:
-        """B_h's mass on sitting humans in the training chains (None: uniform over C, as
-        in files written before it was a setting)."""
+        """B_h's mass on sitting humans in the last training chains, and so in the test
+        chains: the last learned one (``learn_sitting_share``), else the run's setting
+        (None: uniform over C, as in files written before it was a setting)."""
+        if self.sitting_share_trace:
+            return self.sitting_share_trace[-1]
         return self.settings.get("sitting_share")
+
+    @property
+    def lattice_options(self) -> dict:
+        """The run's B_h and seat yaws as it was asked for (``sitting_share`` where a
+        learned share started, :attr:`candidate_options` otherwise), to compare with a
+        model's specification."""
+        return {"sitting_share": self.settings.get("sitting_share"),
+                "seat_yaws": self.seat_yaws}
 
     @property
     def seat_yaws(self) -> str:
@@ -365,6 +399,7 @@ class LearnedAffordances:
             "humans_trace": [{scene: index.cpu() for scene, index in humans.items()}
                              for humans in self.humans_trace],
             "sharing": None if self.sharing is None else self.sharing.cpu(),
+            "sitting_share_trace": list(self.sitting_share_trace),
         }
 
     def save(self, path: str | os.PathLike) -> Path:
@@ -408,7 +443,9 @@ class LearnedAffordances:
                        chains=list(data["chains"]), generator_state=data["generator_state"],
                        theta_trace=list(data.get("theta_trace", [])),
                        humans_trace=[dict(h) for h in data.get("humans_trace", [])],
-                       sharing=data.get("sharing"))
+                       sharing=data.get("sharing"),
+                       sitting_share_trace=[float(share) for share in
+                                            data.get("sitting_share_trace", [])])
         except (KeyError, TypeError, ValueError) as error:
             raise ValueError(f"{source}: corrupt learned affordances "
                              f"({type(error).__name__}: {error})") from error
@@ -430,7 +467,8 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
                     theta_step: str | None = None, background: bool | None = None,
                     kappa_max: float | None = None, sharing: float | None = None,
                     anneal_start: float | None = None, anneal_iterations: int | None = None,
-                    anneal_form: str | None = None, humans: HumanPrior | None = None,
+                    anneal_form: str | None = None, learn_sitting_share: bool | None = None,
+                    humans: HumanPrior | None = None,
                     prior: AffordancePrior | None = None,
                     affordance_density: str | None = None,
                     sitting_share: float | None = None,
@@ -448,7 +486,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
             (``category``, ``position``, ``yaw``) are read.
         num_iterations, sweeps_per_iteration, grid_step, num_yaws, num_aux, seed,
             min_count, theta_step, background, kappa_max, sharing, anneal_start,
-            anneal_iterations, anneal_form: the
+            anneal_iterations, anneal_form, learn_sitting_share: the
             :class:`LearningSettings` (None: its default, or with ``resume`` the saved
             run's); ``num_iterations`` are the iterations to run now.
         humans: the human prior of each scene (:mod:`ilcrf_pyro.human_priors`; default
@@ -459,8 +497,9 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
         affordance_density: the form of psi_ho in the chains (default ``"location"``, a
             density over the object's relative location; ``"features"``: the ablation).
         sitting_share: B_h's mass on the sitting configurations of each scene's lattice
-            (:class:`~ilcrf_pyro.humans.HumanCandidates`); None: uniform over C. The sets
-            of ``human_sets`` keep their own B_h.
+            (:class:`~ilcrf_pyro.humans.HumanCandidates`); None: uniform over C. With
+            ``learn_sitting_share``, where the learned share starts. The sets of
+            ``human_sets`` keep their own B_h.
         seat_yaws: the yaws of the lattice's sitting configurations
             (:data:`~ilcrf_pyro.humans.SEAT_YAWS`; default ``"any"``; ``"facing"``: a
             seat that knows its front is sat on facing it; ``"front"``: exactly along
@@ -498,6 +537,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
                                    else check_int("anneal_iterations", anneal_iterations, 0)),
              "anneal_form": (None if anneal_form is None
                              else check_choice("anneal_form", anneal_form, ANNEAL_FORMS)),
+             "learn_sitting_share": learn_sitting_share,
              "dtype": None if dtype is None else _dtype_name(dtype),
              **({} if humans is None else _humans_settings(humans)),
              "affordance_density": (None if affordance_density is None
@@ -519,6 +559,8 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
     num_humans = [] if resume is None else list(resume.num_humans_trace)
     thetas = [] if resume is None else list(resume.theta_trace)
     humans = [] if resume is None else list(resume.humans_trace)
+    shares = [] if resume is None else list(resume.sitting_share_trace)
+    lattices = [chain.scene_id not in (human_sets or {}) for chain in chains]
     bar = tqdm(range(num_iterations), desc="learning affordances", disable=not progress)
     for _ in bar:
         weight = anneal_weight(settings["anneal_start"], settings["anneal_iterations"],
@@ -527,6 +569,11 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
         chains = _iterate(chains, settings["sweeps_per_iteration"], settings["theta_step"],
                           settings["background"], settings["kappa_max"],
                           (weight, settings["anneal_form"]), generator)
+        if settings["learn_sitting_share"] and any(lattices):
+            shares.append(learned_sitting_share(
+                [chain.state for chain, lattice in zip(chains, lattices, strict=True)
+                 if lattice]))
+            chains = _with_sitting_share(chains, lattices, shares[-1])
         log_joints.append(sum(float(log_joint(chain.state)) for chain in chains))
         num_humans.append(sum(chain.state.num_humans for chain in chains))
         thetas.append(chains[0].state.theta.unconstrained.detach().to("cpu").clone())
@@ -538,7 +585,7 @@ def fit_affordances(scenes: Sequence[Scene], *, num_iterations: int | None = Non
         settings=settings, log_joint_trace=log_joints, num_humans_trace=num_humans,
         chains=[_chain_record(chain) for chain in chains],
         generator_state=generator.get_state(), theta_trace=thetas, humans_trace=humans,
-        sharing=_sharing_estimate(chains, settings["sharing"]))
+        sharing=_sharing_estimate(chains, settings["sharing"]), sitting_share_trace=shares)
 
 
 def _iterate(chains: list[_Chain], sweeps: int, theta_step: str, background: bool,
@@ -557,6 +604,30 @@ def _iterate(chains: list[_Chain], sweeps: int, theta_step: str, background: boo
     theta = _pooled_map(swept, theta, theta_step, background, kappa_max)
     return [_Chain(chain.scene_id, chain.object_ids, with_theta(state, theta))
             for chain, state in zip(chains, swept, strict=True)]
+
+
+def learned_sitting_share(states: Sequence[GibbsState]) -> float:
+    """The M-step of B_h's sitting share (``learn_sitting_share``): the mode of its
+    Beta(2 + sitting, 2 + standing) posterior, (sitting + 1) / (humans + 2), over the
+    occupied humans of ``states`` (each human counted once, however many objects it
+    uses)."""
+    sitting = humans = 0
+    for state in states:
+        occupied = torch.unique(state.z)
+        sitting += int(state.problem.candidates.is_sitting[state.h[occupied]].sum())
+        humans += occupied.numel()
+    return (sitting + 1) / (humans + 2)
+
+
+def _with_sitting_share(chains: list[_Chain], lattices: list[bool],
+                        share: float) -> list[_Chain]:
+    """The chains with B_h's sitting share ``share`` on the lattices (where ``lattices``
+    is true; the others keep their sets' own B_h)."""
+    return [_Chain(chain.scene_id, chain.object_ids, chain.state.replace(
+        problem=dataclasses.replace(chain.state.problem,
+                                    candidates=chain.state.problem.candidates
+                                    .with_sitting_share(share))))
+        if lattice else chain for chain, lattice in zip(chains, lattices, strict=True)]
 
 
 def _sharing_estimate(chains: list[_Chain], strength: float) -> Tensor | None:
@@ -672,7 +743,9 @@ def _start(scenes: list[Scene], settings: dict, device: torch.device,
         candidates = (human_sets[scene.id].to(device, dtype) if scene.id in human_sets else
                       human_candidates(scene, settings["grid_step"], settings["num_yaws"],
                                        device=device, dtype=dtype,
-                                       sitting_share=settings["sitting_share"],
+                                       sitting_share=(settings["sitting_share"]
+                                                      if resume is None
+                                                      else resume.sitting_share),
                                        seat_yaws=settings["seat_yaws"]))
         problem = GibbsProblem(
             candidates,
@@ -780,14 +853,15 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
         settings.update({key: value for key, value in given.items() if value is not None})
     else:
         # runs saved before the human prior, the density, the Theta step, B_h's sitting
-        # share, the seats' yaws and the annealing's form were settings had the DP, the
-        # density over the features, the sampled step, a uniform B_h, every yaw on every
-        # seat and psi_ho^w
+        # share, the seats' yaws, the annealing's form and the learned share were
+        # settings had the DP, the density over the features, the sampled step, a
+        # uniform B_h, every yaw on every seat, psi_ho^w and a fixed B_h
         settings = {**_humans_settings(DirichletProcess()),
                     "affordance_density": LEGACY_DENSITY, "theta_step": "sampled",
                     "background": False, "sitting_share": None, "seat_yaws": SEAT_YAWS[0],
                     "kappa_max": KAPPA_MAX, "sharing": 0.0, "anneal_start": 1.0,
-                    "anneal_iterations": 0, "anneal_form": "psi", **resume.settings}
+                    "anneal_iterations": 0, "anneal_form": "psi",
+                    "learn_sitting_share": False, **resume.settings}
         for key, value in given.items():
             if value is not None and value != settings.get(key):
                 raise ValueError(f"resume: {key}={value!r} differs from the saved run's "
@@ -803,7 +877,8 @@ def _resolve_settings(given: dict, resume: LearnedAffordances | None) -> dict:
 _SETTINGS_ORDER = ("sweeps_per_iteration", "grid_step", "num_yaws", "alpha_h", "num_aux", "seed",
                    "min_count", "dtype", "human_prior", "num_humans", "affordance_density",
                    "theta_step", "background", "sitting_share", "seat_yaws", "kappa_max",
-                   "sharing", "anneal_start", "anneal_iterations", "anneal_form")
+                   "sharing", "anneal_start", "anneal_iterations", "anneal_form",
+                   "learn_sitting_share")
 #: The form of psi_ho of runs saved before it was a setting.
 LEGACY_DENSITY = "features"
 
@@ -872,7 +947,8 @@ class AffordanceLearner(BaseEstimator):
                  theta_step: str | None = None, background: bool | None = None,
                  kappa_max: float | None = None, sharing: float | None = None,
                  anneal_start: float | None = None, anneal_iterations: int | None = None,
-                 anneal_form: str | None = None, humans: HumanPrior | None = None,
+                 anneal_form: str | None = None, learn_sitting_share: bool | None = None,
+                 humans: HumanPrior | None = None,
                  prior: AffordancePrior | None = None, affordance_density: str | None = None,
                  sitting_share: float | None = None, seat_yaws: str | None = None,
                  classes: Sequence[str] | None = None,
@@ -893,6 +969,7 @@ class AffordanceLearner(BaseEstimator):
         self.anneal_start = anneal_start
         self.anneal_iterations = anneal_iterations
         self.anneal_form = anneal_form
+        self.learn_sitting_share = learn_sitting_share
         self.humans = humans
         self.prior = prior
         self.affordance_density = affordance_density

@@ -38,7 +38,8 @@ A ``models/`` file names settings of the one ILCRF (no model code lives in it)::
     num_iterations = 10             # grid_step, num_yaws, num_aux, seed, min_count,
                                     # theta_step ("sampled" | "expected": EM over h),
                                     # anneal_start, anneal_iterations, anneal_form
-                                    # ("spreads" | "psi": what the annealed sweeps temper)
+                                    # ("spreads" | "psi": what the annealed sweeps temper),
+                                    # learn_sitting_share (B_h's share on seats by EM)
 
     [arrangement]                   # ArrangementSettings: num_sweeps, burn_in, grid_step,
     num_sweeps = 40                 # num_yaws, human_grid_step, human_yaws, mode_radius,

@@ -305,6 +305,25 @@ def test_sitting_share_reaches_learning_and_the_arrangement_chain(living_room, t
         model.spec.with_arrangement(sitting_share=0.5)
 
 
+def test_a_learned_sitting_share_reaches_the_arrangement_chain(living_room, tmp_path):
+    """[learning] learn_sitting_share: the model keeps its specification's share (where
+    learning started; the check of a model's parts compares that) and its test chains
+    sample under the share that learning ended with, also after a save and load."""
+    spec = ModelSpec("ilcrf_h", object_context=False,
+                     learning=LearningSettings(num_iterations=2, grid_step=0.4,
+                                               learn_sitting_share=True))
+    model = spec.fit(make_synthetic(20, seed=0))
+    learned = model.affordances.sitting_share
+    assert learned == model.affordances.sitting_share_trace[-1] and 0.1 < learned < 1.0
+    path = tmp_path / "m.pt"
+    model.save(path)
+    for fitted in (model, FittedModel.load(path)):
+        result = fitted.arrange(living_room, ["laptop"], num_sweeps=6, burn_in=2)
+        assert result.human_candidates.sitting_share == learned
+    with pytest.raises(ValueError, match=r"learned with sitting_share = None"):
+        FittedModel(spec.with_settings(sitting_share=0.5), model.support, model.affordances)
+
+
 def test_seat_yaws_reach_learning_and_the_arrangement_chain(living_room, tmp_path):
     """seat_yaws is one model setting, like the sitting share: the learned affordances,
     the model file and the test-time candidate set carry it."""

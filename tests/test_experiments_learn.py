@@ -84,11 +84,16 @@ def test_one_run_and_bad_names(tmp_path):
     script = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(script)
     assert script.parse_runs("location@0.8+facing,features-expected,location+front,"
-                             "location-expected@0.5~0.2_7") == (
-        ("location", "sampled", 0.8, "facing", None), ("features", "expected", None, "any", None),
-        ("location", "sampled", None, "front", None),
-        ("location", "expected", 0.5, "any", (0.2, 7)))
+                             "location-expected@0.5~0.2_7,location@learned+facing") == (
+        ("location", "sampled", 0.8, "facing", None, False),
+        ("features", "expected", None, "any", None, False),
+        ("location", "sampled", None, "front", None, False),
+        ("location", "expected", 0.5, "any", (0.2, 7), False),
+        ("location", "sampled", None, "facing", None, True))
+    assert script.run_name(script.parse_runs("location@learned~0.3_40")[0]) == \
+        "location@learned~0.3_40"
     for bad_runs in ("volume", "location-mean", ",", "location@1", "location@half",
+                     "location@learned@0.5",
                      "location+sideways", "location+any", "location+", "location~0.3",
                      "location~0_5", "location~0.3_0", "location~0.3_5_1", "location~a_b"):
         with pytest.raises(ValueError, match="--runs"):

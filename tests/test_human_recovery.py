@@ -141,7 +141,7 @@ def test_sample_humans_shapes_determinism_and_errors(rooms, learned):
 def test_quick_script_writes_both_densities(tmp_path):
     done = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--out", str(tmp_path),
                            "--sitting-share", "0.8", "--seat-yaws", "facing", "--sharing", "1.5",
-                           "--anneal", "0.2,2"],
+                           "--anneal", "0.2,2", "--learn-sitting-share"],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     result = json.loads((tmp_path / "humans.json").read_text())
@@ -153,6 +153,8 @@ def test_quick_script_writes_both_densities(tmp_path):
         assert sum(c["num_objects"] for c in row["per_category"].values()) == row["num_objects"]
         gaps = row["theta_vs_occupants"]
         assert len(gaps["per_fold"]) == 2 and gaps["per_class"]
+        shares = row["learned_sitting_share"]
+        assert len(shares) == 2 and all(0.0 < share < 1.0 for share in shares)
         for key in ("distance_m", "bearing_deg", "orientation_deg"):
             assert gaps[key] == pytest.approx(np.mean([f[key] for f in gaps["per_fold"]]))
             assert 0.0 <= gaps[key] <= (180.0 if key != "distance_m" else 10.0)
@@ -160,6 +162,7 @@ def test_quick_script_writes_both_densities(tmp_path):
     assert result["settings"]["sitting_share"] == 0.8
     assert result["settings"]["seat_yaws"] == "facing"
     assert result["settings"]["learning"]["sharing"] == 1.5
+    assert result["settings"]["learning"]["learn_sitting_share"]
     assert (result["settings"]["learning"]["anneal_start"],
             result["settings"]["learning"]["anneal_iterations"]) == (0.2, 2)
     assert (tmp_path / "humans.png").stat().st_size > 20_000

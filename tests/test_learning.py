@@ -25,7 +25,7 @@ from ilcrf_pyro.data import make_synthetic
 from ilcrf_pyro.geometry import box_footprint
 from ilcrf_pyro.human_priors import DirichletProcess
 from ilcrf_pyro.humans import SEAT_YAW_TOLERANCE, SITTING, STANDING, human_candidates
-from ilcrf_pyro.inference import map_theta
+from ilcrf_pyro.inference import GibbsProblem, init_state, map_theta
 from ilcrf_pyro.learning import (
     ANNEAL_FORMS,
     BACKGROUND_START,
@@ -34,6 +34,7 @@ from ilcrf_pyro.learning import (
     LearningSettings,
     background_step,
     fit_affordances,
+    learned_sitting_share,
     parse_anneal,
 )
 from ilcrf_pyro.scene import Scene, SceneObject, Surface
@@ -286,7 +287,8 @@ def same(a: LearnedAffordances, b: LearnedAffordances) -> bool:
                        for x, y in zip(a.chains, b.chains, strict=True))
     return (torch.equal(a.theta.unconstrained, b.theta.unconstrained) and chains_equal
             and a.log_joint_trace == b.log_joint_trace
-            and a.num_humans_trace == b.num_humans_trace and a.classes == b.classes)
+            and a.num_humans_trace == b.num_humans_trace and a.classes == b.classes
+            and a.sitting_share_trace == b.sitting_share_trace)
 
 
 @pytest.mark.parametrize("theta_step", ["sampled", "expected", "held_out"])
@@ -332,6 +334,77 @@ def test_sitting_share_is_a_setting_of_the_run(rooms, tmp_path):
     assert loaded.sitting_share == 0.9
     with pytest.raises(ValueError, match="sitting_share must be None or a number in"):
         small_fit(rooms, num_iterations=1, sitting_share=1)
+
+
+def test_the_learned_sitting_share_is_the_beta_mode_over_the_occupied_humans(rooms):
+    """The M-step of B_h's sitting share: (sitting + 1) / (humans + 2) over the occupied
+    humans of all states, each human once however many objects it uses; empty slots and
+    B_h's current share do not count."""
+    candidates = human_candidates(rooms[0], 0.5, 4, dtype=torch.float64, sitting_share=0.2)
+    seated = torch.nonzero(candidates.is_sitting).flatten()
+    standing = torch.nonzero(~candidates.is_sitting).flatten()
+    assert seated.numel() and standing.numel()
+    problem = GibbsProblem(candidates, prior=AffordancePrior(dtype=torch.float64))
+    theta = AffordanceParams(AffordancePrior(dtype=torch.float64).mode().unconstrained
+                             .expand(1, 8).clone())
+
+    def state(z: list[int], h: list[int]):
+        n = len(z)
+        start = init_state(problem, torch.zeros(n, 3, dtype=torch.float64),
+                           torch.zeros(n, dtype=torch.float64), theta,
+                           torch.zeros(n, dtype=torch.long), torch.Generator().manual_seed(0),
+                           z=torch.tensor(z))
+        slots = start.h.clone()
+        slots[:len(h)] = torch.tensor(h)
+        return start.replace(h=slots)
+
+    sit, stand = int(seated[0]), int(standing[0])
+    # three objects with one seated human, one object with a standing one; slot 2 empty
+    one = state([0, 0, 0, 1], [sit, stand, sit])
+    assert learned_sitting_share([one]) == pytest.approx(2 / 4)
+    two = state([1, 0], [sit, sit])  # two seated humans
+    assert learned_sitting_share([one, two]) == pytest.approx(4 / 6)
+
+
+def test_learning_the_sitting_share(rooms, tmp_path):
+    """With learn_sitting_share, B_h's sitting share after each iteration is the Beta
+    mode over that iteration's occupied humans (recomputed here from the saved chains),
+    the next iteration's chains and the test chains (candidate_options) use it, and the
+    run's share stays where it started (lattice_options). The synthetic rooms' people
+    mostly sit (83 % of the occupants): from uniform, where the seats hold 5 % of B_h,
+    the share climbs. Saved, resumed exactly, a resume that switches it refused;
+    off, the run is the plain one bit for bit."""
+    plain = small_fit(rooms, num_iterations=3, seed=2)
+    assert same(plain, small_fit(rooms, num_iterations=3, seed=2, learn_sitting_share=False))
+    assert plain.sitting_share_trace == [] and plain.sitting_share is None
+    learned = small_fit(rooms, num_iterations=4, seed=2, learn_sitting_share=True)
+    trace = learned.sitting_share_trace
+    assert len(trace) == 4 and all(0.0 < share < 1.0 for share in trace)
+    sitting = humans = 0
+    for chain in learned.chains:
+        for slot in torch.unique(chain["z"]):
+            sitting += int(chain["sitting"][chain["z"] == slot][0])
+            humans += 1
+    assert trace[-1] == pytest.approx((sitting + 1) / (humans + 2))
+    assert learned.sitting_share == trace[-1]
+    assert learned.candidate_options == {"sitting_share": trace[-1], "seat_yaws": "any"}
+    assert learned.lattice_options == {"sitting_share": None, "seat_yaws": "any"}
+    uniform_seats = float(np.mean([
+        float(human_candidates(scene, 0.5, 4).is_sitting.double().mean()) for scene in rooms]))
+    # the first iteration's humans, sampled under the uniform B_h, already sit several
+    # times more often than its seats' share (0.33 against 0.05 here), and then more
+    assert trace[0] > 5 * uniform_seats and trace[-1] > trace[0], (trace, uniform_seats)
+    started = small_fit(rooms, num_iterations=1, seed=2, learn_sitting_share=True,
+                        sitting_share=0.9)
+    assert started.lattice_options["sitting_share"] == 0.9
+    loaded = assert_resumed_exactly(rooms, tmp_path, learned, {"learn_sitting_share": False},
+                                    learn_sitting_share=True)
+    assert loaded.sitting_share == loaded.sitting_share_trace[-1]
+    for bad in ("yes", 1, None):
+        with pytest.raises(ValueError, match="learn_sitting_share must be true or false"):
+            LearningSettings(learn_sitting_share=bad)
+    with pytest.raises(ValueError, match="learn_sitting_share must be true or false"):
+        small_fit(rooms, num_iterations=1, learn_sitting_share="yes")
 
 
 def test_kappa_max_bounds_the_learned_concentrations(rooms, tmp_path):

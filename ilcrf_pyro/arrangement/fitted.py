@@ -71,7 +71,7 @@ class FittedModel:
             raise ValueError(f"model {spec.name!r}: its affordances were learned with "
                              f"affordance_density = {self.affordances.density!r}, the model says "
                              f"{spec.affordance_density!r}")
-        learned = {} if self.affordances is None else self.affordances.candidate_options
+        learned = {} if self.affordances is None else self.affordances.lattice_options
         for key, value in learned.items():
             if value != getattr(spec, key):
                 raise ValueError(f"model {spec.name!r}: its affordances were learned with "

@@ -23,8 +23,9 @@ Per fold (nothing from the test rooms' labels enters training):
 2. :class:`QuantileStumps` (node and edge features) is fitted on the training graphs;
 3. affordances are learned by :func:`~ilcrf_pyro.learning.fit_affordances` on
    ``room.training_scene()`` of the training rooms, for the classes that have a labeled
-   segment in them, with the settings' B_h (``sitting_share``, ``seat_yaws``), which
-   Algorithm 1 then reads from the affordances, and their annealing of the learning
+   segment in them, with the settings' B_h (``sitting_share``, ``seat_yaws``; with
+   ``learn_sitting_share`` the sitting share learned from there), which Algorithm 1 then
+   reads from the affordances, and their annealing of the learning
    sweeps (``anneal_start``, ``anneal_iterations``: the spreads tempered,
    :class:`~ilcrf_pyro.learning.LearningSettings`; default none);
 4. Algorithm 1 (:func:`affordance_features`) runs with that fold's affordances on the
@@ -130,6 +131,7 @@ DEFAULTS: dict = {
     "learn_grid_step": 0.3,
     "num_yaws": 8,
     "sitting_share": None,    # B_h's mass on sitting humans (None: uniform over C)
+    "learn_sitting_share": False,  # learn that share by EM (from sitting_share)
     "seat_yaws": SEAT_YAWS[0],  # "any"; "facing" / "front": sitters face a seat's front
     "anneal_start": 1.0,      # the learning sweeps' spreads tempered from w = anneal_start
     "anneal_iterations": 0,   # ... to 1 over this many iterations (0: no annealing)
@@ -154,6 +156,7 @@ QUICK: dict = {
     "learn_grid_step": 0.6,
     "num_yaws": 4,
     "sitting_share": None,
+    "learn_sitting_share": False,
     "seat_yaws": SEAT_YAWS[0],
     "anneal_start": 1.0,
     "anneal_iterations": 0,
@@ -227,7 +230,8 @@ def thor_labeling_cv(scenes: Sequence[Scene], *, num_folds: int = 4, seed: int =
     check_share("sitting_share", knobs["sitting_share"], "thor_labeling_cv")
     check_choice("seat_yaws", knobs["seat_yaws"], SEAT_YAWS, "thor_labeling_cv")
     LearningSettings(anneal_start=knobs["anneal_start"],
-                     anneal_iterations=knobs["anneal_iterations"])
+                     anneal_iterations=knobs["anneal_iterations"],
+                     learn_sitting_share=knobs["learn_sitting_share"])
     check_choice("affordance_estimator", knobs["affordance_estimator"], ESTIMATORS,
                  "thor_labeling_cv")
     start = time.perf_counter()
@@ -365,6 +369,7 @@ def _run_fold(train: list[RoomSegments], test: list[RoomSegments], classes: tupl
                                    grid_step=knobs["learn_grid_step"],
                                    num_yaws=knobs["num_yaws"], seed=fold_seed % (2 ** 31),
                                    sitting_share=knobs["sitting_share"],
+                                   learn_sitting_share=knobs["learn_sitting_share"],
                                    seat_yaws=knobs["seat_yaws"],
                                    anneal_start=knobs["anneal_start"],
                                    anneal_iterations=knobs["anneal_iterations"],
