@@ -4,7 +4,7 @@ the EM Theta step.
 
     python experiments/learn_affordances.py --dataset thor|synthetic --out DIR
         [--runs location,features,location-expected,location@0.8,location@0.8+facing,
-                location~0.3_40]
+                location~0.3_40,location@learned]
         [--quick] [--seed S] [--iterations K] [--sweeps S]
 
 Runs :func:`ilcrf_pyro.learning.fit_affordances` (omega = class, sweeps over z and h
@@ -21,7 +21,7 @@ facing a seat's front (``+front``: exactly along it; ``ModelSpec.seat_yaws``; wi
 it a seat takes every yaw); a suffix ``~W0_K`` anneals the learning sweeps from w_0 = W0 to
 1 over K iterations, tempering Theta's spreads (``LearningSettings.anneal_start``,
 ``anneal_iterations``, ``anneal_form = "spreads"``; K beyond the iterations keeps them
-tempered to the end). Default: the six runs above. It writes, atomically:
+tempered to the end). Default: the seven runs above. It writes, atomically:
 
 * ``DIR/affordances.json``: per run (its ``density``, ``theta_step``, ``sitting_share``
   (the learned one where it is learned, with ``learn_sitting_share`` and the
@@ -86,7 +86,7 @@ ITERATIONS, QUICK_ITERATIONS = 20, 3
 #: The runs of the default ``--runs``.
 RUNS = (Run("location"), Run("features"), Run("location", "expected"),
         Run("location", sitting_share=0.8), Run("location", sitting_share=0.8, seat_yaws="facing"),
-        Run("location", anneal=(0.3, 40)))
+        Run("location", anneal=(0.3, 40)), Run("location", learn_sitting_share=True))
 #: The checks' thresholds (module docstring).
 LAPTOP_MAX_DISTANCE, LAPTOP_MIN_SITTING = 1.0, 0.4
 TV_MARGIN, FACING_DEGREES = 0.8, 45.0

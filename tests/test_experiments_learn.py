@@ -26,7 +26,8 @@ def test_quick_run_writes_complete_finite_results(dataset, tmp_path):
     summary = json.loads((out / "affordances.json").read_text())
     assert summary["dataset"] == dataset and summary["quick"] and summary["seed"] == 1
     assert list(summary["runs"]) == ["location", "features", "location-expected",
-                                     "location@0.8", "location@0.8+facing", "location~0.3_40"]
+                                     "location@0.8", "location@0.8+facing", "location~0.3_40",
+                                     "location@learned"]
     report = (out / "report.md").read_text()
     for label, run in summary["runs"].items():
         rest, _, anneal = label.partition("~")
@@ -34,8 +35,13 @@ def test_quick_run_writes_complete_finite_results(dataset, tmp_path):
         body, _, seat_yaws = rest.partition("+")
         head, _, share = body.partition("@")
         density, step = head.partition("-")[0], head.partition("-")[2] or "sampled"
-        share = float(share) if share else None
+        learn_share = share == "learned"
+        share = float(share) if share and not learn_share else None
         seat_yaws = seat_yaws or "any"
+        assert run["learn_sitting_share"] == learn_share
+        if learn_share:  # the share learning ended with
+            share = run["sitting_share_trace"][-1]
+            assert len(run["sitting_share_trace"]) == len(run["log_joint_trace"])
         assert (run["density"], run["theta_step"], run["sitting_share"],
                 run["seat_yaws"], run["anneal"]) == (density, step, share, seat_yaws, anneal)
         assert run["classes"]
@@ -60,17 +66,20 @@ def test_quick_run_writes_complete_finite_results(dataset, tmp_path):
         assert learned.classes == list(run["classes"])
         assert learned.log_joint_trace == run["log_joint_trace"]
         base = "uniform B_h" if share is None else "B_h 80% sitting"
+        if learn_share:
+            base = f"B_h's sitting share learned from uniform ({share:.0%} last)"
         base += ", sitters facing the seats' fronts" if seat_yaws == "facing" else ""
         base += ", spreads annealed from 0.3 over 40 iterations" if anneal else ""
         assert f"## {label}: psi_ho over the {density}, {step} Theta step, {base}" in report
         assert all(c in report for c in learned.classes)
     assert "## Checks" in report
     assert ("| check | location | features | location-expected | location@0.8 | "
-            "location@0.8+facing | location~0.3_40 |") in report
+            "location@0.8+facing | location~0.3_40 | location@learned |") in report
     assert sorted(p.name for p in out.iterdir()) == [
         "affordances.json", "affordances_features.pt", "affordances_location-expected.pt",
         "affordances_location.pt", "affordances_location@0.8+facing.pt",
-        "affordances_location@0.8.pt", "affordances_location~0.3_40.pt", "report.md"]
+        "affordances_location@0.8.pt", "affordances_location@learned.pt",
+        "affordances_location~0.3_40.pt", "report.md"]
 
 
 def test_one_run_and_bad_names(tmp_path):
