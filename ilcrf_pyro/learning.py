@@ -355,9 +355,9 @@ class LearnedAffordances:
 
     @property
     def lattice_options(self) -> dict:
-        """The run's B_h and seat yaws as it was asked for (``sitting_share`` where a
-        learned share started, :attr:`candidate_options` otherwise), to compare with a
-        model's specification."""
+        """The run's B_h and seat yaws as its settings asked for them, what a model's
+        specification must match: with ``learn_sitting_share`` the share that learning
+        started from, not the learned one of :attr:`candidate_options`."""
         return {"sitting_share": self.settings.get("sitting_share"),
                 "seat_yaws": self.seat_yaws}
 
