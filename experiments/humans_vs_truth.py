@@ -26,8 +26,7 @@ gives B_h mass S on the sitting configurations in learning and in the sampling
 ``--learn-sitting-share`` learns that share by EM from the training rooms' hidden humans,
 starting from ``--sitting-share`` (``[learning] learn_sitting_share``), and samples the
 held-out rooms under the learned share (each fold's in ``"learned_sitting_share"``);
-``--seat-yaws
-facing`` sits people on a seat facing its front (``front``: exactly along it), in
+``--seat-yaws facing`` sits people on a seat facing its front (``front``: exactly along it), in
 learning and in the sampling (``ModelSpec.seat_yaws``; default ``any``). ``--sharing S``
 learns with class-aware sharing of humans of strength S and samples the held-out rooms'
 humans under the learned affinity (``[learning] sharing``, :mod:`ilcrf_pyro.sharing`;
@@ -122,7 +121,7 @@ def run(args: argparse.Namespace) -> dict:
             from_occupants = fit_affordances(
                 train, **{**dataclasses.asdict(learning), "sharing": 0.0,
                           "anneal_start": 1.0, "anneal_iterations": 0,
-                "learn_sitting_share": False},
+                          "learn_sitting_share": False},
                 affordance_density=density,
                 human_sets={room.scene.id: occupant_candidates(room) for room in train_rooms},
                 progress=False)
