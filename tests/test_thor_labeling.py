@@ -149,31 +149,35 @@ def test_unknown_setting_raises(rooms):
 
 
 def test_the_human_prior_of_learning_is_a_setting(rooms, monkeypatch):
-    """sitting_share, seat_yaws and the annealing reach the affordance learning of every
-    fold (Algorithm 1 reads B_h from the learned affordances); bad values are refused
-    before any fold."""
+    """sitting_share, its learning, seat_yaws and the annealing reach the affordance
+    learning of every fold (Algorithm 1 reads B_h from the learned affordances: the
+    learned share); bad values are refused before any fold."""
     seen = []
     learn = thor_evaluation.fit_room_affordances
 
     def spy(train, classes, **settings):
         learned = learn(train, classes, **settings)
         seen.append((settings["sitting_share"], settings["seat_yaws"],
-                     learned.sitting_share, learned.seat_yaws,
-                     learned.settings["anneal_start"], learned.settings["anneal_iterations"]))
+                     learned.settings["sitting_share"], learned.seat_yaws,
+                     learned.settings["anneal_start"], learned.settings["anneal_iterations"],
+                     learned.settings["learn_sitting_share"]))
+        assert learned.sitting_share == learned.sitting_share_trace[-1] != 0.8
         return learned
 
     monkeypatch.setattr(thor_evaluation, "fit_room_affordances", spy)
     result = thor_labeling_cv(rooms, num_folds=2, seed=3, progress=False,
                               settings={**TINY, "sitting_share": 0.8, "seat_yaws": "facing",
-                                        "anneal_start": 0.3, "anneal_iterations": 20})
+                                        "anneal_start": 0.3, "anneal_iterations": 20,
+                                        "learn_sitting_share": True})
     assert not result["failures"]
-    assert seen == [(0.8, "facing", 0.8, "facing", 0.3, 20)] * 2
+    assert seen == [(0.8, "facing", 0.8, "facing", 0.3, 20, True)] * 2
     assert result["settings"]["sitting_share"] == 0.8
     assert result["settings"]["anneal_iterations"] == 20
     for bad, name in (({"sitting_share": 1.0}, "sitting_share"),
                       ({"seat_yaws": "sideways"}, "seat_yaws"),
                       ({"anneal_start": 0.0}, "anneal_start"),
-                      ({"anneal_iterations": -2}, "anneal_iterations")):
+                      ({"anneal_iterations": -2}, "anneal_iterations"),
+                      ({"learn_sitting_share": "yes"}, "learn_sitting_share")):
         with pytest.raises(ValueError, match=name):
             thor_labeling_cv(rooms, settings={**TINY, **bad}, progress=False)
 
