@@ -914,3 +914,108 @@ def _map_von_mises(total: Tensor, cos_sum: Tensor, sin_sum: Tensor, loc_mu: Tens
         newton = torch.where(hess < 0, -grad / hess.clamp_max(-1e-300), grad.sign() * MAX_LOG_STEP)
         t = (t + newton.clamp(-MAX_LOG_STEP, MAX_LOG_STEP)).clamp(log_kappa_min, log_kappa_max)
     return wrap_angles(direction(t.exp())), t
+
+
+# --------------------------------------------------------------------------- posterior draws
+
+#: Points of the log-kappa grid on which :func:`posterior_draw` draws kappa.
+KAPPA_GRID_POINTS = 4096
+
+
+def posterior_draw(params: AffordanceParams, counts,
+                   generator: torch.Generator) -> AffordanceParams:
+    """One draw of Theta from its posterior given the learned humans, instead of the MAP.
+
+    Given the objects' features relative to their humans, the four terms of psi_ho have
+    independent posteriors. They are recovered from Theta, the MAP under the wide B_psi
+    (so, to within about 1 / (W tau^2), the maximum-likelihood estimate), and the
+    number n_m of objects each type was learned from, under flat priors:
+
+    * log d and v, Normal (mu, sigma) with p(mu, sigma) proportional to 1 / sigma: the
+      scatter is S = n sigma_hat^2, so sigma^2 = S / chi^2_{n - 1} and mu ~ Normal(
+      mu_hat, sigma^2 / n) (the conjugate posterior);
+    * r and o, von Mises (mu, kappa) with p(mu, kappa) flat: the resultant length is R =
+      n A(kappa_hat) (A = I1 / I0, the MLE's equation), so kappa has the marginal
+      I0(kappa R) / I0(kappa)^n, drawn on a :data:`KAPPA_GRID_POINTS`-point grid of log
+      kappa over [:data:`KAPPA_MIN`, :data:`KAPPA_MAX`] (uniform within a cell), and mu ~
+      VonMises(mu_hat, kappa R).
+
+    A type learned from fewer than 2 objects keeps its MAP (its posterior is improper).
+    Weights and background shares are kept; sigmas stay >= :data:`SIGMA_MIN`.
+
+    Args:
+        params: the MAP Theta of M types (``LearnedAffordances.theta``).
+        counts: ``(M,)`` the number of training objects of each type (``LearnedAffordances.
+            counts``), integers >= 0.
+        generator: drives every draw (on Theta's device); the same state gives the same
+            Theta.
+
+    Returns:
+        Theta of M types, in ``params``' dtype and on its device.
+
+    Raises:
+        ValueError: ``counts`` of the wrong shape, or not integers >= 0 (named).
+    """
+    theta = params.unconstrained.to(torch.float64)
+    n = _checked_counts(counts, theta.shape[0], theta.device)
+    learned = n >= 2
+    out = theta.clone()
+    for loc, log_scale in ((MU_D, LOG_SIGMA_D), (MU_V, LOG_SIGMA_V)):
+        mu, log_sigma = _normal_draw(theta[:, loc], theta[:, log_scale], n, generator)
+        out[:, loc] = torch.where(learned, mu, theta[:, loc])
+        out[:, log_scale] = torch.where(learned, log_sigma, theta[:, log_scale])
+    for loc, log_kappa in ((MU_R, LOG_KAPPA_R), (MU_O, LOG_KAPPA_O)):
+        mu, log_k = _von_mises_draw(theta[:, loc], theta[:, log_kappa], n, generator)
+        out[:, loc] = torch.where(learned, mu, theta[:, loc])
+        out[:, log_kappa] = torch.where(learned, log_k, theta[:, log_kappa])
+    return AffordanceParams(out.to(params.dtype), params.weight, params.background)
+
+
+def _checked_counts(counts, num_types: int, device: torch.device) -> Tensor:
+    """``counts`` as a float64 ``(M,)`` tensor, or ``ValueError`` naming the field."""
+    try:
+        values = torch.as_tensor(counts, device=device)
+    except (TypeError, ValueError, RuntimeError) as error:
+        raise ValueError(f"field 'counts' must be numbers, got {counts!r}") from error
+    if tuple(values.shape) != (num_types,):
+        raise ValueError(f"field 'counts' must have shape ({num_types},), one per type, got "
+                         f"{tuple(values.shape)}")
+    values = values.to(torch.float64)
+    _raise_first_bad(~(torch.isfinite(values) & (values >= 0) & (values == values.round())),
+                     values, "counts", "an integer >= 0")
+    return values
+
+
+def _normal_draw(mu_hat: Tensor, log_sigma_hat: Tensor, n: Tensor,
+                 generator: torch.Generator) -> tuple[Tensor, Tensor]:
+    """``(mu, log sigma)`` ``(M,)`` from the Normal's conjugate posterior (``n`` >= 2)."""
+    largest = max(int(n.max()) - 1, 1)
+    noise = torch.randn(n.shape[0], largest + 1, generator=generator, dtype=torch.float64,
+                        device=n.device)
+    used = torch.arange(largest, device=n.device) < (n - 1)[:, None]
+    chi2 = (noise[:, :largest].square() * used).sum(-1).clamp_min(torch.finfo(torch.float64).tiny)
+    log_sigma = (0.5 * (torch.log(n.clamp_min(1.0)) + 2.0 * log_sigma_hat - chi2.log())
+                 ).clamp_min(math.log(SIGMA_MIN))
+    mu = mu_hat + log_sigma.exp() * noise[:, largest] / n.clamp_min(1.0).sqrt()
+    return mu, log_sigma
+
+
+def _von_mises_draw(mu_hat: Tensor, log_kappa_hat: Tensor, n: Tensor,
+                    generator: torch.Generator) -> tuple[Tensor, Tensor]:
+    """``(mu, log kappa)`` ``(M,)`` from the von Mises posterior under flat priors."""
+    kappa_hat = log_kappa_hat.exp()
+    resultant = n * torch.special.i1e(kappa_hat) / torch.special.i0e(kappa_hat)  # (M,)
+    lo, hi = math.log(KAPPA_MIN), math.log(KAPPA_MAX)
+    step = (hi - lo) / KAPPA_GRID_POINTS
+    t = lo + step * (torch.arange(KAPPA_GRID_POINTS, dtype=torch.float64, device=n.device) + 0.5)
+    kappa = t.exp()  # (G,)
+    x = kappa * resultant[:, None]  # (M, G)
+    # log [I0(kappa R) / I0(kappa)^n] + log kappa (flat in kappa on a grid of log kappa)
+    log_mass = (torch.special.i0e(x).log() + x
+                - n[:, None] * (torch.special.i0e(kappa).log() + kappa) + t)
+    cell = torch.multinomial(torch.softmax(log_mass, -1), 1, generator=generator).squeeze(1)
+    jitter = torch.rand(n.shape[0], generator=generator, dtype=torch.float64, device=n.device)
+    log_k = (t[cell] + (jitter - 0.5) * step).clamp(lo, hi)
+    concentration = (log_k.exp() * resultant).clamp_min(1e-12)
+    mu = _sample_von_mises(mu_hat, concentration, 1, generator)[0]
+    return mu, log_k

@@ -30,9 +30,9 @@ A ``models/`` file names settings of the one ILCRF (no model code lives in it)::
     context_furniture = false       # psi_oo: the furniture as fixed partners too,
     context_furniture_prior = 3.0   # their covariances' pseudo-samples of the pooled one
     engine = "gibbs"                # gibbs | mix | svi | nuts | chance | obj
-    num_crfs = 5                    # the engine's options: num_crfs, num_chains (gibbs,
-                                    # mix), mix_weight (mix), truncation (svi, nuts),
-                                    # learning_rate (svi)
+    num_crfs = 5                    # the engine's options: num_crfs, num_chains,
+                                    # theta_draws (gibbs, mix), mix_weight (mix),
+                                    # truncation (svi, nuts), learning_rate (svi)
 
     [learning]                      # LearningSettings: num_iterations, sweeps_per_iteration,
     num_iterations = 10             # grid_step, num_yaws, num_aux, seed, min_count,

@@ -30,6 +30,7 @@ from ilcrf_pyro.affordances import (
     map_update,
     map_update_batched,
     pairwise_features,
+    posterior_draw,
     relative_features,
     wrap_angles,
 )
@@ -794,3 +795,106 @@ def test_map_update_validates_inputs():
     for bad in (0.0, 1e5, True, "2"):
         with pytest.raises(ValueError, match="kappa_max must be a number"):
             map_update(features, AffordancePrior(), kappa_max=bad)
+
+
+# --------------------------------------------------------------------------- posterior draws
+
+
+def _drawn_features(num: int, seed: int) -> RelativeFeatures:
+    """``num`` objects drawn from one known Theta (float64)."""
+    generator = torch.Generator().manual_seed(seed)
+    d = torch.exp(math.log(0.8) + 0.3 * torch.randn(num, generator=generator,
+                                                    dtype=torch.float64))
+    torch.manual_seed(seed)
+    r = VonMises(torch.tensor(0.2, dtype=torch.float64),
+                 torch.tensor(3.0, dtype=torch.float64)).sample((num,))
+    o = VonMises(torch.tensor(2.5, dtype=torch.float64),
+                 torch.tensor(0.5, dtype=torch.float64)).sample((num,))
+    v = -0.2 + 0.1 * torch.randn(num, generator=generator, dtype=torch.float64)
+    return RelativeFeatures(d, r, o, v)
+
+
+QUANTILES = (0.1, 0.25, 0.5, 0.75, 0.9)
+
+
+def _grid_quantiles(values: torch.Tensor, mass: torch.Tensor) -> torch.Tensor:
+    """The :data:`QUANTILES` of a 1-D grid distribution (``values`` ascending)."""
+    cdf = mass.cumsum(0) / mass.sum()
+    return values[torch.searchsorted(cdf, torch.tensor(QUANTILES, dtype=cdf.dtype))]
+
+
+def _grid_normal_posterior(y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Quantiles of mu and of log sigma under p(mu, sigma) ~ 1 / sigma, on a grid."""
+    mu = torch.linspace(float(y.mean()) - 3.0, float(y.mean()) + 3.0, 1201, dtype=torch.float64)
+    log_sigma = torch.linspace(-6.0, 2.0, 401, dtype=torch.float64)
+    m, s = torch.meshgrid(mu, log_sigma, indexing="ij")
+    log_like = -y.numel() * s - ((y - m[..., None]) ** 2).sum(-1) / (2.0 * torch.exp(2.0 * s))
+    p = torch.softmax(log_like.flatten(), 0).reshape(log_like.shape)
+    return _grid_quantiles(mu, p.sum(1)), _grid_quantiles(log_sigma, p.sum(0))
+
+
+def _grid_von_mises_posterior(x: torch.Tensor) -> tuple[float, torch.Tensor]:
+    """Circular mean of mu and quantiles of log kappa under a flat p(mu, kappa), on a grid."""
+    mu = torch.linspace(-PI, PI, 721, dtype=torch.float64)[:-1]
+    log_kappa = torch.linspace(math.log(1e-6), math.log(KAPPA_MAX), 1501, dtype=torch.float64)
+    m, t = torch.meshgrid(mu, log_kappa, indexing="ij")
+    kappa = t.exp()
+    log_like = (kappa * torch.cos(x - m[..., None]).sum(-1)
+                - x.numel() * (torch.special.i0e(kappa).log() + kappa) + t)
+    p = torch.softmax(log_like.flatten(), 0).reshape(log_like.shape)
+    return (float(torch.atan2((p * m.sin()).sum(), (p * m.cos()).sum())),
+            _grid_quantiles(log_kappa, p.sum(0)))
+
+
+def _assert_quantiles(drawn: torch.Tensor, expected: torch.Tensor) -> None:
+    """The draws' :data:`QUANTILES` within a tenth of the expected 10-90 % range."""
+    got = torch.quantile(drawn, torch.tensor(QUANTILES, dtype=drawn.dtype))
+    tolerance = 0.1 * float(expected[-1] - expected[0])
+    assert torch.allclose(got, expected, atol=tolerance, rtol=0), (got, expected)
+
+
+@pytest.mark.parametrize("num", [3, 12, 60])
+def test_posterior_draws_match_the_exact_posterior_on_a_grid(num):
+    """From the MAP and the count alone, the draws follow each term's posterior given the
+    objects' features, computed on a grid from the features themselves."""
+    features = _drawn_features(num, seed=num)
+    theta = map_update(features, AffordancePrior(dtype=torch.float64))
+    copies = AffordanceParams(theta.unconstrained.expand(3000, 8))  # 3000 independent draws
+    draws = posterior_draw(copies, [num] * 3000, torch.Generator().manual_seed(0)).unconstrained
+    for loc, log_scale, y in ((0, 1, features.d.log()), (6, 7, features.v)):
+        mu, log_sigma = _grid_normal_posterior(y)
+        _assert_quantiles(draws[:, loc], mu)
+        _assert_quantiles(draws[:, log_scale], log_sigma)
+    for loc, log_kappa, x in ((2, 3, features.r), (4, 5, features.o)):
+        circular_mean, log_kappas = _grid_von_mises_posterior(x)
+        drawn_mean = math.atan2(float(draws[:, loc].sin().mean()),
+                                float(draws[:, loc].cos().mean()))
+        assert abs(float(wrap_angles(torch.tensor(drawn_mean - circular_mean)))) < 0.1
+        _assert_quantiles(draws[:, log_kappa], log_kappas)
+
+
+def test_posterior_draws_narrow_with_the_count_and_keep_what_is_not_drawn():
+    """Many objects: the draws stay at the MAP; fewer than 2: the MAP itself. Weights,
+    background shares, dtype and the generator's determinism carry through."""
+    theta = AffordanceParams.from_constrained(
+        mu_d=[math.log(0.8)] * 3, sigma_d=[0.3] * 3, mu_r=[0.2] * 3, kappa_r=[3.0] * 3,
+        mu_o=[2.5] * 3, kappa_o=[0.5] * 3, mu_v=[-0.2] * 3, sigma_v=[0.1] * 3)
+    theta = theta.with_weights([1.0, 0.5, 0.0]).with_background([0.1, 0.2, 0.3])
+    first = posterior_draw(theta, [100000, 1, 0], torch.Generator().manual_seed(4))
+    again = posterior_draw(theta, torch.tensor([100000, 1, 0]), torch.Generator().manual_seed(4))
+    assert torch.equal(first.unconstrained, again.unconstrained)
+    assert first.dtype == theta.dtype
+    assert torch.equal(first.weight, theta.weight)
+    assert torch.equal(first.background, theta.background)
+    assert torch.equal(first.unconstrained[1:], theta.unconstrained[1:])
+    assert torch.allclose(first.constrained[0], theta.constrained[0], rtol=0.03, atol=0.03)
+    assert not torch.equal(first.unconstrained[0], theta.unconstrained[0])
+
+
+@pytest.mark.parametrize("counts, match", [
+    ([3, 4], "shape"), ([3.5, 1, 2], "integer"), ([-1, 2, 2], "integer"),
+    ([float("nan"), 2, 2], "integer"), ("many", "numbers")])
+def test_posterior_draw_refuses_bad_counts_by_name(counts, match):
+    theta = AffordancePrior().sample(3, torch.Generator().manual_seed(0))
+    with pytest.raises(ValueError, match=f"counts.*{match}|{match}.*counts"):
+        posterior_draw(theta, counts, torch.Generator().manual_seed(0))

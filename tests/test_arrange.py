@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from ilcrf_pyro.affordances import log_psi_table
+from ilcrf_pyro.affordances import log_psi_table, posterior_draw
+from ilcrf_pyro.arrangement import engines
 from ilcrf_pyro.arrangement.algorithm import (
     ArrangementTask,
     arrange,
@@ -93,6 +94,41 @@ def test_several_chains_average_the_chains_run_one_by_one(model, living_room):
     assert one.log_joint_trace == alone[0].log_joint_trace  # one chain: seed itself
     for a, b in zip(one.placements, alone[0].placements, strict=True):
         np.testing.assert_array_equal(a.position, b.position)
+
+
+def test_theta_draws_give_each_chain_its_own_posterior_draw(model, living_room, monkeypatch):
+    """theta_draws: chain c runs under posterior_draw(MAP, counts) with the first draws of
+    its own generator (seeded chain_seed(seed, c)); the answer is deterministic and no
+    longer the MAP's."""
+    categories = ["tv", "laptop"]
+    used = []
+
+    def recording_init_state(problem, position, yaw, theta, omega, generator):
+        used.append(theta.unconstrained.clone())
+        return init_state(problem, position, yaw, theta, omega, generator)
+
+    monkeypatch.setattr(engines, "init_state", recording_init_state)
+    drawn = arrange(living_room, categories, model, seed=3, num_chains=2, theta_draws=True,
+                    **SETTINGS)
+    assert len(used) == 2
+    candidates = [placement_candidates(living_room, c, model.support) for c in categories]
+    nodes = chain_nodes(ArrangementTask(living_room, categories, candidates, model),
+                        model.context)
+    for c, theta in enumerate(used):
+        expected = posterior_draw(nodes.theta, model.affordances.counts,
+                                  torch.Generator().manual_seed(chain_seed(3, c)))
+        torch.testing.assert_close(theta, expected.unconstrained)
+        assert not torch.equal(theta, nodes.theta.unconstrained)
+    assert not torch.equal(used[0], used[1])
+    again = arrange(living_room, categories, model, seed=3, num_chains=2, theta_draws=True,
+                    **SETTINGS)
+    assert again.log_joint_trace == drawn.log_joint_trace
+    plain = arrange(living_room, categories, model, seed=3, num_chains=2, **SETTINGS)
+    assert plain.log_joint_trace != drawn.log_joint_trace
+    with pytest.raises(ValueError, match="theta_draws"):
+        load_model("ilcrf", theta_draws="yes")
+    with pytest.raises(ValueError, match="theta_draws"):
+        load_model("crf", theta_draws=True)
 
 
 def test_chain_seeds():

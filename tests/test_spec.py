@@ -325,7 +325,7 @@ def test_the_engine_registry():
         assert kind().options() == {f.name: getattr(kind(), f.name)
                                     for f in dataclasses.fields(kind)}
     assert engine_options() == {"num_crfs": ["gibbs", "mix"], "num_chains": ["gibbs", "mix"],
-                                "mix_weight": ["mix"],
+                                "theta_draws": ["gibbs", "mix"], "mix_weight": ["mix"],
                                 "truncation": ["svi", "nuts"], "learning_rate": ["svi"]}
     uses = {name: (kind.uses_humans, kind.needs_context) for name, kind in ENGINES.items()}
     assert uses == {"gibbs": (True, False), "chance": (False, False), "obj": (False, True),

@@ -11,12 +11,12 @@ arrange` does not change.
 ========  =========================================  ====================================
 name      what it is                                 options
 ========  =========================================  ====================================
-gibbs     the ILCRF's chain (z, h and the blocked    ``num_crfs``, ``num_chains``
-          (z, y) update); the answer's density is
+gibbs     the ILCRF's chain (z, h and the blocked    ``num_crfs``, ``num_chains``,
+          (z, y) update); the answer's density is    ``theta_draws``
           the average of p(y_i | rest) over the kept
           sweeps (Rao-Blackwellised) of its chains
 mix       Human+obj: ``mix_weight`` times the Obj    ``mix_weight``, ``num_crfs``,
-          density plus the rest times the chain's,   ``num_chains``
+          density plus the rest times the chain's,   ``num_chains``, ``theta_draws``
           the chain run without psi_oo
 svi       Pyro's SVI (``TraceEnum_ELBO``) on the     ``truncation``, ``learning_rate``
           smoothed relaxation
@@ -50,7 +50,12 @@ from typing import TYPE_CHECKING, ClassVar, NamedTuple
 import numpy as np
 import torch
 
-from ilcrf_pyro.affordances import AffordanceParams, AffordancePrior, log_psi_mass
+from ilcrf_pyro.affordances import (
+    AffordanceParams,
+    AffordancePrior,
+    log_psi_mass,
+    posterior_draw,
+)
 from ilcrf_pyro.arrangement.algorithm import (
     SHARED_CLASS,
     ArrangementTask,
@@ -63,7 +68,7 @@ from ilcrf_pyro.arrangement.placements import (
     placement_candidates,
     to_placements,
 )
-from ilcrf_pyro.checks import check_fraction, check_int, check_positive
+from ilcrf_pyro.checks import check_bool, check_fraction, check_int, check_positive
 from ilcrf_pyro.humans import HumanCandidates, human_candidates
 from ilcrf_pyro.inference import PHASES, Chain, GibbsProblem, init_state
 from ilcrf_pyro.inference.stock import StockProblem, run_nuts, run_svi
@@ -270,6 +275,10 @@ class Gibbs(Engine):
             chain, evenly spaced (Fig. 16); None: all of them.
         num_chains: independent chains, each from its own random start; the answer's
             density averages the kept sweeps of all of them (1: one chain).
+        theta_draws: each chain runs under its own draw of Theta from its posterior given
+            the training humans (:func:`~ilcrf_pyro.affordances.posterior_draw`, the
+            first draw of the chain's generator) instead of the MAP, so the answer's
+            density averages over Theta too; off: every chain under the MAP.
 
     A chain: :func:`~ilcrf_pyro.inference.chain.init_state` puts every movable object at
     a uniform random candidate; ``num_sweeps`` sweeps of z, h and the blocked (z, y)
@@ -284,6 +293,7 @@ class Gibbs(Engine):
 
     num_crfs: int | None = None
     num_chains: int = 1
+    theta_draws: bool = False
     name: ClassVar[str] = "gibbs"
     uses_humans: ClassVar[bool] = True
     #: whether the chain scores psi_oo (the model's context).
@@ -293,9 +303,13 @@ class Gibbs(Engine):
         if self.num_crfs is not None:
             check_int("num_crfs", self.num_crfs, 1)
         check_int("num_chains", self.num_chains, 1)
+        check_bool("theta_draws", self.theta_draws)
 
     def check(self, spec: ModelSpec) -> None:
         _check_scores(self, spec)
+        if self.theta_draws and not spec.humans.has_humans:
+            raise ValueError(f"engine {self.name!r}: theta_draws draws the affordances' "
+                             "Theta, and a model with humans = 'none' has none")
 
     def chain_nodes(self, task: ArrangementTask) -> ChainNodes:
         """The chain this engine runs on ``task`` (:func:`chain_nodes`)."""
@@ -313,7 +327,9 @@ class Gibbs(Engine):
         bar = task.bar(self.num_chains * settings.num_sweeps, "sweep")
         for c in range(self.num_chains):
             generator = torch.Generator(device=problem.device).manual_seed(chain_seed(seed, c))
-            chain = Chain(init_state(problem, nodes.position, nodes.yaw, nodes.theta,
+            theta = (posterior_draw(nodes.theta, task.model.affordances.counts, generator)
+                     if self.theta_draws else nodes.theta)
+            chain = Chain(init_state(problem, nodes.position, nodes.yaw, theta,
                                      nodes.omega, generator), generator, UPDATES)
             for step, info in enumerate(chain.run(settings.num_sweeps)):
                 bar.update()
