@@ -336,12 +336,15 @@ class AffordanceParams:
 
     def _per_type(self, values, name: str, valid, requirement: str) -> Tensor:
         """``values`` as an ``(M,)`` tensor of Theta's dtype, checked."""
-        values = torch.as_tensor(values, dtype=self.dtype, device=self.device).reshape(-1)
-        _raise_first_bad(~valid(values), values, name, requirement)
-        if values.shape != (self.num_types,):
-            raise ValueError(f"AffordanceParams: {name} must have one value per type "
-                             f"({self.num_types}), got {tuple(values.shape)}")
-        return values
+        try:
+            tensor = torch.as_tensor(values, dtype=self.dtype, device=self.device).reshape(-1)
+        except (TypeError, ValueError, RuntimeError) as error:
+            raise ValueError(f"AffordanceParams: {name} must be numbers, got {values!r}") from error
+        _raise_first_bad(~valid(tensor), tensor, name, requirement)
+        if tensor.shape != (self.num_types,):
+            raise ValueError(f"AffordanceParams: {name} must have shape ({self.num_types},), "
+                             f"one value per type, got {tuple(tensor.shape)}")
+        return tensor
 
     @classmethod
     def from_constrained(cls, *, mu_d, sigma_d, mu_r, kappa_r, mu_o, kappa_o, mu_v, sigma_v,
@@ -957,7 +960,9 @@ def posterior_draw(params: AffordanceParams, counts,
         ValueError: ``counts`` of the wrong shape, or not integers >= 0 (named).
     """
     theta = params.unconstrained.to(torch.float64)
-    n = _checked_counts(counts, theta.shape[0], theta.device)
+    n = params._per_type(counts, "counts",
+                         lambda c: torch.isfinite(c) & (c >= 0) & (c == c.round()),
+                         "an integer >= 0").to(torch.float64)
     learned = n >= 2
     out = theta.clone()
     for loc, log_scale in ((MU_D, LOG_SIGMA_D), (MU_V, LOG_SIGMA_V)):
@@ -969,21 +974,6 @@ def posterior_draw(params: AffordanceParams, counts,
         out[:, loc] = torch.where(learned, mu, theta[:, loc])
         out[:, log_kappa] = torch.where(learned, log_k, theta[:, log_kappa])
     return AffordanceParams(out.to(params.dtype), params.weight, params.background)
-
-
-def _checked_counts(counts, num_types: int, device: torch.device) -> Tensor:
-    """``counts`` as a float64 ``(M,)`` tensor, or ``ValueError`` naming the field."""
-    try:
-        values = torch.as_tensor(counts, device=device)
-    except (TypeError, ValueError, RuntimeError) as error:
-        raise ValueError(f"field 'counts' must be numbers, got {counts!r}") from error
-    if tuple(values.shape) != (num_types,):
-        raise ValueError(f"field 'counts' must have shape ({num_types},), one per type, got "
-                         f"{tuple(values.shape)}")
-    values = values.to(torch.float64)
-    _raise_first_bad(~(torch.isfinite(values) & (values >= 0) & (values == values.round())),
-                     values, "counts", "an integer >= 0")
-    return values
 
 
 def _normal_draw(mu_hat: Tensor, log_sigma_hat: Tensor, n: Tensor,
