@@ -44,7 +44,8 @@ A ``models/`` file names settings of the one ILCRF (no model code lives in it)::
     [arrangement]                   # ArrangementSettings: num_sweeps, burn_in, grid_step,
     num_sweeps = 40                 # num_yaws, human_grid_step, human_yaws, mode_radius,
     burn_in = 10                    # new_humans ("auxiliary" | "integrated"), human_weights,
-    human_weights = { book = 0.0 }  # psi_normaliser ("space" | "placements");
+    human_weights = { book = 0.0 }  # psi_normaliser ("space" | "placements"), answer
+                                    # ("mode" | "expected_error": the answer rule);
                                     # human_weights: per class w of psi_ho^w at test
                                     # ("*": the others)
 

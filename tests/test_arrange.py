@@ -13,6 +13,7 @@ from ilcrf_pyro.arrangement import engines
 from ilcrf_pyro.arrangement.algorithm import (
     ArrangementTask,
     arrange,
+    expected_error_answer,
     neighbourhood_mode,
     placements_to_scene,
 )
@@ -309,6 +310,78 @@ def test_neighbourhood_mode_ties_go_to_the_weight_itself():
     assert best == 2
     best, _ = neighbourhood_mode(points, 0.25, np.array([0.0, 0.5, 0.5, 0.0]))
     assert best == 1  # equal own weights: the lowest index
+
+
+def test_expected_error_answer_by_hand():
+    # 60 % of the mass on one point, 40 % on a point 4 m away: the mode's answer is the
+    # heavy point, and so is the least expected distance (the median of two point masses
+    # is the heavier one); a candidate between them with no mass of its own costs 2 m.
+    positions = np.array([[0.0, 0.0, 0.5], [4.0, 0.0, 0.5], [2.0, 0.0, 0.5]])
+    best, cost = expected_error_answer(positions, np.array([0.6, 0.4, 0.0]))
+    np.testing.assert_allclose(cost, [1.6, 2.4, 2.0])
+    assert best == 0
+    # Three equal masses in a row: the middle one is the median; the mode (radius 0.25 m)
+    # ties and goes to the lowest index.
+    row = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    assert expected_error_answer(row, np.ones(3))[0] == 1
+    assert neighbourhood_mode(row[:, :2], 0.25, np.ones(3))[0] == 0
+    # Height counts as Table 3 counts it: a shelf 1 m above at the same spot costs its mass
+    # times 1 m.
+    stacked = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.3, 0.0, 0.0]])
+    best, cost = expected_error_answer(stacked, np.array([0.5, 0.3, 0.2]))
+    np.testing.assert_allclose(cost, [0.3 + 0.06, 0.5 + 0.3 * 0 + 0.2 * (0.3 + 1.0),
+                                      0.5 * 0.3 + 0.3 * (0.3 + 1.0)])
+    assert best == 0
+
+
+def test_expected_error_answer_matches_the_sum_and_breaks_ties_by_density():
+    rng = np.random.default_rng(4)
+    positions = rng.uniform(0, 3, (300, 3))
+    density = rng.dirichlet(np.ones(300)) * (rng.random(300) > 0.5)
+    best, cost = expected_error_answer(positions, density)
+    p = density / density.sum()
+    brute = [sum(p[j] * (np.linalg.norm(positions[a, :2] - positions[j, :2])
+                         + abs(positions[a, 2] - positions[j, 2])) for j in range(300))
+             for a in range(300)]
+    np.testing.assert_allclose(cost, brute, rtol=1e-12, atol=1e-12)
+    assert best == int(np.argmin(brute))
+    # Ties: two candidates at the same place cost the same; the heavier one answers.
+    twin = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    assert expected_error_answer(twin, np.array([0.2, 0.5, 0.3]))[0] == 1
+
+
+def test_expected_error_answer_blocks_give_the_same_cost(monkeypatch):
+    rng = np.random.default_rng(5)
+    positions, density = rng.uniform(0, 3, (50, 3)), rng.dirichlet(np.ones(50))
+    whole = expected_error_answer(positions, density)
+    monkeypatch.setattr("ilcrf_pyro.arrangement.algorithm.EXPECTED_ERROR_BLOCK", 7)
+    blocked = expected_error_answer(positions, density)
+    assert blocked[0] == whole[0]
+    np.testing.assert_allclose(blocked[1], whole[1], rtol=1e-12)
+
+
+def test_the_answer_rule_is_a_setting_of_every_engine_with_a_density(model, living_room):
+    """``answer = "expected_error"``: the chain's density is the mode's, and the answer is
+    the density's least expected error; Obj places each object by the same rule."""
+    categories = ["tv", "laptop", "laptop"]
+    modal = arrange(living_room, categories, model, seed=3, **SETTINGS)
+    bayes = arrange(living_room, categories, model, seed=3, answer="expected_error",
+                    **SETTINGS)
+    for placed, cands, density, same in zip(bayes.placements, bayes.candidates,
+                                            bayes.density, modal.density, strict=True):
+        np.testing.assert_array_equal(density, same)
+        np.testing.assert_array_equal(
+            placed.position, cands.position[expected_error_answer(cands.position, density)[0]])
+    assert any(not np.array_equal(a.position, b.position)
+               for a, b in zip(modal.placements, bayes.placements, strict=True))
+    obj = load_model("obj").fit(make_synthetic(20, seed=0))
+    result = arrange(living_room, categories, obj, answer="expected_error")
+    for placed, cands, density in zip(result.placements, result.candidates, result.density,
+                                      strict=True):
+        np.testing.assert_array_equal(
+            placed.position, cands.position[expected_error_answer(cands.position, density)[0]])
+    with pytest.raises(ValueError, match="answer must be one of"):
+        model.with_settings(answer="median")
 
 
 def test_placements_to_scene(model, living_room):

@@ -137,6 +137,28 @@ def test_fit_then_arrange_round_trip(fitted, tmp_path):
     assert "arranged in" in again.stdout  # the time is printed, not stored
 
 
+def test_arrange_takes_the_answer_rule(fitted, tmp_path):
+    """--answer expected_error: each placement is the density's least expected error
+    candidate, the density itself is the default run's; a rule that does not exist is a
+    one-line error naming the setting."""
+    common = ["--model", str(fitted / "model.pt"), "--scene", str(fitted / "scene.json"),
+              "--objects", "laptop,book", "--sweeps", "6"]
+    modal = run_cli("arrange", *common, "--out", str(tmp_path / "mode.json"))
+    bayes = run_cli("arrange", *common, "--out", str(tmp_path / "bayes.json"), "--answer",
+                    "expected_error")
+    assert modal.returncode == 0 and bayes.returncode == 0, bayes.stderr
+    mode, expected = (json.loads((tmp_path / f"{name}.json").read_text())
+                      for name in ("mode", "bayes"))
+    assert expected["settings"]["answer"] == "expected_error"
+    assert "answer" not in mode["settings"]
+    for a, b in zip(mode["placements"], expected["placements"], strict=True):
+        assert a["density"]["top"] == b["density"]["top"]  # the same chain, another rule
+    bad = run_cli("arrange", *common, "--out", str(tmp_path / "bad.json"), "--answer", "median")
+    assert bad.returncode == 2
+    assert "answer must be one of" in bad.stderr and "Traceback" not in bad.stderr
+    assert not (tmp_path / "bad.json").exists()
+
+
 def test_fit_from_a_json_list_and_a_folder(tmp_path):
     from ilcrf_pyro.data import make_synthetic
 

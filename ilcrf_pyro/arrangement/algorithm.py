@@ -12,10 +12,13 @@ the human prior, the engine and its options) and its fitted parts. It
 2. hands the task (:class:`ArrangementTask`) to the model's engine
    (:mod:`~ilcrf_pyro.arrangement.engines`), which returns a placement density over
    each object's candidates and, for the chains, the sampled placements and humans;
-3. answers, per object, with the engine's choice or the density's mode within a
-   neighbourhood (:func:`neighbourhood_mode`): the candidate whose ``mode_radius``
-   neighbourhood (default 0.25 m, about one object footprint) holds the most density.
-   It is always a valid placement.
+3. answers, per object, with the engine's choice or by the answer rule
+   (``answer``) on the density: by default the density's mode within a neighbourhood
+   (:func:`neighbourhood_mode`), the candidate whose ``mode_radius`` neighbourhood
+   (default 0.25 m, about one object footprint) holds the most density, the notes'
+   answer; or (``"expected_error"``, an option) the candidate with the least expected
+   location + height error under the density (:func:`expected_error_answer`). Either is
+   always a valid placement.
 
 The ILCRF's engine (``"gibbs"``) is the chain of the arrangement testing phase (the
 notes' Table 1: z, h and y sampled, omega the class, Theta learned and fixed); the
@@ -56,6 +59,9 @@ SHARED_CLASS = "object"
 #: What psi_ho is normalised over at test (:attr:`ArrangementSettings.psi_normaliser`).
 PSI_NORMALISERS = ("space", "placements")
 
+#: How a density becomes the answer (:attr:`ArrangementSettings.answer`).
+ANSWER_RULES = ("mode", "expected_error")
+
 
 @dataclass(frozen=True)
 class ArrangementSettings:
@@ -84,6 +90,13 @@ class ArrangementSettings:
             ``"placements"``, the placements the room offers: each object's psi at a
             candidate human c divided by Z(c), the sum of psi over its category's candidate
             placements in the room (the chain engines only; an ablation).
+        answer: the answer rule (:data:`ANSWER_RULES`) of the engines that return a
+            density without a choice of their own (all but Chance): ``"mode"``, the
+            density's neighbourhood mode (the notes; the default), or
+            ``"expected_error"``, the candidate a that minimises the expected error
+            sum_j p_j (|xy_a - xy_j| + |z_a - z_j|) under the density p
+            (:func:`expected_error_answer`): the Bayes answer for the sum of Table 3's
+            location and height errors where the type has one instance (an option).
     """
 
     num_sweeps: int = 40
@@ -96,6 +109,7 @@ class ArrangementSettings:
     new_humans: str = NEW_HUMANS[0]
     human_weights: tuple[tuple[str, float], ...] = ()
     psi_normaliser: str = "space"
+    answer: str = ANSWER_RULES[0]
 
     def __post_init__(self) -> None:
         if not (isinstance(self.num_sweeps, int) and isinstance(self.burn_in, int)
@@ -110,6 +124,7 @@ class ArrangementSettings:
             check_positive(key, getattr(self, key))
         check_choice("new_humans", self.new_humans, NEW_HUMANS)
         check_choice("psi_normaliser", self.psi_normaliser, PSI_NORMALISERS)
+        check_choice("answer", self.answer, ANSWER_RULES)
         object.__setattr__(self, "human_weights", check_weights(self.human_weights))
 
     @property
@@ -193,8 +208,11 @@ class ArrangementTask:
     def settings(self) -> ArrangementSettings:
         return self.model.spec.arrangement
 
-    def mode(self, candidates: PlacementCandidates, density: np.ndarray) -> int:
-        """The answer rule: the neighbourhood mode of ``density`` over ``candidates``."""
+    def answer(self, candidates: PlacementCandidates, density: np.ndarray) -> int:
+        """The answer rule (:attr:`ArrangementSettings.answer`) on ``density`` over
+        ``candidates``: a candidate index."""
+        if self.settings.answer == "expected_error":
+            return expected_error_answer(candidates.position, density)[0]
         return neighbourhood_mode(candidates.position[:, :2], self.settings.mode_radius,
                                   density)[0]
 
@@ -298,6 +316,42 @@ def neighbourhood_mode(points: np.ndarray, radius: float,
     return int(best[np.argmax(weights[best])]), score
 
 
+#: Candidate pairs per block of :func:`expected_error_answer` (bounds its memory: 32 MB).
+EXPECTED_ERROR_BLOCK = 1 << 22
+
+
+def expected_error_answer(positions: np.ndarray, density: np.ndarray) -> tuple[int, np.ndarray]:
+    """The candidate with the least expected location + height error under ``density``.
+
+    Args:
+        positions: ``(K, 3)`` candidate positions (K >= 1).
+        density: ``(K,)`` their probabilities (non-negative, not all zero).
+
+    Returns:
+        the index a minimising ``cost[a] = sum_j p_j (|xy_a - xy_j| + |z_a - z_j|)`` (p
+        the density normalised; horizontal Euclidean distance plus height difference,
+        Table 3's two errors) and ``cost`` ``(K,)``. Ties go to the candidate with the
+        most density, then to the lowest index. The sum runs over the distinct positions
+        (a spot's yaws pooled) that hold density, in blocks of
+        :data:`EXPECTED_ERROR_BLOCK` pairs, so memory grows with the number of distinct
+        positions times the density's support, a block at a time; distances are exact
+        differences (no matrix-product shortcut), so a spot's candidates tie exactly.
+    """
+    density = np.asarray(density, dtype=float)
+    spots, spot_of = np.unique(np.asarray(positions, dtype=float), axis=0, return_inverse=True)
+    mass = np.bincount(spot_of.reshape(-1), weights=density, minlength=len(spots))
+    points, held = torch.as_tensor(spots), torch.as_tensor(mass)
+    support = torch.nonzero(held > 0).squeeze(1)
+    xy, z, p = points[support, :2], points[support, 2], held[support] / held[support].sum()
+    rows = max(1, EXPECTED_ERROR_BLOCK // max(1, len(support)))
+    spot_cost = torch.cat([
+        (torch.cdist(points[s:s + rows, :2], xy, compute_mode="donot_use_mm_for_euclid_dist")
+         + (points[s:s + rows, 2, None] - z).abs()) @ p for s in range(0, len(points), rows)])
+    cost = spot_cost.numpy()[spot_of.reshape(-1)]
+    best = np.flatnonzero(cost == cost.min())
+    return int(best[np.argmax(density[best])]), cost
+
+
 def arrange(scene: Scene, categories: Sequence[str], model: FittedModel, *, seed: int = 0,
             humans: HumanCandidates | None = None, progress: bool = False,
             device: torch.device | str | None = None,
@@ -344,8 +398,8 @@ def arrange(scene: Scene, categories: Sequence[str], model: FittedModel, *, seed
                            model.device)
     out = model.spec.engine.run(task, seed)
     chosen = out.chosen if out.chosen is not None else [
-        task.mode(cands, density) for cands, density in zip(candidates, out.density,
-                                                            strict=True)]
+        task.answer(cands, density) for cands, density in zip(candidates, out.density,
+                                                              strict=True)]
     placements = [_answer(cat, cands, index, model.support)
                   for cat, cands, index in zip(categories, candidates, chosen, strict=True)]
     return ArrangementResult(placements, candidates, out.density, out.sample_density,
@@ -381,6 +435,8 @@ def _answer(category: str, candidates: PlacementCandidates, chosen: int,
 
 
 __all__ = [
+    "ANSWER_RULES",
+    "EXPECTED_ERROR_BLOCK",
     "PSI_NORMALISERS",
     "SHARED_CLASS",
     "ArrangedObject",
@@ -389,6 +445,7 @@ __all__ = [
     "ArrangementTask",
     "EngineOutput",
     "arrange",
+    "expected_error_answer",
     "neighbourhood_mode",
     "placements_to_scene",
     "shared_scene",

@@ -7,8 +7,8 @@
   smallest location variance (:meth:`ObjectContext.variance`; ties: the first in
   scene order). Its density over the candidates is that Gaussian,
   psi_oo(y | reference), normalised; with no reference it is uniform. The object is
-  then put at the density's neighbourhood mode and becomes a possible reference for
-  the next ones.
+  then put at the candidate of the model's answer rule (by default the density's
+  neighbourhood mode) and becomes a possible reference for the next ones.
 """
 
 from __future__ import annotations
@@ -39,7 +39,8 @@ def obj_densities(scene: Scene, categories: Sequence[str],
         categories: the requested categories, in placing order.
         candidates: their candidate placements.
         context: the fitted psi_oo Gaussians.
-        choose: ``(candidates, density) -> index``, the answer rule (the mode).
+        choose: ``(candidates, density) -> index``, the answer rule
+            (:meth:`~ilcrf_pyro.arrangement.algorithm.ArrangementTask.answer`).
 
     Returns:
         per requested object, its density ``(P_i,)`` and the chosen candidate index.

@@ -262,7 +262,7 @@ class Obj(_NoHumans, Engine):
 
     def run(self, task: ArrangementTask, seed: int) -> EngineOutput:
         density, chosen = obj_densities(task.scene, task.categories, task.candidates,
-                                        task.model.context, task.mode)
+                                        task.model.context, task.answer)
         return EngineOutput(density, chosen)
 
 
@@ -391,7 +391,7 @@ class Mix(Gibbs):
     def run(self, task: ArrangementTask, seed: int) -> EngineOutput:
         out = super().run(task, seed)
         obj, _ = obj_densities(task.scene, task.categories, task.candidates,
-                               task.model.context, task.mode)
+                               task.model.context, task.answer)
         w = self.mix_weight
         out.density = [w * a + (1.0 - w) * b for a, b in zip(obj, out.density, strict=True)]
         return out

@@ -110,6 +110,10 @@ def build_parser() -> argparse.ArgumentParser:
     arr.add_argument("--sweeps", type=_positive_int,
                      help="Gibbs sweeps (default: the variant's)")
     arr.add_argument("--burn-in", type=int, help=hidden)
+    arr.add_argument("--answer",
+                     help="how each density becomes the placement: 'mode' (its neighbourhood "
+                     "mode) or 'expected_error' (the least expected location + height "
+                     "error under it); default: the variant's")
     _device_option(arr, "the arrangement chain")
     common(arr)
     arr.set_defaults(run=run_arrange)
