@@ -350,6 +350,20 @@ def test_expected_error_answer_matches_the_sum_and_breaks_ties_by_density():
     assert expected_error_answer(twin, np.array([0.2, 0.5, 0.3]))[0] == 1
 
 
+@pytest.mark.parametrize(("positions", "density", "message"), [
+    (np.zeros((3, 2)), np.ones(3), "positions must be a finite"),
+    (np.zeros((0, 3)), np.ones(0), "positions must be a finite"),
+    (np.full((2, 3), np.nan), np.ones(2), "positions must be a finite"),
+    (np.zeros((3, 3)), np.ones(2), r"density must be \(3,\)"),
+    (np.zeros((3, 3)), np.zeros(3), "not all zero"),
+    (np.zeros((3, 3)), np.array([1.0, -0.5, 0.5]), "non-negative"),
+    (np.zeros((3, 3)), np.array([1.0, np.nan, 0.5]), "finite"),
+])
+def test_expected_error_answer_refuses_bad_input(positions, density, message):
+    with pytest.raises(ValueError, match=message):
+        expected_error_answer(positions, density)
+
+
 def test_expected_error_answer_blocks_give_the_same_cost(monkeypatch):
     rng = np.random.default_rng(5)
     positions, density = rng.uniform(0, 3, (50, 3)), rng.dirichlet(np.ones(50))

@@ -336,9 +336,21 @@ def expected_error_answer(positions: np.ndarray, density: np.ndarray) -> tuple[i
         :data:`EXPECTED_ERROR_BLOCK` pairs, so memory grows with the number of distinct
         positions times the density's support, a block at a time; distances are exact
         differences (no matrix-product shortcut), so a spot's candidates tie exactly.
+
+    Raises:
+        ValueError: ``positions`` not ``(K, 3)`` finite with K >= 1, or ``density`` not
+            ``(K,)`` finite, non-negative and with some mass.
     """
-    density = np.asarray(density, dtype=float)
-    spots, spot_of = np.unique(np.asarray(positions, dtype=float), axis=0, return_inverse=True)
+    positions, density = np.asarray(positions, dtype=float), np.asarray(density, dtype=float)
+    if positions.ndim != 2 or positions.shape[1] != 3 or not len(positions) or \
+            not np.isfinite(positions).all():
+        raise ValueError(f"positions must be a finite (K, 3) array with K >= 1, got shape "
+                         f"{positions.shape}")
+    if density.shape != (len(positions),) or not np.isfinite(density).all() or \
+            (density < 0).any() or not density.sum() > 0:
+        raise ValueError(f"density must be ({len(positions)},) finite, non-negative and not "
+                         f"all zero, got shape {density.shape}")
+    spots, spot_of = np.unique(positions, axis=0, return_inverse=True)
     mass = np.bincount(spot_of.reshape(-1), weights=density, minlength=len(spots))
     points, held = torch.as_tensor(spots), torch.as_tensor(mass)
     support = torch.nonzero(held > 0).squeeze(1)
