@@ -8,7 +8,7 @@ Usage::
 ``RUN`` is an ``experiments/arrangement.py`` output folder that holds the model and both
 of its parts (by default ILCRF = CRF's psi_oo times ILCRF-H's human term). Every task
 they share (fold, room, scenario, requested categories; a task run under several seeds
-is its errors averaged over the seeds) is put in one of three groups by its location
+is its errors averaged over the seeds all three have) is put in one of three groups by its location
 error: the model *worse than both parts* by more than ``--margin`` metres, *better than
 both* by more than the margin, or in between. Per scenario it reports the group sizes,
 the model's summed excess over the first part (its location error minus that part's,
@@ -31,17 +31,8 @@ from pathlib import Path
 import numpy as np
 from compare_runs import read_run
 
-from ilcrf_pyro.arrangement.evaluation import SCENARIOS
+from ilcrf_pyro.arrangement.evaluation import SCENARIOS, rows_by_task
 from ilcrf_pyro.io import atomic_write_text
-
-
-def task_errors(rows: list[dict]) -> dict[tuple, float]:
-    """``{(fold, room, scenario, categories): location error averaged over the seeds}``."""
-    errors: dict[tuple, list[float]] = {}
-    for row in rows:
-        key = (row["fold"], row["room"], row["scenario"], tuple(row["categories"]))
-        errors.setdefault(key, []).append(row["location_m"])
-    return {key: float(np.mean(values)) for key, values in errors.items()}
 
 
 def product_parts(run: Path, model: str = "ilcrf", parts: tuple[str, str] = ("crf", "ilcrf_h"),
@@ -56,16 +47,19 @@ def product_parts(run: Path, model: str = "ilcrf", parts: tuple[str, str] = ("cr
     if missing:
         raise ValueError(f"{run}: no predictions of {', '.join(missing)} (it has "
                          f"{', '.join(predictions)})")
-    errors = {name: task_errors(predictions[name]) for name in (model, *parts)}
+    names = (model, *parts)
+    runs = {name: rows_by_task(predictions[name]) for name in names}
+    seeds = {key: sorted(set.intersection(*(set(runs[name].get(key, ())) for name in names)))
+             for key in runs[model]}
     out: dict = {"run": str(run), "model": model, "parts": list(parts), "margin": margin,
                  "scenarios": {}}
     for scenario in SCENARIOS:
-        keys = sorted(key for key in errors[model] if key[2] == scenario
-                      and all(key in errors[name] for name in parts))
+        keys = sorted(key for key in runs[model] if key[0] == scenario and seeds[key])
         if not keys:
             continue
-        own = np.array([errors[model][key] for key in keys])
-        first, second = (np.array([errors[name][key] for key in keys]) for name in parts)
+        own, first, second = (np.array([np.mean([runs[name][key][s]["location_m"]
+                                                  for s in seeds[key]]) for key in keys])
+                              for name in names)
         worse = own > np.maximum(first, second) + margin
         better = own < np.minimum(first, second) - margin
         excess = own - first
@@ -84,8 +78,7 @@ def product_parts(run: Path, model: str = "ilcrf", parts: tuple[str, str] = ("cr
 
 def room_type(key: tuple) -> str:
     """The room type of a task's room id (``synthetic_office_021`` -> ``office``)."""
-    name = key[1].removeprefix("synthetic_")
-    return name.rsplit("_", 1)[0] if "_" in name else name
+    return key[2].removeprefix("synthetic_").rsplit("_", 1)[0]
 
 
 def categories(key: tuple) -> str:

@@ -66,6 +66,22 @@ def test_groups_the_tasks_by_both_parts(tmp_path):
         "partially_filled"]["worse"] == 2
 
 
+def test_a_task_averages_the_seeds_all_three_variants_have(tmp_path):
+    """A seed that one part lacks is left out of the task for all three (the seeds both
+    sides have, as paired_comparison pairs them)."""
+    run = _run(tmp_path / "run", {"crf": [0.5], "ilcrf_h": [0.5], "ilcrf": [2.0]},
+               seeds=(0, 1))
+    predictions = json.loads((run / "predictions.json").read_text())
+    predictions["crf"] = [row for row in predictions["crf"] if row["seed"] == 0]
+    predictions["ilcrf"] = [{**row, "location_m": 9.0} if row["seed"] == 1 else row
+                            for row in predictions["ilcrf"]]
+    (run / "predictions.json").write_text(json.dumps(predictions))
+    done = _parts(run, "--out", tmp_path / "parts.json")
+    assert done.returncode == 0, done.stderr
+    partial = json.loads((tmp_path / "parts.json").read_text())["scenarios"]["partially_filled"]
+    assert partial["excess"] == pytest.approx(1.5)  # seed 0 alone: 2.0 - 0.5
+
+
 def test_refuses_runs_without_the_variants_and_bad_options(tmp_path):
     run = _run(tmp_path / "run", {"crf": [0.5], "ilcrf": [0.6]})
     done = _parts(run)

@@ -535,6 +535,17 @@ def cross_validate(variants: Sequence[ModelSpec | OracleHumans | Tuned | HumanTe
             "seed_learning": seed_learning, "selection": selection, "failures": failures}
 
 
+def rows_by_task(rows: Iterable[dict]) -> dict[tuple, dict[int, dict]]:
+    """One variant's rows (:func:`cross_validate`'s) by task and seed: ``{(scenario, fold,
+    room, categories): {seed: row}}``; a task is the same (fold, room, scenario, requested
+    categories) under every seed and variant, what the paired comparisons pair."""
+    out: dict = {}
+    for row in rows:
+        task = (row["scenario"], row["fold"], row["room"], tuple(row["categories"]))
+        out.setdefault(task, {})[row["seed"]] = row
+    return out
+
+
 def paired_comparison(predictions: dict[str, list[dict]], reference: str,
                       scenarios: Sequence[str] = SCENARIOS) -> dict:
     """``reference`` against every other variant, task by task (module docstring).
@@ -554,14 +565,6 @@ def paired_comparison(predictions: dict[str, list[dict]], reference: str,
         location error is strictly lower. A task run under several seeds is one pair:
         each variant's errors averaged over the seeds both variants have.
     """
-    def by_task(rows: list[dict]) -> dict:
-        """``{(scenario, fold, room, categories): {seed: row}}``."""
-        out: dict = {}
-        for row in rows:
-            task = (row["scenario"], row["fold"], row["room"], tuple(row["categories"]))
-            out.setdefault(task, {})[row["seed"]] = row
-        return out
-
     def seed_mean(runs: dict, seeds: list) -> dict:
         return {f"{m}_m": float(np.mean([runs[s][f"{m}_m"] for s in seeds]))
                 for m in ("location", "height")}
@@ -569,8 +572,9 @@ def paired_comparison(predictions: dict[str, list[dict]], reference: str,
     if reference not in predictions:
         raise ValueError(f"paired_comparison: no predictions of {reference!r}; have "
                          f"{sorted(predictions)}")
-    ours = by_task(predictions[reference])
-    others = {name: by_task(rows) for name, rows in predictions.items() if name != reference}
+    ours = rows_by_task(predictions[reference])
+    others = {name: rows_by_task(rows) for name, rows in predictions.items()
+              if name != reference}
     out: dict = {}
     for scenario in scenarios:
         out[scenario] = {}
@@ -626,4 +630,5 @@ def _common_types(train: Sequence[Scene], types: Iterable[str] | None) -> list[s
 
 
 __all__ = ["SCENARIOS", "OracleHumans", "Tuned", "cross_validate", "evaluate_fold",
-           "fold_means", "folds", "paired_comparison", "placement_errors", "score", "tasks"]
+           "fold_means", "folds", "paired_comparison", "placement_errors", "rows_by_task", "score",
+           "tasks"]
