@@ -138,9 +138,10 @@ def test_fit_then_arrange_round_trip(fitted, tmp_path):
 
 
 def test_arrange_takes_the_answer_rule(fitted, tmp_path):
-    """--answer expected_error: each placement is the density's least expected error
-    candidate, the density itself is the default run's; a rule that does not exist is a
-    one-line error naming the setting."""
+    """--answer expected_error reaches the arrangement (recorded in the settings; the
+    density summary is the default run's: the same chain, another rule; the rule itself
+    is checked in tests/test_arrange.py); a rule that does not exist is a one-line error
+    naming the setting, and no file is written."""
     common = ["--model", str(fitted / "model.pt"), "--scene", str(fitted / "scene.json"),
               "--objects", "laptop,book", "--sweeps", "6"]
     modal = run_cli("arrange", *common, "--out", str(tmp_path / "mode.json"))
