@@ -444,6 +444,28 @@ def test_an_interrupted_fit_prints_one_line_and_leaves_no_file(tmp_path, signum,
     assert list(out.iterdir()) == []
 
 
+def test_ctrl_c_inside_a_string_exec_still_exits_130(tmp_path):
+    """A Ctrl-C that lands inside a string ``exec`` (a lazy import's dataclass, say) still
+    exits 130 under ``python -m``: CPython remembers such an interrupt even once caught and
+    would otherwise die by SIGINT (status -2), which the fit above met now and then."""
+    probe = tmp_path / "interrupted_in_exec.py"
+    probe.write_text(
+        "import runpy\n"
+        "import ilcrf_pyro.cli.commands as commands\n"
+        "def load_scenes(*args, **kwargs):\n"
+        "    exec('raise KeyboardInterrupt', {})\n"
+        "commands.load_scenes = load_scenes\n"
+        "runpy.run_module('ilcrf_pyro', run_name='__main__')\n")
+    out = tmp_path / "model.pt"
+    result = subprocess.run(
+        [sys.executable, "-m", "interrupted_in_exec", "fit", "--data", "synthetic",
+         "--out", str(out)],
+        capture_output=True, text=True, cwd=tmp_path, env=os.environ.copy(), timeout=120)
+    assert result.returncode == 130, result.stderr
+    assert result.stderr == "ilcrf fit: interrupted\n"
+    assert not out.exists()
+
+
 def test_an_interrupted_demo_leaves_the_old_folder_as_it_was(tmp_path):
     """The demo writes into a staging folder beside --out and moves its files in only at
     the end: interrupted after model.pt is written, the old folder is untouched and no new

@@ -245,6 +245,14 @@ def _terminate(signum, frame) -> None:
     raise _Terminated
 
 
+def _forget_interrupt() -> None:
+    """Let a caught Ctrl-C exit with its status. CPython (3.11 and 3.12) remembers a
+    KeyboardInterrupt that ended a string ``exec`` or ``eval`` (a lazy import's dataclass
+    or named tuple, say) even once it is caught, and under ``python -m`` then dies by SIGINT
+    (status -2) in place of the 130 returned; every string eval clears that memory first."""
+    eval("None", {})
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``ilcrf``; returns the exit status: 0, 2 for a user error, 130 after
     Ctrl-C and 143 after SIGTERM (one line on stderr; the outputs are written atomically,
@@ -263,6 +271,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.debug:
             raise
         print(f"ilcrf {args.command}: interrupted", file=sys.stderr)
+        _forget_interrupt()
         return 130
     except _Terminated:
         print(f"ilcrf {args.command}: terminated", file=sys.stderr)
