@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 from compare_runs import read_run
 
-from ilcrf_pyro.arrangement.evaluation import SCENARIOS, rows_by_task
+from ilcrf_pyro.arrangement.evaluation import SCENARIOS, rows_by_task, seed_averaged
 from ilcrf_pyro.io import atomic_write_text
 
 
@@ -48,18 +48,17 @@ def product_parts(run: Path, model: str = "ilcrf", parts: tuple[str, str] = ("cr
         raise ValueError(f"{run}: no predictions of {', '.join(missing)} (it has "
                          f"{', '.join(predictions)})")
     names = (model, *parts)
-    runs = {name: rows_by_task(predictions[name]) for name in names}
-    seeds = {key: sorted(set.intersection(*(set(runs[name].get(key, ())) for name in names)))
-             for key in runs[model]}
+    runs = [rows_by_task(predictions[name]) for name in names]
+    errors = {key: seed_averaged(runs, key) for key in runs[0]}
     out: dict = {"run": str(run), "model": model, "parts": list(parts), "margin": margin,
                  "scenarios": {}}
     for scenario in SCENARIOS:
-        keys = sorted(key for key in runs[model] if key[0] == scenario and seeds[key])
+        keys = sorted(key for key, averaged in errors.items()
+                      if key[0] == scenario and averaged)
         if not keys:
             continue
-        own, first, second = (np.array([np.mean([runs[name][key][s]["location_m"]
-                                                  for s in seeds[key]]) for key in keys])
-                              for name in names)
+        own, first, second = (np.array([errors[key][i]["location_m"] for key in keys])
+                              for i in range(len(names)))
         worse = own > np.maximum(first, second) + margin
         better = own < np.minimum(first, second) - margin
         excess = own - first

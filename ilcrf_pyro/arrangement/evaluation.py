@@ -546,6 +546,17 @@ def rows_by_task(rows: Iterable[dict]) -> dict[tuple, dict[int, dict]]:
     return out
 
 
+def seed_averaged(runs: Sequence[dict[tuple, dict[int, dict]]], task: tuple) -> list[dict]:
+    """Each of ``runs`` (:func:`rows_by_task`'s) at ``task``: ``[{"location_m", "height_m"}]``,
+    its errors averaged over the seeds that every run has there; ``[]`` where they share
+    none (the pairing of :func:`paired_comparison`)."""
+    seeds = sorted(set.intersection(*(set(run.get(task, ())) for run in runs)))
+    if not seeds:
+        return []
+    return [{f"{m}_m": float(np.mean([run[task][s][f"{m}_m"] for s in seeds]))
+             for m in ("location", "height")} for run in runs]
+
+
 def paired_comparison(predictions: dict[str, list[dict]], reference: str,
                       scenarios: Sequence[str] = SCENARIOS) -> dict:
     """``reference`` against every other variant, task by task (module docstring).
@@ -565,10 +576,6 @@ def paired_comparison(predictions: dict[str, list[dict]], reference: str,
         location error is strictly lower. A task run under several seeds is one pair:
         each variant's errors averaged over the seeds both variants have.
     """
-    def seed_mean(runs: dict, seeds: list) -> dict:
-        return {f"{m}_m": float(np.mean([runs[s][f"{m}_m"] for s in seeds]))
-                for m in ("location", "height")}
-
     if reference not in predictions:
         raise ValueError(f"paired_comparison: no predictions of {reference!r}; have "
                          f"{sorted(predictions)}")
@@ -580,10 +587,10 @@ def paired_comparison(predictions: dict[str, list[dict]], reference: str,
         out[scenario] = {}
         for name, tasks in others.items():
             pairs = []
-            for task, theirs in tasks.items():
-                seeds = sorted(set(theirs) & set(ours.get(task, {})))
-                if task[0] == scenario and seeds:
-                    pairs.append((seed_mean(ours[task], seeds), seed_mean(theirs, seeds)))
+            for task in tasks:
+                pair = seed_averaged((ours, tasks), task) if task[0] == scenario else []
+                if pair:
+                    pairs.append(tuple(pair))
             entry: dict = {"n": len(pairs)}
             for metric in ("location", "height"):
                 diff = np.array([b[f"{metric}_m"] - a[f"{metric}_m"] for a, b in pairs])
@@ -631,4 +638,4 @@ def _common_types(train: Sequence[Scene], types: Iterable[str] | None) -> list[s
 
 __all__ = ["SCENARIOS", "OracleHumans", "Tuned", "cross_validate", "evaluate_fold",
            "fold_means", "folds", "paired_comparison", "placement_errors", "rows_by_task", "score",
-           "tasks"]
+           "seed_averaged", "tasks"]
