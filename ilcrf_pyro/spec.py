@@ -45,7 +45,8 @@ A ``models/`` file names settings of the one ILCRF (no model code lives in it)::
     num_sweeps = 40                 # num_yaws, human_grid_step, human_yaws, mode_radius,
     burn_in = 10                    # new_humans ("auxiliary" | "integrated"), human_weights,
     human_weights = { book = 0.0 }  # psi_normaliser ("space" | "placements"), answer
-                                    # ("mode" | "expected_error": the answer rule);
+                                    # ("mode" | "expected_error": the answer rule),
+                                    # context_weight (lambda of psi_oo^lambda at test);
                                     # human_weights: per class w of psi_ho^w at test
                                     # ("*": the others)
 

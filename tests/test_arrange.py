@@ -398,6 +398,54 @@ def test_the_answer_rule_is_a_setting_of_every_engine_with_a_density(model, livi
         model.with_settings(answer="median")
 
 
+def test_context_weight_tempers_every_psi_oo_factor(model, living_room):
+    """``context_weight = lambda`` raises every psi_oo factor to lambda: the chain's
+    closure and the stock engines' log joint hook are lambda times the default's at every
+    pose; at 0 the chain is the one without psi_oo on the same fit (the same densities);
+    Obj's density is its default's to the power lambda, normalised; bad values are refused."""
+    categories = ["tv", "laptop", "laptop"]
+    candidates = [placement_candidates(living_room, cat, model.support) for cat in categories]
+    half = model.with_settings(context_weight=0.5)
+    nodes = {w: chain_nodes(ArrangementTask(living_room, categories, candidates, fitted),
+                            fitted.context) for w, fitted in ((1.0, model), (0.5, half))}
+    generator = torch.Generator().manual_seed(0)
+    movable = nodes[1.0].position.shape[0] - len(categories)
+    obj_position = torch.randn(movable + len(categories), 3, generator=generator,
+                               dtype=torch.float64)
+    obj_yaw = torch.rand(len(obj_position), generator=generator, dtype=torch.float64)
+    positions = torch.as_tensor(candidates[1].position)
+    yaws = torch.as_tensor(candidates[1].yaw)
+    full, tempered = (nodes[w].problem.placements.pair_log_potential(
+        movable + 1, positions, yaws, obj_position, obj_yaw) for w in (1.0, 0.5))
+    assert full.abs().max() > 1.0  # psi_oo says something about the laptop here
+    torch.testing.assert_close(tempered, 0.5 * full)
+    stock = {w: engines.SVI().problem(ArrangementTask(living_room, categories, candidates,
+                                                      fitted))
+             for w, fitted in ((1.0, model), (0.5, half))}
+    torch.testing.assert_close(stock[0.5].object_potentials(obj_position, obj_yaw),
+                               0.5 * stock[1.0].object_potentials(obj_position, obj_yaw))
+    off = arrange(living_room, categories, model.with_settings(context_weight=0.0), seed=3,
+                  **SETTINGS)
+    plain = arrange(living_room, categories,
+                    model.with_spec(model.spec.with_settings(object_context=False)), seed=3,
+                    **SETTINGS)
+    for a, b in zip(off.density, plain.density, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    assert any(not np.array_equal(a, b) for a, b in zip(
+        off.density, arrange(living_room, categories, model, seed=3, **SETTINGS).density,
+        strict=True))
+    obj = load_model("obj").fit(make_synthetic(20, seed=0))
+    default = arrange(living_room, categories, obj)
+    flat = arrange(living_room, categories, obj.with_settings(context_weight=0.5))
+    for a, b in zip(default.density, flat.density, strict=True):
+        np.testing.assert_allclose(b, np.sqrt(a) / np.sqrt(a).sum(), rtol=1e-9, atol=1e-15)
+    assert load_model("ilcrf", context_weight=0.5).to_dict()["arrangement"][
+        "context_weight"] == 0.5
+    for bad in (-1.0, float("nan"), float("inf"), True, "half"):
+        with pytest.raises(ValueError, match="context_weight must be a finite number >= 0"):
+            model.with_settings(context_weight=bad)
+
+
 def test_placements_to_scene(model, living_room):
     result = arrange(living_room, ["tv", "laptop", "laptop"], model, **SETTINGS)
     scene = placements_to_scene(living_room, result)

@@ -45,7 +45,7 @@ from ilcrf_pyro.arrangement.placements import (
     SupportModel,
     placement_candidates,
 )
-from ilcrf_pyro.checks import CPU, check_choice, check_int, check_positive
+from ilcrf_pyro.checks import CPU, check_choice, check_int, check_nonnegative, check_positive
 from ilcrf_pyro.humans import HumanCandidates
 from ilcrf_pyro.inference.problem import NEW_HUMANS
 from ilcrf_pyro.scene import Scene, SceneObject
@@ -97,6 +97,12 @@ class ArrangementSettings:
             sum_j p_j (|xy_a - xy_j| + |z_a - z_j|) under the density p
             (:func:`expected_error_answer`): the Bayes answer for the sum of Table 3's
             location and height errors where the type has one instance (an option).
+        context_weight: lambda, the exponent of every psi_oo factor at test (psi_oo^lambda:
+            the object-object factors of the chains and the stock engines, the furniture's
+            phi^F and Obj's reference Gaussian), a tempered product of experts: 1, the
+            notes' product (the default); 0, psi_oo switched off in the chain (the human
+            term and psi_o alone: ILCRF-H's chain with ILCRF's fit); in between, psi_oo
+            flattened against the human term.
     """
 
     num_sweeps: int = 40
@@ -110,6 +116,7 @@ class ArrangementSettings:
     human_weights: tuple[tuple[str, float], ...] = ()
     psi_normaliser: str = "space"
     answer: str = ANSWER_RULES[0]
+    context_weight: float = 1.0
 
     def __post_init__(self) -> None:
         if not (isinstance(self.num_sweeps, int) and isinstance(self.burn_in, int)
@@ -125,6 +132,8 @@ class ArrangementSettings:
         check_choice("new_humans", self.new_humans, NEW_HUMANS)
         check_choice("psi_normaliser", self.psi_normaliser, PSI_NORMALISERS)
         check_choice("answer", self.answer, ANSWER_RULES)
+        object.__setattr__(self, "context_weight",
+                           check_nonnegative("context_weight", self.context_weight))
         object.__setattr__(self, "human_weights", check_weights(self.human_weights))
 
     @property

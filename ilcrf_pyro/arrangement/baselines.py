@@ -31,7 +31,7 @@ def uniform_density(candidates: PlacementCandidates) -> np.ndarray:
 def obj_densities(scene: Scene, categories: Sequence[str],
                   candidates: Sequence[PlacementCandidates], context: ObjectContext,
                   choose: Callable[[PlacementCandidates, np.ndarray], int],
-                  ) -> tuple[list[np.ndarray], list[int]]:
+                  weight: float = 1.0) -> tuple[list[np.ndarray], list[int]]:
     """The Obj baseline's densities and choices (module docstring).
 
     Args:
@@ -41,6 +41,9 @@ def obj_densities(scene: Scene, categories: Sequence[str],
         context: the fitted psi_oo Gaussians.
         choose: ``(candidates, density) -> index``, the answer rule
             (:meth:`~ilcrf_pyro.arrangement.algorithm.ArrangementTask.answer`).
+        weight: lambda, the density proportional to psi_oo^lambda of the reference
+            (:attr:`~ilcrf_pyro.arrangement.algorithm.ArrangementSettings.context_weight`;
+            0: uniform).
 
     Returns:
         per requested object, its density ``(P_i,)`` and the chosen candidate index.
@@ -59,7 +62,7 @@ def obj_densities(scene: Scene, categories: Sequence[str],
                 torch.tensor(ref_yaw, dtype=torch.float64), category,
                 torch.as_tensor(cands.position, dtype=torch.float64),
                 torch.as_tensor(cands.yaw, dtype=torch.float64))
-            density = torch.softmax(log_p, 0).numpy()
+            density = torch.softmax(weight * log_p, 0).numpy()
         index = choose(cands, density)
         densities.append(density)
         chosen.append(index)

@@ -44,6 +44,7 @@ candidate set C (``human_grid_step``, ``human_yaws`` or else ``num_yaws``).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar, NamedTuple
 
@@ -92,6 +93,19 @@ class ChainNodes(NamedTuple):
     categories: list[str]  # (N,)
 
 
+def tempered(log_potential: Callable[..., torch.Tensor], weight: float
+             ) -> Callable[..., torch.Tensor]:
+    """``log_potential`` times ``weight`` (psi^weight; ``weight = 1``: ``log_potential``
+    itself)."""
+    if weight == 1.0:
+        return log_potential
+
+    def weighted(*args: torch.Tensor) -> torch.Tensor:
+        return weight * log_potential(*args)
+
+    return weighted
+
+
 def chain_nodes(task: ArrangementTask, context: ObjectContext | None) -> ChainNodes:
     """The chain of ``task`` (module docstring), psi_oo from ``context`` (None: none)."""
     model, scene, categories = task.model, task.scene, task.categories
@@ -119,11 +133,13 @@ def chain_nodes(task: ArrangementTask, context: ObjectContext | None) -> ChainNo
     yaw = torch.cat([yaw, yaw.new_zeros(len(categories))])
     omega = torch.cat([omega, torch.tensor([index[label(cat)] for cat in categories],
                                            dtype=torch.long, device=device)])
-    pair = None if context is None else context.pair_log_potential_fn(node_categories)
+    weight = settings.context_weight
+    pair = None if context is None else tempered(
+        context.pair_log_potential_fn(node_categories), weight)
     log_priors = [model.support.log_prior(cat, cands) if model.spec.support_prior else None
                   for cat, cands in zip(categories, task.candidates, strict=True)]
     if context is not None and context.furniture:  # phi^F: a unary factor of each placement
-        log_priors = [(0.0 if prior is None else prior) + context.furniture_log_prior(
+        log_priors = [(0.0 if prior is None else prior) + weight * context.furniture_log_prior(
                           cat, scene, torch.as_tensor(cands.position),
                           torch.as_tensor(cands.yaw)).numpy()
                       for prior, cat, cands in zip(log_priors, categories, task.candidates,
@@ -262,7 +278,8 @@ class Obj(_NoHumans, Engine):
 
     def run(self, task: ArrangementTask, seed: int) -> EngineOutput:
         density, chosen = obj_densities(task.scene, task.categories, task.candidates,
-                                        task.model.context, task.answer)
+                                        task.model.context, task.answer,
+                                        task.settings.context_weight)
         return EngineOutput(density, chosen)
 
 
@@ -391,7 +408,7 @@ class Mix(Gibbs):
     def run(self, task: ArrangementTask, seed: int) -> EngineOutput:
         out = super().run(task, seed)
         obj, _ = obj_densities(task.scene, task.categories, task.candidates,
-                               task.model.context, task.answer)
+                               task.model.context, task.answer, task.settings.context_weight)
         w = self.mix_weight
         out.density = [w * a + (1.0 - w) * b for a, b in zip(obj, out.density, strict=True)]
         return out
@@ -440,7 +457,8 @@ class _Stock(Engine):
             torch.cat([placements.position, placements.yaw[..., None]], -1), log_prior,
             placements.movable, problem.humans,
             problem.humans.truncated_slots(len(nodes.categories), self.truncation),
-            None if context is None else context.object_potentials_fn(nodes.categories),
+            None if context is None else tempered(context.object_potentials_fn(
+                nodes.categories), settings.context_weight),
             (0.5 * settings.human_grid_step, 0.5 * settings.grid_step),
             problem.affordance_density, problem.log_base)
 
