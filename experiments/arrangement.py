@@ -459,9 +459,11 @@ def paired_markdown(paired: dict) -> list[str]:
         return []
     lines = ["## ILCRF against each variant, task by task", "",
              "Other minus ILCRF (m; positive: ILCRF lower), two-sided Wilcoxon signed-rank "
-             "p, share of tasks where ILCRF's location error is lower.", "",
-             "| variant | scenario | tasks | location diff | p | height diff | p | "
-             "ILCRF lower |", "|---|---|---|---|---|---|---|---|"]
+             "p over the tasks and the p of a paired bootstrap over the rooms (a room's "
+             "tasks resampled together), share of tasks where ILCRF's location error is "
+             "lower.", "",
+             "| variant | scenario | tasks | rooms | location diff | p | rooms p | height diff "
+             "| p | rooms p | ILCRF lower |", "|---|---|---|---|---|---|---|---|---|---|---|"]
 
     def cell(value, spec: str = ".3f") -> str:
         return "n/a" if value is None else format(value, spec)
@@ -469,8 +471,11 @@ def paired_markdown(paired: dict) -> list[str]:
     for scenario, rows in paired.items():
         for name, row in rows.items():
             lines.append(f"| {name} | {scenario.replace('_', ' ')} | {row['n']} | "
-                         f"{cell(row['mean_diff_location'])} | {cell(row['p_location'], '.2g')} "
-                         f"| {cell(row['mean_diff_height'])} | {cell(row['p_height'], '.2g')} | "
+                         f"{row['num_rooms']} | {cell(row['mean_diff_location'])} | "
+                         f"{cell(row['p_location'], '.2g')} | "
+                         f"{cell(row['p_location_rooms'], '.2g')} | "
+                         f"{cell(row['mean_diff_height'])} | {cell(row['p_height'], '.2g')} | "
+                         f"{cell(row['p_height_rooms'], '.2g')} | "
                          f"{cell(row['reference_better_location'])} |")
     return [*lines, ""]
 

@@ -11,8 +11,10 @@ share (fold, room, scenario, requested categories; a task run under several seed
 ``arrangement.py --seeds``, is one pair of its errors averaged over the seeds both runs
 have) are paired with
 :func:`~ilcrf_pyro.arrangement.evaluation.paired_comparison`: the mean of B minus A per
-task (positive: A has the lower error) and the two-sided Wilcoxon signed-rank p-value,
-per scenario, for the location and the height errors. A ``--models`` entry ``x:y`` pairs
+task (positive: A has the lower error), the two-sided Wilcoxon signed-rank p-value over
+the tasks and the p of a paired bootstrap over the rooms (``rooms``: a room's tasks
+resampled together, the test whose unit is the room), per scenario, for the location and
+the height errors. A ``--models`` entry ``x:y`` pairs
 variant x of RUN_A with variant y of RUN_B (e.g. ``crf:ilcrf``: the baseline of one run
 against the model of another, both on the same tasks), reported as ``x:y``. It prints
 one line per pair and scenario and writes the JSON (atomically) with ``--out``. A pair
@@ -45,8 +47,9 @@ def read_run(folder: Path) -> tuple[dict, dict]:
 
 
 def compare(run_a: Path, run_b: Path, models: list[str] | None = None) -> dict:
-    """``{"a", "b", "models": {name: {scenario: {"n", "mean_diff_location", "p_location",
-    "mean_diff_height", "p_height", "a_better_location"}}}}`` (module docstring)."""
+    """``{"a", "b", "models": {name: {scenario: {"n", "num_rooms", "mean_diff_location",
+    "p_location", "p_location_rooms", "mean_diff_height", "p_height", "p_height_rooms",
+    "a_better_location"}}}}`` (module docstring)."""
     (settings_a, pred_a), (settings_b, pred_b) = read_run(run_a), read_run(run_b)
     differ = [key for key in SAME_TASKS if settings_a.get(key) != settings_b.get(key)]
     if differ:
@@ -88,8 +91,9 @@ def main(argv: list[str] | None = None) -> int:
     for name, scenarios in result["models"].items():
         for scenario, row in scenarios.items():
             print(f"{name:12s} {scenario:16s} tasks {row['n']:4d}  B - A location "
-                  f"{row['mean_diff_location']:+.3f} m (p = {row['p_location']:.2g}), height "
-                  f"{row['mean_diff_height']:+.3f} m (p = {row['p_height']:.2g})")
+                  f"{row['mean_diff_location']:+.3f} m (p = {row['p_location']:.2g}, rooms "
+                  f"{row['p_location_rooms']:.2g}), height {row['mean_diff_height']:+.3f} m "
+                  f"(p = {row['p_height']:.2g}, rooms {row['p_height_rooms']:.2g})")
     if args.out:
         atomic_write_text(args.out, json.dumps(result, indent=2) + "\n")
     return 0

@@ -259,8 +259,10 @@ def test_paired_comparison_pairs_tasks_and_tests_them():
     assert crf["reference_better_location"] == 1.0
     assert crf["p_height"] == 1.0 and crf["mean_diff_height"] == 0.0  # every pair ties
     assert result["partially_filled"]["same"]["p_location"] == 1.0
-    assert result["empty"]["crf"] == {"n": 0, "p_location": None, "mean_diff_location": None,
+    assert result["empty"]["crf"] == {"n": 0, "num_rooms": 0, "p_location": None,
+                                      "mean_diff_location": None, "p_location_rooms": None,
                                       "p_height": None, "mean_diff_height": None,
+                                      "p_height_rooms": None,
                                       "reference_better_location": None}
     with pytest.raises(ValueError, match="no predictions of 'ilcrf'"):
         paired_comparison({"crf": worse}, "ilcrf")

@@ -160,6 +160,23 @@ def test_arrange_takes_the_answer_rule(fitted, tmp_path):
     assert not (tmp_path / "bad.json").exists()
 
 
+def test_arrange_takes_the_context_weight(fitted, tmp_path):
+    """--context-weight reaches the arrangement (recorded in the settings; its effect on
+    the chain is checked in tests/test_arrange.py); a negative weight is a one-line error
+    naming the setting, and no file is written."""
+    common = ["--model", str(fitted / "model.pt"), "--scene", str(fitted / "scene.json"),
+              "--objects", "laptop,book", "--sweeps", "6"]
+    half = run_cli("arrange", *common, "--out", str(tmp_path / "half.json"),
+                   "--context-weight", "0.5")
+    assert half.returncode == 0, half.stderr
+    assert json.loads((tmp_path / "half.json").read_text())["settings"]["context_weight"] == 0.5
+    bad = run_cli("arrange", *common, "--out", str(tmp_path / "bad.json"),
+                  "--context-weight", "-1")
+    assert bad.returncode == 2
+    assert "context_weight must be a finite number >= 0" in bad.stderr
+    assert "Traceback" not in bad.stderr and not (tmp_path / "bad.json").exists()
+
+
 def test_fit_from_a_json_list_and_a_folder(tmp_path):
     from ilcrf_pyro.data import make_synthetic
 

@@ -28,7 +28,8 @@
   per learned class, whether the class's human-object factor is on or off.
 * Paired comparisons (:func:`paired_comparison`): two variants are compared task by task
   (the same fold, seed, room, scenario and requested categories), with the Wilcoxon
-  signed-rank test of the per-task errors, not by their means against a fold std.
+  signed-rank test of the per-task errors and a paired bootstrap over the rooms (the
+  tasks of a room resampled together), not by their means against a fold std.
 
 Work is split into (fold, variant, seed) tasks, each a fit on the fold's training rooms
 and the arrangements of its test rooms with chains seeded by the seed; they run through
@@ -55,6 +56,7 @@ from ilcrf_pyro.arrangement.placements import SupportModel, placement_candidates
 from ilcrf_pyro.checks import check_int
 from ilcrf_pyro.distributed import Task, run_tasks
 from ilcrf_pyro.humans import HumanCandidates
+from ilcrf_pyro.resampling import group_bootstrap
 from ilcrf_pyro.scene import Scene
 from ilcrf_pyro.spec import ModelSpec
 
@@ -568,13 +570,17 @@ def paired_comparison(predictions: dict[str, list[dict]], reference: str,
         reference: the variant the others are compared with.
 
     Returns:
-        ``{scenario: {variant: {"n", "p_location", "p_height", "mean_diff_location",
-        "mean_diff_height", "reference_better_location"}}}``: the tasks both variants
-        have, the two-sided Wilcoxon signed-rank p-values (ties at zero dropped; 1.0
-        when every pair ties), the mean of other minus reference (positive: the
-        reference has the lower error) and the share of tasks where the reference's
-        location error is strictly lower. A task run under several seeds is one pair:
-        each variant's errors averaged over the seeds both variants have.
+        ``{scenario: {variant: {"n", "num_rooms", "p_location", "p_height",
+        "p_location_rooms", "p_height_rooms", "mean_diff_location", "mean_diff_height",
+        "reference_better_location"}}}``: the tasks both variants have and their rooms,
+        the two-sided Wilcoxon signed-rank p-values (ties at zero dropped; 1.0 when every
+        pair ties), the p-values of a paired bootstrap over the rooms (each room's tasks
+        resampled together, :func:`~ilcrf_pyro.resampling.group_bootstrap`: the tasks of
+        one room are not independent, so this is the test whose unit is the room), the
+        mean of other minus reference (positive: the reference has the lower error) and
+        the share of tasks where the reference's location error is strictly lower. A task
+        run under several seeds is one pair: each variant's errors averaged over the
+        seeds both variants have.
     """
     if reference not in predictions:
         raise ValueError(f"paired_comparison: no predictions of {reference!r}; have "
@@ -586,16 +592,19 @@ def paired_comparison(predictions: dict[str, list[dict]], reference: str,
     for scenario in scenarios:
         out[scenario] = {}
         for name, tasks in others.items():
-            pairs = []
+            pairs, rooms = [], []
             for task in tasks:
                 pair = seed_averaged((ours, tasks), task) if task[0] == scenario else []
                 if pair:
                     pairs.append(tuple(pair))
-            entry: dict = {"n": len(pairs)}
+                    rooms.append(task[2])
+            entry: dict = {"n": len(pairs), "num_rooms": len(set(rooms))}
             for metric in ("location", "height"):
                 diff = np.array([b[f"{metric}_m"] - a[f"{metric}_m"] for a, b in pairs])
                 entry[f"p_{metric}"] = _wilcoxon(diff)
                 entry[f"mean_diff_{metric}"] = float(diff.mean()) if len(diff) else None
+                by_room = group_bootstrap(diff, rooms)
+                entry[f"p_{metric}_rooms"] = None if by_room is None else by_room["p"]
             entry["reference_better_location"] = (
                 float(np.mean([a["location_m"] < b["location_m"] for a, b in pairs]))
                 if pairs else None)

@@ -103,7 +103,8 @@ def run_arrange(args: argparse.Namespace) -> int:
 
 def _arrange_settings(args: argparse.Namespace) -> dict:
     settings = {}
-    for key, name in (("num_sweeps", "sweeps"), ("burn_in", "burn_in"), ("answer", "answer")):
+    for key, name in (("num_sweeps", "sweeps"), ("burn_in", "burn_in"), ("answer", "answer"),
+                      ("context_weight", "context_weight")):
         if getattr(args, name, None) is not None:
             settings[key] = getattr(args, name)
     if "num_sweeps" in settings and "burn_in" not in settings:

@@ -114,6 +114,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="how each density becomes the placement: 'mode' (its neighbourhood "
                      "mode) or 'expected_error' (the least expected location + height "
                      "error under it); default: the variant's")
+    arr.add_argument("--context-weight", type=float,
+                     help="lambda of psi_oo^lambda, the object-object factors' weight against "
+                     "the human term (1: the model's product, 0: psi_oo off); default: the "
+                     "variant's")
     _device_option(arr, "the arrangement chain")
     common(arr)
     arr.set_defaults(run=run_arrange)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from ilcrf_pyro.labeling.graphs import UNLABELED
+from ilcrf_pyro.resampling import NUM_RESAMPLES, percentile_p
 
 #: Table 2's three measures, the keys of :func:`labeling_metrics` every table reports.
 MEASURES = ("micro", "macro_precision", "macro_recall")
@@ -90,7 +91,7 @@ def fold_statistics(per_fold: list[dict]) -> dict:
 
 
 def paired_comparison(truth, predicted_a, predicted_b, groups, num_classes: int, *,
-                      num_resamples: int = 2000, seed: int = 0) -> dict:
+                      num_resamples: int = NUM_RESAMPLES, seed: int = 0) -> dict:
     """Labeler A against labeler B on the same segments (``(S,)`` each; ``groups`` ``(S,)``
     the scene of each segment).
 
@@ -99,7 +100,7 @@ def paired_comparison(truth, predicted_a, predicted_b, groups, num_classes: int,
     McNemar's exact two-sided p: the binomial test of ``a_only`` among the discordant
     segments), ``"bootstrap": {measure: {"p", "ci95"}}`` (the scenes resampled with
     replacement ``num_resamples`` times, seeded: the two-sided percentile p of the
-    difference, never below 2 / (num_resamples + 1), and its 95 % interval),
+    difference, :func:`~ilcrf_pyro.resampling.percentile_p`, and its 95 % interval),
     ``"num_segments"``, ``"num_scenes"``}``.
     """
     from scipy.stats import binomtest
@@ -127,8 +128,7 @@ def paired_comparison(truth, predicted_a, predicted_b, groups, num_classes: int,
             draws[m][r] = mine[m] - theirs[m]
     bootstrap = {}
     for m, values in draws.items():
-        tail = min((values <= 0).sum(), (values >= 0).sum())  # the smaller tail, with
-        bootstrap[m] = {"p": float(min(1.0, 2.0 * (tail + 1) / (num_resamples + 1))),  # +1
+        bootstrap[m] = {"p": percentile_p(values),
                         "ci95": [float(np.percentile(values, 2.5)),
                                  float(np.percentile(values, 97.5))]}
     return {"difference": difference,
