@@ -151,6 +151,7 @@ def test_table3_quick_on_thor_is_complete_and_finite(tmp_path):
         assert set(summary["paired"][scenario]) == set(PAPER_VARIANTS) - {"ilcrf"}
         for row in summary["paired"][scenario].values():
             assert row["n"] > 0 and 0.0 <= row["p_location"] <= 1.0
+            assert 0 < row["num_rooms"] <= row["n"] and 0.0 < row["p_location_rooms"] <= 1.0
     predictions = json.loads((tmp_path / "predictions.json").read_text())
     for scenario in SCENARIOS:  # per category: the mean over its predicted objects
         assert list(summary["per_category"][scenario]) == list(PAPER_VARIANTS)
@@ -170,6 +171,7 @@ def test_table3_quick_on_thor_is_complete_and_finite(tmp_path):
     assert "| ilcrf |" in markdown and "1.33 / 0.09" in markdown  # ours, then the paper's
     assert "## Location error (m) per category, partially filled" in markdown
     assert "ILCRF against each variant, task by task" in markdown
+    assert "| location diff | p | rooms p |" in markdown
     assert (tmp_path / "table3.png").read_bytes()[:4] == b"\x89PNG"
     assert (tmp_path / "per_category.png").read_bytes()[:4] == b"\x89PNG"
     assert set(predictions) == set(PAPER_VARIANTS)
