@@ -26,6 +26,13 @@ def percentile_p(draws: np.ndarray) -> float:
     return float(min(1.0, 2.0 * (tail + 1) / (len(draws) + 1)))
 
 
+def percentile_summary(draws: np.ndarray) -> dict:
+    """``{"p", "ci95"}`` of ``(B,)`` bootstrap draws of a difference: its two-sided
+    percentile p (:func:`percentile_p`) and the draws' 2.5 and 97.5 percentiles."""
+    return {"p": percentile_p(draws),
+            "ci95": [float(np.percentile(draws, 2.5)), float(np.percentile(draws, 97.5))]}
+
+
 def group_bootstrap(values: Sequence[float] | np.ndarray, groups: Sequence, *,
                     num_resamples: int = NUM_RESAMPLES, seed: int = 0) -> dict | None:
     """The mean of paired differences ``values`` ``(T,)`` under a bootstrap of their
@@ -36,9 +43,9 @@ def group_bootstrap(values: Sequence[float] | np.ndarray, groups: Sequence, *,
     counts twice); one ``(B, G)`` draw of group indices, no loop over resamples.
 
     Returns:
-        ``{"mean", "p", "ci95", "num_groups"}``: the mean of ``values``, the two-sided
-        percentile p of the draws (:func:`percentile_p`), their 2.5 and 97.5 percentiles
-        and the number of groups; None where ``values`` is empty.
+        ``{"mean", "p", "ci95", "num_groups"}``: the mean of ``values``, the draws'
+        :func:`percentile_summary` and the number of groups; None where ``values`` is
+        empty.
 
     Raises:
         ValueError: ``values`` and ``groups`` of different lengths, or a value that is
@@ -57,6 +64,5 @@ def group_bootstrap(values: Sequence[float] | np.ndarray, groups: Sequence, *,
     counts = np.bincount(member).astype(float)
     drawn = np.random.default_rng(seed).integers(len(sums), size=(num_resamples, len(sums)))
     draws = sums[drawn].sum(1) / counts[drawn].sum(1)
-    return {"mean": float(values.mean()), "p": percentile_p(draws),
-            "ci95": [float(np.percentile(draws, 2.5)), float(np.percentile(draws, 97.5))],
+    return {"mean": float(values.mean()), **percentile_summary(draws),
             "num_groups": len(sums)}

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from ilcrf_pyro.labeling.graphs import UNLABELED
-from ilcrf_pyro.resampling import NUM_RESAMPLES, percentile_p
+from ilcrf_pyro.resampling import NUM_RESAMPLES, percentile_summary
 
 #: Table 2's three measures, the keys of :func:`labeling_metrics` every table reports.
 MEASURES = ("micro", "macro_precision", "macro_recall")
@@ -100,7 +100,7 @@ def paired_comparison(truth, predicted_a, predicted_b, groups, num_classes: int,
     McNemar's exact two-sided p: the binomial test of ``a_only`` among the discordant
     segments), ``"bootstrap": {measure: {"p", "ci95"}}`` (the scenes resampled with
     replacement ``num_resamples`` times, seeded: the two-sided percentile p of the
-    difference, :func:`~ilcrf_pyro.resampling.percentile_p`, and its 95 % interval),
+    difference and its 95 % interval, :func:`~ilcrf_pyro.resampling.percentile_summary`),
     ``"num_segments"``, ``"num_scenes"``}``.
     """
     from scipy.stats import binomtest
@@ -126,11 +126,7 @@ def paired_comparison(truth, predicted_a, predicted_b, groups, num_classes: int,
         mine, theirs = (_measures(truth[index], x[index], num_classes) for x in (a, b))
         for m in MEASURES:
             draws[m][r] = mine[m] - theirs[m]
-    bootstrap = {}
-    for m, values in draws.items():
-        bootstrap[m] = {"p": percentile_p(values),
-                        "ci95": [float(np.percentile(values, 2.5)),
-                                 float(np.percentile(values, 97.5))]}
+    bootstrap = {m: percentile_summary(values) for m, values in draws.items()}
     return {"difference": difference,
             "mcnemar": {"a_only": a_only, "b_only": b_only, "p": p_mcnemar},
             "bootstrap": bootstrap, "num_segments": len(truth),
